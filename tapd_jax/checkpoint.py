@@ -1,0 +1,90 @@
+"""Checkpoints, through Orbax only: named items `state` (the AgentState tree) and `meta` (JSON).
+
+<run_dir>/checkpoints/<env_step>/ holds one checkpoint; Orbax writes it to a temporary directory
+and renames it when complete, so a crash never leaves a half-written checkpoint under a step name.
+`meta` carries the format version, the full config and the schedule position, so a checkpoint is
+restored into an abstract target rebuilt from its own config.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+FORMAT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A missing, partial, corrupt or incompatible checkpoint (a user-facing one-line message)."""
+
+
+class Checkpointer:
+    """Saves to <run_dir>/checkpoints; keeps every phase-boundary checkpoint and the last `keep` others."""
+
+    def __init__(self, run_dir: str | Path, keep: int = 3):
+        self.directory = Path(run_dir).absolute() / "checkpoints"
+        self.keep = keep
+        self._manager = ocp.CheckpointManager(
+            self.directory,
+            options=ocp.CheckpointManagerOptions(max_to_keep=None, enable_async_checkpointing=False, create=True),
+            item_names=("state", "meta"),
+        )
+
+    def save(self, env_step: int, state: Any, meta: dict[str, Any], *, boundary: bool) -> Path:
+        meta = {**meta, "format_version": FORMAT_VERSION, "env_step": env_step, "boundary": boundary}
+        if env_step in self._manager.all_steps():  # e.g. a boundary right after a periodic save
+            self._manager.delete(env_step)
+        self._manager.save(
+            env_step,
+            args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
+            force=True,
+        )
+        self._manager.wait_until_finished()
+        self._prune()
+        return self.directory / str(env_step)
+
+    def _prune(self) -> None:
+        periodic = [s for s in self._manager.all_steps() if not read_meta(self.directory / str(s)).get("boundary")]
+        for step in sorted(periodic)[: -self.keep]:
+            self._manager.delete(step)
+
+    def close(self) -> None:
+        self._manager.close()
+
+
+def resolve(path: str | Path) -> Path:
+    """A checkpoint directory from a checkpoint, a checkpoints/ directory or a run directory (newest)."""
+    path = Path(path).absolute()
+    if (path / "meta").is_dir() and (path / "state").is_dir():
+        return path
+    for parent in (path / "checkpoints", path):
+        if parent.is_dir():
+            steps = sorted((int(p.name), p) for p in parent.iterdir() if p.name.isdigit() and (p / "meta").is_dir())
+            if steps:
+                return steps[-1][1]
+    raise CheckpointError(f"no checkpoint found at {path}")
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    path = Path(path).absolute()
+    try:
+        meta = ocp.Checkpointer(ocp.JsonCheckpointHandler()).restore(path / "meta")
+    except Exception as e:  # Orbax raises many kinds for unreadable files
+        raise CheckpointError(f"checkpoint {path}: unreadable metadata ({type(e).__name__})") from None
+    if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
+        version = meta.get("format_version") if isinstance(meta, dict) else None
+        raise CheckpointError(f"checkpoint {path}: format version {version!r}, this code reads {FORMAT_VERSION}")
+    return meta
+
+
+def restore(path: str | Path, target: Any) -> Any:
+    """The `state` item restored into the structure, shapes and dtypes of `target`."""
+    path = Path(path).absolute()
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+    try:
+        return ocp.StandardCheckpointer().restore(path / "state", abstract)
+    except Exception as e:
+        raise CheckpointError(f"checkpoint {path}: state does not restore ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None

@@ -1,0 +1,208 @@
+"""The run configuration: one frozen dataclass, filled from configs/*.yaml and the command line.
+
+Every row of the paper's Table "Hyperparameter values" is a field named after it
+(num-env-steps-progress -> num_env_steps_progress). The remaining fields are the
+choices the paper leaves open (see SPEC.md and the README's Fidelity notes).
+Validation errors raise `ConfigError` with a one-line message naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
+METHODS = ("a2c",)
+
+
+class ConfigError(ValueError):
+    """A user error in a config file or a command-line override (one line, names the key)."""
+
+
+def _field(default: Any, doc: str, **kw: Any) -> Any:
+    return dataclasses.field(default=default, metadata={"doc": doc, **kw})
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    # ---- the paper's hyperparameter table ----
+    agnostic_phase: bool = _field(False, "Run the task-agnostic phase before the tasks (TAPD).")
+    batch_size_fisher: int = _field(32, "Samples per batch of the Fisher estimate.", positive=True)
+    eval_steps: int = _field(100_000, "Agent steps per task of an evaluation.", positive=True)
+    ewc_lambda: float = _field(2.0, "Importance lambda of the online-EWC penalty.")
+    ewc_gamma: float = _field(0.3, "Forgetting factor of the online Fisher: F <- gamma F_old + F_new.")
+    gamma: float = _field(0.99, "Discount factor for rewards.")
+    ewc_start: int = _field(150_000, "Env steps of a compress phase before the EWC penalty is on.")
+    entropy_coef: float = _field(0.01, "Entropy term coefficient of the A2C loss.")
+    lr: float = _field(7e-4, "RMSprop learning rate.", positive=True)
+    eps: float = _field(1e-5, "RMSprop epsilon (outside the square root, as PyTorch).", positive=True)
+    alpha: float = _field(0.99, "RMSprop smoothing constant (PyTorch's alpha, optax's decay).")
+    num_env_steps_agnostic: int = _field(300_000, "Env steps of each task-agnostic explore phase.", positive=True)
+    num_env_steps_compress: int = _field(300_000, "Env steps of each compress phase (T_kb).", positive=True)
+    num_env_steps_agnostic_compress: int = _field(
+        300_000, "Env steps of each compress phase of the task-agnostic phase.", positive=True
+    )
+    num_env_steps_progress: int = _field(2_500_000, "Env steps of each progress phase (T_active).", positive=True)
+    num_processes: int = _field(10, "Parallel environments.", positive=True)
+    num_visits: int = _field(3, "Visits to every task.", positive=True)
+    value_loss_coef: float = _field(0.5, "Value loss coefficient of the A2C loss.")
+    max_grad_norm: float = _field(0.5, "Global-norm gradient clip.", positive=True)
+    num_steps_fisher: int = _field(100, "Batches of the Fisher estimate (T_Fisher).", positive=True)
+    num_steps: int = _field(20, "Rollout length per environment (n of the n-step return).", positive=True)
+    num_samples_drawn: int = _field(25, "Games drawn in the task-agnostic phase.", positive=True)
+    agnostic_tasks: tuple[str, ...] = _field(("SpaceInvaders", "BeamRider"), "Games of the task-agnostic phase.")
+    tasks: tuple[str, ...] = _field(ATARI_GAMES, "Tasks of the progress and compress phases, in order.")
+    # ---- choices the paper leaves open ----
+    method: str = _field("a2c", f"Training method, one of {', '.join(METHODS)}.")
+    seed: int = _field(0, "Seed of parameters, action sampling, environments and task draws.")
+    clip_rewards: bool = _field(True, "Give the learner sign(reward); raw scores are logged regardless.")
+    sticky_action_prob: float = _field(0.0, "ALE repeat_action_probability (v5 registers 0.25).")
+    noop_max: int = _field(30, "Up to this many no-ops at an ALE reset.")
+    max_episode_frames: int = _field(108_000, "ALE frames before an episode is truncated.", positive=True)
+    mlp_hidden: tuple[int, ...] = _field((64, 64), "Hidden sizes of the MLP torso for vector observations.")
+    checkpoint_every: int = _field(250_000, "Env steps between checkpoints inside a phase.", positive=True)
+    keep_checkpoints: int = _field(3, "Periodic checkpoints kept (phase boundaries are always kept).", positive=True)
+    log_every: int = _field(10, "Updates between rows of the training log.", positive=True)
+    eval_episodes: int = _field(10, "Episodes of bin/evaluate when no count is given.", positive=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+
+
+FIELDS = {f.name: f for f in dataclasses.fields(Config)}
+_TYPES = typing.get_type_hints(Config)
+
+
+def _is_gym_id(name: str) -> bool:
+    import gymnasium
+
+    return name in gymnasium.registry
+
+
+def _check_value(key: str, value: Any) -> Any:
+    """Type-check one value (as YAML or the command-line parser gives it); returns it normalised."""
+    kind = _TYPES[key]
+    bad = ConfigError(f"config key '{key}': expected {_type_name(kind)}, got {value!r}")
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise bad
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        value = float(value)
+    elif kind is str:
+        if not isinstance(value, str):
+            raise bad
+    else:  # tuple[X, ...]
+        (item,) = {a for a in typing.get_args(kind) if a is not Ellipsis}
+        if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value:
+            raise bad
+        if any(isinstance(v, bool) or not isinstance(v, item) for v in value):
+            raise bad
+        value = tuple(value)
+    if FIELDS[key].metadata.get("positive") and value <= 0:
+        raise ConfigError(f"config key '{key}': must be positive, got {value!r}")
+    return value
+
+
+def _type_name(kind: Any) -> str:
+    if typing.get_origin(kind) is tuple:
+        return f"a non-empty list of {typing.get_args(kind)[0].__name__}"
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}[kind]
+
+
+def validate(cfg: Config) -> Config:
+    """Cross-field checks; raises ConfigError."""
+    for key in ("tasks", "agnostic_tasks"):
+        for game in getattr(cfg, key):
+            if game not in ATARI_GAMES and not _is_gym_id(game):
+                raise ConfigError(
+                    f"config key '{key}': unknown game {game!r} (Atari games: {', '.join(ATARI_GAMES)}, "
+                    "or a registered gymnasium id)"
+                )
+    if cfg.method not in METHODS:
+        raise ConfigError(f"config key 'method': unknown method {cfg.method!r} (one of {', '.join(METHODS)})")
+    if not 0.0 <= cfg.sticky_action_prob <= 1.0:
+        raise ConfigError(f"config key 'sticky_action_prob': must be in [0, 1], got {cfg.sticky_action_prob}")
+    if cfg.noop_max < 0:
+        raise ConfigError(f"config key 'noop_max': must be >= 0, got {cfg.noop_max}")
+    if not 0.0 <= cfg.gamma <= 1.0:
+        raise ConfigError(f"config key 'gamma': must be in [0, 1], got {cfg.gamma}")
+    return cfg
+
+
+def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
+    """Config from a mapping of field names to values, every key and type checked."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"config: expected a mapping of keys to values, got {type(values).__name__}")
+    checked = {}
+    for key, value in values.items():
+        if key not in FIELDS:
+            raise ConfigError(f"config key '{key}': unknown key")
+        checked[key] = _check_value(key, value)
+    return validate(dataclasses.replace(base or Config(), **checked))
+
+
+def load(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Config:
+    """Config from a YAML file (None: the defaults, which are the paper's table), then overrides."""
+    values: dict[str, Any] = {}
+    if path is not None:
+        try:
+            text = Path(path).read_text()
+        except OSError as e:
+            raise ConfigError(f"config file '{path}': {e.strerror}") from None
+        try:
+            values = yaml.safe_load(text) or {}
+        except yaml.YAMLError as e:
+            raise ConfigError(f"config file '{path}': not valid YAML ({str(e).splitlines()[0]})") from None
+        if not isinstance(values, dict):
+            raise ConfigError(f"config file '{path}': expected a mapping of keys to values")
+        values = {str(k).replace("-", "_"): v for k, v in values.items()}
+    cfg = from_dict(values)
+    if overrides:
+        cfg = from_dict(overrides, base=cfg)
+    return cfg
+
+
+def parse_cli_value(key: str, text: str) -> Any:
+    """A command-line string parsed as the field's type (lists are comma-separated)."""
+    kind = _TYPES[key]
+
+    def scalar(t: Any, s: str) -> Any:
+        s = s.strip()
+        if t is bool:
+            if s.lower() in ("true", "1", "yes"):
+                return True
+            if s.lower() in ("false", "0", "no"):
+                return False
+            raise ConfigError(f"config key '{key}': expected true or false, got {s!r}")
+        if t is int:
+            try:
+                f = float(s)
+            except ValueError:
+                raise ConfigError(f"config key '{key}': expected an integer, got {s!r}") from None
+            if not f.is_integer():
+                raise ConfigError(f"config key '{key}': expected an integer, got {s!r}")
+            return int(f)
+        if t is float:
+            try:
+                return float(s)
+            except ValueError:
+                raise ConfigError(f"config key '{key}': expected a number, got {s!r}") from None
+        return s
+
+    if typing.get_origin(kind) is tuple:
+        item = typing.get_args(kind)[0]
+        return tuple(scalar(item, part) for part in text.split(",") if part.strip())
+    return scalar(kind, text)
+
+
+def field_doc(key: str) -> str:
+    return FIELDS[key].metadata["doc"]

@@ -1,0 +1,150 @@
+"""Flax modules: the actor-critic column (active column and KB), its lateral adaptors, the forward model.
+
+Shapes: image observations uint8 [N, 4, 84, 84] (channels first, as the envs give them, scaled by
+1/255 here); vector observations float32 [N, D]. A column returns (logits [N, A], value [N],
+activations), the activations being what the other column's adaptors read.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+Activations = dict[str, jax.Array]
+
+_relu_init = nn.initializers.orthogonal(math.sqrt(2.0))
+_zeros = nn.initializers.zeros_init()
+
+# Nature-CNN (paper Table "Neural network architecture of the active column"): name, features,
+# kernel, stride.
+ATARI_CONVS = (("conv1", 32, 8, 4), ("conv2", 64, 4, 2), ("conv3", 32, 3, 1))
+HIDDEN = 512
+
+
+def _preprocess(obs: jax.Array) -> jax.Array:
+    if obs.ndim == 4:  # [N, C, H, W] uint8 -> [N, H, W, C] float in [0, 1]
+        return jnp.transpose(obs, (0, 2, 3, 1)).astype(jnp.float32) / 255.0
+    return obs.astype(jnp.float32)
+
+
+class Column(nn.Module):
+    """Actor-critic column; with `lateral` (the KB's activations) its adaptors add into each layer.
+
+    Layer names and their activations: conv1, conv2, conv3, hidden, value for images; h0, ...,
+    hidden, value for vectors. For every activation the adaptor adds into the matching active
+    layer after its nonlinearity: a 1x1 conv for conv features, a linear map for the other MLP
+    layers, a 512-512 one-hidden-layer MLP for the last hidden layer, a scalar linear for the value.
+    The lateral inputs are put under stop_gradient here: nothing through them moves the KB.
+    Initialise with `lateral` given so the adaptor parameters exist; `lateral=None` then gives
+    exactly the column without adaptors.
+    """
+
+    num_actions: int
+    mlp_hidden: tuple[int, ...] = (64, 64)
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, lateral: Activations | None = None) -> tuple[jax.Array, jax.Array, Activations]:
+        if lateral is not None:
+            lateral = jax.tree.map(jax.lax.stop_gradient, lateral)
+        acts: Activations = {}
+        x = _preprocess(obs)
+
+        def add_lateral(name: str, x: jax.Array, adaptor: Any) -> jax.Array:
+            acts[name] = x
+            if lateral is None:
+                return x
+            return x + adaptor(lateral[name])
+
+        if x.ndim == 4:
+            for name, feats, k, s in ATARI_CONVS:
+                x = nn.relu(nn.Conv(feats, (k, k), (s, s), padding="VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
+                x = add_lateral(name, x, nn.Conv(feats, (1, 1), kernel_init=_relu_init, bias_init=_zeros, name=f"lat_{name}"))
+            x = x.reshape(x.shape[0], -1)
+            hidden_sizes = (HIDDEN,)
+        else:
+            hidden_sizes = self.mlp_hidden
+        for i, size in enumerate(hidden_sizes):
+            name = "hidden" if i == len(hidden_sizes) - 1 else f"h{i}"
+            x = nn.relu(nn.Dense(size, kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
+            if name == "hidden":
+                adaptor = _MLPAdaptor(size, name="lat_hidden")
+            else:
+                adaptor = nn.Dense(size, kernel_init=_relu_init, bias_init=_zeros, name=f"lat_{name}")
+            x = add_lateral(name, x, adaptor)
+        value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="critic")(x)
+        value = add_lateral("value", value, nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="lat_value"))
+        logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), bias_init=_zeros, name="actor")(x)
+        acts["value"] = value
+        return logits, value[:, 0], acts
+
+
+class _MLPAdaptor(nn.Module):
+    size: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        x = nn.relu(nn.Dense(self.size, kernel_init=_relu_init, bias_init=_zeros)(x))
+        return nn.Dense(self.size, kernel_init=_relu_init, bias_init=_zeros)(x)
+
+
+def init_column(column: Column, key: jax.Array, obs: jax.Array) -> Any:
+    """Column parameters, adaptors included (initialised reading a column's activations)."""
+    k_probe, k_init = jax.random.split(key)
+    probe = column.init(k_probe, obs)
+    _, _, acts = column.apply(probe, obs)
+    return column.init(k_init, obs, acts)
+
+
+def column_forward(column: Column, params: Any, kb_params: Any, obs: jax.Array, laterals: bool) -> tuple[jax.Array, jax.Array, Activations]:
+    """The active column on obs, reading the KB's activations when `laterals` (a Python bool)."""
+    lateral = column.apply(kb_params, obs)[2] if laterals else None
+    return column.apply(params, obs, lateral)
+
+
+FEATURES = 288  # 3 x 3 x 32 after five stride-2 SAME convs of an 84 x 84 frame
+
+
+class ForwardModel(nn.Module):
+    """Encoder phi (5 x conv 32 3x3/2 SAME ReLU -> 288) and predictor F(phi(s_t), a_t) -> phi_hat(s_{t+1}).
+
+    Paper Table "Neural network architecture of the forward model". Vector observations get an
+    MLP encoder of the same output width.
+    """
+
+    num_actions: int
+    mlp_hidden: tuple[int, ...] = (64, 64)
+
+    def setup(self) -> None:
+        self.encoder = _Encoder(self.mlp_hidden)
+        self.pred_hidden = nn.Dense(256, kernel_init=_relu_init, bias_init=_zeros)
+        self.pred_out = nn.Dense(FEATURES, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros)
+
+    def encode(self, obs: jax.Array) -> jax.Array:
+        return self.encoder(obs)
+
+    def predict(self, phi: jax.Array, actions: jax.Array) -> jax.Array:
+        x = jnp.concatenate([phi, jax.nn.one_hot(actions, self.num_actions)], axis=-1)
+        return self.pred_out(nn.relu(self.pred_hidden(x)))
+
+    def __call__(self, obs: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+        phi = self.encode(obs)
+        return phi, self.predict(phi, actions)
+
+
+class _Encoder(nn.Module):
+    mlp_hidden: tuple[int, ...]
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        x = _preprocess(obs)
+        if x.ndim == 4:
+            for _ in range(5):
+                x = nn.relu(nn.Conv(32, (3, 3), (2, 2), padding="SAME", kernel_init=_relu_init, bias_init=_zeros)(x))
+            return x.reshape(x.shape[0], -1)
+        for size in self.mlp_hidden:
+            x = nn.relu(nn.Dense(size, kernel_init=_relu_init, bias_init=_zeros)(x))
+        return nn.relu(nn.Dense(FEATURES, kernel_init=_relu_init, bias_init=_zeros)(x))

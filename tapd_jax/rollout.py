@@ -1,0 +1,68 @@
+"""The host loop: steps a vector env with a jitted policy and fills numpy rollout buffers.
+
+The host owns envs and buffers; the device only acts. Observations go to the policy as they come
+from the env (uint8 frames for Atari); scaling happens inside the jitted network.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import numpy as np
+
+from tapd_jax.envs import MetaEnv
+from tapd_jax.steps import Rollout
+
+# policy(obs [N, ...]) -> (actions [N], values [N]); value_fn(obs [N, ...]) -> values [N]
+Policy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+ValueFn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclasses.dataclass
+class Episode:
+    score: float  # raw game score of a real episode (all lives)
+    length: int  # agent steps
+
+
+class RolloutCollector:
+    """Keeps the env's current observation between rollouts of `num_steps` steps."""
+
+    def __init__(self, env: MetaEnv, num_steps: int, *, clip_rewards: bool = True):
+        self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
+        n = env.num_envs
+        self.obs = np.zeros((num_steps + 1, n, *env.spec.obs_shape), env.spec.obs_dtype)
+        self.actions = np.zeros((num_steps, n), np.int32)
+        self.rewards = np.zeros((num_steps, n), np.float32)
+        self.terminals = np.zeros((num_steps, n), bool)
+        self.truncations = np.zeros((num_steps, n), bool)
+        self.truncation_values = np.zeros((num_steps, n), np.float32)
+        self._current = env.reset()
+
+    def collect(self, policy: Policy, value_fn: ValueFn) -> tuple[Rollout, list[Episode]]:
+        """One rollout; `value_fn` gives V(final observation) of truncated episodes."""
+        episodes: list[Episode] = []
+        for t in range(self.num_steps):
+            self.obs[t] = self._current
+            actions, _ = policy(self._current)
+            out = self.env.step(np.asarray(actions))
+            self.actions[t] = actions
+            self.rewards[t] = np.sign(out.reward) if self.clip_rewards else out.reward
+            self.terminals[t] = out.terminal
+            self.truncations[t] = out.truncated
+            self.truncation_values[t] = 0.0
+            if out.truncated.any():
+                idx = np.flatnonzero(out.truncated)
+                self.truncation_values[t, idx] = np.asarray(value_fn(out.final_obs))[idx]
+            episodes.extend(Episode(s, n) for s, n in zip(out.episode_scores, out.episode_lengths))
+            self._current = out.obs
+        self.obs[-1] = self._current
+        batch = Rollout(
+            obs=self.obs,
+            actions=self.actions,
+            rewards=self.rewards,
+            terminals=self.terminals,
+            truncations=self.truncations,
+            truncation_values=self.truncation_values,
+        )
+        return batch, episodes

@@ -1,0 +1,99 @@
+"""Train states of the active column, the KB and the forward model: parameters plus optimiser state.
+
+Everything here is a pytree of arrays only (networks and optimisers live in the jitted steps that
+close over them), so a whole `AgentState` goes through jit without retracing and through Orbax as
+one tree.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from tapd_jax.envs import EnvSpec
+from tapd_jax.networks import Column, ForwardModel, init_column
+
+
+def make_optimizer(cfg) -> optax.GradientTransformation:
+    """Global-norm clip, then RMSprop with PyTorch semantics.
+
+    PyTorch: v <- alpha v + (1 - alpha) g^2, v_0 = 0; theta <- theta - lr g / (sqrt(v) + eps).
+    optax's default puts eps inside the square root, which for small gradients differs by orders
+    of magnitude; eps_in_sqrt=False gives PyTorch's update.
+    """
+    return optax.chain(
+        optax.clip_by_global_norm(cfg.max_grad_norm),
+        optax.rmsprop(cfg.lr, decay=cfg.alpha, eps=cfg.eps, eps_in_sqrt=False, initial_scale=0.0),
+    )
+
+
+@struct.dataclass
+class TrainState:
+    """Parameters, optimiser state and update count of one network."""
+
+    params: Any
+    opt_state: Any
+    step: jax.Array
+
+    @classmethod
+    def create(cls, params: Any, tx: optax.GradientTransformation) -> "TrainState":
+        return cls(params=params, opt_state=tx.init(params), step=jnp.zeros((), jnp.int32))
+
+    def apply_gradients(self, grads: Any, tx: optax.GradientTransformation) -> "TrainState":
+        updates, opt_state = tx.update(grads, self.opt_state, self.params)
+        return self.replace(params=optax.apply_updates(self.params, updates), opt_state=opt_state, step=self.step + 1)
+
+
+@struct.dataclass
+class AgentState:
+    """Everything that learns: active column (with its adaptors), KB, forward model, and the RNG key."""
+
+    active: TrainState
+    kb: TrainState
+    forward: TrainState
+    key: jax.Array
+
+
+def networks(cfg, spec: EnvSpec) -> tuple[Column, ForwardModel]:
+    return (
+        Column(spec.num_actions, tuple(cfg.mlp_hidden)),
+        ForwardModel(spec.num_actions, tuple(cfg.mlp_hidden)),
+    )
+
+
+def _dummy_obs(spec: EnvSpec) -> jax.Array:
+    return jnp.zeros((1, *spec.obs_shape), spec.obs_dtype)
+
+
+def new_column_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
+    """A freshly initialised column (adaptors included) with a fresh optimiser state."""
+    column, _ = networks(cfg, spec)
+    params = init_column(column, key, _dummy_obs(spec))
+    return TrainState.create(params, make_optimizer(cfg))
+
+
+def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
+    _, model = networks(cfg, spec)
+    params = model.init(key, _dummy_obs(spec), jnp.zeros((1,), jnp.int32))
+    return TrainState.create(params, make_optimizer(cfg))
+
+
+def new_agent(cfg, spec: EnvSpec) -> AgentState:
+    key = jax.random.PRNGKey(cfg.seed)
+    key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
+    return AgentState(
+        active=new_column_state(cfg, spec, k_active),
+        kb=new_column_state(cfg, spec, k_kb),
+        forward=new_forward_state(cfg, spec, k_fwd),
+        key=key,
+    )
+
+
+def reinit_active(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
+    """New active column, adaptors and optimiser state (every task visit starts so)."""
+    key, sub = jax.random.split(agent.key)
+    return agent.replace(active=new_column_state(cfg, spec, sub), key=key)
