@@ -86,6 +86,8 @@ def _is_gym_id(name: str) -> bool:
 def _check_value(key: str, value: Any) -> Any:
     """Type-check one value (as YAML or the command-line parser gives it); returns it normalised."""
     kind = _TYPES[key]
+    if kind in (int, float) and isinstance(value, str):
+        value = parse_cli_value(key, value)  # YAML 1.1 reads 1e-5 and 2.5e6 as strings
     bad = ConfigError(f"config key '{key}': expected {_type_name(kind)}, got {value!r}")
     if kind is bool:
         if not isinstance(value, bool):

@@ -83,7 +83,8 @@ class StepOut:
     terminal: np.ndarray  # [N] bool: training terminal, no bootstrap (game over or lost life)
     truncated: np.ndarray  # [N] bool: episode cut by a time limit, bootstrap from final_obs
     final_obs: np.ndarray | None  # [N, ...] last observation where truncated (else rows undefined)
-    episode_scores: list[float]  # raw scores of the real episodes that ended on this step
+    episode_envs: list[int]  # envs whose real episode (game over or truncation) ended on this step
+    episode_scores: list[float]  # their raw scores
     episode_lengths: list[int]  # their lengths in agent steps
 
 
@@ -178,7 +179,8 @@ class MetaEnv:
             for i in np.flatnonzero(trunc):
                 final_obs[i] = info["final_obs"][i]
         truncated = trunc & ~term
-        return StepOut(self._cast(obs), reward, terminal, truncated, final_obs, scores, lengths)
+        envs = np.flatnonzero(ended).tolist()
+        return StepOut(self._cast(obs), reward, terminal, truncated, final_obs, envs, scores, lengths)
 
     def _cast(self, obs: np.ndarray) -> np.ndarray:
         return np.asarray(obs, dtype=self.spec.obs_dtype)

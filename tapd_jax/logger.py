@@ -58,6 +58,8 @@ class RunLogger:
         self._episodes.file.flush()  # type: ignore[attr-defined]
         if self._tb is not None:
             for k, v in metrics.items():
+                if v != v:  # NaN: e.g. no episode finished yet
+                    continue
                 prefix = "charts" if k in ("steps_per_s", "recent_score") else "losses"
                 self._tb.add_scalar(f"{prefix}/{phase}/{k}", v, env_step)
 

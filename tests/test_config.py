@@ -1,0 +1,73 @@
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from tapd_jax import config as C
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_paper_yaml_is_the_defaults_and_every_table_row_is_a_field():
+    cfg = C.load(ROOT / "configs" / "paper.yaml")
+    assert cfg == C.Config()
+    table = {
+        "batch_size_fisher": 32, "eval_steps": 100_000, "ewc_lambda": 2.0, "ewc_gamma": 0.3, "gamma": 0.99,
+        "ewc_start": 150_000, "entropy_coef": 0.01, "lr": 7e-4, "eps": 1e-5, "alpha": 0.99,
+        "num_env_steps_agnostic": 300_000, "num_env_steps_compress": 300_000,
+        "num_env_steps_agnostic_compress": 300_000, "num_env_steps_progress": 2_500_000, "num_processes": 10,
+        "num_visits": 3, "value_loss_coef": 0.5, "max_grad_norm": 0.5, "num_steps_fisher": 100, "num_steps": 20,
+        "num_samples_drawn": 25, "agnostic_tasks": ("SpaceInvaders", "BeamRider"),
+        "tasks": ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid"),
+    }
+    for key, value in table.items():
+        assert getattr(cfg, key) == value, key
+    assert all(f.metadata.get("doc") for f in dataclasses.fields(C.Config))
+
+
+def test_quick_yaml_keeps_the_schedule_and_shrinks_the_steps():
+    quick, paper = C.load(ROOT / "configs" / "quick.yaml"), C.Config()
+    assert quick.tasks == paper.tasks and quick.num_visits == paper.num_visits
+    assert quick.num_processes == paper.num_processes and quick.num_steps == paper.num_steps
+    assert quick.num_env_steps_progress < paper.num_env_steps_progress / 100
+
+
+def test_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        C.Config().lr = 1.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    "values, message",
+    [
+        ({"learning_rate": 0.1}, "config key 'learning_rate': unknown key"),
+        ({"lr": "fast"}, "config key 'lr': expected a number"),
+        ({"num_steps": 2.5}, "config key 'num_steps': expected an integer"),
+        ({"agnostic_phase": 1}, "config key 'agnostic_phase': expected true or false"),
+        ({"tasks": ["Pong", "Tetris"]}, "config key 'tasks': unknown game 'Tetris'"),
+        ({"tasks": "Pong"}, "config key 'tasks': expected a non-empty list"),
+        ({"num_env_steps_progress": 0}, "config key 'num_env_steps_progress': must be positive"),
+        ({"num_processes": -3}, "config key 'num_processes': must be positive"),
+        ({"method": "sgd"}, "config key 'method': unknown method"),
+    ],
+)
+def test_bad_values_name_the_key(values, message):
+    with pytest.raises(C.ConfigError) as e:
+        C.from_dict(values)
+    assert str(e.value).startswith(message)
+    assert "\n" not in str(e.value)
+
+
+def test_yaml_numbers_in_exponent_form_and_dashes(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("eps: 1e-5\nnum-env-steps-progress: 2.5e6\ntasks: [CartPole-v1]\n")
+    cfg = C.load(path)
+    assert cfg.eps == 1e-5 and cfg.num_env_steps_progress == 2_500_000 and cfg.tasks == ("CartPole-v1",)
+
+
+def test_cli_values_parse_as_the_field_type():
+    assert C.parse_cli_value("tasks", "Pong, BeamRider") == ("Pong", "BeamRider")
+    assert C.parse_cli_value("num_env_steps_progress", "1e4") == 10_000
+    assert C.parse_cli_value("agnostic_phase", "true") is True
+    with pytest.raises(C.ConfigError, match="'num_steps': expected an integer"):
+        C.parse_cli_value("num_steps", "2.5")
