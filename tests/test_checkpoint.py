@@ -1,0 +1,84 @@
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from tapd_jax import checkpoint as ckpt
+from tapd_jax.config import Config
+from tapd_jax.envs import ATARI_SPEC
+from tapd_jax.state import networks, new_agent
+from tapd_jax.steps import Rollout, make_a2c_steps
+
+
+def _trained_agent(cfg, steps):
+    agent = new_agent(cfg, ATARI_SPEC)
+    rng = np.random.default_rng(0)
+    batch = Rollout(
+        obs=rng.integers(0, 256, (3, 2, 4, 84, 84), dtype=np.uint8),
+        actions=rng.integers(0, 4, (2, 2)).astype(np.int32),
+        rewards=np.ones((2, 2), np.float32),
+        terminals=np.zeros((2, 2), bool),
+        truncations=np.zeros((2, 2), bool),
+        truncation_values=np.zeros((2, 2), np.float32),
+    )
+    active, _ = steps.update(agent.active, agent.kb.params, batch, laterals=True)
+    return agent.replace(active=active)  # optimiser state is non-trivial now
+
+
+def test_save_restore_identical_arrays_and_next_action(tmp_path):
+    cfg = Config(num_processes=2, seed=3)
+    steps = make_a2c_steps(networks(cfg, ATARI_SPEC)[0], cfg)
+    agent = _trained_agent(cfg, steps)
+    saver = ckpt.Checkpointer(tmp_path, keep=2)
+    path = saver.save(1234, agent, {"config": cfg.to_dict(), "laterals": True}, boundary=True)
+    saver.close()
+
+    restored = ckpt.restore(ckpt.resolve(tmp_path), new_agent(Config(num_processes=2, seed=99), ATARI_SPEC))
+    flat_a, tree_a = jax.tree.flatten(agent)
+    flat_b, tree_b = jax.tree.flatten(restored)
+    assert tree_a == tree_b
+    for a, b in zip(flat_a, flat_b):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+
+    obs = np.random.default_rng(1).integers(0, 256, (2, 4, 84, 84), dtype=np.uint8)
+    a1 = steps.act(agent.active.params, agent.kb.params, obs, agent.key, laterals=True)
+    a2 = steps.act(restored.active.params, restored.kb.params, obs, restored.key, laterals=True)
+    np.testing.assert_array_equal(a1[0], a2[0])
+    np.testing.assert_array_equal(a1[2], a2[2])
+
+    meta = ckpt.read_meta(path)
+    assert meta["format_version"] == ckpt.FORMAT_VERSION and meta["env_step"] == 1234
+    assert Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}) == cfg
+
+
+def test_pruning_keeps_boundaries_and_the_last_periodic(tmp_path):
+    cfg = Config(num_processes=2)
+    agent = new_agent(cfg, ATARI_SPEC)
+    saver = ckpt.Checkpointer(tmp_path, keep=2)
+    for step, boundary in [(10, False), (20, True), (30, False), (40, False), (50, False)]:
+        saver.save(step, agent, {"config": cfg.to_dict()}, boundary=boundary)
+    saver.close()
+    kept = sorted(int(p.name) for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit())
+    assert kept == [20, 40, 50]
+    assert ckpt.resolve(tmp_path).name == "50"
+
+
+def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
+    with pytest.raises(ckpt.CheckpointError, match="no checkpoint found"):
+        ckpt.resolve(tmp_path)
+    cfg = Config(num_processes=2)
+    saver = ckpt.Checkpointer(tmp_path)
+    path = saver.save(5, new_agent(cfg, ATARI_SPEC), {"config": cfg.to_dict()}, boundary=True)
+    saver.close()
+    meta_file = next((path / "meta").glob("*"))
+    data = json.loads(meta_file.read_text())
+    meta_file.write_text(json.dumps({**data, "format_version": 999}))
+    with pytest.raises(ckpt.CheckpointError, match="format version 999"):
+        ckpt.read_meta(path)
+    # a state that does not fit the target (CartPole networks) is refused, not mis-restored
+    from tapd_jax.envs import env_spec
+
+    with pytest.raises(ckpt.CheckpointError, match="does not restore"):
+        ckpt.restore(path, new_agent(Config(), env_spec("CartPole-v1")))

@@ -1,0 +1,87 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tapd_jax.config import Config
+from tapd_jax.envs import ATARI_SPEC
+from tapd_jax.state import networks, new_agent
+from tapd_jax.steps import Rollout, make_a2c_steps
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cfg = Config(num_processes=3, num_steps=4)
+    column, _ = networks(cfg, ATARI_SPEC)
+    return cfg, column, make_a2c_steps(column, cfg), new_agent(cfg, ATARI_SPEC)
+
+
+def _batch(T=4, N=3, seed=0):
+    rng = np.random.default_rng(seed)
+    return Rollout(
+        obs=rng.integers(0, 256, (T + 1, N, 4, 84, 84), dtype=np.uint8),
+        actions=rng.integers(0, 4, (T, N)).astype(np.int32),
+        rewards=np.sign(rng.normal(size=(T, N))).astype(np.float32),
+        terminals=rng.random((T, N)) < 0.2,
+        truncations=np.zeros((T, N), bool),
+        truncation_values=np.zeros((T, N), np.float32),
+    )
+
+
+def test_progress_update_moves_the_active_column_and_never_the_kb(setup):
+    cfg, column, steps, agent = setup
+    kb_before = jax.tree.map(np.array, agent.kb.params)
+    new_active, metrics = steps.update(agent.active, agent.kb.params, _batch(), laterals=True)
+    assert set(metrics) >= {"loss", "policy_loss", "value_loss", "entropy", "grad_norm"}
+    assert int(new_active.step) == 1
+    moved = jax.tree.leaves(jax.tree.map(lambda a, b: not np.array_equal(a, b), agent.active.params, new_active.params))
+    assert all(moved)  # with laterals on, every parameter (adaptors included) gets a gradient
+    jax.tree.map(np.testing.assert_array_equal, kb_before, jax.tree.map(np.array, agent.kb.params))
+
+
+def test_no_gradient_reaches_the_kb_through_laterals(setup):
+    cfg, column, steps, agent = setup
+    from tapd_jax.networks import column_forward
+
+    obs = jnp.asarray(_batch().obs[0])
+
+    def out(kb_params):
+        logits, value, _ = column_forward(column, agent.active.params, kb_params, obs, laterals=True)
+        return jnp.sum(logits) + jnp.sum(value)
+
+    grads = jax.grad(out)(agent.kb.params)
+    assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree.leaves(grads))
+
+
+def test_adaptors_get_no_update_with_laterals_off(setup):
+    cfg, column, steps, agent = setup
+    new_active, _ = steps.update(agent.active, agent.kb.params, _batch(), laterals=False)
+    p0, p1 = agent.active.params["params"], new_active.params["params"]
+    for name in ("lat_conv1", "lat_hidden", "lat_value"):
+        jax.tree.map(np.testing.assert_array_equal, p0[name], p1[name])
+    assert not np.array_equal(p0["conv1"]["kernel"], p1["conv1"]["kernel"])
+
+
+def test_switching_laterals_compiles_once_per_setting():
+    cfg = Config(num_processes=2)
+    column, _ = networks(cfg, ATARI_SPEC)
+    steps = make_a2c_steps(column, cfg)
+    agent = new_agent(cfg, ATARI_SPEC)
+    obs = np.zeros((2, 4, 84, 84), np.uint8)
+    key = agent.key
+    for i in range(6):
+        _, _, key = steps.act(agent.active.params, agent.kb.params, obs, key, laterals=bool(i % 2))
+    assert steps.act._cache_size() == 2
+    # a fresh agent (a new visit) has the same tree structure: no new trace
+    other = new_agent(Config(num_processes=2, seed=5), ATARI_SPEC)
+    steps.act(other.active.params, other.kb.params, obs, key, laterals=True)
+    assert steps.act._cache_size() == 2
+
+
+def test_greedy_act_is_the_argmax(setup):
+    cfg, column, steps, agent = setup
+    obs = _batch().obs[0]
+    actions, values, _ = steps.act(agent.active.params, agent.kb.params, obs, agent.key, laterals=False, greedy=True)
+    logits, v, _ = column.apply(agent.active.params, obs)
+    np.testing.assert_array_equal(actions, np.argmax(logits, -1))
+    np.testing.assert_allclose(values, v, rtol=1e-6)
