@@ -42,12 +42,12 @@ def evaluate(
     obs = env.reset()
     t = 0
     try:
-        while any(len(s) < q for s, q in zip(scores, quota)):
+        while any(len(s) < q for s, q in zip(scores, quota, strict=True)):
             if max_agent_steps is not None and t >= max_agent_steps:
                 break
             actions, _, key = steps.act(params, agent.kb.params, obs, key, laterals=use_laterals, greedy=greedy)
             out = env.step(np.asarray(actions))
-            for i, score in zip(out.episode_envs, out.episode_scores):
+            for i, score in zip(out.episode_envs, out.episode_scores, strict=True):
                 if len(scores[i]) < quota[i]:
                     scores[i].append(score)
             obs = out.obs

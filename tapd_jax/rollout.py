@@ -7,7 +7,7 @@ from the env (uint8 frames for Atari); scaling happens inside the jitted network
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -54,7 +54,7 @@ class RolloutCollector:
             if out.truncated.any():
                 idx = np.flatnonzero(out.truncated)
                 self.truncation_values[t, idx] = np.asarray(value_fn(out.final_obs))[idx]
-            episodes.extend(Episode(s, n) for s, n in zip(out.episode_scores, out.episode_lengths))
+            episodes.extend(Episode(s, n) for s, n in zip(out.episode_scores, out.episode_lengths, strict=True))
             self._current = out.obs
         self.obs[-1] = self._current
         batch = Rollout(

@@ -40,10 +40,10 @@ class TrainState:
     step: jax.Array
 
     @classmethod
-    def create(cls, params: Any, tx: optax.GradientTransformation) -> "TrainState":
+    def create(cls, params: Any, tx: optax.GradientTransformation) -> TrainState:
         return cls(params=params, opt_state=tx.init(params), step=jnp.zeros((), jnp.int32))
 
-    def apply_gradients(self, grads: Any, tx: optax.GradientTransformation) -> "TrainState":
+    def apply_gradients(self, grads: Any, tx: optax.GradientTransformation) -> TrainState:
         updates, opt_state = tx.update(grads, self.opt_state, self.params)
         return self.replace(params=optax.apply_updates(self.params, updates), opt_state=opt_state, step=self.step + 1)
 

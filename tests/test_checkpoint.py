@@ -38,7 +38,7 @@ def test_save_restore_identical_arrays_and_next_action(tmp_path):
     flat_a, tree_a = jax.tree.flatten(agent)
     flat_b, tree_b = jax.tree.flatten(restored)
     assert tree_a == tree_b
-    for a, b in zip(flat_a, flat_b):
+    for a, b in zip(flat_a, flat_b, strict=True):
         assert a.dtype == b.dtype
         np.testing.assert_array_equal(a, b)
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from tapd_jax.envs import ACTION_MAPS, UNIFIED_ACTIONS, MetaEnv, TaskSampler, env_spec
 from tapd_jax.config import ATARI_GAMES
+from tapd_jax.envs import ACTION_MAPS, UNIFIED_ACTIONS, MetaEnv, TaskSampler, env_spec
 
 
 @pytest.mark.parametrize("game", ATARI_GAMES)
@@ -96,7 +96,7 @@ def test_vector_env_other_than_atari():
 def test_truncation_gives_final_obs_and_is_not_a_terminal():
     env = MetaEnv("Pong", 2, seed=0, max_episode_frames=200)  # 50 agent steps of 4 frames
     env.reset()
-    for t in range(60):
+    for _t in range(60):
         out = env.step(np.zeros(2, np.int64))
         if out.truncated.any():
             break

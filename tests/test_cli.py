@@ -1,0 +1,77 @@
+"""The real commands, end to end, in subprocesses."""
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run(args, **kw):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, **kw)
+
+
+@pytest.mark.slow
+def test_train_then_evaluate_quick(tmp_path):
+    train = _run([
+        "bin/train", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "q",
+        "--tasks", "Pong,BeamRider", "--num-visits", "1", "--num-env-steps-progress", "1000",
+        "--checkpoint-every", "600", "--log-every", "1",
+    ])
+    assert train.returncode == 0, train.stderr[-3000:]
+    run = tmp_path / "q"
+    assert (run / "config.yaml").exists() and any((run / "tb").iterdir())
+    rows = list(csv.DictReader((run / "train_progress.csv").open()))
+    assert {r["task"] for r in rows} == {"Pong", "BeamRider"}
+    assert int(rows[-1]["env_step"]) == 2000  # 5 rollouts of 10 x 20 per task
+    steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
+    assert steps == [600, 1000, 1200, 1800, 2000]  # every 600 run env steps, and both phase boundaries
+
+    ev = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"])
+    assert ev.returncode == 0, ev.stderr[-3000:]
+    line = next(ln for ln in ev.stdout.splitlines() if ln.startswith("Pong"))
+    score = float(line.split()[2])
+    assert -21 <= score <= 21
+
+    mid = _run(["bin/evaluate", "--checkpoint", str(run / "checkpoints" / "1000"), "--episodes", "1",
+                "--games", "Pong", "--network", "both", "--sample"])
+    assert mid.returncode == 0, mid.stderr[-3000:]
+    assert sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 2
+
+
+@pytest.mark.parametrize(
+    "yaml_text, args, message",
+    [
+        ("lr: fast\n", [], "config key 'lr'"),
+        ("colour: red\n", [], "config key 'colour': unknown key"),
+        ("tasks: [Pong, Zork]\n", [], "unknown game 'Zork'"),
+        ("", ["--num-env-steps-progress", "-5"], "config key 'num_env_steps_progress': must be positive"),
+        ("", ["--no-such-flag"], "unrecognized arguments"),
+        ("", ["--tasks", "Pendulum-v1"], "config key 'tasks'"),
+    ],
+)
+def test_bad_config_one_line_exit_2_nothing_written(tmp_path, yaml_text, args, message):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(yaml_text)
+    runs = tmp_path / "runs"
+    r = _run(["bin/train", "--config", str(cfg), "--runs-dir", str(runs), *args])
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], r.stderr
+    assert not runs.exists()
+
+
+def test_existing_run_dir_is_refused(tmp_path):
+    (tmp_path / "x").mkdir()
+    r = _run(["bin/train", "--runs-dir", str(tmp_path), "--name", "x"])
+    assert r.returncode == 2 and "exists" in r.stderr
+
+
+def test_evaluate_missing_checkpoint(tmp_path):
+    r = _run(["bin/evaluate", "--checkpoint", str(tmp_path)])
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no checkpoint found" in r.stderr
