@@ -83,3 +83,21 @@ def forward_loss(phi_next: jax.Array, phi_next_pred: jax.Array) -> jax.Array:
     """L_forward per sample: ||phi(s_{t+1}) - F(phi(s_t), a_t)||_2^2, [B, 288] -> [B]."""
     chex.assert_equal_shape([phi_next, phi_next_pred])
     return jnp.sum((phi_next - phi_next_pred) ** 2, axis=-1)
+
+
+def distill_kl(teacher_logits: jax.Array, student_logits: jax.Array, *, temperature: float = 1.0) -> jax.Array:
+    """mean over the batch of KL(pi_teacher || pi_student), both softmax(logits / temperature).
+
+    teacher = the active column, student = the KB (paper eq. Distill: D_KL(pi_active || pi_kb)).
+    [B, A], [B, A] -> scalar. The teacher is a constant.
+    """
+    chex.assert_equal_shape([teacher_logits, student_logits])
+    log_p = jax.nn.log_softmax(jax.lax.stop_gradient(teacher_logits) / temperature)
+    log_q = jax.nn.log_softmax(student_logits / temperature)
+    return jnp.mean(jnp.sum(jnp.exp(log_p) * (log_p - log_q), axis=-1))
+
+
+def ewc_penalty(params, anchor, fisher, *, ewc_lambda: float | jax.Array) -> jax.Array:
+    """(lambda / 2) * sum_i F_i (theta_i - theta*_i)^2 over every parameter of the tree."""
+    terms = jax.tree.map(lambda p, a, f: jnp.sum(f * (p - jax.lax.stop_gradient(a)) ** 2), params, anchor, fisher)
+    return 0.5 * ewc_lambda * sum(jax.tree.leaves(terms))

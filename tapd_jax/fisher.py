@@ -1,0 +1,77 @@
+"""Per-sample diagonal Fisher and its online update (paper eq. estimatefisher, Algorithm 2).
+
+F = (1/N) sum_t (d [log pi_kb(a_t|s_t) * A_t] / d theta)^2, the square taken per sample: the
+gradients come from `vmap(grad)`, not from one gradient of a batch mean (the reference code's
+choice, which is the square of the mean, not the mean of the squares).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from tapd_jax.networks import Column
+
+FISHER_TARGETS = ("log_pi_advantage", "log_pi")
+
+
+def sample_objective(column: Column, params: Any, obs: jax.Array, action: jax.Array, advantage: jax.Array, target: str) -> jax.Array:
+    """log pi(a|s) * A for one sample (target "log_pi_advantage", the paper's), or log pi(a|s)."""
+    logits, _, _ = column.apply(params, obs[None])
+    logp = jax.nn.log_softmax(logits[0])[action]
+    return logp * jax.lax.stop_gradient(advantage) if target == "log_pi_advantage" else logp
+
+
+def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
+    """Jitted `step(params, obs [B, ...], actions [B], advantages [B]) -> sum over the batch of g^2`.
+
+    One batch of per-sample squared gradients, summed: callers accumulate the sums over batches and
+    divide by the sample count. The batch size is fixed, so the step compiles once.
+    """
+    if target not in FISHER_TARGETS:
+        raise ValueError(f"Fisher target must be one of {FISHER_TARGETS}, got {target!r}")
+    per_sample_grad = jax.vmap(jax.grad(partial(sample_objective, column), argnums=0), in_axes=(None, 0, 0, 0, None))
+
+    @jax.jit
+    def step(params: Any, obs: jax.Array, actions: jax.Array, advantages: jax.Array) -> Any:
+        chex.assert_rank([actions, advantages], 1)
+        grads = per_sample_grad(params, obs, actions, advantages, target)
+        return jax.tree.map(lambda g: jnp.sum(g**2, axis=0), grads)
+
+    return step
+
+
+def fisher_diagonal(step, params: Any, obs, actions, advantages, *, batch_size: int) -> Any:
+    """Mean over all samples of the per-sample squared gradient, computed `batch_size` at a time.
+
+    The sample count must be a multiple of batch_size (memory stays bounded by one batch).
+    """
+    n = actions.shape[0]
+    if n == 0 or n % batch_size:
+        raise ValueError(f"{n} samples is not a positive multiple of the batch size {batch_size}")
+    total = None
+    for i in range(0, n, batch_size):
+        part = step(params, obs[i : i + batch_size], actions[i : i + batch_size], advantages[i : i + batch_size])
+        total = part if total is None else jax.tree.map(jnp.add, total, part)
+    return jax.tree.map(lambda t: t / n, total)
+
+
+def online_update(fisher_old: Any | None, fisher_new: Any, *, gamma: float) -> Any:
+    """F <- gamma * F_old + F_new (online EWC); the first Fisher is taken as is."""
+    if fisher_old is None:
+        return fisher_new
+    return jax.tree.map(lambda old, new: gamma * old + new, fisher_old, fisher_new)
+
+
+def minmax_normalise(fisher: Any) -> Any:
+    """Per-tensor (F - min) / (max - min), as the authors' code does (an option, off by default)."""
+
+    def norm(f):
+        lo, hi = jnp.min(f), jnp.max(f)
+        return jnp.where(hi > lo, (f - lo) / jnp.where(hi > lo, hi - lo, 1.0), jnp.zeros_like(f))
+
+    return jax.tree.map(norm, fisher)

@@ -1,0 +1,104 @@
+"""Distillation KL, the EWC penalty and the per-sample diagonal Fisher against hand numbers and loops."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tapd_jax.fisher import fisher_diagonal, make_fisher_step, minmax_normalise, online_update, sample_objective
+from tapd_jax.losses import distill_kl, ewc_penalty
+from tapd_jax.networks import Column, init_column
+
+
+class KLTest(chex.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_hand_numbers_and_direction(self):
+        p = jnp.log(jnp.array([[0.9, 0.1]]))  # teacher (active column)
+        q = jnp.log(jnp.array([[0.5, 0.5]]))  # student (KB)
+        kl = self.variant(distill_kl)(p, q)
+        np.testing.assert_allclose(kl, 0.9 * np.log(0.9 / 0.5) + 0.1 * np.log(0.1 / 0.5), rtol=1e-6)  # 0.3681
+        reverse = 0.5 * np.log(0.5 / 0.9) + 0.5 * np.log(0.5 / 0.1)  # KL(q||p) = 0.5108
+        assert abs(float(kl) - reverse) > 0.1
+        np.testing.assert_allclose(self.variant(distill_kl)(q, p), reverse, rtol=1e-6)
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_zero_when_equal_and_batch_mean_and_temperature(self):
+        logits = jnp.array([[1.0, -2.0, 0.5], [0.0, 3.0, -1.0]])
+        assert float(self.variant(distill_kl)(logits, logits)) == pytest.approx(0.0, abs=1e-7)
+        a, b = jnp.array([[2.0, 0.0]]), jnp.array([[0.0, 0.0]])
+        both = self.variant(distill_kl)(jnp.concatenate([a, b]), jnp.concatenate([b, b]))
+        np.testing.assert_allclose(both, distill_kl(a, b) / 2, rtol=1e-6)
+        # temperature 2 on logits [2, 0] is logits [1, 0] at temperature 1
+        np.testing.assert_allclose(distill_kl(a, b, temperature=2.0), distill_kl(a / 2, b), rtol=1e-6)
+
+    def test_no_gradient_into_the_teacher(self):
+        g = jax.grad(lambda t: distill_kl(t, jnp.zeros((1, 3))))(jnp.array([[1.0, 0.0, -1.0]]))
+        assert float(jnp.abs(g).max()) == 0.0
+
+
+def test_ewc_penalty_and_gradient_hand_numbers():
+    params = {"a": jnp.array([1.0, 2.0]), "b": jnp.array([[3.0]])}
+    anchor = {"a": jnp.array([0.0, 2.5]), "b": jnp.array([[1.0]])}
+    fisher = {"a": jnp.array([2.0, 4.0]), "b": jnp.array([[0.5]])}
+    # lambda/2 * (2*1 + 4*0.25 + 0.5*4) = 1 * 5 for lambda 2
+    pen = ewc_penalty(params, anchor, fisher, ewc_lambda=2.0)
+    np.testing.assert_allclose(pen, 5.0, rtol=1e-6)
+    g = jax.grad(lambda p: ewc_penalty(p, anchor, fisher, ewc_lambda=2.0))(params)
+    # d/dtheta = lambda * F * (theta - theta*)
+    np.testing.assert_allclose(g["a"], [2.0 * 2.0 * 1.0, 2.0 * 4.0 * -0.5], rtol=1e-6)
+    np.testing.assert_allclose(g["b"], [[2.0 * 0.5 * 2.0]], rtol=1e-6)
+    assert float(ewc_penalty(params, anchor, fisher, ewc_lambda=0.0)) == 0.0
+    np.testing.assert_allclose(ewc_penalty(anchor, anchor, fisher, ewc_lambda=2.0), 0.0)
+
+
+@pytest.fixture(scope="module")
+def small_column():
+    column = Column(3, mlp_hidden=(8, 8))
+    params = init_column(column, jax.random.PRNGKey(0), jnp.zeros((1, 5)))
+    rng = np.random.default_rng(0)
+    obs = jnp.asarray(rng.normal(size=(16, 5)), jnp.float32)
+    actions = jnp.asarray(rng.integers(0, 3, 16), jnp.int32)
+    adv = jnp.asarray(rng.normal(size=16), jnp.float32)
+    return column, params, obs, actions, adv
+
+
+@pytest.mark.parametrize("target", ["log_pi_advantage", "log_pi"])
+def test_fisher_is_mean_of_per_sample_squared_gradients(small_column, target):
+    column, params, obs, actions, adv = small_column
+    step = make_fisher_step(column, target)
+    fisher = fisher_diagonal(step, params, obs, actions, adv, batch_size=4)
+    # a plain loop of single-sample gradients, squared, averaged
+    grads = [jax.grad(sample_objective, argnums=1)(column, params, obs[i], actions[i], adv[i], target) for i in range(16)]
+    loop = jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10), fisher, loop)
+    # and it is not the square of the batch-mean gradient (the reference code's estimate)
+    mean_grad = jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) for x in g]), axis=0), *grads)
+    actor_f = np.asarray(fisher["params"]["actor"]["kernel"])
+    assert not np.allclose(actor_f, np.asarray(mean_grad["params"]["actor"]["kernel"]) ** 2, rtol=0.1)
+    assert np.all(actor_f >= np.asarray(mean_grad["params"]["actor"]["kernel"]) ** 2 - 1e-12)  # Jensen
+
+
+def test_fisher_step_compiles_once_across_batches(small_column):
+    column, params, obs, actions, adv = small_column
+    step = make_fisher_step(column)
+    counted = chex.assert_max_traces(step.__wrapped__, n=1)
+    jitted = jax.jit(counted)
+    for i in range(0, 16, 4):
+        jitted(params, obs[i : i + 4], actions[i : i + 4], adv[i : i + 4])
+    fisher_diagonal(step, params, obs, actions, adv, batch_size=4)  # the step itself: one compilation
+    assert step._cache_size() == 1
+    with pytest.raises(ValueError, match="multiple of the batch size"):
+        fisher_diagonal(step, params, obs[:10], actions[:10], adv[:10], batch_size=4)
+
+
+def test_online_update_arithmetic():
+    old, new = {"w": jnp.array([1.0, 10.0])}, {"w": jnp.array([2.0, 0.0])}
+    np.testing.assert_allclose(online_update(old, new, gamma=0.3)["w"], [2.3, 3.0], rtol=1e-6)
+    assert online_update(None, new, gamma=0.3) is new
+
+
+def test_minmax_normalise():
+    out = minmax_normalise({"w": jnp.array([2.0, 4.0, 6.0]), "c": jnp.array([3.0, 3.0])})
+    np.testing.assert_allclose(out["w"], [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(out["c"], [0.0, 0.0])
