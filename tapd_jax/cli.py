@@ -125,11 +125,11 @@ def _evaluate(argv: list[str] | None) -> int:
     print(f"{'game':<16}{'network':<9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
     for game in games:
         for net in nets:
-            scores = evaluate(
+            result = evaluate(
                 cfg, steps, agent, game, episodes=episodes, network=net, laterals=meta["laterals"],
                 greedy=not args.sample, seed=args.seed,
             )
-            s = _stats(scores)
+            s = _stats(result.scores)
             print(f"{game:<16}{net:<9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
     return 0
 

@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
-METHODS = ("a2c",)
+METHODS = ("a2c", "progress-compress")
 
 
 class ConfigError(ValueError):
@@ -57,7 +57,12 @@ class Config:
     agnostic_tasks: tuple[str, ...] = _field(("SpaceInvaders", "BeamRider"), "Games of the task-agnostic phase.")
     tasks: tuple[str, ...] = _field(ATARI_GAMES, "Tasks of the progress and compress phases, in order.")
     # ---- choices the paper leaves open ----
-    method: str = _field("a2c", f"Training method, one of {', '.join(METHODS)}.")
+    distill_temperature: float = _field(1.0, "Temperature of both policies in the distillation KL.", positive=True)
+    distill_value_coef: float = _field(0.5, "Weight of regressing the KB value onto the active column's (paper silent).")
+    compress_actor: str = _field("kb", "Who acts in a compress phase: kb (paper Algorithm 2) or active (reference code).")
+    fisher_target: str = _field("log_pi_advantage", "Per-sample Fisher of log pi * A (paper) or log_pi (classical EWC).")
+    fisher_minmax: bool = _field(False, "Per-tensor min-max normalise each new Fisher (the authors' code).")
+    method: str = _field("progress-compress", f"Training method, one of {', '.join(METHODS)}.")
     seed: int = _field(0, "Seed of parameters, action sampling, environments and task draws.")
     clip_rewards: bool = _field(True, "Give the learner sign(reward); raw scores are logged regardless.")
     sticky_action_prob: float = _field(0.0, "ALE repeat_action_probability (v5 registers 0.25).")
@@ -67,6 +72,7 @@ class Config:
     checkpoint_every: int = _field(250_000, "Env steps between checkpoints inside a phase.", positive=True)
     keep_checkpoints: int = _field(3, "Periodic checkpoints kept (phase boundaries are always kept).", positive=True)
     log_every: int = _field(10, "Updates between rows of the training log.", positive=True)
+    eval_envs: int = _field(10, "Parallel envs of an evaluation (eval_steps are shared among them).", positive=True)
     eval_episodes: int = _field(10, "Episodes of bin/evaluate when no count is given.", positive=True)
 
     def to_dict(self) -> dict[str, Any]:
@@ -131,6 +137,10 @@ def validate(cfg: Config) -> Config:
                 )
     if cfg.method not in METHODS:
         raise ConfigError(f"config key 'method': unknown method {cfg.method!r} (one of {', '.join(METHODS)})")
+    if cfg.compress_actor not in ("kb", "active"):
+        raise ConfigError(f"config key 'compress_actor': must be kb or active, got {cfg.compress_actor!r}")
+    if cfg.fisher_target not in ("log_pi_advantage", "log_pi"):
+        raise ConfigError(f"config key 'fisher_target': must be log_pi_advantage or log_pi, got {cfg.fisher_target!r}")
     if not 0.0 <= cfg.sticky_action_prob <= 1.0:
         raise ConfigError(f"config key 'sticky_action_prob': must be in [0, 1], got {cfg.sticky_action_prob}")
     if cfg.noop_max < 0:

@@ -1,10 +1,17 @@
-"""Evaluation: raw game scores of the active column (with its laterals) or the KB, over N episodes.
+"""Evaluation: raw game scores of the active column (with its laterals) or the KB.
 
-Evaluation envs use neither episodic life nor FIRE at reset (SPEC "Evaluation"); every env
-contributes a fixed quota of episodes, so short episodes are not over-represented.
+Evaluation envs use neither episodic life nor FIRE at reset (SPEC "Evaluation"). Two budgets:
+- `episodes=N`: every env contributes a fixed quota of episodes, so short episodes are not
+  over-represented (bin/evaluate);
+- `agent_steps=S`: S agent steps in all (S / num_envs per env), the mean over the episodes
+  completed (the in-training evaluation after each task visit, eval-steps of the paper).
+The active column reads `agent.lateral_kb`, the KB it was trained against, when `laterals`.
 """
 
 from __future__ import annotations
+
+import dataclasses
+import math
 
 import jax
 import numpy as np
@@ -14,26 +21,45 @@ from tapd_jax.state import AgentState
 from tapd_jax.steps import A2CSteps
 
 
+@dataclasses.dataclass(frozen=True)
+class EvalResult:
+    scores: list[float]  # raw scores of the completed episodes
+    agent_steps: int  # agent steps taken (summed over envs)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.scores)) if self.scores else float("nan")
+
+
 def evaluate(
     cfg,
     steps: A2CSteps,
     agent: AgentState,
     task: str,
     *,
-    episodes: int,
+    episodes: int | None = None,
+    agent_steps: int | None = None,
+    num_envs: int | None = None,
     network: str = "active",
     laterals: bool = False,
     greedy: bool = True,
     seed: int = 0,
-    max_agent_steps: int | None = None,
-) -> list[float]:
-    """Raw scores of `episodes` real episodes of `task` (fewer only if max_agent_steps runs out)."""
+) -> EvalResult:
     if network not in ("active", "kb"):
         raise ValueError(f"network must be 'active' or 'kb', got {network!r}")
-    if episodes <= 0:
-        raise ValueError(f"episodes must be positive, got {episodes}")
-    num_envs = min(episodes, cfg.num_processes)
-    quota = np.array([episodes // num_envs + (i < episodes % num_envs) for i in range(num_envs)])
+    if (episodes is None) == (agent_steps is None):
+        raise ValueError("give exactly one of episodes and agent_steps")
+    budget = episodes if episodes is not None else agent_steps
+    if budget <= 0:
+        raise ValueError(f"evaluation budget must be positive, got {budget}")
+    num_envs = num_envs or cfg.num_processes
+    if episodes is not None:
+        num_envs = min(num_envs, episodes)
+        quota = [episodes // num_envs + (i < episodes % num_envs) for i in range(num_envs)]
+        max_steps = None
+    else:
+        quota = [math.inf] * num_envs
+        max_steps = math.ceil(agent_steps / num_envs)
     env = make_env(cfg, task, derive_seed(seed, 0xE7A1), training=False, num_envs=num_envs)
     params = agent.active.params if network == "active" else agent.kb.params
     use_laterals = laterals and network == "active"
@@ -42,10 +68,8 @@ def evaluate(
     obs = env.reset()
     t = 0
     try:
-        while any(len(s) < q for s, q in zip(scores, quota, strict=True)):
-            if max_agent_steps is not None and t >= max_agent_steps:
-                break
-            actions, _, key = steps.act(params, agent.kb.params, obs, key, laterals=use_laterals, greedy=greedy)
+        while any(len(s) < q for s, q in zip(scores, quota, strict=True)) and (max_steps is None or t < max_steps):
+            actions, _, key = steps.act(params, agent.lateral_kb, obs, key, laterals=use_laterals, greedy=greedy)
             out = env.step(np.asarray(actions))
             for i, score in zip(out.episode_envs, out.episode_scores, strict=True):
                 if len(scores[i]) < quota[i]:
@@ -54,5 +78,4 @@ def evaluate(
             t += 1
     finally:
         env.close()
-    return [s for env_scores in scores for s in env_scores]
-
+    return EvalResult([s for env_scores in scores for s in env_scores], t * num_envs)

@@ -2,26 +2,39 @@
 
 The trainer is the only stateful piece: it threads the pure `AgentState` through the jitted steps,
 steps the envs on the host, and counts env steps over the whole run (the checkpoint step).
+Progress, compress and Fisher interaction count as env steps; evaluation does not.
 """
 
 from __future__ import annotations
 
 import collections
+import csv
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
 from tapd_jax.checkpoint import Checkpointer
 from tapd_jax.envs import derive_seed, make_env, run_spec
+from tapd_jax.evaluation import evaluate
+from tapd_jax.fisher import fisher_diagonal, make_fisher_step, minmax_normalise, online_update
 from tapd_jax.logger import RunLogger
 from tapd_jax.methods import Phase, schedule
-from tapd_jax.rollout import RolloutCollector
+from tapd_jax.rollout import Episode, RolloutCollector
 from tapd_jax.state import AgentState, networks, new_agent, reinit_active
-from tapd_jax.steps import make_a2c_steps
+from tapd_jax.steps import Rollout, make_a2c_steps, make_distill_step
+
+RESULTS_FIELDS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
+
+
+def ewc_active(cfg, *, compresses_done: int, phase_steps_done: int) -> bool:
+    """Online EWC is on from the second compress on, once ewc_start env steps of the phase passed."""
+    return compresses_done > 0 and phase_steps_done >= cfg.ewc_start
 
 
 class Trainer:
@@ -31,23 +44,24 @@ class Trainer:
         self.spec = run_spec(tuple(cfg.tasks))
         self.column, self.forward_model = networks(cfg, self.spec)
         self.a2c = make_a2c_steps(self.column, cfg)
+        self.distill = make_distill_step(self.column, cfg)
+        self.fisher_step = make_fisher_step(self.column, cfg.fisher_target)
         self.agent: AgentState = new_agent(cfg, self.spec)
         self.schedule = schedule(cfg)
         self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard)
         self.checkpointer = Checkpointer(self.run_dir, keep=cfg.keep_checkpoints)
         self.progress_bar = progress_bar
         self.env_step = 0  # env steps over the whole run
-        self.laterals = False  # on once the KB holds something (after the first compress)
+        self.compresses_done = 0  # the KB holds something (laterals on, EWC possible) once this is > 0
+        self.active_laterals = False  # whether the current active column was trained reading the KB
         self.last_checkpoint: Path | None = None
 
     # ---- the run ----
     def run(self) -> Path:
+        runners = {"progress": self.progress, "compress": self.compress, "fisher": self.fisher, "evaluate": self.evaluate}
         try:
             for index, phase in enumerate(self.schedule):
-                if phase.kind == "progress":
-                    self.progress(index, phase)
-                else:
-                    raise ValueError(f"unknown phase kind {phase.kind!r}")
+                runners[phase.kind](index, phase)
                 self.checkpoint(index, phase, phase_steps_done=phase.steps, boundary=True)
         finally:
             self.logger.close()
@@ -66,23 +80,78 @@ class Trainer:
                 "phase_steps_done": phase_steps_done,
                 "phase_complete": boundary,
             },
-            "laterals": self.laterals,
+            "compresses_done": self.compresses_done,
+            "laterals": self.active_laterals,
         }
         self.last_checkpoint = self.checkpointer.save(self.env_step, self.agent, meta, boundary=boundary)
 
-    # ---- phases ----
-    def progress(self, index: int, phase: Phase) -> None:
-        """A2C of a freshly initialised active column on one task, extrinsic (clipped) reward."""
+    # ---- the shared rollout loop ----
+    def _rollouts(
+        self,
+        index: int,
+        phase: Phase,
+        policy: Callable,
+        value_fn: Callable,
+        update: Callable[[Rollout, int], dict],
+        *,
+        sync: Callable[[], None],
+    ) -> None:
+        """Rollouts of the phase's task until phase.steps env steps; `update(batch, steps_done)`
+        returns metrics; `sync()` writes the phase's running state into self.agent (checkpoints)."""
         cfg = self.cfg
-        self.agent = reinit_active(cfg, self.spec, self.agent)
         env = make_env(cfg, phase.task, derive_seed(cfg.seed, index))
         collector = RolloutCollector(env, cfg.num_steps, clip_rewards=cfg.clip_rewards)
         per_update = cfg.num_steps * cfg.num_processes
         num_updates = math.ceil(phase.steps / per_update)
-        laterals = self.laterals
-        kb_params = self.agent.kb.params
-        key = self.agent.key
-        active = self.agent.active
+        recent: collections.deque[float] = collections.deque(maxlen=10)
+        bar = tqdm(
+            total=num_updates * per_update,
+            desc=f"[{index + 1}/{len(self.schedule)}] {phase.kind} {phase.task} visit {phase.visit + 1}",
+            unit=" steps",
+            unit_scale=True,
+            disable=not self.progress_bar,
+            dynamic_ncols=True,
+        )
+        start = last_log = time.perf_counter()
+        steps_at_log = 0
+        try:
+            for u in range(1, num_updates + 1):
+                batch, episodes = collector.collect(policy, value_fn)
+                metrics = update(batch, (u - 1) * per_update)
+                self.env_step += per_update
+                self._log_episodes(phase, episodes, recent)
+                bar.update(per_update)
+                if u % cfg.log_every == 0 or u == num_updates:
+                    now = time.perf_counter()
+                    row = {k: float(v) for k, v in metrics.items()}
+                    row["steps_per_s"] = (u * per_update - steps_at_log) / max(now - last_log, 1e-9)
+                    row["recent_score"] = float(np.mean(recent)) if recent else float("nan")
+                    row["wall_s"] = now - start
+                    self.logger.train(self.env_step, phase.kind, phase.task, phase.visit, row)
+                    bar.set_postfix(score=f"{row['recent_score']:.1f}", sps=f"{row['steps_per_s']:.0f}")
+                    last_log, steps_at_log = now, u * per_update
+                crossed = self.env_step // cfg.checkpoint_every > (self.env_step - per_update) // cfg.checkpoint_every
+                if crossed and u < num_updates:
+                    sync()
+                    self.checkpoint(index, phase, phase_steps_done=u * per_update, boundary=False)
+        finally:
+            bar.close()
+            env.close()
+        sync()
+
+    def _log_episodes(self, phase: Phase, episodes: list[Episode], recent: collections.deque) -> None:
+        for ep in episodes:
+            recent.append(ep.score)
+            self.logger.episode(self.env_step, phase.kind, phase.task, phase.visit, ep.score, ep.length)
+
+    # ---- phases ----
+    def progress(self, index: int, phase: Phase) -> None:
+        """A2C of a freshly initialised active column on one task, clipped extrinsic reward."""
+        self.agent = reinit_active(self.cfg, self.spec, self.agent)
+        laterals = self.active_laterals = self.compresses_done > 0
+        self.agent = self.agent.replace(lateral_kb=self.agent.kb.params)
+        kb_params = self.agent.lateral_kb  # frozen for the whole phase
+        active, key = self.agent.active, self.agent.key
 
         def policy(obs):
             nonlocal key
@@ -92,42 +161,115 @@ class Trainer:
         def value_fn(obs):
             return self.a2c.value(active.params, kb_params, obs, laterals=laterals)
 
-        recent = collections.deque(maxlen=10)
-        bar = tqdm(
-            total=num_updates * per_update,
-            desc=f"[{index + 1}/{len(self.schedule)}] progress {phase.task} visit {phase.visit + 1}",
-            unit=" steps",
-            unit_scale=True,
-            disable=not self.progress_bar,
-            dynamic_ncols=True,
-        )
-        start = last_log = time.perf_counter()
-        steps_at_log = 0
+        def update(batch, _done):
+            nonlocal active
+            active, metrics = self.a2c.update(active, kb_params, batch, laterals=laterals)
+            jax.block_until_ready(active.params)  # the host reuses the rollout buffers next
+            return metrics
+
+        def sync():
+            self.agent = self.agent.replace(active=active, key=key)
+
+        self._rollouts(index, phase, policy, value_fn, update, sync=sync)
+
+    def compress(self, index: int, phase: Phase) -> None:
+        """Distil the active column into the KB; online EWC from the second compress on, once
+        ewc_start env steps of this phase have passed. The active column is not touched."""
+        cfg, agent = self.cfg, self.agent
+        active_params, teacher_kb, laterals = agent.active.params, agent.lateral_kb, self.active_laterals
+        fisher, anchor = agent.fisher, agent.anchor
+        kb, key = agent.kb, agent.key
+        kb_acts = cfg.compress_actor == "kb"
+
+        def policy(obs):
+            nonlocal key
+            if kb_acts:
+                actions, values, key = self.a2c.act(kb.params, kb.params, obs, key, laterals=False)
+            else:
+                actions, values, key = self.a2c.act(active_params, teacher_kb, obs, key, laterals=laterals)
+            return np.asarray(actions), values
+
+        def update(batch, done):
+            nonlocal kb
+            ewc_on = ewc_active(cfg, compresses_done=self.compresses_done, phase_steps_done=done)
+            obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
+            kb, metrics = self.distill(
+                kb, active_params, teacher_kb, obs, fisher, anchor, jnp.float32(cfg.ewc_lambda if ewc_on else 0.0),
+                laterals=laterals,
+            )
+            jax.block_until_ready(kb.params)
+            return {**metrics, "ewc_on": float(ewc_on)}
+
+        def sync():
+            self.agent = self.agent.replace(kb=kb, key=key)
+
+        self._rollouts(index, phase, policy, lambda obs: np.zeros(obs.shape[0], np.float32), update, sync=sync)
+        self.compresses_done += 1
+
+    def fisher(self, index: int, phase: Phase) -> None:
+        """The KB acts for phase.steps samples; F <- ewc_gamma F + F_new (per-sample), theta* <- KB."""
+        cfg, kb_params, key = self.cfg, self.agent.kb.params, self.agent.key
+        env = make_env(cfg, phase.task, derive_seed(cfg.seed, index))
+        collector = RolloutCollector(env, cfg.num_steps, clip_rewards=cfg.clip_rewards)
+        per_rollout = cfg.num_steps * cfg.num_processes
+        obs, actions, advantages = [], [], []
+
+        def policy(o):
+            nonlocal key
+            a, v, key = self.a2c.act(kb_params, kb_params, o, key, laterals=False)
+            return np.asarray(a), v
+
+        def value_fn(o):
+            return self.a2c.value(kb_params, kb_params, o, laterals=False)
+
+        start = time.perf_counter()
         try:
-            for update in range(1, num_updates + 1):
+            for _ in range(math.ceil(phase.steps / per_rollout)):
                 batch, episodes = collector.collect(policy, value_fn)
-                active, metrics = self.a2c.update(active, kb_params, batch, laterals=laterals)
-                jax.block_until_ready(active.params)  # the host reuses the rollout buffers next
-                self.env_step += per_update
-                for ep in episodes:
-                    recent.append(ep.score)
-                    self.logger.episode(self.env_step, phase.kind, phase.task, phase.visit, ep.score, ep.length)
-                bar.update(per_update)
-                if update % cfg.log_every == 0 or update == num_updates:
-                    now = time.perf_counter()
-                    done = update * per_update
-                    row = {k: float(v) for k, v in metrics.items()}
-                    row["steps_per_s"] = (done - steps_at_log) / max(now - last_log, 1e-9)
-                    row["recent_score"] = float(np.mean(recent)) if recent else float("nan")
-                    row["wall_s"] = now - start
-                    self.logger.train(self.env_step, phase.kind, phase.task, phase.visit, row)
-                    bar.set_postfix(score=f"{row['recent_score']:.1f}", sps=f"{row['steps_per_s']:.0f}")
-                    last_log, steps_at_log = now, done
-                if self.env_step // cfg.checkpoint_every > (self.env_step - per_update) // cfg.checkpoint_every:
-                    self.agent = self.agent.replace(active=active, key=key)
-                    if update < num_updates:
-                        self.checkpoint(index, phase, phase_steps_done=update * per_update, boundary=False)
+                adv = self.a2c.advantages(kb_params, kb_params, batch, laterals=False)
+                obs.append(batch.obs[:-1].reshape(-1, *batch.obs.shape[2:]).copy())
+                actions.append(batch.actions.reshape(-1).copy())
+                advantages.append(np.asarray(adv).reshape(-1))
+                self.env_step += per_rollout
+                self._log_episodes(phase, episodes, collections.deque(maxlen=1))
         finally:
-            bar.close()
             env.close()
-        self.agent = self.agent.replace(active=active, key=key)
+        n = phase.steps
+        new = fisher_diagonal(
+            self.fisher_step, kb_params, np.concatenate(obs)[:n], np.concatenate(actions)[:n],
+            np.concatenate(advantages)[:n], batch_size=cfg.batch_size_fisher,
+        )
+        if cfg.fisher_minmax:
+            new = minmax_normalise(new)
+        # The running Fisher starts at zeros, so the first update is F_new itself.
+        fisher = online_update(self.agent.fisher, new, gamma=cfg.ewc_gamma)
+        self.agent = self.agent.replace(fisher=fisher, anchor=kb_params, key=key)
+        leaves = jax.tree.leaves(new)
+        self.logger.train(self.env_step, phase.kind, phase.task, phase.visit, {
+            "fisher_new_mean": float(sum(jnp.sum(f) for f in leaves) / sum(f.size for f in leaves)),
+            "fisher_new_max": float(max(jnp.max(f) for f in leaves)),
+            "advantage_abs_mean": float(np.mean(np.abs(np.concatenate(advantages)[:n]))),
+            "wall_s": time.perf_counter() - start,
+        })
+
+    def evaluate(self, index: int, phase: Phase) -> None:
+        """Active column (with its laterals) and KB on every task of the run; appends to results.csv."""
+        cfg = self.cfg
+        path = self.run_dir / "results.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=RESULTS_FIELDS)
+            if new:
+                writer.writeheader()
+            for j, task in enumerate(cfg.tasks):
+                for network in ("active", "kb"):
+                    result = evaluate(
+                        cfg, self.a2c, self.agent, task, agent_steps=phase.steps, num_envs=cfg.eval_envs,
+                        network=network, laterals=self.active_laterals, seed=derive_seed(cfg.seed, index, j),
+                    )
+                    writer.writerow(dict(
+                        env_step=self.env_step, phase_index=index, after_task=phase.task, visit=phase.visit,
+                        eval_task=task, network=network, score=result.mean, episodes=len(result.scores),
+                        agent_steps=result.agent_steps,
+                    ))
+                    f.flush()

@@ -55,6 +55,9 @@ class AgentState:
     active: TrainState
     kb: TrainState
     forward: TrainState
+    lateral_kb: Any  # the KB parameters the active column reads through its laterals (as in its progress phase)
+    fisher: Any  # running diagonal Fisher of the KB (zeros until the first compress)
+    anchor: Any  # theta*: the KB's parameters after the last compress
     key: jax.Array
 
 
@@ -85,10 +88,14 @@ def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
 def new_agent(cfg, spec: EnvSpec) -> AgentState:
     key = jax.random.PRNGKey(cfg.seed)
     key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
+    kb = new_column_state(cfg, spec, k_kb)
     return AgentState(
         active=new_column_state(cfg, spec, k_active),
-        kb=new_column_state(cfg, spec, k_kb),
+        kb=kb,
         forward=new_forward_state(cfg, spec, k_fwd),
+        lateral_kb=kb.params,
+        fisher=jax.tree.map(jnp.zeros_like, kb.params),
+        anchor=kb.params,
         key=key,
     )
 

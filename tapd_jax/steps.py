@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from tapd_jax.losses import a2c_loss, nstep_returns
+from tapd_jax.losses import a2c_loss, distill_kl, ewc_penalty, nstep_returns
 from tapd_jax.networks import Column, column_forward
 from tapd_jax.state import TrainState, make_optimizer
 
@@ -39,6 +39,7 @@ class A2CSteps:
 
     act: Callable[..., tuple[jax.Array, jax.Array, jax.Array]]
     value: Callable[..., jax.Array]
+    advantages: Callable[..., jax.Array]
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
 
 
@@ -57,6 +58,17 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
     @partial(jax.jit, static_argnames=("laterals",))
     def value(params: Any, kb_params: Any, obs: jax.Array, *, laterals: bool) -> jax.Array:
         return column_forward(column, params, kb_params, obs, laterals)[1]
+
+    @partial(jax.jit, static_argnames=("laterals",))
+    def advantages(params: Any, kb_params: Any, batch: Rollout, *, laterals: bool) -> jax.Array:
+        """n-step advantages R_t - V(s_t) [T, N] of a rollout under these parameters."""
+        steps, envs = batch.actions.shape
+        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
+        values = column_forward(column, params, kb_params, obs, laterals)[1].reshape(steps + 1, envs)
+        returns = nstep_returns(
+            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values, values[-1], gamma=gamma
+        )
+        return returns - values[:-1]
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
@@ -88,4 +100,34 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         metrics["grad_norm"] = optax.global_norm(grads)
         return state.apply_gradients(grads, tx), metrics
 
-    return A2CSteps(act=act, value=value, update=update)
+    return A2CSteps(act=act, value=value, advantages=advantages, update=update)
+
+
+def make_distill_step(column: Column, cfg):
+    """Jitted compress step on the KB: KL(pi_active || pi_kb) + c (V_kb - V_active)^2 + EWC.
+
+    `update(kb, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, *, laterals)`.
+    The teacher is the active column reading `teacher_kb_params` (the KB as it was when the
+    compress began) through its laterals, so it is a fixed policy; nothing here moves it.
+    `ewc_lambda` is a traced scalar (0 switches the penalty off without a recompile).
+    """
+    temperature, value_coef = cfg.distill_temperature, cfg.distill_value_coef
+    tx = make_optimizer(cfg)
+
+    @partial(jax.jit, static_argnames=("laterals",))
+    def update(kb: TrainState, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, *, laterals: bool):
+        teacher_logits, teacher_values, _ = column_forward(column, active_params, teacher_kb_params, obs, laterals)
+
+        def loss_fn(params):
+            logits, values, _ = column.apply(params, obs)
+            kl = distill_kl(teacher_logits, logits, temperature=temperature)
+            value_loss = jnp.mean((values - jax.lax.stop_gradient(teacher_values)) ** 2)
+            ewc = ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)
+            loss = kl + value_coef * value_loss + ewc
+            return loss, {"loss": loss, "kl": kl, "value_loss": value_loss, "ewc": ewc}
+
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(kb.params)
+        metrics["grad_norm"] = optax.global_norm(grads)
+        return kb.apply_gradients(grads, tx), metrics
+
+    return update

@@ -19,7 +19,7 @@ def _run(args, **kw):
 @pytest.mark.slow
 def test_train_then_evaluate_quick(tmp_path):
     train = _run([
-        "bin/train", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "q",
+        "bin/train", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "q", "--method", "a2c",
         "--tasks", "Pong,BeamRider", "--num-visits", "1", "--num-env-steps-progress", "1000",
         "--checkpoint-every", "600", "--log-every", "1",
     ])
@@ -42,6 +42,42 @@ def test_train_then_evaluate_quick(tmp_path):
                 "--games", "Pong", "--network", "both", "--sample"])
     assert mid.returncode == 0, mid.stderr[-3000:]
     assert sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 2
+
+
+@pytest.mark.slow
+def test_progress_compress_quick_then_evaluate_a_boundary(tmp_path):
+    train = _run([
+        "bin/train", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "pc",
+        "--method", "progress-compress", "--tasks", "Pong,SpaceInvaders", "--num-visits", "2",
+        "--num-env-steps-progress", "1000", "--num-env-steps-compress", "600", "--ewc-start", "200", "--log-every", "1",
+    ])
+    assert train.returncode == 0, train.stderr[-3000:]
+    run = tmp_path / "pc"
+    results = list(csv.DictReader((run / "results.csv").open()))
+    seen = {(r["after_task"], r["visit"], r["eval_task"], r["network"]) for r in results}
+    assert seen == {(a, v, e, n) for a in ("Pong", "SpaceInvaders") for v in ("0", "1")
+                    for e in ("Pong", "SpaceInvaders") for n in ("active", "kb")}
+    assert len(results) == 16
+    for r in results:
+        assert int(r["agent_steps"]) == 1000
+        if int(r["episodes"]):
+            assert float(r["score"]) == float(r["score"])  # finite where an episode completed
+
+    compress = list(csv.DictReader((run / "train_compress.csv").open()))
+    assert len(compress) == 4 * 3  # 4 compresses of 3 rollouts of 200 env steps
+    first, later = compress[:3], compress[3:]
+    assert all(float(r["ewc_on"]) == 0.0 and float(r["ewc"]) == 0.0 for r in first)
+    for i, r in enumerate(later):
+        on = i % 3 >= 1  # the phase has passed ewc_start=200 env steps from its second rollout on
+        assert float(r["ewc_on"]) == float(on)
+        assert (float(r["ewc"]) > 0.0) == on
+    assert len(list(csv.DictReader((run / "train_fisher.csv").open()))) == 4
+
+    # a mid-run boundary: the end of the first compress (Pong, visit 1): 1000 + 600 env steps
+    boundary = run / "checkpoints" / "1600"
+    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--episodes", "1", "--games", "Pong", "--network", "both"])
+    assert ev.returncode == 0, ev.stderr[-3000:]
+    assert sum(ln.startswith("Pong") for ln in ev.stdout.splitlines()) == 2
 
 
 @pytest.mark.parametrize(
