@@ -43,6 +43,9 @@ def _overrides(args: argparse.Namespace) -> dict:
         text = getattr(args, f"cfg_{name}")
         if text is not None:
             out[name] = config_lib.parse_cli_value(name, text)
+    if "variation" in out:  # --variation N implies --method tapd
+        if out.setdefault("method", "tapd") != "tapd":
+            raise UsageError(f"--variation needs --method tapd, not {out['method']!r}")
     return out
 
 
@@ -62,9 +65,10 @@ def _train(argv: list[str] | None) -> int:
     args = _train_parser().parse_args(argv)
     cfg = config_lib.load(args.config, _overrides(args))
     from tapd_jax.envs import run_spec
+    from tapd_jax.methods import run_tasks
 
     try:
-        run_spec(tuple(cfg.tasks))
+        run_spec(run_tasks(cfg))
     except ValueError as e:
         raise config_lib.ConfigError(f"config key 'tasks': {e}") from None
     name = args.name or f"{cfg.method}_seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}"
@@ -104,6 +108,7 @@ def _evaluate(argv: list[str] | None) -> int:
     from tapd_jax import checkpoint as ckpt
     from tapd_jax.envs import run_spec
     from tapd_jax.evaluation import evaluate
+    from tapd_jax.methods import run_tasks
     from tapd_jax.state import networks, new_agent
     from tapd_jax.steps import make_a2c_steps
 
@@ -114,7 +119,7 @@ def _evaluate(argv: list[str] | None) -> int:
     if episodes <= 0:
         raise UsageError(f"--episodes must be positive, got {episodes}")
     games = tuple(g.strip() for g in args.games.split(",")) if args.games else tuple(cfg.tasks)
-    spec = run_spec(tuple(cfg.tasks))
+    spec = run_spec(run_tasks(cfg))
     for game in games:
         if run_spec((game,)) != spec:
             raise UsageError(f"game {game!r} does not fit the run's networks ({spec})")

@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
-METHODS = ("a2c", "progress-compress")
+METHODS = ("a2c", "progress-compress", "tapd")
 
 
 class ConfigError(ValueError):
@@ -30,7 +30,9 @@ def _field(default: Any, doc: str, **kw: Any) -> Any:
 @dataclasses.dataclass(frozen=True)
 class Config:
     # ---- the paper's hyperparameter table ----
-    agnostic_phase: bool = _field(False, "Run the task-agnostic phase before the tasks (TAPD).")
+    agnostic_phase: bool = _field(
+        False, "Run the task-agnostic phase before the tasks: true means method tapd (and method tapd sets it)."
+    )
     batch_size_fisher: int = _field(32, "Samples per batch of the Fisher estimate.", positive=True)
     eval_steps: int = _field(100_000, "Agent steps per task of an evaluation.", positive=True)
     ewc_lambda: float = _field(2.0, "Importance lambda of the online-EWC penalty.")
@@ -62,6 +64,13 @@ class Config:
     compress_actor: str = _field("kb", "Who acts in a compress phase: kb (paper Algorithm 2) or active (reference code).")
     fisher_target: str = _field("log_pi_advantage", "Per-sample Fisher of log pi * A (paper) or log_pi (classical EWC).")
     fisher_minmax: bool = _field(False, "Per-tensor min-max normalise each new Fisher (the authors' code).")
+    variation: int = _field(1, "TAPD variation (paper Section 4.2): 1 draws games, 2 one game, 3 one explore.")
+    intrinsic_eps: float = _field(1e-6, "eps of the intrinsic reward log(L_forward + eps).", positive=True)
+    forward_target: str = _field(
+        "stop_gradient", "Forward-model target features: stop_gradient, gradient (reference code) or frozen (random encoder)."
+    )
+    intrinsic_episodic: bool = _field(False, "Cut intrinsic returns at terminals (default: non-episodic, Burda et al.).")
+    agnostic_new_column: bool = _field(True, "Each task-agnostic draw starts a new active column (paper); false keeps it.")
     method: str = _field("progress-compress", f"Training method, one of {', '.join(METHODS)}.")
     seed: int = _field(0, "Seed of parameters, action sampling, environments and task draws.")
     clip_rewards: bool = _field(True, "Give the learner sign(reward); raw scores are logged regardless.")
@@ -141,6 +150,10 @@ def validate(cfg: Config) -> Config:
         raise ConfigError(f"config key 'compress_actor': must be kb or active, got {cfg.compress_actor!r}")
     if cfg.fisher_target not in ("log_pi_advantage", "log_pi"):
         raise ConfigError(f"config key 'fisher_target': must be log_pi_advantage or log_pi, got {cfg.fisher_target!r}")
+    if cfg.variation not in (1, 2, 3):
+        raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
+    if cfg.forward_target not in ("stop_gradient", "gradient", "frozen"):
+        raise ConfigError(f"config key 'forward_target': must be stop_gradient, gradient or frozen, got {cfg.forward_target!r}")
     if not 0.0 <= cfg.sticky_action_prob <= 1.0:
         raise ConfigError(f"config key 'sticky_action_prob': must be in [0, 1], got {cfg.sticky_action_prob}")
     if cfg.noop_max < 0:
@@ -159,7 +172,13 @@ def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
         if key not in FIELDS:
             raise ConfigError(f"config key '{key}': unknown key")
         checked[key] = _check_value(key, value)
-    return validate(dataclasses.replace(base or Config(), **checked))
+    cfg = dataclasses.replace(base or Config(), **checked)
+    # agnostic_phase (the paper's row) and method tapd say the same thing: keep them in step.
+    if cfg.method == "tapd" or (cfg.agnostic_phase and cfg.method == "progress-compress" and "method" not in checked):
+        cfg = dataclasses.replace(cfg, method="tapd", agnostic_phase=True)
+    elif cfg.agnostic_phase:
+        raise ConfigError(f"config key 'agnostic_phase': true needs method tapd, not {cfg.method!r}")
+    return validate(cfg)
 
 
 def load(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Config:

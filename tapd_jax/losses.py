@@ -101,3 +101,8 @@ def ewc_penalty(params, anchor, fisher, *, ewc_lambda: float | jax.Array) -> jax
     """(lambda / 2) * sum_i F_i (theta_i - theta*_i)^2 over every parameter of the tree."""
     terms = jax.tree.map(lambda p, a, f: jnp.sum(f * (p - jax.lax.stop_gradient(a)) ** 2), params, anchor, fisher)
     return 0.5 * ewc_lambda * sum(jax.tree.leaves(terms))
+
+
+def intrinsic_reward(l_forward: jax.Array, *, eps: float) -> jax.Array:
+    """r_i = log(L_forward + eps) per sample (paper Section 4.3); a constant for the policy."""
+    return jnp.log(jax.lax.stop_gradient(l_forward) + eps)

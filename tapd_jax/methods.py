@@ -4,7 +4,10 @@ Phase kinds (run by `phases.Trainer`):
 - progress: A2C of a fresh active column on the task (laterals on once the KB holds a compress);
 - compress: distil the active column into the KB (KL + value regression + online EWC);
 - fisher:   the KB acts for `steps` samples; per-sample Fisher, online update, anchor <- KB;
-- evaluate: the active column and the KB on every task of the run, `steps` agent steps each.
+- evaluate: the active column and the KB on every task of the run, `steps` agent steps each;
+- explore:  A2C of the active column on the intrinsic reward only (task-agnostic phase).
+Phases of the task-agnostic phase carry agnostic=True (their compress distils an exploratory
+policy, their Fisher uses intrinsic advantages); their `visit` is the index of the draw.
 
 A new method is a function here returning its list of phases, registered in SCHEDULES.
 """
@@ -13,6 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from tapd_jax.envs import TaskSampler
+
 
 @dataclasses.dataclass(frozen=True)
 class Phase:
@@ -20,6 +25,12 @@ class Phase:
     task: str
     visit: int  # 0-based visit of the task
     steps: int  # env steps (progress and compress round up to whole rollouts); samples (fisher); agent steps per task (evaluate)
+    agnostic: bool = False  # part of the task-agnostic phase
+
+    @property
+    def label(self) -> str:
+        """The name logs use: the kind, prefixed agnostic_ inside the task-agnostic phase."""
+        return f"agnostic_{self.kind}" if self.agnostic else self.kind
 
 
 def a2c_schedule(cfg) -> list[Phase]:
@@ -42,7 +53,38 @@ def progress_compress_schedule(cfg) -> list[Phase]:
     return [p for visit in range(cfg.num_visits) for task in cfg.tasks for p in task_visit(cfg, task, visit)]
 
 
-SCHEDULES = {"a2c": a2c_schedule, "progress-compress": progress_compress_schedule}
+def agnostic_draws(cfg) -> list[str]:
+    """The games of the task-agnostic phase (paper Section 4.2), reproducible from the seed.
+
+    1: num_samples_drawn uniform draws from agnostic_tasks; 2: num_samples_drawn times the first
+    agnostic task; 3: the first agnostic task once.
+    """
+    if cfg.variation == 1:
+        return TaskSampler(tuple(cfg.agnostic_tasks), uniform=True, seed=cfg.seed).draw(cfg.num_samples_drawn)
+    if cfg.variation == 2:
+        return [cfg.agnostic_tasks[0]] * cfg.num_samples_drawn
+    return [cfg.agnostic_tasks[0]]
+
+
+def tapd_schedule(cfg) -> list[Phase]:
+    """TAPD: explore / compress (/ Fisher) per draw (paper eq. alterning), then Progress & Compress."""
+    agnostic = []
+    for draw, game in enumerate(agnostic_draws(cfg)):
+        agnostic += [
+            Phase("explore", game, draw, cfg.num_env_steps_agnostic, agnostic=True),
+            Phase("compress", game, draw, cfg.num_env_steps_agnostic_compress, agnostic=True),
+            Phase("fisher", game, draw, cfg.num_steps_fisher * cfg.batch_size_fisher, agnostic=True),
+        ]
+    return agnostic + progress_compress_schedule(cfg)
+
+
+SCHEDULES = {"a2c": a2c_schedule, "progress-compress": progress_compress_schedule, "tapd": tapd_schedule}
+
+
+def run_tasks(cfg) -> tuple[str, ...]:
+    """Every game a run's networks meet: the tasks, and the agnostic games for TAPD."""
+    extra = tuple(g for g in cfg.agnostic_tasks if g not in cfg.tasks) if cfg.method == "tapd" else ()
+    return tuple(cfg.tasks) + extra
 
 
 def schedule(cfg) -> list[Phase]:

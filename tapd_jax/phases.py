@@ -24,10 +24,10 @@ from tapd_jax.envs import derive_seed, make_env, run_spec
 from tapd_jax.evaluation import evaluate
 from tapd_jax.fisher import fisher_diagonal, make_fisher_step, minmax_normalise, online_update
 from tapd_jax.logger import RunLogger
-from tapd_jax.methods import Phase, schedule
+from tapd_jax.methods import Phase, run_tasks, schedule
 from tapd_jax.rollout import Episode, RolloutCollector
 from tapd_jax.state import AgentState, networks, new_agent, reinit_active
-from tapd_jax.steps import Rollout, make_a2c_steps, make_distill_step
+from tapd_jax.steps import Rollout, make_a2c_steps, make_distill_step, make_explore_steps
 
 RESULTS_FIELDS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
 
@@ -41,11 +41,12 @@ class Trainer:
     def __init__(self, cfg, run_dir: str | Path, *, progress_bar: bool = True, tensorboard: bool = True):
         self.cfg = cfg
         self.run_dir = Path(run_dir)
-        self.spec = run_spec(tuple(cfg.tasks))
+        self.spec = run_spec(run_tasks(cfg))
         self.column, self.forward_model = networks(cfg, self.spec)
         self.a2c = make_a2c_steps(self.column, cfg)
         self.distill = make_distill_step(self.column, cfg)
         self.fisher_step = make_fisher_step(self.column, cfg.fisher_target)
+        self.explore_steps = make_explore_steps(self.column, self.forward_model, cfg, self.a2c)
         self.agent: AgentState = new_agent(cfg, self.spec)
         self.schedule = schedule(cfg)
         self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard)
@@ -58,7 +59,10 @@ class Trainer:
 
     # ---- the run ----
     def run(self) -> Path:
-        runners = {"progress": self.progress, "compress": self.compress, "fisher": self.fisher, "evaluate": self.evaluate}
+        runners = {
+            "explore": self.explore, "progress": self.progress, "compress": self.compress,
+            "fisher": self.fisher, "evaluate": self.evaluate,
+        }
         try:
             for index, phase in enumerate(self.schedule):
                 runners[phase.kind](index, phase)
@@ -75,6 +79,7 @@ class Trainer:
             "position": {
                 "phase_index": index,
                 "kind": phase.kind,
+                "agnostic": phase.agnostic,
                 "task": phase.task,
                 "visit": phase.visit,
                 "phase_steps_done": phase_steps_done,
@@ -95,6 +100,7 @@ class Trainer:
         update: Callable[[Rollout, int], dict],
         *,
         sync: Callable[[], None],
+        periodic_checkpoints: bool = True,
     ) -> None:
         """Rollouts of the phase's task until phase.steps env steps; `update(batch, steps_done)`
         returns metrics; `sync()` writes the phase's running state into self.agent (checkpoints)."""
@@ -106,7 +112,7 @@ class Trainer:
         recent: collections.deque[float] = collections.deque(maxlen=10)
         bar = tqdm(
             total=num_updates * per_update,
-            desc=f"[{index + 1}/{len(self.schedule)}] {phase.kind} {phase.task} visit {phase.visit + 1}",
+            desc=f"[{index + 1}/{len(self.schedule)}] {phase.label} {phase.task} {'draw' if phase.agnostic else 'visit'} {phase.visit + 1}",
             unit=" steps",
             unit_scale=True,
             disable=not self.progress_bar,
@@ -127,11 +133,11 @@ class Trainer:
                     row["steps_per_s"] = (u * per_update - steps_at_log) / max(now - last_log, 1e-9)
                     row["recent_score"] = float(np.mean(recent)) if recent else float("nan")
                     row["wall_s"] = now - start
-                    self.logger.train(self.env_step, phase.kind, phase.task, phase.visit, row)
+                    self.logger.train(self.env_step, phase.label, phase.task, phase.visit, row)
                     bar.set_postfix(score=f"{row['recent_score']:.1f}", sps=f"{row['steps_per_s']:.0f}")
                     last_log, steps_at_log = now, u * per_update
                 crossed = self.env_step // cfg.checkpoint_every > (self.env_step - per_update) // cfg.checkpoint_every
-                if crossed and u < num_updates:
+                if crossed and u < num_updates and periodic_checkpoints:
                     sync()
                     self.checkpoint(index, phase, phase_steps_done=u * per_update, boundary=False)
         finally:
@@ -142,14 +148,20 @@ class Trainer:
     def _log_episodes(self, phase: Phase, episodes: list[Episode], recent: collections.deque) -> None:
         for ep in episodes:
             recent.append(ep.score)
-            self.logger.episode(self.env_step, phase.kind, phase.task, phase.visit, ep.score, ep.length)
+            self.logger.episode(self.env_step, phase.label, phase.task, phase.visit, ep.score, ep.length)
 
     # ---- phases ----
+    def _start_active(self, fresh: bool) -> bool:
+        """Before a progress or explore phase: maybe a fresh active column; laterals read the KB as it is now."""
+        if fresh:
+            self.agent = reinit_active(self.cfg, self.spec, self.agent)
+        self.active_laterals = self.compresses_done > 0
+        self.agent = self.agent.replace(lateral_kb=self.agent.kb.params)
+        return self.active_laterals
+
     def progress(self, index: int, phase: Phase) -> None:
         """A2C of a freshly initialised active column on one task, clipped extrinsic reward."""
-        self.agent = reinit_active(self.cfg, self.spec, self.agent)
-        laterals = self.active_laterals = self.compresses_done > 0
-        self.agent = self.agent.replace(lateral_kb=self.agent.kb.params)
+        laterals = self._start_active(fresh=True)
         kb_params = self.agent.lateral_kb  # frozen for the whole phase
         active, key = self.agent.active, self.agent.key
 
@@ -170,6 +182,31 @@ class Trainer:
         def sync():
             self.agent = self.agent.replace(active=active, key=key)
 
+        self._rollouts(index, phase, policy, value_fn, update, sync=sync)
+
+    def explore(self, index: int, phase: Phase) -> None:
+        """Task-agnostic exploration: A2C on the intrinsic reward only, the forward model learning
+        alongside (it persists across the whole phase). Extrinsic rewards are logged, never used."""
+        laterals = self._start_active(fresh=self.cfg.agnostic_new_column)
+        kb_params = self.agent.lateral_kb
+        active, forward, key = self.agent.active, self.agent.forward, self.agent.key
+
+        def policy(obs):
+            nonlocal key
+            actions, values, key = self.a2c.act(active.params, kb_params, obs, key, laterals=laterals)
+            return np.asarray(actions), values
+
+        def update(batch, _done):
+            nonlocal active, forward
+            active, forward, metrics = self.explore_steps.update(active, forward, kb_params, batch, laterals=laterals)
+            jax.block_until_ready(active.params)
+            return metrics
+
+        def sync():
+            self.agent = self.agent.replace(active=active, forward=forward, key=key)
+
+        # truncations do not bootstrap a non-episodic intrinsic return; with intrinsic_episodic they do
+        value_fn = lambda obs: self.a2c.value(active.params, kb_params, obs, laterals=laterals)  # noqa: E731
         self._rollouts(index, phase, policy, value_fn, update, sync=sync)
 
     def compress(self, index: int, phase: Phase) -> None:
@@ -207,11 +244,13 @@ class Trainer:
         self.compresses_done += 1
 
     def fisher(self, index: int, phase: Phase) -> None:
-        """The KB acts for phase.steps samples; F <- ewc_gamma F + F_new (per-sample), theta* <- KB."""
+        """The KB acts for phase.steps samples; F <- ewc_gamma F + F_new (per-sample), theta* <- KB.
+
+        The advantages A_t are n-step ones under the KB's value head, with the rewards the phase
+        learns from: clipped extrinsic ones, or intrinsic ones in the task-agnostic phase.
+        """
         cfg, kb_params, key = self.cfg, self.agent.kb.params, self.agent.key
-        env = make_env(cfg, phase.task, derive_seed(cfg.seed, index))
-        collector = RolloutCollector(env, cfg.num_steps, clip_rewards=cfg.clip_rewards)
-        per_rollout = cfg.num_steps * cfg.num_processes
+        forward_params = self.agent.forward.params
         obs, actions, advantages = [], [], []
 
         def policy(o):
@@ -222,18 +261,23 @@ class Trainer:
         def value_fn(o):
             return self.a2c.value(kb_params, kb_params, o, laterals=False)
 
+        def collect(batch, _done):
+            if phase.agnostic:
+                rewards, _ = self.explore_steps.rewards(forward_params, batch)
+                batch = batch.replace(rewards=rewards)
+                if not cfg.intrinsic_episodic:
+                    batch = batch.replace(terminals=np.zeros_like(batch.terminals), truncations=np.zeros_like(batch.truncations))
+            adv = np.asarray(self.a2c.advantages(kb_params, kb_params, batch, laterals=False)).reshape(-1)
+            obs.append(batch.obs[:-1].reshape(-1, *batch.obs.shape[2:]).copy())
+            actions.append(batch.actions.reshape(-1).copy())
+            advantages.append(adv)
+            return {"advantage_abs_mean": float(np.mean(np.abs(adv)))}
+
+        def sync():
+            self.agent = self.agent.replace(key=key)
+
         start = time.perf_counter()
-        try:
-            for _ in range(math.ceil(phase.steps / per_rollout)):
-                batch, episodes = collector.collect(policy, value_fn)
-                adv = self.a2c.advantages(kb_params, kb_params, batch, laterals=False)
-                obs.append(batch.obs[:-1].reshape(-1, *batch.obs.shape[2:]).copy())
-                actions.append(batch.actions.reshape(-1).copy())
-                advantages.append(np.asarray(adv).reshape(-1))
-                self.env_step += per_rollout
-                self._log_episodes(phase, episodes, collections.deque(maxlen=1))
-        finally:
-            env.close()
+        self._rollouts(index, phase, policy, value_fn, collect, sync=sync, periodic_checkpoints=False)
         n = phase.steps
         new = fisher_diagonal(
             self.fisher_step, kb_params, np.concatenate(obs)[:n], np.concatenate(actions)[:n],
@@ -242,13 +286,12 @@ class Trainer:
         if cfg.fisher_minmax:
             new = minmax_normalise(new)
         # The running Fisher starts at zeros, so the first update is F_new itself.
-        fisher = online_update(self.agent.fisher, new, gamma=cfg.ewc_gamma)
-        self.agent = self.agent.replace(fisher=fisher, anchor=kb_params, key=key)
+        self.agent = self.agent.replace(fisher=online_update(self.agent.fisher, new, gamma=cfg.ewc_gamma), anchor=kb_params)
         leaves = jax.tree.leaves(new)
-        self.logger.train(self.env_step, phase.kind, phase.task, phase.visit, {
+        self.logger.train(self.env_step, f"{phase.label}_estimate", phase.task, phase.visit, {
+            "samples": n,
             "fisher_new_mean": float(sum(jnp.sum(f) for f in leaves) / sum(f.size for f in leaves)),
             "fisher_new_max": float(max(jnp.max(f) for f in leaves)),
-            "advantage_abs_mean": float(np.mean(np.abs(np.concatenate(advantages)[:n]))),
             "wall_s": time.perf_counter() - start,
         })
 
@@ -261,15 +304,17 @@ class Trainer:
             writer = csv.DictWriter(f, fieldnames=RESULTS_FIELDS)
             if new:
                 writer.writeheader()
-            for j, task in enumerate(cfg.tasks):
-                for network in ("active", "kb"):
-                    result = evaluate(
-                        cfg, self.a2c, self.agent, task, agent_steps=phase.steps, num_envs=cfg.eval_envs,
-                        network=network, laterals=self.active_laterals, seed=derive_seed(cfg.seed, index, j),
-                    )
-                    writer.writerow(dict(
-                        env_step=self.env_step, phase_index=index, after_task=phase.task, visit=phase.visit,
-                        eval_task=task, network=network, score=result.mean, episodes=len(result.scores),
-                        agent_steps=result.agent_steps,
-                    ))
-                    f.flush()
+            pairs = [(j, task, network) for j, task in enumerate(cfg.tasks) for network in ("active", "kb")]
+            bar = tqdm(pairs, desc=f"[{index + 1}/{len(self.schedule)}] evaluate after {phase.task} visit {phase.visit + 1}",
+                       disable=not self.progress_bar, dynamic_ncols=True, unit=" evals")
+            for j, task, network in bar:
+                result = evaluate(
+                    cfg, self.a2c, self.agent, task, agent_steps=phase.steps, num_envs=cfg.eval_envs,
+                    network=network, laterals=self.active_laterals, seed=derive_seed(cfg.seed, index, j),
+                )
+                writer.writerow(dict(
+                    env_step=self.env_step, phase_index=index, after_task=phase.task, visit=phase.visit,
+                    eval_task=task, network=network, score=result.mean, episodes=len(result.scores),
+                    agent_steps=result.agent_steps,
+                ))
+                f.flush()

@@ -37,6 +37,7 @@ class RolloutCollector:
         self.terminals = np.zeros((num_steps, n), bool)
         self.truncations = np.zeros((num_steps, n), bool)
         self.truncation_values = np.zeros((num_steps, n), np.float32)
+        self.resets = np.zeros((num_steps, n), bool)
         self._current = env.reset()
 
     def collect(self, policy: Policy, value_fn: ValueFn) -> tuple[Rollout, list[Episode]]:
@@ -51,6 +52,8 @@ class RolloutCollector:
             self.terminals[t] = out.terminal
             self.truncations[t] = out.truncated
             self.truncation_values[t] = 0.0
+            self.resets[t] = False
+            self.resets[t, out.episode_envs] = True
             if out.truncated.any():
                 idx = np.flatnonzero(out.truncated)
                 self.truncation_values[t, idx] = np.asarray(value_fn(out.final_obs))[idx]
@@ -64,5 +67,6 @@ class RolloutCollector:
             terminals=self.terminals,
             truncations=self.truncations,
             truncation_values=self.truncation_values,
+            resets=self.resets,
         )
         return batch, episodes

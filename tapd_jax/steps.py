@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from tapd_jax.losses import a2c_loss, distill_kl, ewc_penalty, nstep_returns
-from tapd_jax.networks import Column, column_forward
+from tapd_jax.losses import a2c_loss, distill_kl, ewc_penalty, forward_loss, intrinsic_reward, nstep_returns
+from tapd_jax.networks import Column, ForwardModel, column_forward
 from tapd_jax.state import TrainState, make_optimizer
 
 
@@ -31,6 +31,7 @@ class Rollout:
     terminals: jax.Array  # [T, N] bool training terminals
     truncations: jax.Array  # [T, N] bool time-limit truncations
     truncation_values: jax.Array  # [T, N] value of the final observation where truncated, else 0
+    resets: jax.Array  # [T, N] bool: a real episode ended here, so obs[t + 1] starts a new game
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +42,7 @@ class A2CSteps:
     value: Callable[..., jax.Array]
     advantages: Callable[..., jax.Array]
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
+    update_unjitted: Callable[..., tuple[TrainState, dict[str, jax.Array]]]  # to compose inside other jits
 
 
 def make_a2c_steps(column: Column, cfg) -> A2CSteps:
@@ -59,36 +61,30 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
     def value(params: Any, kb_params: Any, obs: jax.Array, *, laterals: bool) -> jax.Array:
         return column_forward(column, params, kb_params, obs, laterals)[1]
 
+    def rollout_forward(params: Any, kb_params: Any, batch: Rollout, laterals: bool):
+        """Logits [T * N, A] of the rollout's steps and values [T + 1, N] (the last to bootstrap)."""
+        steps, envs = batch.actions.shape
+        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
+        logits, values, _ = column_forward(column, params, kb_params, obs, laterals)
+        return logits[: steps * envs], values.reshape(steps + 1, envs)
+
+    def returns_of(batch: Rollout, bootstrap: jax.Array) -> jax.Array:
+        return nstep_returns(
+            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values, bootstrap, gamma=gamma
+        )
+
     @partial(jax.jit, static_argnames=("laterals",))
     def advantages(params: Any, kb_params: Any, batch: Rollout, *, laterals: bool) -> jax.Array:
         """n-step advantages R_t - V(s_t) [T, N] of a rollout under these parameters."""
-        steps, envs = batch.actions.shape
-        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-        values = column_forward(column, params, kb_params, obs, laterals)[1].reshape(steps + 1, envs)
-        returns = nstep_returns(
-            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values, values[-1], gamma=gamma
-        )
-        return returns - values[:-1]
+        _, values = rollout_forward(params, kb_params, batch, laterals)
+        return returns_of(batch, values[-1]) - values[:-1]
 
-    @partial(jax.jit, static_argnames=("laterals",))
-    def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
-        """One A2C step on a rollout; the KB is read (under stop_gradient) but never moved."""
-        steps, envs = batch.actions.shape
-
+    def update_unjitted(state: TrainState, kb_params: Any, batch: Rollout, laterals: bool):
         def loss_fn(params):
-            obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-            logits, values, _ = column_forward(column, params, kb_params, obs, laterals)
-            values = values.reshape(steps + 1, envs)
-            returns = nstep_returns(
-                batch.rewards,
-                batch.terminals,
-                batch.truncations,
-                batch.truncation_values,
-                jax.lax.stop_gradient(values[-1]),
-                gamma=gamma,
-            )
+            logits, values = rollout_forward(params, kb_params, batch, laterals)
+            returns = returns_of(batch, jax.lax.stop_gradient(values[-1]))
             return a2c_loss(
-                logits[: steps * envs],
+                logits,
                 values[:-1].reshape(-1),
                 batch.actions.reshape(-1),
                 returns.reshape(-1),
@@ -100,7 +96,12 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         metrics["grad_norm"] = optax.global_norm(grads)
         return state.apply_gradients(grads, tx), metrics
 
-    return A2CSteps(act=act, value=value, advantages=advantages, update=update)
+    @partial(jax.jit, static_argnames=("laterals",))
+    def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
+        """One A2C step on a rollout; the KB is read (under stop_gradient) but never moved."""
+        return update_unjitted(state, kb_params, batch, laterals)
+
+    return A2CSteps(act=act, value=value, advantages=advantages, update=update, update_unjitted=update_unjitted)
 
 
 def make_distill_step(column: Column, cfg):
@@ -131,3 +132,82 @@ def make_distill_step(column: Column, cfg):
         return kb.apply_gradients(grads, tx), metrics
 
     return update
+
+
+FORWARD_TARGETS = ("stop_gradient", "gradient", "frozen")
+
+
+@dataclasses.dataclass(frozen=True)
+class ExploreSteps:
+    """Jitted steps of the task-agnostic phase: intrinsic rewards and the joint explore update."""
+
+    rewards: Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
+    update: Callable[..., tuple[TrainState, TrainState, dict[str, jax.Array]]]
+
+
+def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2CSteps) -> ExploreSteps:
+    """A2C of the active column on r_i = log(L_forward + eps) alone, and the forward model's step.
+
+    L_forward = ||phi(s_{t+1}) - F(phi(s_t), a_t)||^2 per transition. Target features are under
+    stop_gradient ("stop_gradient", default), trained through ("gradient", the reference code), or
+    the encoder is never trained ("frozen": random features, Burda et al. 2018). Transitions across
+    a game reset (the next frame belongs to a new game) are left out of L_forward and get the
+    batch-mean reward. The intrinsic return is non-episodic unless cfg.intrinsic_episodic: a
+    log reward is mostly negative, and cutting returns at terminals would pay the agent to die.
+    The rollout's extrinsic rewards are never read.
+    """
+    if cfg.forward_target not in FORWARD_TARGETS:
+        raise ValueError(f"forward_target must be one of {FORWARD_TARGETS}, got {cfg.forward_target!r}")
+    eps, target, episodic = cfg.intrinsic_eps, cfg.forward_target, cfg.intrinsic_episodic
+    tx = make_optimizer(cfg)
+
+    def forward_loss_fn(params: Any, batch: Rollout):
+        steps, envs = batch.actions.shape
+        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
+        phi = forward_model.apply(params, obs, method=ForwardModel.encode).reshape(steps + 1, envs, -1)
+        phi_t, phi_next = phi[:-1].reshape(steps * envs, -1), phi[1:].reshape(steps * envs, -1)
+        if target != "gradient":
+            phi_next = jax.lax.stop_gradient(phi_next)
+        pred = forward_model.apply(params, phi_t, batch.actions.reshape(-1), method=ForwardModel.predict)
+        per_sample = forward_loss(phi_next, pred)
+        valid = ~batch.resets.reshape(-1)
+        loss = jnp.sum(jnp.where(valid, per_sample, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+        return loss, (per_sample, valid, phi_t)
+
+    def rewards_and_metrics(per_sample, valid, phi_t, shape):
+        r = intrinsic_reward(per_sample, eps=eps)
+        mean_valid = jnp.sum(jnp.where(valid, r, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+        r = jnp.where(valid, r, mean_valid).reshape(shape)
+        metrics = {
+            "intrinsic_reward": jnp.mean(r),
+            "forward_loss_per_sample": jnp.mean(per_sample),
+            "feature_std": jnp.mean(jnp.std(phi_t, axis=0)),
+        }
+        return r, metrics
+
+    @jax.jit
+    def rewards(forward_params: Any, batch: Rollout):
+        """Intrinsic rewards [T, N] of a rollout under the current forward model (no update)."""
+        _, (per_sample, valid, phi_t) = forward_loss_fn(forward_params, batch)
+        return rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
+
+    def intrinsic_batch(batch: Rollout, r: jax.Array) -> Rollout:
+        if episodic:
+            return batch.replace(rewards=r)
+        none = jnp.zeros_like(batch.terminals)
+        return batch.replace(rewards=r, terminals=none, truncations=none)
+
+    @partial(jax.jit, static_argnames=("laterals",))
+    def update(active: TrainState, forward: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
+        """Rewards from the forward model before its step, then one A2C step and one forward step."""
+        (loss, (per_sample, valid, phi_t)), grads = jax.value_and_grad(forward_loss_fn, has_aux=True)(forward.params, batch)
+        if target == "frozen":
+            grads = jax.tree_util.tree_map_with_path(
+                lambda path, g: jnp.zeros_like(g) if "encoder" in jax.tree_util.keystr(path) else g, grads
+            )
+        r, metrics = rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
+        active, a2c_metrics = a2c.update_unjitted(active, kb_params, intrinsic_batch(batch, r), laterals)
+        metrics = {**a2c_metrics, **metrics, "forward_loss": loss, "forward_grad_norm": optax.global_norm(grads)}
+        return active, forward.apply_gradients(grads, tx), metrics
+
+    return ExploreSteps(rewards=rewards, update=update)

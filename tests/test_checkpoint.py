@@ -21,6 +21,7 @@ def _trained_agent(cfg, steps):
         terminals=np.zeros((2, 2), bool),
         truncations=np.zeros((2, 2), bool),
         truncation_values=np.zeros((2, 2), np.float32),
+        resets=np.zeros((2, 2), bool),
     )
     active, _ = steps.update(agent.active, agent.kb.params, batch, laterals=True)
     return agent.replace(active=active)  # optimiser state is non-trivial now

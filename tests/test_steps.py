@@ -25,6 +25,7 @@ def _batch(T=4, N=3, seed=0):
         terminals=rng.random((T, N)) < 0.2,
         truncations=np.zeros((T, N), bool),
         truncation_values=np.zeros((T, N), np.float32),
+        resets=np.zeros((T, N), bool),
     )
 
 

@@ -1,0 +1,154 @@
+"""The task-agnostic phase: forward model, intrinsic reward, the explore update, draws and variations."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tapd_jax.config import Config
+from tapd_jax.envs import ATARI_SPEC
+from tapd_jax.losses import intrinsic_reward
+from tapd_jax.methods import agnostic_draws, schedule
+from tapd_jax.networks import ForwardModel
+from tapd_jax.state import networks, new_agent
+from tapd_jax.steps import Rollout, make_a2c_steps, make_explore_steps
+
+
+def _batch(T=3, N=2, seed=0, rewards=None):
+    rng = np.random.default_rng(seed)
+    resets = np.zeros((T, N), bool)
+    resets[1, 0] = True
+    return Rollout(
+        obs=rng.integers(0, 256, (T + 1, N, 4, 84, 84), dtype=np.uint8),
+        actions=rng.integers(0, 4, (T, N)).astype(np.int32),
+        rewards=np.zeros((T, N), np.float32) if rewards is None else rewards,
+        terminals=resets.copy(),
+        truncations=np.zeros((T, N), bool),
+        truncation_values=np.zeros((T, N), np.float32),
+        resets=resets,
+    )
+
+
+def _steps(**overrides):
+    cfg = Config(**overrides)
+    column, model = networks(cfg, ATARI_SPEC)
+    a2c = make_a2c_steps(column, cfg)
+    return cfg, model, make_explore_steps(column, model, cfg, a2c), new_agent(cfg, ATARI_SPEC)
+
+
+def test_intrinsic_reward_hand_numbers():
+    np.testing.assert_allclose(intrinsic_reward(jnp.array([3.0, 0.0, np.e - 1e-6, 0.01]), eps=1e-6),
+                               [np.log(3.0), np.log(1e-6), 1.0, np.log(0.010001)], rtol=1e-5, atol=1e-6)
+    # the reward is a constant for the policy: no gradient flows back into the forward loss
+    assert float(jax.grad(lambda x: intrinsic_reward(x, eps=1e-6).sum())(jnp.array([2.0]))[0]) == 0.0
+
+
+def test_rewards_are_log_of_per_sample_forward_loss():
+    cfg, model, explore, agent = _steps()
+    batch = _batch()
+    r, m = explore.rewards(agent.forward.params, batch)
+    phi = model.apply(agent.forward.params, batch.obs.reshape(-1, 4, 84, 84), method=ForwardModel.encode).reshape(4, 2, -1)
+    pred = model.apply(agent.forward.params, phi[:-1].reshape(6, -1), batch.actions.reshape(-1), method=ForwardModel.predict)
+    loss = np.sum((np.asarray(phi[1:]).reshape(6, -1) - np.asarray(pred)) ** 2, axis=-1).reshape(3, 2)
+    expected = np.log(loss + cfg.intrinsic_eps)
+    valid = ~batch.resets
+    np.testing.assert_allclose(np.asarray(r)[valid], expected[valid], rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(r)[1, 0], expected[valid].mean(), rtol=1e-4)  # a reset gets the mean
+
+
+def test_forward_step_lowers_the_forward_loss_on_a_fixed_batch():
+    cfg, model, explore, agent = _steps()
+    batch = _batch()
+    active, forward = agent.active, agent.forward
+    losses = []
+    for _ in range(10):
+        active, forward, m = explore.update(active, forward, agent.kb.params, batch, laterals=False)
+        losses.append(float(m["forward_loss"]))
+    assert losses[-1] < 0.5 * losses[0], losses
+    assert set(m) >= {"intrinsic_reward", "forward_loss", "feature_std", "entropy", "policy_loss"}
+
+
+def _encoder_grads(target):
+    cfg, model, explore, agent = _steps(forward_target=target)
+    from tapd_jax.losses import forward_loss
+
+    batch = _batch()
+    obs = jnp.asarray(batch.obs.reshape(-1, 4, 84, 84))
+
+    def target_only(params):  # the loss as a function of the encoder through phi(s_{t+1}) only
+        phi = model.apply(params, obs, method=ForwardModel.encode).reshape(4, 2, -1)
+        fixed = jax.lax.stop_gradient(model.apply(agent.forward.params, obs, method=ForwardModel.encode)).reshape(4, 2, -1)
+        nxt = phi[1:] if target == "gradient" else jax.lax.stop_gradient(phi[1:])
+        pred = model.apply(agent.forward.params, fixed[:-1].reshape(6, -1), batch.actions.reshape(-1), method=ForwardModel.predict)
+        return jnp.mean(forward_loss(nxt.reshape(6, -1), pred))
+
+    return jax.grad(target_only)(agent.forward.params)["params"]["encoder"]
+
+
+def test_stop_gradient_stops_the_targets_gradient():
+    stopped = _encoder_grads("stop_gradient")
+    through = _encoder_grads("gradient")
+    assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree.leaves(stopped))
+    assert any(float(jnp.abs(g).max()) > 0.0 for g in jax.tree.leaves(through))
+
+
+@pytest.mark.parametrize("target, encoder_moves", [("stop_gradient", True), ("gradient", True), ("frozen", False)])
+def test_encoder_training_per_option(target, encoder_moves):
+    cfg, model, explore, agent = _steps(forward_target=target)
+    _, forward, _ = explore.update(agent.active, agent.forward, agent.kb.params, _batch(), laterals=False)
+    before, after = agent.forward.params["params"], forward.params["params"]
+    moved = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(before["encoder"]), jax.tree.leaves(after["encoder"]), strict=True)]
+    assert any(moved) == encoder_moves and all(moved) == encoder_moves
+    assert not np.array_equal(before["pred_out"]["kernel"], after["pred_out"]["kernel"])
+
+
+def test_extrinsic_reward_is_never_used():
+    cfg, model, explore, agent = _steps()
+    zero = _batch(rewards=np.zeros((3, 2), np.float32))
+    rand = _batch(rewards=np.random.default_rng(5).normal(size=(3, 2)).astype(np.float32) * 100)
+    out_a = explore.update(agent.active, agent.forward, agent.kb.params, zero, laterals=True)
+    out_b = explore.update(agent.active, agent.forward, agent.kb.params, rand, laterals=True)
+    jax.tree.map(np.testing.assert_array_equal, out_a, out_b)
+
+
+def test_draws_reproducible_and_cover_both_games():
+    cfg = Config(num_samples_drawn=25)
+    a, b = agnostic_draws(cfg), agnostic_draws(dataclasses.replace(cfg))
+    assert a == b and len(a) == 25 and set(a) == {"SpaceInvaders", "BeamRider"}
+    assert agnostic_draws(dataclasses.replace(cfg, seed=1)) != a
+
+
+def _agnostic_part(cfg):
+    return [(p.kind, p.task, p.visit, p.steps) for p in schedule(cfg) if p.agnostic]
+
+
+def test_variation_schedules():
+    base = dict(method="tapd", num_samples_drawn=3, num_env_steps_agnostic=30, num_env_steps_agnostic_compress=20,
+                num_steps_fisher=2, batch_size_fisher=5)
+    v1 = Config(**base, variation=1)
+    games = agnostic_draws(v1)
+    assert _agnostic_part(v1) == [x for d, g in enumerate(games)
+                                  for x in (("explore", g, d, 30), ("compress", g, d, 20), ("fisher", g, d, 10))]
+    v2 = Config(**base, variation=2)
+    assert _agnostic_part(v2) == [x for d in range(3)
+                                  for x in (("explore", "SpaceInvaders", d, 30), ("compress", "SpaceInvaders", d, 20),
+                                            ("fisher", "SpaceInvaders", d, 10))]
+    v3 = Config(**base, variation=3)
+    assert _agnostic_part(v3) == [("explore", "SpaceInvaders", 0, 30), ("compress", "SpaceInvaders", 0, 20),
+                                  ("fisher", "SpaceInvaders", 0, 10)]
+    for cfg in (v1, v2, v3):  # then Progress & Compress over the five tasks, three visits
+        rest = [p for p in schedule(cfg) if not p.agnostic]
+        assert [(p.kind, p.task, p.visit) for p in rest[:4]] == [
+            ("progress", "Pong", 0), ("compress", "Pong", 0), ("fisher", "Pong", 0), ("evaluate", "Pong", 0)]
+        assert len(rest) == 5 * 3 * 4
+
+
+def test_method_tapd_and_agnostic_phase_agree():
+    from tapd_jax.config import ConfigError, from_dict
+
+    assert from_dict({"method": "tapd"}).agnostic_phase is True
+    assert from_dict({"agnostic_phase": True}).method == "tapd"
+    with pytest.raises(ConfigError, match="agnostic_phase"):
+        from_dict({"agnostic_phase": True, "method": "a2c"})
