@@ -22,20 +22,22 @@ class CheckpointError(RuntimeError):
 
 
 class Checkpointer:
-    """Saves to <run_dir>/checkpoints; keeps every phase-boundary checkpoint and the last `keep` others."""
+    """Saves to <run_dir>/checkpoints; keeps every `permanent` checkpoint and the last `keep` others."""
 
     def __init__(self, run_dir: str | Path, keep: int = 3):
         self.directory = Path(run_dir).absolute() / "checkpoints"
         self.keep = keep
         self._manager = ocp.CheckpointManager(
             self.directory,
-            options=ocp.CheckpointManagerOptions(max_to_keep=None, enable_async_checkpointing=False, create=True),
+            options=ocp.CheckpointManagerOptions(
+                max_to_keep=None, enable_async_checkpointing=False, create=True, cleanup_tmp_directories=True
+            ),
             item_names=("state", "meta"),
         )
 
-    def save(self, env_step: int, state: Any, meta: dict[str, Any], *, boundary: bool) -> Path:
-        meta = {**meta, "format_version": FORMAT_VERSION, "env_step": env_step, "boundary": boundary}
-        if env_step in self._manager.all_steps():  # e.g. a boundary right after a periodic save
+    def save(self, env_step: int, state: Any, meta: dict[str, Any], *, permanent: bool) -> Path:
+        meta = {**meta, "format_version": FORMAT_VERSION, "env_step": env_step, "permanent": permanent}
+        if env_step in self._manager.all_steps():  # a later position at the same env step (e.g. after an evaluation)
             self._manager.delete(env_step)
         self._manager.save(
             env_step,
@@ -47,7 +49,7 @@ class Checkpointer:
         return self.directory / str(env_step)
 
     def _prune(self) -> None:
-        periodic = [s for s in self._manager.all_steps() if not read_meta(self.directory / str(s)).get("boundary")]
+        periodic = [s for s in self._manager.all_steps() if not read_meta(self.directory / str(s)).get("permanent")]
         for step in sorted(periodic)[: -self.keep]:
             self._manager.delete(step)
 

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
+import os
 import shutil
+import signal
 import sys
 from pathlib import Path
 
@@ -29,6 +32,7 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", help="run name: the run directory is <runs-dir>/<name>")
     p.add_argument("--runs-dir", default="runs", help="parent of run directories (default: runs)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    p.add_argument("--resume", metavar="RUN_DIR", help="go on with a run from its newest checkpoint (its own config)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-tensorboard", action="store_true", help="CSV logs only")
     group = p.add_argument_group("config overrides (one per config key; lists comma-separated)")
@@ -63,29 +67,68 @@ def train_main(argv: list[str] | None = None) -> int:
 
 def _train(argv: list[str] | None) -> int:
     args = _train_parser().parse_args(argv)
-    cfg = config_lib.load(args.config, _overrides(args))
-    from tapd_jax.envs import run_spec
-    from tapd_jax.methods import run_tasks
+    from tapd_jax.phases import NumericalError, Stopped, Trainer
 
-    try:
-        run_spec(run_tasks(cfg))
-    except ValueError as e:
-        raise config_lib.ConfigError(f"config key 'tasks': {e}") from None
-    name = args.name or f"{cfg.method}_seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}"
-    run_dir = Path(args.runs_dir) / name
-    if run_dir.exists():
-        if not args.overwrite:
-            raise UsageError(f"run directory {run_dir} exists (use --overwrite to replace it)")
-        shutil.rmtree(run_dir)
+    kw = dict(progress_bar=not args.no_progress, tensorboard=not args.no_tensorboard)
+    if args.resume:
+        if args.config or _overrides(args) or args.name or args.overwrite:
+            raise UsageError("--resume takes the run's own config: give no --config, --name, --overwrite or overrides")
+        run_dir = Path(args.resume)
+        if not run_dir.is_dir():
+            raise UsageError(f"--resume: no run directory {run_dir}")
+        trainer = Trainer.resume(run_dir, **kw)
+        first, done = trainer.start
+        print(f"resuming {run_dir} at phase {first + 1}/{len(trainer.schedule)}, {done} env steps into it "
+              f"(run env step {trainer.env_step}); envs restart from fresh seeded resets", file=sys.stderr)
+    else:
+        cfg = config_lib.load(args.config, _overrides(args))
+        from tapd_jax.envs import run_spec
+        from tapd_jax.methods import run_tasks
 
-    from tapd_jax.phases import Trainer
+        try:
+            run_spec(run_tasks(cfg))
+        except ValueError as e:
+            raise config_lib.ConfigError(f"config key 'tasks': {e}") from None
+        name = args.name or f"{cfg.method}_seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}"
+        run_dir = Path(args.runs_dir) / name
+        if run_dir.exists():
+            if not args.overwrite:
+                raise UsageError(f"run directory {run_dir} exists (use --resume {run_dir} or --overwrite)")
+            shutil.rmtree(run_dir)
+        trainer = Trainer(cfg, run_dir, **kw)
+        print(f"run directory: {run_dir}", file=sys.stderr)
 
-    trainer = Trainer(cfg, run_dir, progress_bar=not args.no_progress, tensorboard=not args.no_tensorboard)
-    print(f"run directory: {run_dir}", file=sys.stderr)
-    final = trainer.run()
+    with _stop_on_signals(trainer):
+        try:
+            final = trainer.run()
+        except Stopped as e:
+            where = f"checkpoint {e.checkpoint}" if e.checkpoint else "no checkpoint yet"
+            print(f"bin/train: stopped by signal {e.signum}; {where}; resume with: bin/train --resume {run_dir}", file=sys.stderr)
+            return 128 + e.signum
+        except NumericalError as e:
+            print(f"bin/train: numerical fault: {e}", file=sys.stderr)
+            return 3
     print(f"final checkpoint: {final}")
     print(f"evaluate with: bin/evaluate --checkpoint {final}")
     return 0
+
+
+@contextlib.contextmanager
+def _stop_on_signals(trainer):
+    """SIGINT/SIGTERM: finish the current update, checkpoint, exit 130/143; a second one exits at once."""
+
+    def handler(signum, _frame):
+        if trainer.stop_signal is not None:
+            os._exit(128 + signum)
+        trainer.request_stop(signum)
+        print(f"\nbin/train: signal {signum}: stopping after this update (again to quit at once)", file=sys.stderr)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
 
 
 def _evaluate_parser() -> argparse.ArgumentParser:

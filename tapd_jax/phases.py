@@ -3,12 +3,18 @@
 The trainer is the only stateful piece: it threads the pure `AgentState` through the jitted steps,
 steps the envs on the host, and counts env steps over the whole run (the checkpoint step).
 Progress, compress and Fisher interaction count as env steps; evaluation does not.
+
+Robustness: `Trainer.resume` continues a run from its newest checkpoint at the exact schedule
+position (envs are re-created and reset with a seed derived from that position: emulator state
+cannot be saved); `request_stop` (from a signal) ends the run at the next update with a
+checkpoint; a non-finite loss, gradient or parameter raises `NumericalError` before anything bad
+is saved.
 """
 
 from __future__ import annotations
 
 import collections
-import csv
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -19,17 +25,30 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from tapd_jax.checkpoint import Checkpointer
+from tapd_jax import checkpoint as ckpt_lib
+from tapd_jax.checkpoint import Checkpointer, CheckpointError
 from tapd_jax.envs import derive_seed, make_env, run_spec
 from tapd_jax.evaluation import evaluate
 from tapd_jax.fisher import fisher_diagonal, make_fisher_step, minmax_normalise, online_update
-from tapd_jax.logger import RunLogger
+from tapd_jax.logger import RunLogger, _CsvFile, truncate_logs
 from tapd_jax.methods import Phase, run_tasks, schedule
 from tapd_jax.rollout import Episode, RolloutCollector
 from tapd_jax.state import AgentState, networks, new_agent, reinit_active
 from tapd_jax.steps import Rollout, make_a2c_steps, make_distill_step, make_explore_steps
 
 RESULTS_FIELDS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
+
+
+class Stopped(Exception):
+    """The run stopped on request (a signal); `checkpoint` is where `--resume` goes on from."""
+
+    def __init__(self, signum: int, checkpoint: Path | None):
+        super().__init__(f"stopped by signal {signum}")
+        self.signum, self.checkpoint = signum, checkpoint
+
+
+class NumericalError(Exception):
+    """A non-finite loss, gradient or parameter; the message names phase, task, step and term."""
 
 
 def ewc_active(cfg, *, compresses_done: int, phase_steps_done: int) -> bool:
@@ -56,6 +75,48 @@ class Trainer:
         self.compresses_done = 0  # the KB holds something (laterals on, EWC possible) once this is > 0
         self.active_laterals = False  # whether the current active column was trained reading the KB
         self.last_checkpoint: Path | None = None
+        self.start = (0, 0)  # (phase index, env steps of it already done): where run() begins
+        self.stop_signal: int | None = None
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, **kw) -> Trainer:
+        """A trainer positioned at the newest complete checkpoint of run_dir, logs cut back to it."""
+        from tapd_jax import config as config_lib
+
+        path = ckpt_lib.resolve(run_dir)
+        meta = ckpt_lib.read_meta(path)
+        try:
+            cfg = config_lib.from_dict(meta["config"])
+        except config_lib.ConfigError as e:
+            raise CheckpointError(f"checkpoint {path}: its config no longer loads ({e})") from None
+        if [dataclasses.asdict(p) for p in schedule(cfg)] != meta.get("schedule"):
+            raise CheckpointError(f"checkpoint {path}: its schedule differs from what this code makes of its config")
+        agent = ckpt_lib.restore(path, new_agent(cfg, run_spec(run_tasks(cfg))))
+        pos = meta["position"]
+        index, done, complete = pos["phase_index"], pos["phase_steps_done"], pos["phase_complete"]
+
+        def keep(row_index: int, row_step: int) -> bool:
+            if row_index != index:
+                return row_index < index
+            return complete or row_step <= meta["env_step"]
+
+        truncate_logs(Path(run_dir), keep)  # before the logger opens the files for appending
+        trainer = cls(cfg, run_dir, **kw)
+        trainer.agent = agent
+        trainer.env_step = meta["env_step"]
+        trainer.compresses_done = meta["compresses_done"]
+        trainer.active_laterals = meta["laterals"]
+        trainer.last_checkpoint = path
+        trainer.start = (index + 1, 0) if complete else (index, done)
+        if trainer.start[0] >= len(trainer.schedule):
+            trainer.logger.close()
+            trainer.checkpointer.close()
+            raise CheckpointError(f"run {run_dir} has finished: nothing left to run (final checkpoint {path})")
+        return trainer
+
+    def request_stop(self, signum: int) -> None:
+        """Finish the current update, checkpoint, and raise Stopped (called from a signal handler)."""
+        self.stop_signal = signum
 
     # ---- the run ----
     def run(self) -> Path:
@@ -63,17 +124,23 @@ class Trainer:
             "explore": self.explore, "progress": self.progress, "compress": self.compress,
             "fisher": self.fisher, "evaluate": self.evaluate,
         }
+        first, done = self.start
         try:
-            for index, phase in enumerate(self.schedule):
-                runners[phase.kind](index, phase)
-                self.checkpoint(index, phase, phase_steps_done=phase.steps, boundary=True)
+            for index in range(first, len(self.schedule)):
+                phase = self.schedule[index]
+                self._check_stop()
+                runners[phase.kind](index, phase, done if index == first else 0)
+                self.checkpoint(index, phase, phase_steps_done=phase.steps, complete=True)
         finally:
             self.logger.close()
             self.checkpointer.close()
         assert self.last_checkpoint is not None
         return self.last_checkpoint
 
-    def checkpoint(self, index: int, phase: Phase, *, phase_steps_done: int, boundary: bool) -> None:
+    def checkpoint(self, index: int, phase: Phase, *, phase_steps_done: int, complete: bool) -> None:
+        """Every phase boundary and every checkpoint_every env steps. Kept for good: the end of each
+        task visit (or draw), which holds the KB after it and the active column as it was at the end
+        of its progress phase; the others rotate (keep_checkpoints)."""
         meta = {
             "config": self.cfg.to_dict(),
             "position": {
@@ -83,12 +150,28 @@ class Trainer:
                 "task": phase.task,
                 "visit": phase.visit,
                 "phase_steps_done": phase_steps_done,
-                "phase_complete": boundary,
+                "phase_complete": complete,
             },
             "compresses_done": self.compresses_done,
             "laterals": self.active_laterals,
+            "schedule": [dataclasses.asdict(p) for p in self.schedule],
         }
-        self.last_checkpoint = self.checkpointer.save(self.env_step, self.agent, meta, boundary=boundary)
+        following = self.schedule[index + 1] if index + 1 < len(self.schedule) else None
+        visit_ends = following is None or (following.task, following.visit, following.agnostic) != (
+            phase.task, phase.visit, phase.agnostic)
+        self.last_checkpoint = self.checkpointer.save(self.env_step, self.agent, meta, permanent=complete and visit_ends)
+
+    def _check_stop(self) -> None:
+        if self.stop_signal is not None:
+            raise Stopped(self.stop_signal, self.last_checkpoint)
+
+    def _check_finite(self, index: int, phase: Phase, metrics: dict[str, float]) -> None:
+        bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+        if bad:
+            raise NumericalError(
+                f"non-finite {', '.join(bad)} in phase {index} ({phase.label} {phase.task} visit {phase.visit + 1}) "
+                f"at run env step {self.env_step}; the last good checkpoint is {self.last_checkpoint}"
+            )
 
     # ---- the shared rollout loop ----
     def _rollouts(
@@ -100,18 +183,22 @@ class Trainer:
         update: Callable[[Rollout, int], dict],
         *,
         sync: Callable[[], None],
-        periodic_checkpoints: bool = True,
+        done: int = 0,
+        mid_phase_checkpoints: bool = True,
     ) -> None:
-        """Rollouts of the phase's task until phase.steps env steps; `update(batch, steps_done)`
-        returns metrics; `sync()` writes the phase's running state into self.agent (checkpoints)."""
+        """Rollouts of the phase's task from `done` to phase.steps env steps; `update(batch,
+        steps_done)` returns metrics; `sync()` writes the phase's running state into self.agent.
+        Without mid-phase checkpoints a stop request abandons the phase (resume redoes it)."""
         cfg = self.cfg
-        env = make_env(cfg, phase.task, derive_seed(cfg.seed, index))
+        env = make_env(cfg, phase.task, derive_seed(cfg.seed, index, done))
         collector = RolloutCollector(env, cfg.num_steps, clip_rewards=cfg.clip_rewards)
         per_update = cfg.num_steps * cfg.num_processes
         num_updates = math.ceil(phase.steps / per_update)
         recent: collections.deque[float] = collections.deque(maxlen=10)
+        first = done // per_update
         bar = tqdm(
             total=num_updates * per_update,
+            initial=first * per_update,
             desc=f"[{index + 1}/{len(self.schedule)}] {phase.label} {phase.task} {'draw' if phase.agnostic else 'visit'} {phase.visit + 1}",
             unit=" steps",
             unit_scale=True,
@@ -119,36 +206,42 @@ class Trainer:
             dynamic_ncols=True,
         )
         start = last_log = time.perf_counter()
-        steps_at_log = 0
+        steps_at_log = first * per_update
         try:
-            for u in range(1, num_updates + 1):
+            for u in range(first + 1, num_updates + 1):
                 batch, episodes = collector.collect(policy, value_fn)
-                metrics = update(batch, (u - 1) * per_update)
+                metrics = {k: float(v) for k, v in jax.device_get(update(batch, (u - 1) * per_update)).items()}
+                self._check_finite(index, phase, metrics)
                 self.env_step += per_update
-                self._log_episodes(phase, episodes, recent)
+                self._log_episodes(index, phase, episodes, recent)
                 bar.update(per_update)
                 if u % cfg.log_every == 0 or u == num_updates:
                     now = time.perf_counter()
-                    row = {k: float(v) for k, v in metrics.items()}
+                    row = dict(metrics)
                     row["steps_per_s"] = (u * per_update - steps_at_log) / max(now - last_log, 1e-9)
                     row["recent_score"] = float(np.mean(recent)) if recent else float("nan")
                     row["wall_s"] = now - start
-                    self.logger.train(self.env_step, phase.label, phase.task, phase.visit, row)
+                    self.logger.train(index, self.env_step, phase.label, phase.task, phase.visit, row)
                     bar.set_postfix(score=f"{row['recent_score']:.1f}", sps=f"{row['steps_per_s']:.0f}")
                     last_log, steps_at_log = now, u * per_update
+                if u == num_updates:
+                    continue
                 crossed = self.env_step // cfg.checkpoint_every > (self.env_step - per_update) // cfg.checkpoint_every
-                if crossed and u < num_updates and periodic_checkpoints:
+                if self.stop_signal is not None and not mid_phase_checkpoints:
+                    self._check_stop()
+                if (crossed or self.stop_signal is not None) and mid_phase_checkpoints:
                     sync()
-                    self.checkpoint(index, phase, phase_steps_done=u * per_update, boundary=False)
+                    self.checkpoint(index, phase, phase_steps_done=u * per_update, complete=False)
+                    self._check_stop()
         finally:
             bar.close()
             env.close()
         sync()
 
-    def _log_episodes(self, phase: Phase, episodes: list[Episode], recent: collections.deque) -> None:
+    def _log_episodes(self, index: int, phase: Phase, episodes: list[Episode], recent: collections.deque) -> None:
         for ep in episodes:
             recent.append(ep.score)
-            self.logger.episode(self.env_step, phase.label, phase.task, phase.visit, ep.score, ep.length)
+            self.logger.episode(index, self.env_step, phase.label, phase.task, phase.visit, ep.score, ep.length)
 
     # ---- phases ----
     def _start_active(self, fresh: bool) -> bool:
@@ -159,9 +252,9 @@ class Trainer:
         self.agent = self.agent.replace(lateral_kb=self.agent.kb.params)
         return self.active_laterals
 
-    def progress(self, index: int, phase: Phase) -> None:
+    def progress(self, index: int, phase: Phase, done: int = 0) -> None:
         """A2C of a freshly initialised active column on one task, clipped extrinsic reward."""
-        laterals = self._start_active(fresh=True)
+        laterals = self._start_active(fresh=True) if done == 0 else self.active_laterals
         kb_params = self.agent.lateral_kb  # frozen for the whole phase
         active, key = self.agent.active, self.agent.key
 
@@ -182,12 +275,12 @@ class Trainer:
         def sync():
             self.agent = self.agent.replace(active=active, key=key)
 
-        self._rollouts(index, phase, policy, value_fn, update, sync=sync)
+        self._rollouts(index, phase, policy, value_fn, update, sync=sync, done=done)
 
-    def explore(self, index: int, phase: Phase) -> None:
+    def explore(self, index: int, phase: Phase, done: int = 0) -> None:
         """Task-agnostic exploration: A2C on the intrinsic reward only, the forward model learning
         alongside (it persists across the whole phase). Extrinsic rewards are logged, never used."""
-        laterals = self._start_active(fresh=self.cfg.agnostic_new_column)
+        laterals = self._start_active(fresh=self.cfg.agnostic_new_column) if done == 0 else self.active_laterals
         kb_params = self.agent.lateral_kb
         active, forward, key = self.agent.active, self.agent.forward, self.agent.key
 
@@ -207,9 +300,9 @@ class Trainer:
 
         # truncations do not bootstrap a non-episodic intrinsic return; with intrinsic_episodic they do
         value_fn = lambda obs: self.a2c.value(active.params, kb_params, obs, laterals=laterals)  # noqa: E731
-        self._rollouts(index, phase, policy, value_fn, update, sync=sync)
+        self._rollouts(index, phase, policy, value_fn, update, sync=sync, done=done)
 
-    def compress(self, index: int, phase: Phase) -> None:
+    def compress(self, index: int, phase: Phase, done: int = 0) -> None:
         """Distil the active column into the KB; online EWC from the second compress on, once
         ewc_start env steps of this phase have passed. The active column is not touched."""
         cfg, agent = self.cfg, self.agent
@@ -240,10 +333,10 @@ class Trainer:
         def sync():
             self.agent = self.agent.replace(kb=kb, key=key)
 
-        self._rollouts(index, phase, policy, lambda obs: np.zeros(obs.shape[0], np.float32), update, sync=sync)
+        self._rollouts(index, phase, policy, lambda obs: np.zeros(obs.shape[0], np.float32), update, sync=sync, done=done)
         self.compresses_done += 1
 
-    def fisher(self, index: int, phase: Phase) -> None:
+    def fisher(self, index: int, phase: Phase, done: int = 0) -> None:
         """The KB acts for phase.steps samples; F <- ewc_gamma F + F_new (per-sample), theta* <- KB.
 
         The advantages A_t are n-step ones under the KB's value head, with the rewards the phase
@@ -277,7 +370,7 @@ class Trainer:
             self.agent = self.agent.replace(key=key)
 
         start = time.perf_counter()
-        self._rollouts(index, phase, policy, value_fn, collect, sync=sync, periodic_checkpoints=False)
+        self._rollouts(index, phase, policy, value_fn, collect, sync=sync, mid_phase_checkpoints=False)
         n = phase.steps
         new = fisher_diagonal(
             self.fisher_step, kb_params, np.concatenate(obs)[:n], np.concatenate(actions)[:n],
@@ -288,33 +381,32 @@ class Trainer:
         # The running Fisher starts at zeros, so the first update is F_new itself.
         self.agent = self.agent.replace(fisher=online_update(self.agent.fisher, new, gamma=cfg.ewc_gamma), anchor=kb_params)
         leaves = jax.tree.leaves(new)
-        self.logger.train(self.env_step, f"{phase.label}_estimate", phase.task, phase.visit, {
+        self.logger.train(index, self.env_step, f"{phase.label}_estimate", phase.task, phase.visit, {
             "samples": n,
             "fisher_new_mean": float(sum(jnp.sum(f) for f in leaves) / sum(f.size for f in leaves)),
             "fisher_new_max": float(max(jnp.max(f) for f in leaves)),
             "wall_s": time.perf_counter() - start,
         })
 
-    def evaluate(self, index: int, phase: Phase) -> None:
+    def evaluate(self, index: int, phase: Phase, done: int = 0) -> None:
         """Active column (with its laterals) and KB on every task of the run; appends to results.csv."""
         cfg = self.cfg
-        path = self.run_dir / "results.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=RESULTS_FIELDS)
-            if new:
-                writer.writeheader()
-            pairs = [(j, task, network) for j, task in enumerate(cfg.tasks) for network in ("active", "kb")]
-            bar = tqdm(pairs, desc=f"[{index + 1}/{len(self.schedule)}] evaluate after {phase.task} visit {phase.visit + 1}",
-                       disable=not self.progress_bar, dynamic_ncols=True, unit=" evals")
+        results = _CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
+        pairs = [(j, task, network) for j, task in enumerate(cfg.tasks) for network in ("active", "kb")]
+        bar = tqdm(pairs, desc=f"[{index + 1}/{len(self.schedule)}] evaluate after {phase.task} visit {phase.visit + 1}",
+                   disable=not self.progress_bar, dynamic_ncols=True, unit=" evals")
+        try:
             for j, task, network in bar:
+                self._check_stop()  # a stop abandons the evaluation; resume redoes it whole
                 result = evaluate(
                     cfg, self.a2c, self.agent, task, agent_steps=phase.steps, num_envs=cfg.eval_envs,
                     network=network, laterals=self.active_laterals, seed=derive_seed(cfg.seed, index, j),
                 )
-                writer.writerow(dict(
+                results.write(dict(
                     env_step=self.env_step, phase_index=index, after_task=phase.task, visit=phase.visit,
                     eval_task=task, network=network, score=result.mean, episodes=len(result.scores),
                     agent_steps=result.agent_steps,
                 ))
-                f.flush()
+        finally:
+            bar.close()
+            results.close()

@@ -94,7 +94,9 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
 
         grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
         metrics["grad_norm"] = optax.global_norm(grads)
-        return state.apply_gradients(grads, tx), metrics
+        state = state.apply_gradients(grads, tx)
+        metrics["param_norm"] = optax.global_norm(state.params)  # non-finite iff a parameter is
+        return state, metrics
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
@@ -129,7 +131,9 @@ def make_distill_step(column: Column, cfg):
 
         grads, metrics = jax.grad(loss_fn, has_aux=True)(kb.params)
         metrics["grad_norm"] = optax.global_norm(grads)
-        return kb.apply_gradients(grads, tx), metrics
+        kb = kb.apply_gradients(grads, tx)
+        metrics["param_norm"] = optax.global_norm(kb.params)
+        return kb, metrics
 
     return update
 
@@ -207,7 +211,11 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
             )
         r, metrics = rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
         active, a2c_metrics = a2c.update_unjitted(active, kb_params, intrinsic_batch(batch, r), laterals)
-        metrics = {**a2c_metrics, **metrics, "forward_loss": loss, "forward_grad_norm": optax.global_norm(grads)}
-        return active, forward.apply_gradients(grads, tx), metrics
+        forward = forward.apply_gradients(grads, tx)
+        metrics = {
+            **a2c_metrics, **metrics, "forward_loss": loss, "forward_grad_norm": optax.global_norm(grads),
+            "forward_param_norm": optax.global_norm(forward.params),
+        }
+        return active, forward, metrics
 
     return ExploreSteps(rewards=rewards, update=update)

@@ -32,7 +32,7 @@ def test_save_restore_identical_arrays_and_next_action(tmp_path):
     steps = make_a2c_steps(networks(cfg, ATARI_SPEC)[0], cfg)
     agent = _trained_agent(cfg, steps)
     saver = ckpt.Checkpointer(tmp_path, keep=2)
-    path = saver.save(1234, agent, {"config": cfg.to_dict(), "laterals": True}, boundary=True)
+    path = saver.save(1234, agent, {"config": cfg.to_dict(), "laterals": True}, permanent=True)
     saver.close()
 
     restored = ckpt.restore(ckpt.resolve(tmp_path), new_agent(Config(num_processes=2, seed=99), ATARI_SPEC))
@@ -54,12 +54,12 @@ def test_save_restore_identical_arrays_and_next_action(tmp_path):
     assert Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}) == cfg
 
 
-def test_pruning_keeps_boundaries_and_the_last_periodic(tmp_path):
+def test_pruning_keeps_permanent_ones_and_the_last_periodic(tmp_path):
     cfg = Config(num_processes=2)
     agent = new_agent(cfg, ATARI_SPEC)
     saver = ckpt.Checkpointer(tmp_path, keep=2)
     for step, boundary in [(10, False), (20, True), (30, False), (40, False), (50, False)]:
-        saver.save(step, agent, {"config": cfg.to_dict()}, boundary=boundary)
+        saver.save(step, agent, {"config": cfg.to_dict()}, permanent=boundary)
     saver.close()
     kept = sorted(int(p.name) for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit())
     assert kept == [20, 40, 50]
@@ -71,7 +71,7 @@ def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
         ckpt.resolve(tmp_path)
     cfg = Config(num_processes=2)
     saver = ckpt.Checkpointer(tmp_path)
-    path = saver.save(5, new_agent(cfg, ATARI_SPEC), {"config": cfg.to_dict()}, boundary=True)
+    path = saver.save(5, new_agent(cfg, ATARI_SPEC), {"config": cfg.to_dict()}, permanent=True)
     saver.close()
     meta_file = next((path / "meta").glob("*"))
     data = json.loads(meta_file.read_text())

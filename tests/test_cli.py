@@ -73,11 +73,49 @@ def test_progress_compress_quick_then_evaluate_a_boundary(tmp_path):
         assert (float(r["ewc"]) > 0.0) == on
     assert len(list(csv.DictReader((run / "train_fisher.csv").open()))) == 4
 
-    # a mid-run boundary: the end of the first compress (Pong, visit 1): 1000 + 600 env steps
-    boundary = run / "checkpoints" / "1600"
+    # a mid-run boundary: the end of the first task visit (Pong): 1000 + 600 + 400 (Fisher) env steps
+    boundary = run / "checkpoints" / "2000"
     ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--episodes", "1", "--games", "Pong", "--network", "both"])
     assert ev.returncode == 0, ev.stderr[-3000:]
     assert sum(ln.startswith("Pong") for ln in ev.stdout.splitlines()) == 2
+
+
+@pytest.mark.slow
+def test_variation_1_quick_then_evaluate(tmp_path):
+    train = _run(["bin/train", "--variation", "1", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "v1"])
+    assert train.returncode == 0, train.stderr[-3000:]
+    run = tmp_path / "v1"
+    explore = list(csv.DictReader((run / "train_agnostic_explore.csv").open()))
+    draws = [r["task"] for r in explore]
+    assert set(draws) <= {"SpaceInvaders", "BeamRider"} and len({(r["task"], r["visit"]) for r in explore}) == 4
+    for r in explore:
+        assert float(r["intrinsic_reward"]) == float(r["intrinsic_reward"]) and float(r["feature_std"]) >= 0
+    assert len({r["visit"] for r in csv.DictReader((run / "train_agnostic_compress.csv").open())}) == 4
+    results = list(csv.DictReader((run / "results.csv").open()))
+    assert len(results) == 5 * 3 * 5 * 2  # every task visit x every task x (active, KB)
+    ev = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "SpaceInvaders"])
+    assert ev.returncode == 0, ev.stderr[-3000:]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variation, explores", [(2, 2), (3, 1)])
+def test_variations_2_and_3_small(tmp_path, variation, explores):
+    train = _run([
+        "bin/train", "--variation", str(variation), "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path),
+        "--name", "v", "--num-samples-drawn", "2", "--num-env-steps-agnostic", "400", "--num-env-steps-agnostic-compress",
+        "400", "--tasks", "Pong", "--num-visits", "1", "--num-env-steps-progress", "400", "--num-env-steps-compress", "400",
+    ])
+    assert train.returncode == 0, train.stderr[-3000:]
+    explore = list(csv.DictReader((tmp_path / "v" / "train_agnostic_explore.csv").open()))
+    assert {r["task"] for r in explore} == {"SpaceInvaders"} and len({r["visit"] for r in explore}) == explores
+    ev = _run(["bin/evaluate", "--checkpoint", str(tmp_path / "v"), "--episodes", "1", "--games", "Pong"])
+    assert ev.returncode == 0, ev.stderr[-3000:]
+
+
+def test_variation_flag_conflicts_with_another_method(tmp_path):
+    r = _run(["bin/train", "--variation", "2", "--method", "a2c", "--runs-dir", str(tmp_path)])
+    assert r.returncode == 2 and "--variation needs --method tapd" in r.stderr
+    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,219 @@
+"""Runs that survive: kills at any moment, signals, NaNs, corrupt checkpoints, bad input."""
+
+import csv
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tapd_jax import cli
+from tapd_jax.config import Config
+from tapd_jax.methods import schedule
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+# Two Atari tasks, one visit: progress 1000, compress 600, Fisher 320 samples (2 rollouts), evaluate.
+RUN_ARGS = [
+    "--config", "configs/quick.yaml", "--method", "progress-compress", "--tasks", "Pong,SpaceInvaders",
+    "--num-visits", "1", "--num-env-steps-progress", "1000", "--num-env-steps-compress", "600", "--ewc-start", "200",
+    "--checkpoint-every", "400", "--log-every", "1", "--eval-steps", "200",
+]
+CFG = Config(
+    method="progress-compress", tasks=("Pong", "SpaceInvaders"), num_visits=1, num_env_steps_progress=1000,
+    num_env_steps_compress=600, num_steps_fisher=10, eval_steps=200, eval_envs=1,
+)
+
+
+def _start(args):
+    return subprocess.Popen([sys.executable, "bin/train", "--no-progress", *args], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def assert_ran_exactly_once(run: Path, cfg: Config) -> None:
+    """Every phase of the schedule ran to its full step count, no update logged twice."""
+    phases = schedule(cfg)
+    per_update = cfg.num_steps * cfg.num_processes
+    step = 0
+    rows = {}
+    for path in run.glob("train_*.csv"):
+        for r in csv.DictReader(path.open()):
+            rows.setdefault((path.name, int(r["phase_index"])), []).append(int(r["env_step"]))
+    results = list(csv.DictReader((run / "results.csv").open()))
+    for i, p in enumerate(phases):
+        if p.kind == "evaluate":
+            mine = [(r["eval_task"], r["network"]) for r in results if int(r["phase_index"]) == i]
+            assert sorted(mine) == sorted((t, n) for t in cfg.tasks for n in ("active", "kb")), (i, mine)
+            continue
+        n = -(-p.steps // per_update)
+        logged = rows[(f"train_{p.label}.csv", i)]
+        assert logged == [step + per_update * (k + 1) for k in range(n)], (i, p, logged)
+        step += n * per_update
+        if p.kind == "fisher":
+            assert len(rows[(f"train_{p.label}_estimate.csv", i)]) == 1
+    final = max(int(d.name) for d in (run / "checkpoints").iterdir() if d.name.isdigit())
+    assert final == step
+
+
+@pytest.mark.slow
+def test_sigkill_at_random_moments_then_resume(tmp_path):
+    rng = random.Random(1234)
+    run = tmp_path / "k"
+    proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k"])
+    kills = 0
+    moments = [rng.uniform(4, 25) for _ in range(3)] + ["checkpoint-write"]
+    for moment in moments:
+        if moment == "checkpoint-write":  # kill while Orbax is writing (its temporary directory exists)
+            deadline = time.time() + 120
+            while proc.poll() is None and time.time() < deadline:
+                ckpts = run / "checkpoints"
+                if ckpts.is_dir() and any("tmp" in p.name for p in ckpts.iterdir()):
+                    break
+                time.sleep(0.005)
+        else:
+            try:
+                proc.wait(timeout=moment)
+            except subprocess.TimeoutExpired:
+                pass
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+            kills += 1
+        if not (run / "checkpoints").is_dir() or not any(p.name.isdigit() for p in (run / "checkpoints").iterdir()):
+            proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k", "--overwrite"])  # killed before any checkpoint
+        else:
+            proc = _start(["--resume", str(run)])
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-3000:]
+    assert kills >= 3
+    assert_ran_exactly_once(run, CFG)
+    ev = subprocess.run([sys.executable, "bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"],
+                        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    assert ev.returncode == 0, ev.stderr
+
+
+@pytest.mark.slow
+def test_sigterm_exits_cleanly_and_resumes(tmp_path):
+    run = tmp_path / "t"
+    proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "t"])
+    deadline = time.time() + 120
+    while not (run / "train_progress.csv").exists() and time.time() < deadline:  # wait for the first update
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err[-2000:]
+    assert f"resume with: bin/train --resume {run}" in err
+    resumed = _start(["--resume", str(run)])
+    out, err = resumed.communicate(timeout=600)
+    assert resumed.returncode == 0, err[-3000:]
+    assert_ran_exactly_once(run, CFG)
+
+
+def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, capsys):
+    import jax.numpy as jnp
+
+    from tapd_jax import checkpoint as ckpt
+    from tapd_jax import phases
+
+    real = phases.make_a2c_steps
+
+    def poisoned(column, cfg):
+        steps = real(column, cfg)
+        calls = {"n": 0}
+
+        def update(state, kb, batch, *, laterals):
+            calls["n"] += 1
+            state, metrics = steps.update(state, kb, batch, laterals=laterals)
+            if calls["n"] == 8:
+                metrics = {**metrics, "loss": jnp.float32(np.nan)}
+            return state, metrics
+
+        return type(steps)(steps.act, steps.value, steps.advantages, update, steps.update_unjitted)
+
+    monkeypatch.setattr(phases, "make_a2c_steps", poisoned)
+    code = cli.train_main(["--runs-dir", str(tmp_path), "--name", "n", "--no-progress", "--no-tensorboard", "--method", "a2c",
+                           "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "4000",
+                           "--checkpoint-every", "1000"])
+    err = capsys.readouterr().err
+    assert code == 3
+    line = next(ln for ln in err.splitlines() if "numerical fault" in ln)
+    assert "non-finite loss" in line and "progress CartPole-v1" in line and "env step 1400" in line
+    good = ckpt.resolve(tmp_path / "n")
+    assert good.name == "1000" and str(good) in line
+    from tapd_jax.envs import env_spec
+    from tapd_jax.state import new_agent
+
+    import jax
+
+    restored = ckpt.restore(good, new_agent(Config(tasks=("CartPole-v1",)), env_spec("CartPole-v1")))
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(restored))
+
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("saved")
+    code = cli.train_main(["--runs-dir", str(root), "--name", "r", "--no-progress", "--no-tensorboard", "--method", "a2c",
+                           "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "400"])
+    assert code == 0
+    return root / "r"
+
+
+def _copy(run: Path, dest: Path) -> Path:
+    import shutil
+
+    shutil.copytree(run, dest)
+    return dest
+
+
+def _one_line_exit_2(args, capsys, match):
+    main = cli.evaluate_main if args[0] == "evaluate" else cli.train_main
+    code = main(args[1:])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and match in err, err
+
+
+@pytest.mark.parametrize("command", ["evaluate", "resume"])
+@pytest.mark.parametrize("damage, match", [
+    ("truncate_state", "state does not restore"),
+    ("corrupt_meta", "unreadable metadata"),
+    ("wrong_version", "format version 0"),
+    ("remove_meta", "no checkpoint found"),
+])
+def test_bad_checkpoints(saved_run, tmp_path, capsys, command, damage, match):
+    run = _copy(saved_run, tmp_path / "copy")
+    ck = run / "checkpoints" / "400"
+    if damage == "truncate_state":
+        for f in sorted((ck / "state").rglob("*")):
+            if f.is_file() and f.stat().st_size > 1000:
+                f.write_bytes(f.read_bytes()[: f.stat().st_size // 3])
+    elif damage == "corrupt_meta":
+        (ck / "meta" / "metadata").write_text("{not json")
+    elif damage == "wrong_version":
+        meta = json.loads((ck / "meta" / "metadata").read_text())
+        (ck / "meta" / "metadata").write_text(json.dumps({**meta, "format_version": 0}))
+    else:
+        import shutil
+
+        shutil.rmtree(ck / "meta")
+    if command == "evaluate":
+        _one_line_exit_2(["evaluate", "--checkpoint", str(ck if damage != "remove_meta" else run)], capsys, match)
+    else:
+        _one_line_exit_2(["train", "--resume", str(run), "--no-progress"], capsys, match)
+
+
+def test_resume_refuses_overrides_and_missing_dirs(saved_run, tmp_path, capsys):
+    _one_line_exit_2(["train", "--resume", str(saved_run), "--lr", "0.1"], capsys, "--resume takes the run's own config")
+    _one_line_exit_2(["train", "--resume", str(tmp_path / "nope")], capsys, "no run directory")
+    _one_line_exit_2(["train", "--resume", str(_copy(saved_run, tmp_path / "done")), "--no-progress"], capsys, "has finished: nothing left to run")
+
+
+def test_existing_run_dir_needs_resume_or_overwrite(saved_run, capsys):
+    _one_line_exit_2(["train", "--runs-dir", str(saved_run.parent), "--name", "r"], capsys, "exists (use --resume")
