@@ -132,13 +132,18 @@ def _stop_on_signals(trainer):
 
 
 def _evaluate_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="bin/evaluate", description="Evaluate a checkpoint: mean raw game score over N episodes.")
-    p.add_argument("--checkpoint", required=True, help="a checkpoint directory, or a run directory (its newest)")
+    p = _Parser(prog="bin/evaluate", description="Evaluate a checkpoint (or a uniform random policy): raw game scores.")
+    p.add_argument("--checkpoint", help="a checkpoint directory, or a run directory (its newest)")
     p.add_argument("--episodes", type=int, help="episodes per game (default: the run's eval_episodes)")
+    p.add_argument("--steps", type=int, help="instead of episodes: agent steps per game, mean of the episodes completed")
+    p.add_argument("--envs", type=int, help="parallel envs (default: the run's eval_envs)")
     p.add_argument("--games", help="comma-separated games (default: every task of the run)")
     p.add_argument("--network", choices=("active", "kb", "both"), default="active", help="which network acts")
+    p.add_argument("--random", action="store_true", help="evaluate a uniform random policy instead (for normalisation)")
     p.add_argument("--sample", action="store_true", help="sample actions instead of the greedy argmax")
-    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation envs and sampling")
+    p.add_argument("--seed", type=int, help="seed of the evaluation envs and sampling (default: the run's seed)")
+    p.add_argument("--json", help="write the results here (default: <run>/evaluations/<what>-<time>.json)")
+    p.add_argument("--video", metavar="DIR", help="record episodes of the first game to MP4 files in DIR instead")
     return p
 
 
@@ -147,6 +152,8 @@ def evaluate_main(argv: list[str] | None = None) -> int:
 
 
 def _evaluate(argv: list[str] | None) -> int:
+    import json
+
     args = _evaluate_parser().parse_args(argv)
     from tapd_jax import checkpoint as ckpt
     from tapd_jax.envs import run_spec
@@ -155,30 +162,70 @@ def _evaluate(argv: list[str] | None) -> int:
     from tapd_jax.state import networks, new_agent
     from tapd_jax.steps import make_a2c_steps
 
-    path = ckpt.resolve(args.checkpoint)
-    meta = ckpt.read_meta(path)
-    cfg = config_lib.from_dict(meta["config"])
-    episodes = args.episodes if args.episodes is not None else cfg.eval_episodes
-    if episodes <= 0:
-        raise UsageError(f"--episodes must be positive, got {episodes}")
-    games = tuple(g.strip() for g in args.games.split(",")) if args.games else tuple(cfg.tasks)
-    spec = run_spec(run_tasks(cfg))
-    for game in games:
-        if run_spec((game,)) != spec:
-            raise UsageError(f"game {game!r} does not fit the run's networks ({spec})")
-    agent = ckpt.restore(path, new_agent(cfg, spec))
-    steps = make_a2c_steps(networks(cfg, spec)[0], cfg)
-    nets = ("active", "kb") if args.network == "both" else (args.network,)
-    print(f"checkpoint {path} (env step {meta['env_step']}), {episodes} episodes, {'sampled' if args.sample else 'greedy'}")
-    print(f"{'game':<16}{'network':<9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
+    for flag in ("episodes", "steps", "envs"):
+        if getattr(args, flag) is not None and getattr(args, flag) <= 0:
+            raise UsageError(f"--{flag} must be positive, got {getattr(args, flag)}")
+    if args.episodes is not None and args.steps is not None:
+        raise UsageError("give --episodes or --steps, not both")
+    if args.checkpoint is None and not args.random:
+        raise UsageError("--checkpoint is required (or --random with --games)")
+    agent, meta, path, steps = None, {"env_step": None, "laterals": False}, None, None
+    if args.checkpoint is not None:
+        path = ckpt.resolve(args.checkpoint)
+        meta = ckpt.read_meta(path)
+        cfg = config_lib.from_dict(meta["config"])
+    else:
+        if not args.games:
+            raise UsageError("--random without --checkpoint needs --games")
+        cfg = config_lib.Config()
+    games = tuple(g.strip() for g in args.games.split(",") if g.strip()) if args.games else tuple(cfg.tasks)
+    try:
+        spec = run_spec(run_tasks(cfg) if path else games)
+        for game in games:
+            if run_spec((game,)) != spec:
+                raise UsageError(f"game {game!r} does not fit the run's networks ({spec})")
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if path is not None and not args.random:
+        agent = ckpt.restore(path, new_agent(cfg, spec))
+        steps = make_a2c_steps(networks(cfg, spec)[0], cfg)
+    seed = cfg.seed if args.seed is None else args.seed
+    nets = ("random",) if args.random else ("active", "kb") if args.network == "both" else (args.network,)
+    if args.video:
+        from tapd_jax.video import record
+
+        for net in nets:
+            files = record(cfg, steps, agent, games[0], Path(args.video), network=net, episodes=args.episodes or 1,
+                           laterals=meta["laterals"], greedy=not args.sample, seed=seed)
+            print("\n".join(str(f) for f in files))
+        return 0
+    budget = {"agent_steps": args.steps} if args.steps else {"episodes": args.episodes or cfg.eval_episodes}
+    what = f"{budget.get('episodes', '')} episodes" if "episodes" in budget else f"{args.steps} agent steps"
+    source = "random policy" if args.random else f"checkpoint {path} (env step {meta['env_step']})"
+    print(f"{source}, {what} per game, {'sampled' if args.sample else 'greedy'}, seed {seed}")
+    print(f"{'game':<16}{'network':<9}{'episodes':>9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
+    rows = []
     for game in games:
         for net in nets:
-            result = evaluate(
-                cfg, steps, agent, game, episodes=episodes, network=net, laterals=meta["laterals"],
-                greedy=not args.sample, seed=args.seed,
-            )
+            result = evaluate(cfg, steps, agent, game, **budget, num_envs=args.envs or cfg.eval_envs, network=net,
+                              laterals=meta["laterals"], greedy=not args.sample, seed=seed)
             s = _stats(result.scores)
-            print(f"{game:<16}{net:<9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
+            rows.append({"game": game, "network": net, "episodes": len(result.scores), "scores": result.scores,
+                         "agent_steps": result.agent_steps, **s})
+            print(f"{game:<16}{net:<9}{len(result.scores):>9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
+    out = {"checkpoint": str(path) if path else None, "env_step": meta["env_step"], "greedy": not args.sample,
+           "seed": seed, **budget, "results": rows}
+    if args.json:
+        target = Path(args.json)
+    elif path is not None:
+        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        target = path.parent.parent / "evaluations" / f"{'random' if args.random else 'step' + path.name}-{stamp}.json"
+    else:
+        target = None
+    if target is not None:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(out, indent=2))
+        print(f"wrote {target}")
     return 0
 
 
@@ -186,4 +233,6 @@ def _stats(scores: list[float]) -> dict[str, float]:
     import numpy as np
 
     a = np.asarray(scores, np.float64)
+    if a.size == 0:  # no episode completed within the step budget
+        return {"mean": float("nan"), "std": float("nan"), "min": float("nan"), "max": float("nan")}
     return {"mean": float(a.mean()), "std": float(a.std()), "min": float(a.min()), "max": float(a.max())}

@@ -6,6 +6,7 @@ Evaluation envs use neither episodic life nor FIRE at reset (SPEC "Evaluation").
 - `agent_steps=S`: S agent steps in all (S / num_envs per env), the mean over the episodes
   completed (the in-training evaluation after each task visit, eval-steps of the paper).
 The active column reads `agent.lateral_kb`, the KB it was trained against, when `laterals`.
+network="random" is the uniform random policy (no agent needed).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ class EvalResult:
 def evaluate(
     cfg,
     steps: A2CSteps,
-    agent: AgentState,
+    agent: AgentState | None,
     task: str,
     *,
     episodes: int | None = None,
@@ -45,8 +46,8 @@ def evaluate(
     greedy: bool = True,
     seed: int = 0,
 ) -> EvalResult:
-    if network not in ("active", "kb"):
-        raise ValueError(f"network must be 'active' or 'kb', got {network!r}")
+    if network not in ("active", "kb", "random"):
+        raise ValueError(f"network must be 'active', 'kb' or 'random', got {network!r}")
     if (episodes is None) == (agent_steps is None):
         raise ValueError("give exactly one of episodes and agent_steps")
     budget = episodes if episodes is not None else agent_steps
@@ -61,15 +62,20 @@ def evaluate(
         quota = [math.inf] * num_envs
         max_steps = math.ceil(agent_steps / num_envs)
     env = make_env(cfg, task, derive_seed(seed, 0xE7A1), training=False, num_envs=num_envs)
-    params = agent.active.params if network == "active" else agent.kb.params
-    use_laterals = laterals and network == "active"
+    if network != "random":
+        params = agent.active.params if network == "active" else agent.kb.params
+        use_laterals = laterals and network == "active"
     key = jax.random.PRNGKey(derive_seed(seed, 0xAC7))
+    rng = np.random.default_rng(derive_seed(seed, 0x4A4D))
     scores: list[list[float]] = [[] for _ in range(num_envs)]
     obs = env.reset()
     t = 0
     try:
         while any(len(s) < q for s, q in zip(scores, quota, strict=True)) and (max_steps is None or t < max_steps):
-            actions, _, key = steps.act(params, agent.lateral_kb, obs, key, laterals=use_laterals, greedy=greedy)
+            if network == "random":  # the uniform random policy that normalised scores are measured against
+                actions = rng.integers(0, env.spec.num_actions, num_envs)
+            else:
+                actions, _, key = steps.act(params, agent.lateral_kb, obs, key, laterals=use_laterals, greedy=greedy)
             out = env.step(np.asarray(actions))
             for i, score in zip(out.episode_envs, out.episode_scores, strict=True):
                 if len(scores[i]) < quota[i]:

@@ -14,7 +14,10 @@ rows written after its checkpoint (`truncate_logs`) and appends without duplicat
 from __future__ import annotations
 
 import csv
+import json
 import math
+import os
+import platform
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -29,6 +32,7 @@ class RunLogger:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+        (self.run_dir / "machine.json").write_text(json.dumps(machine_info(), indent=2))
         self._episodes = _CsvFile(self.run_dir / "episodes.csv", EPISODE_FIELDS)
         self._train: dict[str, _CsvFile] = {}  # one file per phase label: their metrics differ
         self._tb = None
@@ -109,3 +113,24 @@ def truncate_logs(run_dir: Path, keep: Callable[[int, int], bool]) -> None:
 def _complete(row: dict[str, Any], fields: list[str]) -> bool:
     # a row cut by a kill mid-write has missing trailing fields
     return all(row.get(k) is not None for k in fields) and None not in row
+
+
+def machine_info() -> dict[str, Any]:
+    """What the compute table needs to say where a run's wall times come from."""
+    import jax
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "jax_devices": [str(d) for d in jax.devices()],
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+    }

@@ -36,6 +36,7 @@ from tapd_jax.rollout import Episode, RolloutCollector
 from tapd_jax.state import AgentState, networks, new_agent, reinit_active
 from tapd_jax.steps import Rollout, make_a2c_steps, make_distill_step, make_explore_steps
 
+PHASE_FIELDS = ("phase_index", "env_step", "kind", "label", "task", "visit", "env_steps", "wall_s", "resumed")
 RESULTS_FIELDS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
 
 
@@ -125,13 +126,21 @@ class Trainer:
             "fisher": self.fisher, "evaluate": self.evaluate,
         }
         first, done = self.start
+        self._phase_log = _CsvFile(self.run_dir / "phases.csv", PHASE_FIELDS)
         try:
             for index in range(first, len(self.schedule)):
                 phase = self.schedule[index]
                 self._check_stop()
+                started, steps_before = time.perf_counter(), self.env_step
                 runners[phase.kind](index, phase, done if index == first else 0)
+                self._phase_log.write(dict(
+                    phase_index=index, env_step=self.env_step, kind=phase.kind, label=phase.label, task=phase.task,
+                    visit=phase.visit, env_steps=self.env_step - steps_before, wall_s=time.perf_counter() - started,
+                    resumed=int(index == first and done > 0),
+                ))
                 self.checkpoint(index, phase, phase_steps_done=phase.steps, complete=True)
         finally:
+            self._phase_log.close()
             self.logger.close()
             self.checkpointer.close()
         assert self.last_checkpoint is not None
@@ -392,15 +401,17 @@ class Trainer:
         """Active column (with its laterals) and KB on every task of the run; appends to results.csv."""
         cfg = self.cfg
         results = _CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
+        # every evaluation uses the same env seeds (cfg.seed), so visits compare like with like and
+        # `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers
         pairs = [(j, task, network) for j, task in enumerate(cfg.tasks) for network in ("active", "kb")]
         bar = tqdm(pairs, desc=f"[{index + 1}/{len(self.schedule)}] evaluate after {phase.task} visit {phase.visit + 1}",
                    disable=not self.progress_bar, dynamic_ncols=True, unit=" evals")
         try:
-            for j, task, network in bar:
+            for _j, task, network in bar:
                 self._check_stop()  # a stop abandons the evaluation; resume redoes it whole
                 result = evaluate(
                     cfg, self.a2c, self.agent, task, agent_steps=phase.steps, num_envs=cfg.eval_envs,
-                    network=network, laterals=self.active_laterals, seed=derive_seed(cfg.seed, index, j),
+                    network=network, laterals=self.active_laterals, seed=cfg.seed,
                 )
                 results.write(dict(
                     env_step=self.env_step, phase_index=index, after_task=phase.task, visit=phase.visit,

@@ -147,10 +147,10 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
     assert "non-finite loss" in line and "progress CartPole-v1" in line and "env step 1400" in line
     good = ckpt.resolve(tmp_path / "n")
     assert good.name == "1000" and str(good) in line
+    import jax
+
     from tapd_jax.envs import env_spec
     from tapd_jax.state import new_agent
-
-    import jax
 
     restored = ckpt.restore(good, new_agent(Config(tasks=("CartPole-v1",)), env_spec("CartPole-v1")))
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(restored))
