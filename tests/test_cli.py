@@ -1,6 +1,8 @@
 """The real commands, end to end, in subprocesses."""
 
 import csv
+import json
+import math
 import os
 import subprocess
 import sys
@@ -71,13 +73,28 @@ def test_progress_compress_quick_then_evaluate_a_boundary(tmp_path):
         on = i % 3 >= 1  # the phase has passed ewc_start=200 env steps from its second rollout on
         assert float(r["ewc_on"]) == float(on)
         assert (float(r["ewc"]) > 0.0) == on
-    assert len(list(csv.DictReader((run / "train_fisher.csv").open()))) == 4
+    assert len(list(csv.DictReader((run / "train_fisher_estimate.csv").open()))) == 4
 
-    # a mid-run boundary: the end of the first task visit (Pong): 1000 + 600 + 400 (Fisher) env steps
+    # a mid-run boundary: the end of the first task visit (Pong): 1000 + 600 + 400 (Fisher) env steps.
+    # bin/evaluate with the run's seed and eval steps gives exactly the in-training evaluation.
     boundary = run / "checkpoints" / "2000"
-    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--episodes", "1", "--games", "Pong", "--network", "both"])
+    out = tmp_path / "eval.json"
+    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--steps", "1000", "--games", "Pong,SpaceInvaders",
+               "--network", "both", "--json", str(out)])
     assert ev.returncode == 0, ev.stderr[-3000:]
-    assert sum(ln.startswith("Pong") for ln in ev.stdout.splitlines()) == 2
+    got = {(r["game"], r["network"]): (r["episodes"], r["mean"]) for r in json.loads(out.read_text())["results"]}
+    want = {(r["eval_task"], r["network"]): (int(r["episodes"]), float(r["score"]))
+            for r in results if r["phase_index"] == "3"}
+    assert got.keys() == want.keys()
+    for k in want:
+        assert got[k][0] == want[k][0] and (got[k][1] == want[k][1] or math.isnan(want[k][1])), (k, got[k], want[k])
+
+    rep = _run(["bin/report", str(run), "--out", str(tmp_path / "report")])
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "| *progress-compress* |" in md and "KB after each task visit" in md and "## Compute" in md
+    for fig in ("learning_curves.png", "forward_transfer.png"):
+        assert (tmp_path / "report" / fig).stat().st_size > 10_000
 
 
 @pytest.mark.slow
@@ -95,6 +112,10 @@ def test_variation_1_quick_then_evaluate(tmp_path):
     assert len(results) == 5 * 3 * 5 * 2  # every task visit x every task x (active, KB)
     ev = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "SpaceInvaders"])
     assert ev.returncode == 0, ev.stderr[-3000:]
+    rep = _run(["bin/report", str(run), "--out", str(tmp_path / "report")])
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    for fig in ("learning_curves.png", "forward_transfer.png", "agnostic_phase.png"):
+        assert (tmp_path / "report" / fig).stat().st_size > 10_000
 
 
 @pytest.mark.slow
