@@ -157,10 +157,10 @@ def _evaluate(argv: list[str] | None) -> int:
     args = _evaluate_parser().parse_args(argv)
     from tapd_jax import checkpoint as ckpt
     from tapd_jax.envs import run_spec
-    from tapd_jax.evaluation import evaluate
+    from tapd_jax.evaluation import evaluate, make_act
     from tapd_jax.methods import run_tasks
     from tapd_jax.state import networks, new_agent
-    from tapd_jax.steps import make_a2c_steps
+    from tapd_jax.steps import make_a2c_steps, make_progressive_steps
 
     for flag in ("episodes", "steps", "envs"):
         if getattr(args, flag) is not None and getattr(args, flag) <= 0:
@@ -186,17 +186,33 @@ def _evaluate(argv: list[str] | None) -> int:
                 raise UsageError(f"game {game!r} does not fit the run's networks ({spec})")
     except ValueError as e:
         raise UsageError(str(e)) from None
+    progressive = None
     if path is not None and not args.random:
-        agent = ckpt.restore(path, new_agent(cfg, spec))
+        agent = ckpt.restore(path, new_agent(cfg, spec, meta.get("progressive_columns", 0)))
         steps = make_a2c_steps(networks(cfg, spec)[0], cfg)
+        progressive = make_progressive_steps(spec.num_actions, cfg)
+    if cfg.method in ("online-ewc", "progressive-nets") and args.network != "active" and not args.random:
+        raise UsageError(f"a {cfg.method} run has one network per task: --network active only")
     seed = cfg.seed if args.seed is None else args.seed
     nets = ("random",) if args.random else ("active", "kb") if args.network == "both" else (args.network,)
+
+    def act_for(game: str, net: str):
+        if net == "random":
+            return None
+        kind, index = net, None
+        if cfg.method == "progressive-nets":  # the task id selects the column
+            kind, index = "column", cfg.tasks.index(game) if game in cfg.tasks else len(agent.columns)
+            if index >= len(agent.columns):
+                raise UsageError(f"{game}: no progressive column yet at this checkpoint")
+        return make_act(steps, agent, kind, laterals=meta["laterals"], greedy=not args.sample,
+                        progressive=progressive, task_index=index)
+
     if args.video:
         from tapd_jax.video import record
 
         for net in nets:
-            files = record(cfg, steps, agent, games[0], Path(args.video), network=net, episodes=args.episodes or 1,
-                           laterals=meta["laterals"], greedy=not args.sample, seed=seed)
+            files = record(cfg, act_for(games[0], net), games[0], Path(args.video), name=net,
+                           episodes=args.episodes or 1, seed=seed)
             print("\n".join(str(f) for f in files))
         return 0
     budget = {"agent_steps": args.steps} if args.steps else {"episodes": args.episodes or cfg.eval_episodes}
@@ -207,8 +223,7 @@ def _evaluate(argv: list[str] | None) -> int:
     rows = []
     for game in games:
         for net in nets:
-            result = evaluate(cfg, steps, agent, game, **budget, num_envs=args.envs or cfg.eval_envs, network=net,
-                              laterals=meta["laterals"], greedy=not args.sample, seed=seed)
+            result = evaluate(cfg, act_for(game, net), game, **budget, num_envs=args.envs or cfg.eval_envs, seed=seed)
             s = _stats(result.scores)
             rows.append({"game": game, "network": net, "episodes": len(result.scores), "scores": result.scores,
                          "agent_steps": result.agent_steps, **s})

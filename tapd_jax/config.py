@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
-METHODS = ("a2c", "progress-compress", "tapd")
+METHODS = ("a2c", "progress-compress", "tapd", "online-ewc", "progressive-nets")
 
 
 class ConfigError(ValueError):

@@ -78,7 +78,40 @@ def tapd_schedule(cfg) -> list[Phase]:
     return agnostic + progress_compress_schedule(cfg)
 
 
-SCHEDULES = {"a2c": a2c_schedule, "progress-compress": progress_compress_schedule, "tapd": tapd_schedule}
+def online_ewc_schedule(cfg) -> list[Phase]:
+    """Online EWC (Kirkpatrick et al. 2017, online Fisher of Schwarz et al. 2018): one network,
+    never re-initialised; progress on each task (EWC penalty from the second task on), a Fisher
+    of that network after it, then the end-of-visit evaluation."""
+    return [
+        p
+        for visit in range(cfg.num_visits)
+        for task in cfg.tasks
+        for p in (
+            Phase("progress", task, visit, cfg.num_env_steps_progress),
+            Phase("fisher", task, visit, cfg.num_steps_fisher * cfg.batch_size_fisher),
+            Phase("evaluate", task, visit, cfg.eval_steps),
+        )
+    ]
+
+
+def progressive_nets_schedule(cfg) -> list[Phase]:
+    """Progressive Nets (Rusu et al. 2016): a new column on the first visit to each task, the
+    task's own column trained again on later visits; no compress, no Fisher."""
+    return [
+        p
+        for visit in range(cfg.num_visits)
+        for task in cfg.tasks
+        for p in (Phase("progress", task, visit, cfg.num_env_steps_progress), Phase("evaluate", task, visit, cfg.eval_steps))
+    ]
+
+
+SCHEDULES = {
+    "a2c": a2c_schedule,
+    "progress-compress": progress_compress_schedule,
+    "tapd": tapd_schedule,
+    "online-ewc": online_ewc_schedule,
+    "progressive-nets": progressive_nets_schedule,
+}
 
 
 def run_tasks(cfg) -> tuple[str, ...]:

@@ -8,6 +8,8 @@ activations), the activations being what the other column's adaptors read.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 import flax.linen as nn
@@ -32,37 +34,44 @@ def _preprocess(obs: jax.Array) -> jax.Array:
 
 
 class Column(nn.Module):
-    """Actor-critic column; with `lateral` (the KB's activations) its adaptors add into each layer.
+    """Actor-critic column; with `lateral` (other columns' activations) its adaptors add into each layer.
 
     Layer names and their activations: conv1, conv2, conv3, hidden, value for images; h0, ...,
-    hidden, value for vectors. For every activation the adaptor adds into the matching active
-    layer after its nonlinearity: a 1x1 conv for conv features, a linear map for the other MLP
-    layers, a 512-512 one-hidden-layer MLP for the last hidden layer, a scalar linear for the value.
-    The lateral inputs are put under stop_gradient here: nothing through them moves the KB.
-    Initialise with `lateral` given so the adaptor parameters exist; `lateral=None` then gives
-    exactly the column without adaptors.
+    hidden, value for vectors. For every activation of every column it reads (`lateral_columns` of
+    them: 1, the KB, for P&C and TAPD; k for the k+1-th column of Progressive Nets) an adaptor adds
+    into the matching layer after its nonlinearity: a 1x1 conv for conv features, a linear map for
+    the other MLP layers, a 512-512 one-hidden-layer MLP for the last hidden layer, a scalar linear
+    for the value. Adaptor j of layer L is named lat{j}_{L}. The lateral inputs are put under
+    stop_gradient here: nothing through them moves the columns they come from. Initialise with
+    `lateral` given so the adaptor parameters exist; `lateral=None` then gives exactly the column
+    without adaptors.
     """
 
     num_actions: int
     mlp_hidden: tuple[int, ...] = (64, 64)
+    lateral_columns: int = 1
 
     @nn.compact
-    def __call__(self, obs: jax.Array, lateral: Activations | None = None) -> tuple[jax.Array, jax.Array, Activations]:
+    def __call__(
+        self, obs: jax.Array, lateral: Sequence[Activations] | None = None
+    ) -> tuple[jax.Array, jax.Array, Activations]:
         if lateral is not None:
-            lateral = jax.tree.map(jax.lax.stop_gradient, lateral)
+            if len(lateral) != self.lateral_columns:
+                raise ValueError(f"column reads {self.lateral_columns} lateral columns, got {len(lateral)}")
+            lateral = jax.tree.map(jax.lax.stop_gradient, list(lateral))
         acts: Activations = {}
         x = _preprocess(obs)
 
-        def add_lateral(name: str, x: jax.Array, adaptor: Any) -> jax.Array:
+        def add_lateral(name: str, x: jax.Array, make_adaptor: Any) -> jax.Array:
             acts[name] = x
-            if lateral is None:
+            if not lateral:
                 return x
-            return x + adaptor(lateral[name])
+            return x + sum(make_adaptor(name=f"lat{j}_{name}")(lat[name]) for j, lat in enumerate(lateral))
 
         if x.ndim == 4:
             for name, feats, k, s in ATARI_CONVS:
                 x = nn.relu(nn.Conv(feats, (k, k), (s, s), padding="VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
-                x = add_lateral(name, x, nn.Conv(feats, (1, 1), kernel_init=_relu_init, bias_init=_zeros, name=f"lat_{name}"))
+                x = add_lateral(name, x, partial(nn.Conv, feats, (1, 1), kernel_init=_relu_init, bias_init=_zeros))
             x = x.reshape(x.shape[0], -1)
             hidden_sizes = (HIDDEN,)
         else:
@@ -71,12 +80,12 @@ class Column(nn.Module):
             name = "hidden" if i == len(hidden_sizes) - 1 else f"h{i}"
             x = nn.relu(nn.Dense(size, kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
             if name == "hidden":
-                adaptor = _MLPAdaptor(size, name="lat_hidden")
+                adaptor = partial(_MLPAdaptor, size)
             else:
-                adaptor = nn.Dense(size, kernel_init=_relu_init, bias_init=_zeros, name=f"lat_{name}")
+                adaptor = partial(nn.Dense, size, kernel_init=_relu_init, bias_init=_zeros)
             x = add_lateral(name, x, adaptor)
         value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="critic")(x)
-        value = add_lateral("value", value, nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="lat_value"))
+        value = add_lateral("value", value, partial(nn.Dense, 1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros))
         logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), bias_init=_zeros, name="actor")(x)
         acts["value"] = value
         return logits, value[:, 0], acts
@@ -92,17 +101,27 @@ class _MLPAdaptor(nn.Module):
 
 
 def init_column(column: Column, key: jax.Array, obs: jax.Array) -> Any:
-    """Column parameters, adaptors included (initialised reading a column's activations)."""
+    """Column parameters, adaptors included (initialised reading columns' activations)."""
     k_probe, k_init = jax.random.split(key)
-    probe = column.init(k_probe, obs)
-    _, _, acts = column.apply(probe, obs)
-    return column.init(k_init, obs, acts)
+    plain = Column(column.num_actions, column.mlp_hidden, lateral_columns=0)
+    _, _, acts = plain.apply(plain.init(k_probe, obs), obs)
+    return column.init(k_init, obs, [acts] * column.lateral_columns if column.lateral_columns else None)
 
 
 def column_forward(column: Column, params: Any, kb_params: Any, obs: jax.Array, laterals: bool) -> tuple[jax.Array, jax.Array, Activations]:
     """The active column on obs, reading the KB's activations when `laterals` (a Python bool)."""
-    lateral = column.apply(kb_params, obs)[2] if laterals else None
+    lateral = [column.apply(kb_params, obs)[2]] if laterals else None
     return column.apply(params, obs, lateral)
+
+
+def progressive_forward(columns: Sequence[Column], params: Sequence[Any], obs: jax.Array) -> tuple[jax.Array, jax.Array, list[Activations]]:
+    """Progressive Nets: column k reads the activations of columns 0..k-1; returns the last one's
+    logits and value, and every column's activations. Earlier columns enter under stop_gradient."""
+    acts: list[Activations] = []
+    for column, p in zip(columns, params, strict=True):
+        logits, value, a = column.apply(p, obs, acts if acts else None)
+        acts.append(a)
+    return logits, value, acts
 
 
 FEATURES = 288  # 3 x 3 x 32 after five stride-2 SAME convs of an 84 x 84 frame

@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,13 +29,13 @@ from tqdm import tqdm
 from tapd_jax import checkpoint as ckpt_lib
 from tapd_jax.checkpoint import Checkpointer, CheckpointError
 from tapd_jax.envs import derive_seed, make_env, run_spec
-from tapd_jax.evaluation import evaluate
+from tapd_jax.evaluation import evaluate, make_act
 from tapd_jax.fisher import fisher_diagonal, make_fisher_step, minmax_normalise, online_update
 from tapd_jax.logger import RunLogger, _CsvFile, truncate_logs
 from tapd_jax.methods import Phase, run_tasks, schedule
 from tapd_jax.rollout import Episode, RolloutCollector
-from tapd_jax.state import AgentState, networks, new_agent, reinit_active
-from tapd_jax.steps import Rollout, make_a2c_steps, make_distill_step, make_explore_steps
+from tapd_jax.state import AgentState, networks, new_agent, new_progressive_column, param_count, reinit_active
+from tapd_jax.steps import Rollout, make_a2c_steps, make_distill_step, make_explore_steps, make_progressive_steps
 
 PHASE_FIELDS = ("phase_index", "env_step", "kind", "label", "task", "visit", "env_steps", "wall_s", "resumed")
 RESULTS_FIELDS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
@@ -52,9 +53,10 @@ class NumericalError(Exception):
     """A non-finite loss, gradient or parameter; the message names phase, task, step and term."""
 
 
-def ewc_active(cfg, *, compresses_done: int, phase_steps_done: int) -> bool:
-    """Online EWC is on from the second compress on, once ewc_start env steps of the phase passed."""
-    return compresses_done > 0 and phase_steps_done >= cfg.ewc_start
+def ewc_active(cfg, *, fishers_done: int, phase_steps_done: int) -> bool:
+    """Online EWC is on once a Fisher exists (from the second compress, or the second task of the
+    Online EWC baseline on), after ewc_start env steps of the phase."""
+    return fishers_done > 0 and phase_steps_done >= cfg.ewc_start
 
 
 class Trainer:
@@ -73,7 +75,9 @@ class Trainer:
         self.checkpointer = Checkpointer(self.run_dir, keep=cfg.keep_checkpoints)
         self.progress_bar = progress_bar
         self.env_step = 0  # env steps over the whole run
-        self.compresses_done = 0  # the KB holds something (laterals on, EWC possible) once this is > 0
+        self.compresses_done = 0  # the KB holds something (laterals on) once this is > 0
+        self.fishers_done = 0  # a Fisher and an anchor exist (EWC possible) once this is > 0
+        self.progressive = make_progressive_steps(self.spec.num_actions, cfg)
         self.active_laterals = False  # whether the current active column was trained reading the KB
         self.last_checkpoint: Path | None = None
         self.start = (0, 0)  # (phase index, env steps of it already done): where run() begins
@@ -92,7 +96,7 @@ class Trainer:
             raise CheckpointError(f"checkpoint {path}: its config no longer loads ({e})") from None
         if [dataclasses.asdict(p) for p in schedule(cfg)] != meta.get("schedule"):
             raise CheckpointError(f"checkpoint {path}: its schedule differs from what this code makes of its config")
-        agent = ckpt_lib.restore(path, new_agent(cfg, run_spec(run_tasks(cfg))))
+        agent = ckpt_lib.restore(path, new_agent(cfg, run_spec(run_tasks(cfg)), meta.get("progressive_columns", 0)))
         pos = meta["position"]
         index, done, complete = pos["phase_index"], pos["phase_steps_done"], pos["phase_complete"]
 
@@ -106,6 +110,7 @@ class Trainer:
         trainer.agent = agent
         trainer.env_step = meta["env_step"]
         trainer.compresses_done = meta["compresses_done"]
+        trainer.fishers_done = meta["fishers_done"]
         trainer.active_laterals = meta["laterals"]
         trainer.last_checkpoint = path
         trainer.start = (index + 1, 0) if complete else (index, done)
@@ -162,6 +167,8 @@ class Trainer:
                 "phase_complete": complete,
             },
             "compresses_done": self.compresses_done,
+            "fishers_done": self.fishers_done,
+            "progressive_columns": len(self.agent.columns),
             "laterals": self.active_laterals,
             "schedule": [dataclasses.asdict(p) for p in self.schedule],
         }
@@ -262,7 +269,12 @@ class Trainer:
         return self.active_laterals
 
     def progress(self, index: int, phase: Phase, done: int = 0) -> None:
-        """A2C of a freshly initialised active column on one task, clipped extrinsic reward."""
+        """A2C on one task, clipped extrinsic reward: a fresh active column reading the KB (P&C,
+        TAPD, plain A2C), the one network under online EWC, or the task's progressive column."""
+        if self.cfg.method == "online-ewc":
+            return self._progress_online_ewc(index, phase, done)
+        if self.cfg.method == "progressive-nets":
+            return self._progress_column(index, phase, done)
         laterals = self._start_active(fresh=True) if done == 0 else self.active_laterals
         kb_params = self.agent.lateral_kb  # frozen for the whole phase
         active, key = self.agent.active, self.agent.key
@@ -285,6 +297,74 @@ class Trainer:
             self.agent = self.agent.replace(active=active, key=key)
 
         self._rollouts(index, phase, policy, value_fn, update, sync=sync, done=done)
+
+    def _progress_online_ewc(self, index: int, phase: Phase, done: int) -> None:
+        """Online EWC: the same network on every task, never re-initialised; the penalty on its
+        parameters from the second task on, once ewc_start env steps of the phase have passed."""
+        cfg = self.cfg
+        active, key = self.agent.active, self.agent.key
+        fisher, anchor = self.agent.fisher, self.agent.anchor
+        self.active_laterals = False
+
+        def policy(obs):
+            nonlocal key
+            actions, values, key = self.a2c.act(active.params, active.params, obs, key, laterals=False)
+            return np.asarray(actions), values
+
+        def update(batch, steps_done):
+            nonlocal active
+            on = ewc_active(cfg, fishers_done=self.fishers_done, phase_steps_done=steps_done)
+            active, metrics = self.a2c.update_ewc(active, batch, fisher, anchor, jnp.float32(cfg.ewc_lambda if on else 0.0))
+            jax.block_until_ready(active.params)
+            return {**metrics, "ewc_on": float(on)}
+
+        def sync():
+            self.agent = self.agent.replace(active=active, key=key)
+
+        value_fn = lambda obs: self.a2c.value(active.params, active.params, obs, laterals=False)  # noqa: E731
+        self._rollouts(index, phase, policy, value_fn, update, sync=sync, done=done)
+
+    def _progress_column(self, index: int, phase: Phase, done: int) -> None:
+        """Progressive Nets: the first visit to a task adds its column (adaptors from every earlier
+        column, which stay frozen); later visits train the task's own column again."""
+        k = self.cfg.tasks.index(phase.task)
+        columns = list(self.agent.columns)
+        if k == len(columns):
+            key, sub = jax.random.split(self.agent.key)
+            columns.append(new_progressive_column(self.cfg, self.spec, k, sub))
+            self.agent = self.agent.replace(columns=tuple(columns), key=key)
+            self._log_column(k, phase.task)
+        frozen = tuple(c.params for c in columns[:k])
+        state, key = columns[k], self.agent.key
+
+        def policy(obs):
+            nonlocal key
+            actions, values, key = self.progressive.act((*frozen, state.params), obs, key)
+            return np.asarray(actions), values
+
+        def value_fn(obs):
+            return self.progressive.act((*frozen, state.params), obs, key)[1]
+
+        def update(batch, _done):
+            nonlocal state
+            state, metrics = self.progressive.update(state, frozen, batch)
+            jax.block_until_ready(state.params)
+            return metrics
+
+        def sync():
+            cols = list(self.agent.columns)
+            cols[k] = state
+            self.agent = self.agent.replace(columns=tuple(cols), key=key)
+
+        self._rollouts(index, phase, policy, value_fn, update, sync=sync, done=done)
+
+    def _log_column(self, k: int, task: str) -> None:
+        """The scalability point of the paper: parameters added by each new column."""
+        counts = [param_count(c.params) for c in self.agent.columns]
+        log = _CsvFile(self.run_dir / "columns.csv", ("column", "task", "params", "total_params"))
+        log.write({"column": k, "task": task, "params": counts[k], "total_params": sum(counts)})
+        log.close()
+        print(f"progressive column {k} for {task}: {counts[k]:,} parameters, {sum(counts):,} in all", file=sys.stderr)
 
     def explore(self, index: int, phase: Phase, done: int = 0) -> None:
         """Task-agnostic exploration: A2C on the intrinsic reward only, the forward model learning
@@ -330,7 +410,7 @@ class Trainer:
 
         def update(batch, done):
             nonlocal kb
-            ewc_on = ewc_active(cfg, compresses_done=self.compresses_done, phase_steps_done=done)
+            ewc_on = ewc_active(cfg, fishers_done=self.fishers_done, phase_steps_done=done)
             obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
             kb, metrics = self.distill(
                 kb, active_params, teacher_kb, obs, fisher, anchor, jnp.float32(cfg.ewc_lambda if ewc_on else 0.0),
@@ -351,7 +431,9 @@ class Trainer:
         The advantages A_t are n-step ones under the KB's value head, with the rewards the phase
         learns from: clipped extrinsic ones, or intrinsic ones in the task-agnostic phase.
         """
-        cfg, kb_params, key = self.cfg, self.agent.kb.params, self.agent.key
+        cfg, key = self.cfg, self.agent.key
+        # the KB's Fisher (P&C, TAPD); Online EWC estimates it on its one network
+        kb_params = self.agent.active.params if cfg.method == "online-ewc" else self.agent.kb.params
         forward_params = self.agent.forward.params
         obs, actions, advantages = [], [], []
 
@@ -389,6 +471,7 @@ class Trainer:
             new = minmax_normalise(new)
         # The running Fisher starts at zeros, so the first update is F_new itself.
         self.agent = self.agent.replace(fisher=online_update(self.agent.fisher, new, gamma=cfg.ewc_gamma), anchor=kb_params)
+        self.fishers_done += 1
         leaves = jax.tree.leaves(new)
         self.logger.train(index, self.env_step, f"{phase.label}_estimate", phase.task, phase.visit, {
             "samples": n,
@@ -403,19 +486,20 @@ class Trainer:
         results = _CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
         # every evaluation uses the same env seeds (cfg.seed), so visits compare like with like and
         # `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers
-        pairs = [(j, task, network) for j, task in enumerate(cfg.tasks) for network in ("active", "kb")]
+        nets = {"online-ewc": ("active",), "progressive-nets": ("column",)}.get(cfg.method, ("active", "kb"))
+        pairs = [(j, task, network) for j, task in enumerate(cfg.tasks) for network in nets
+                 if network != "column" or j < len(self.agent.columns)]  # a column exists once its task was visited
         bar = tqdm(pairs, desc=f"[{index + 1}/{len(self.schedule)}] evaluate after {phase.task} visit {phase.visit + 1}",
                    disable=not self.progress_bar, dynamic_ncols=True, unit=" evals")
         try:
-            for _j, task, network in bar:
+            for j, task, network in bar:
                 self._check_stop()  # a stop abandons the evaluation; resume redoes it whole
-                result = evaluate(
-                    cfg, self.a2c, self.agent, task, agent_steps=phase.steps, num_envs=cfg.eval_envs,
-                    network=network, laterals=self.active_laterals, seed=cfg.seed,
-                )
+                act = make_act(self.a2c, self.agent, network, laterals=self.active_laterals,
+                               progressive=self.progressive, task_index=j)
+                result = evaluate(cfg, act, task, agent_steps=phase.steps, num_envs=cfg.eval_envs, seed=cfg.seed)
                 results.write(dict(
                     env_step=self.env_step, phase_index=index, after_task=phase.task, visit=phase.visit,
-                    eval_task=task, network=network, score=result.mean, episodes=len(result.scores),
+                    eval_task=task, network="active" if network == "column" else network, score=result.mean, episodes=len(result.scores),
                     agent_steps=result.agent_steps,
                 ))
         finally:

@@ -57,8 +57,9 @@ class AgentState:
     forward: TrainState
     lateral_kb: Any  # the KB parameters the active column reads through its laterals (as in its progress phase)
     fisher: Any  # running diagonal Fisher of the KB (zeros until the first compress)
-    anchor: Any  # theta*: the KB's parameters after the last compress
+    anchor: Any  # theta*: the KB's parameters after the last compress (Online EWC: the network's after its task)
     key: jax.Array
+    columns: tuple = ()  # Progressive Nets: one train state per task column, column k reading columns 0..k-1
 
 
 def networks(cfg, spec: EnvSpec) -> tuple[Column, ForwardModel]:
@@ -85,7 +86,18 @@ def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
     return TrainState.create(params, make_optimizer(cfg))
 
 
-def new_agent(cfg, spec: EnvSpec) -> AgentState:
+def new_progressive_column(cfg, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
+    """Column k of Progressive Nets: the column architecture with adaptors from k earlier columns."""
+    column = Column(spec.num_actions, tuple(cfg.mlp_hidden), lateral_columns=k)
+    return TrainState.create(init_column(column, key, _dummy_obs(spec)), make_optimizer(cfg))
+
+
+def param_count(tree: Any) -> int:
+    return int(sum(x.size for x in jax.tree.leaves(tree)))
+
+
+def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
+    """A fresh agent; `progressive_columns` > 0 builds that many columns (a restore target)."""
     key = jax.random.PRNGKey(cfg.seed)
     key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
     kb = new_column_state(cfg, spec, k_kb)
@@ -97,6 +109,9 @@ def new_agent(cfg, spec: EnvSpec) -> AgentState:
         fisher=jax.tree.map(jnp.zeros_like, kb.params),
         anchor=kb.params,
         key=key,
+        columns=tuple(
+            new_progressive_column(cfg, spec, k, jax.random.fold_in(key, 1000 + k)) for k in range(progressive_columns)
+        ),
     )
 
 

@@ -17,7 +17,7 @@ import optax
 from flax import struct
 
 from tapd_jax.losses import a2c_loss, distill_kl, ewc_penalty, forward_loss, intrinsic_reward, nstep_returns
-from tapd_jax.networks import Column, ForwardModel, column_forward
+from tapd_jax.networks import Column, ForwardModel, column_forward, progressive_forward
 from tapd_jax.state import TrainState, make_optimizer
 
 
@@ -43,67 +43,126 @@ class A2CSteps:
     advantages: Callable[..., jax.Array]
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
     update_unjitted: Callable[..., tuple[TrainState, dict[str, jax.Array]]]  # to compose inside other jits
+    update_ewc: Callable[..., tuple[TrainState, dict[str, jax.Array]]]  # the Online EWC baseline's step
+
+
+def a2c_step(forward: Callable, state: TrainState, batch: Rollout, tx, cfg, penalty: Callable | None = None):
+    """One A2C step (un-jitted, to compose): `forward(params, obs) -> (logits, values)` is the
+    network being trained; `penalty(params)` an extra loss term (online EWC). -> (state, metrics)."""
+    steps, envs = batch.actions.shape
+
+    def loss_fn(params):
+        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
+        logits, values = forward(params, obs)
+        values = values.reshape(steps + 1, envs)
+        returns = nstep_returns(
+            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values,
+            jax.lax.stop_gradient(values[-1]), gamma=cfg.gamma,
+        )
+        loss, metrics = a2c_loss(
+            logits[: steps * envs],
+            values[:-1].reshape(-1),
+            batch.actions.reshape(-1),
+            returns.reshape(-1),
+            value_coef=cfg.value_loss_coef,
+            entropy_coef=cfg.entropy_coef,
+        )
+        if penalty is not None:
+            extra = penalty(params)
+            loss = loss + extra
+            metrics = {**metrics, "loss": loss, "ewc": extra}
+        return loss, metrics
+
+    grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
+    metrics["grad_norm"] = optax.global_norm(grads)
+    state = state.apply_gradients(grads, tx)
+    metrics["param_norm"] = optax.global_norm(state.params)  # non-finite iff a parameter is
+    return state, metrics
 
 
 def make_a2c_steps(column: Column, cfg) -> A2CSteps:
-    gamma, value_coef, entropy_coef = cfg.gamma, cfg.value_loss_coef, cfg.entropy_coef
+    gamma = cfg.gamma
     tx = make_optimizer(cfg)
 
     @partial(jax.jit, static_argnames=("laterals", "greedy"))
     def act(params: Any, kb_params: Any, obs: jax.Array, key: jax.Array, *, laterals: bool, greedy: bool = False):
         """Actions [N] (sampled, or argmax when greedy) and values [N]; returns the next key."""
         logits, values, _ = column_forward(column, params, kb_params, obs, laterals)
-        key, sub = jax.random.split(key)
-        actions = jnp.argmax(logits, -1) if greedy else jax.random.categorical(sub, logits)
-        return actions.astype(jnp.int32), values, key
+        actions, key = _choose(logits, key, greedy)
+        return actions, values, key
 
     @partial(jax.jit, static_argnames=("laterals",))
     def value(params: Any, kb_params: Any, obs: jax.Array, *, laterals: bool) -> jax.Array:
         return column_forward(column, params, kb_params, obs, laterals)[1]
 
-    def rollout_forward(params: Any, kb_params: Any, batch: Rollout, laterals: bool):
-        """Logits [T * N, A] of the rollout's steps and values [T + 1, N] (the last to bootstrap)."""
-        steps, envs = batch.actions.shape
-        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-        logits, values, _ = column_forward(column, params, kb_params, obs, laterals)
-        return logits[: steps * envs], values.reshape(steps + 1, envs)
-
-    def returns_of(batch: Rollout, bootstrap: jax.Array) -> jax.Array:
-        return nstep_returns(
-            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values, bootstrap, gamma=gamma
-        )
-
     @partial(jax.jit, static_argnames=("laterals",))
     def advantages(params: Any, kb_params: Any, batch: Rollout, *, laterals: bool) -> jax.Array:
         """n-step advantages R_t - V(s_t) [T, N] of a rollout under these parameters."""
-        _, values = rollout_forward(params, kb_params, batch, laterals)
-        return returns_of(batch, values[-1]) - values[:-1]
+        steps, envs = batch.actions.shape
+        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
+        values = column_forward(column, params, kb_params, obs, laterals)[1].reshape(steps + 1, envs)
+        returns = nstep_returns(
+            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values, values[-1], gamma=gamma
+        )
+        return returns - values[:-1]
 
     def update_unjitted(state: TrainState, kb_params: Any, batch: Rollout, laterals: bool):
-        def loss_fn(params):
-            logits, values = rollout_forward(params, kb_params, batch, laterals)
-            returns = returns_of(batch, jax.lax.stop_gradient(values[-1]))
-            return a2c_loss(
-                logits,
-                values[:-1].reshape(-1),
-                batch.actions.reshape(-1),
-                returns.reshape(-1),
-                value_coef=value_coef,
-                entropy_coef=entropy_coef,
-            )
-
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
-        metrics["grad_norm"] = optax.global_norm(grads)
-        state = state.apply_gradients(grads, tx)
-        metrics["param_norm"] = optax.global_norm(state.params)  # non-finite iff a parameter is
-        return state, metrics
+        forward = lambda params, obs: column_forward(column, params, kb_params, obs, laterals)[:2]  # noqa: E731
+        return a2c_step(forward, state, batch, tx, cfg)
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
         """One A2C step on a rollout; the KB is read (under stop_gradient) but never moved."""
         return update_unjitted(state, kb_params, batch, laterals)
 
-    return A2CSteps(act=act, value=value, advantages=advantages, update=update, update_unjitted=update_unjitted)
+    @jax.jit
+    def update_ewc(state: TrainState, batch: Rollout, fisher: Any, anchor: Any, ewc_lambda: jax.Array):
+        """Online EWC (the baseline): A2C of one network plus (lambda/2) sum F (theta - theta*)^2."""
+        forward = lambda params, obs: column.apply(params, obs)[:2]  # noqa: E731
+        penalty = lambda params: ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)  # noqa: E731
+        return a2c_step(forward, state, batch, tx, cfg, penalty)
+
+    return A2CSteps(act=act, value=value, advantages=advantages, update=update, update_unjitted=update_unjitted,
+                    update_ewc=update_ewc)
+
+
+def _choose(logits: jax.Array, key: jax.Array, greedy: bool) -> tuple[jax.Array, jax.Array]:
+    key, sub = jax.random.split(key)
+    actions = jnp.argmax(logits, -1) if greedy else jax.random.categorical(sub, logits)
+    return actions.astype(jnp.int32), key
+
+
+@dataclasses.dataclass(frozen=True)
+class ProgressiveSteps:
+    """Progressive Nets: act with a column (reading every earlier one), update the last column only."""
+
+    columns: Callable[[int], list[Column]]
+    act: Callable[..., tuple[jax.Array, jax.Array, jax.Array]]
+    update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
+
+
+def make_progressive_steps(num_actions: int, cfg) -> ProgressiveSteps:
+    """Column k (0-based) has adaptors from the k columns before it; `params` tuples hold columns
+    0..k. The tuple length fixes the architecture, so each column count compiles once."""
+    tx = make_optimizer(cfg)
+
+    def columns(n: int) -> list[Column]:
+        return [Column(num_actions, tuple(cfg.mlp_hidden), lateral_columns=k) for k in range(n)]
+
+    @partial(jax.jit, static_argnames=("greedy",))
+    def act(params: tuple, obs: jax.Array, key: jax.Array, *, greedy: bool = False):
+        logits, values, _ = progressive_forward(columns(len(params)), params, obs)
+        actions, key = _choose(logits, key, greedy)
+        return actions, values, key
+
+    @jax.jit
+    def update(state: TrainState, frozen: tuple, batch: Rollout):
+        """A2C on the newest column (`state`), reading the frozen earlier columns."""
+        cols = columns(len(frozen) + 1)
+        forward = lambda params, obs: progressive_forward(cols, (*frozen, params), obs)[:2]  # noqa: E731
+        return a2c_step(forward, state, batch, tx, cfg)
+
+    return ProgressiveSteps(columns=columns, act=act, update=update)
 
 
 def make_distill_step(column: Column, cfg):

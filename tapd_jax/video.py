@@ -17,15 +17,14 @@ import numpy as np
 from tapd_jax.envs import ACTION_MAPS, derive_seed, is_atari
 
 
-def record(cfg, steps, agent, game: str, out_dir: Path, *, network: str, episodes: int, laterals: bool,
-           greedy: bool, seed: int) -> list[Path]:
-    """Play `episodes` episodes of `game` with `network` (active, kb or random); returns the MP4 files."""
+def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int) -> list[Path]:
+    """Play `episodes` episodes of `game` with `act` (evaluation.make_act; None: random); returns the MP4 files."""
     try:
         import moviepy  # noqa: F401
     except ImportError:
         raise RuntimeError("--video needs moviepy: pip install -e '.[video]'") from None
     out_dir.mkdir(parents=True, exist_ok=True)
-    prefix = f"{game}-{network}"
+    prefix = f"{game}-{name}"
     if is_atari(game):
         import ale_py
 
@@ -47,12 +46,10 @@ def record(cfg, steps, agent, game: str, out_dir: Path, *, network: str, episode
             obs, _ = env.reset(seed=derive_seed(seed, episode))
             done = False
             while not done:
-                if network == "random":
+                if act is None:
                     action = int(rng.integers(0, len(action_map)))
                 else:
-                    params = agent.active.params if network == "active" else agent.kb.params
-                    a, _, key = steps.act(params, agent.lateral_kb, np.asarray(obs)[None], key,
-                                          laterals=laterals and network == "active", greedy=greedy)
+                    a, key = act(np.asarray(obs)[None], key)
                     action = int(a[0])
                 obs, _, terminated, truncated, _ = env.step(int(action_map[action]))
                 done = terminated or truncated

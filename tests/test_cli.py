@@ -133,6 +133,25 @@ def test_variations_2_and_3_small(tmp_path, variation, explores):
     assert ev.returncode == 0, ev.stderr[-3000:]
 
 
+@pytest.mark.slow
+def test_all_four_methods_then_one_report(tmp_path):
+    small = ["--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--tasks", "Pong,SpaceInvaders",
+             "--num-visits", "1", "--num-env-steps-progress", "400", "--num-env-steps-compress", "400",
+             "--num-samples-drawn", "2", "--num-env-steps-agnostic", "400", "--num-env-steps-agnostic-compress", "400",
+             "--eval-steps", "200"]
+    runs = []
+    for method in ("tapd", "progress-compress", "online-ewc", "progressive-nets"):
+        r = _run(["bin/train", *small, "--method", method, "--name", method])
+        assert r.returncode == 0, (method, r.stderr[-3000:])
+        runs.append(str(tmp_path / method))
+    assert len(list(csv.DictReader((tmp_path / "progressive-nets" / "columns.csv").open()))) == 2
+    rep = _run(["bin/report", *runs, "--out", str(tmp_path / "report")])
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    md = (tmp_path / "report" / "report.md").read_text()
+    for label in ("tapd-v1", "progress-compress", "online-ewc", "progressive-nets"):
+        assert f"| *{label}* |" in md and f"| {label} | progress |" in md
+
+
 def test_variation_flag_conflicts_with_another_method(tmp_path):
     r = _run(["bin/train", "--variation", "2", "--method", "a2c", "--runs-dir", str(tmp_path)])
     assert r.returncode == 2 and "--variation needs --method tapd" in r.stderr

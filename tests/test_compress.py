@@ -51,10 +51,10 @@ def test_ewc_term_in_the_step_pulls_towards_the_anchor(setup):
 
 def test_ewc_switch():
     cfg = Config(ewc_start=150_000)
-    assert not ewc_active(cfg, compresses_done=0, phase_steps_done=10**7)  # never in the first compress
-    assert not ewc_active(cfg, compresses_done=1, phase_steps_done=149_800)
-    assert ewc_active(cfg, compresses_done=1, phase_steps_done=150_000)
-    assert ewc_active(cfg, compresses_done=4, phase_steps_done=200_000)
+    assert not ewc_active(cfg, fishers_done=0, phase_steps_done=10**7)  # never in the first compress
+    assert not ewc_active(cfg, fishers_done=1, phase_steps_done=149_800)
+    assert ewc_active(cfg, fishers_done=1, phase_steps_done=150_000)
+    assert ewc_active(cfg, fishers_done=4, phase_steps_done=200_000)
 
 
 def test_progress_compress_schedule_is_exact():

@@ -33,8 +33,8 @@ def test_column_shapes_and_init():
         "conv1": (20, 20, 32), "conv2": (9, 9, 64), "conv3": (7, 7, 32), "hidden": (512,), "value": (1,)
     }
     p = params["params"]
-    assert set(p) >= {"lat_conv1", "lat_conv2", "lat_conv3", "lat_hidden", "lat_value"}
-    assert p["lat_conv1"]["kernel"].shape == (1, 1, 32, 32)
+    assert set(p) >= {"lat0_conv1", "lat0_conv2", "lat0_conv3", "lat0_hidden", "lat0_value"}
+    assert p["lat0_conv1"]["kernel"].shape == (1, 1, 32, 32)
     assert all(np.all(np.asarray(p[n]["bias"]) == 0) for n in ("conv1", "hidden", "actor", "critic"))
     assert np.abs(np.asarray(p["actor"]["kernel"])).max() < 0.05  # orthogonal, gain 0.01
 
@@ -59,9 +59,9 @@ def test_lateral_value_adaptor_is_a_scalar_linear_of_the_kb_value():
     kb = init_column(column, jax.random.PRNGKey(2), _obs(1))
     _, v_off, _ = column_forward(column, params, kb, _obs(), laterals=True)
     kb_value = column.apply(kb, _obs())[1]
-    lat = params["params"]["lat_value"]
+    lat = params["params"]["lat0_value"]
     # switching only the value adaptor's weight to zero removes exactly w * v_kb
-    params0 = jax.tree_util.tree_map_with_path(lambda path, x: x * 0 if "lat_value" in str(path) else x, params)
+    params0 = jax.tree_util.tree_map_with_path(lambda path, x: x * 0 if "lat0_value" in str(path) else x, params)
     _, v0, _ = column_forward(column, params0, kb, _obs(), laterals=True)
     np.testing.assert_allclose(v_off - v0, lat["kernel"][0, 0] * kb_value + lat["bias"][0], rtol=1e-4, atol=1e-5)
 

@@ -58,7 +58,7 @@ def test_adaptors_get_no_update_with_laterals_off(setup):
     cfg, column, steps, agent = setup
     new_active, _ = steps.update(agent.active, agent.kb.params, _batch(), laterals=False)
     p0, p1 = agent.active.params["params"], new_active.params["params"]
-    for name in ("lat_conv1", "lat_hidden", "lat_value"):
+    for name in ("lat0_conv1", "lat0_hidden", "lat0_value"):
         jax.tree.map(np.testing.assert_array_equal, p0[name], p1[name])
     assert not np.array_equal(p0["conv1"]["kernel"], p1["conv1"]["kernel"])
 
