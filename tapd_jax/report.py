@@ -196,10 +196,7 @@ def _curve(xs: np.ndarray, ys: np.ndarray, grid: np.ndarray) -> np.ndarray:
 
 
 def learning_curves(runs: list[Run], tasks: list[str], out: Path, problems: list[str]) -> Path | None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     have = [r for r in runs if r.tables["episodes"] or r.tables["train_progress"]]
     if not have:
@@ -245,18 +242,11 @@ def learning_curves(runs: list[Run], tasks: list[str], out: Path, problems: list
             ax.grid(alpha=0.3)
             if row == 0 and col == 0:
                 ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "learning_curves.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "learning_curves.png")
 
 
 def transfer_figure(norm: dict[str, np.ndarray], tasks: list[str], out: Path) -> Path | None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     if not norm:
         return None
@@ -282,18 +272,11 @@ def transfer_figure(norm: dict[str, np.ndarray], tasks: list[str], out: Path) ->
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "forward_transfer.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "forward_transfer.png")
 
 
 def agnostic_figure(runs: list[Run], out: Path) -> Path | None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     tapd = [r for r in runs if r.tables["train_agnostic_explore"]]
     if not tapd:
@@ -314,8 +297,20 @@ def agnostic_figure(runs: list[Run], out: Path) -> Path | None:
     ax.set_title("task-agnostic phase")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    return _save(plt, fig, out / "agnostic_phase.png")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(plt, fig, path: Path) -> Path:
     fig.tight_layout()
-    path = out / "agnostic_phase.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
