@@ -469,16 +469,18 @@ class Trainer:
         )
         if cfg.fisher_minmax:
             new = minmax_normalise(new)
-        # The running Fisher starts at zeros, so the first update is F_new itself.
-        self.agent = self.agent.replace(fisher=online_update(self.agent.fisher, new, gamma=cfg.ewc_gamma), anchor=kb_params)
-        self.fishers_done += 1
         leaves = jax.tree.leaves(new)
-        self.logger.train(index, self.env_step, f"{phase.label}_estimate", phase.task, phase.visit, {
+        stats = {
             "samples": n,
             "fisher_new_mean": float(sum(jnp.sum(f) for f in leaves) / sum(f.size for f in leaves)),
             "fisher_new_max": float(max(jnp.max(f) for f in leaves)),
-            "wall_s": time.perf_counter() - start,
-        })
+        }
+        self._check_finite(index, phase, stats)  # a non-finite Fisher would poison every later compress
+        # The running Fisher starts at zeros, so the first update is F_new itself.
+        self.agent = self.agent.replace(fisher=online_update(self.agent.fisher, new, gamma=cfg.ewc_gamma), anchor=kb_params)
+        self.fishers_done += 1
+        self.logger.train(index, self.env_step, f"{phase.label}_estimate", phase.task, phase.visit,
+                          {**stats, "wall_s": time.perf_counter() - start})
 
     def evaluate(self, index: int, phase: Phase, done: int = 0) -> None:
         """Active column (with its laterals) and KB on every task of the run; appends to results.csv."""
