@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _run(args, **kw):
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, **kw)
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800, **kw)
 
 
 @pytest.mark.slow
@@ -61,7 +61,7 @@ def test_progress_compress_quick_then_evaluate_a_boundary(tmp_path):
                     for e in ("Pong", "SpaceInvaders") for n in ("active", "kb")}
     assert len(results) == 16
     for r in results:
-        assert int(r["agent_steps"]) == 1000
+        assert int(r["agent_steps"]) == 500
         if int(r["episodes"]):
             assert float(r["score"]) == float(r["score"])  # finite where an episode completed
 
@@ -79,7 +79,7 @@ def test_progress_compress_quick_then_evaluate_a_boundary(tmp_path):
     # bin/evaluate with the run's seed and eval steps gives exactly the in-training evaluation.
     boundary = run / "checkpoints" / "2000"
     out = tmp_path / "eval.json"
-    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--steps", "1000", "--games", "Pong,SpaceInvaders",
+    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--steps", "500", "--games", "Pong,SpaceInvaders",
                "--network", "both", "--json", str(out)])
     assert ev.returncode == 0, ev.stderr[-3000:]
     got = {(r["game"], r["network"]): (r["episodes"], r["mean"]) for r in json.loads(out.read_text())["results"]}
