@@ -1,6 +1,7 @@
 """Runs that survive: kills at any moment, signals, NaNs, corrupt checkpoints, bad input."""
 
 import csv
+import dataclasses
 import json
 import os
 import random
@@ -135,7 +136,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
                 metrics = {**metrics, "loss": jnp.float32(np.nan)}
             return state, metrics
 
-        return type(steps)(steps.act, steps.value, steps.advantages, update, steps.update_unjitted)
+        return dataclasses.replace(steps, update=update)
 
     monkeypatch.setattr(phases, "make_a2c_steps", poisoned)
     code = cli.train_main(["--runs-dir", str(tmp_path), "--name", "n", "--no-progress", "--no-tensorboard", "--method", "a2c",
