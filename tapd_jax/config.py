@@ -79,7 +79,7 @@ class Config:
     max_episode_frames: int = _field(108_000, "ALE frames before an episode is truncated.", positive=True)
     mlp_hidden: tuple[int, ...] = _field((64, 64), "Hidden sizes of the MLP torso for vector observations.")
     checkpoint_every: int = _field(250_000, "Env steps between checkpoints inside a phase.", positive=True)
-    keep_checkpoints: int = _field(3, "Periodic checkpoints kept (phase boundaries are always kept).", positive=True)
+    keep_checkpoints: int = _field(3, "Rotating checkpoints kept (the end of every task visit or draw is always kept).", positive=True)
     log_every: int = _field(10, "Updates between rows of the training log.", positive=True)
     eval_envs: int = _field(10, "Parallel envs of an evaluation (eval_steps are shared among them).", positive=True)
     eval_episodes: int = _field(10, "Episodes of bin/evaluate when no count is given.", positive=True)

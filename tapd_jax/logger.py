@@ -33,8 +33,8 @@ class RunLogger:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
         (self.run_dir / "machine.json").write_text(json.dumps(machine_info(), indent=2))
-        self._episodes = _CsvFile(self.run_dir / "episodes.csv", EPISODE_FIELDS)
-        self._train: dict[str, _CsvFile] = {}  # one file per phase label: their metrics differ
+        self._episodes = CsvFile(self.run_dir / "episodes.csv", EPISODE_FIELDS)
+        self._train: dict[str, CsvFile] = {}  # one file per phase label: their metrics differ
         self._tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter
@@ -51,7 +51,7 @@ class RunLogger:
     def train(self, index: int, env_step: int, phase: str, task: str, visit: int, metrics: dict[str, float]) -> None:
         row = dict(phase_index=index, env_step=env_step, phase=phase, task=task, visit=visit, **metrics)
         if phase not in self._train:  # columns fixed by the phase's first row (or the existing file)
-            self._train[phase] = _CsvFile(self.run_dir / f"train_{phase}.csv", tuple(row))
+            self._train[phase] = CsvFile(self.run_dir / f"train_{phase}.csv", tuple(row))
         self._train[phase].write(row)
         self._episodes.flush()
         if self._tb is not None:
@@ -68,7 +68,7 @@ class RunLogger:
             self._tb.close()
 
 
-class _CsvFile:
+class CsvFile:
     """An append-only CSV; an existing file keeps its own header (a resumed run)."""
 
     def __init__(self, path: Path, fields: tuple[str, ...]):

@@ -31,7 +31,7 @@ from tapd_jax.checkpoint import Checkpointer, CheckpointError
 from tapd_jax.envs import derive_seed, make_env, run_spec
 from tapd_jax.evaluation import evaluate, make_act
 from tapd_jax.fisher import fisher_diagonal, make_fisher_step, minmax_normalise, online_update
-from tapd_jax.logger import RunLogger, _CsvFile, truncate_logs
+from tapd_jax.logger import CsvFile, RunLogger, truncate_logs
 from tapd_jax.methods import Phase, run_tasks, schedule
 from tapd_jax.rollout import Episode, RolloutCollector
 from tapd_jax.state import AgentState, networks, new_agent, new_progressive_column, param_count, reinit_active
@@ -131,7 +131,7 @@ class Trainer:
             "fisher": self.fisher, "evaluate": self.evaluate,
         }
         first, done = self.start
-        self._phase_log = _CsvFile(self.run_dir / "phases.csv", PHASE_FIELDS)
+        self._phase_log = CsvFile(self.run_dir / "phases.csv", PHASE_FIELDS)
         try:
             for index in range(first, len(self.schedule)):
                 phase = self.schedule[index]
@@ -361,7 +361,7 @@ class Trainer:
     def _log_column(self, k: int, task: str) -> None:
         """The scalability point of the paper: parameters added by each new column."""
         counts = [param_count(c.params) for c in self.agent.columns]
-        log = _CsvFile(self.run_dir / "columns.csv", ("column", "task", "params", "total_params"))
+        log = CsvFile(self.run_dir / "columns.csv", ("column", "task", "params", "total_params"))
         log.write({"column": k, "task": task, "params": counts[k], "total_params": sum(counts)})
         log.close()
         print(f"progressive column {k} for {task}: {counts[k]:,} parameters, {sum(counts):,} in all", file=sys.stderr)
@@ -485,7 +485,7 @@ class Trainer:
     def evaluate(self, index: int, phase: Phase, done: int = 0) -> None:
         """Active column (with its laterals) and KB on every task of the run; appends to results.csv."""
         cfg = self.cfg
-        results = _CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
+        results = CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
         # every evaluation uses the same env seeds (cfg.seed), so visits compare like with like and
         # `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers
         nets = {"online-ewc": ("active",), "progressive-nets": ("column",)}.get(cfg.method, ("active", "kb"))
