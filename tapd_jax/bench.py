@@ -21,7 +21,7 @@ from tapd_jax.config import ATARI_GAMES, Config
 from tapd_jax.envs import make_env
 from tapd_jax.methods import Phase
 
-MEASURES = ("emulator", "progress", "progress_laterals", "compress", "fisher")
+MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 
 
 def _emulator(cfg: Config, game: str, steps: int) -> float:
@@ -68,9 +68,11 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config) -> dict
                 trainer.fisher(1, Phase("fisher", game, 0, n))
                 results[name] = {"samples": n, "seconds": time.perf_counter() - start}
                 continue
-            kind = "progress" if name.startswith("progress") else "compress"
-            trainer.compresses_done = 1 if name == "progress_laterals" else 0
-            trainer.active_laterals = name == "progress_laterals"
+            kind = "progress" if name.startswith("progress") else name
+            # laterals as a run has them: progress and explore read the KB once it holds something
+            # (every phase but the first); compress distils a teacher that read it
+            trainer.compresses_done = 0 if name == "progress" else 1
+            trainer.active_laterals = name != "progress"
             seconds = _timed_phase(trainer, kind, game, steps, warmup)
             done = -(-steps // (cfg.num_steps * cfg.num_processes)) * cfg.num_steps * cfg.num_processes
             results[name] = {"env_steps_per_s": done / seconds}

@@ -16,6 +16,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from tapd_jax.conv import Conv
+
 Activations = dict[str, jax.Array]
 
 _relu_init = nn.initializers.orthogonal(math.sqrt(2.0))
@@ -70,8 +72,8 @@ class Column(nn.Module):
 
         if x.ndim == 4:
             for name, feats, k, s in ATARI_CONVS:
-                x = nn.relu(nn.Conv(feats, (k, k), (s, s), padding="VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
-                x = add_lateral(name, x, partial(nn.Conv, feats, (1, 1), kernel_init=_relu_init, bias_init=_zeros))
+                x = nn.relu(Conv(feats, k, s, "VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
+                x = add_lateral(name, x, partial(Conv, feats, 1, kernel_init=_relu_init, bias_init=_zeros))
             x = x.reshape(x.shape[0], -1)
             hidden_sizes = (HIDDEN,)
         else:
@@ -162,7 +164,7 @@ class _Encoder(nn.Module):
         x = _preprocess(obs)
         if x.ndim == 4:
             for _ in range(5):
-                x = nn.relu(nn.Conv(32, (3, 3), (2, 2), padding="SAME", kernel_init=_relu_init, bias_init=_zeros)(x))
+                x = nn.relu(Conv(32, 3, 2, "SAME", kernel_init=_relu_init, bias_init=_zeros)(x))
             return x.reshape(x.shape[0], -1)
         for size in self.mlp_hidden:
             x = nn.relu(nn.Dense(size, kernel_init=_relu_init, bias_init=_zeros)(x))
