@@ -63,14 +63,45 @@ def small_column():
     return column, params, obs, actions, adv
 
 
+@pytest.fixture(scope="module")
+def image_column():
+    column = Column(4)  # the Nature column (convolutions, Dense hidden/actor/critic, unused adaptors)
+    params = init_column(column, jax.random.PRNGKey(1), jnp.zeros((1, 4, 84, 84), jnp.uint8))
+    rng = np.random.default_rng(1)
+    obs = jnp.asarray(rng.integers(0, 256, (6, 4, 84, 84)), jnp.uint8)
+    return column, params, obs, jnp.asarray(rng.integers(0, 4, 6), jnp.int32), jnp.asarray(rng.normal(size=6), jnp.float32)
+
+
+def _loop_fisher(column, params, obs, actions, adv, target):
+    """A plain loop of single-sample gradients, squared, averaged; and the gradients."""
+    grads = [jax.grad(sample_objective, argnums=1)(column, params, obs[i], actions[i], adv[i], target) for i in range(len(obs))]
+    return jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads), grads
+
+
+@pytest.mark.parametrize("target", ["log_pi_advantage", "log_pi"])
+def test_fisher_of_image_column_matches_loop(image_column, target):
+    column, params, obs, actions, adv = image_column
+    fisher = fisher_diagonal(make_fisher_step(column, target), params, obs, actions, adv, batch_size=3)
+    loop, _ = _loop_fisher(column, params, obs, actions, adv, target)
+    for path, a in jax.tree_util.tree_leaves_with_path(fisher):
+        b = _leaf(loop, path)
+        np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-6 * float(np.max(b)) + 1e-30, err_msg=jax.tree_util.keystr(path))
+    assert float(np.max(fisher["params"]["hidden"]["kernel"])) > 0 and float(np.max(fisher["params"]["conv1"]["kernel"])) > 0
+    assert float(np.max(fisher["params"]["critic"]["kernel"])) == 0  # the value head is not in log pi
+
+
+def _leaf(tree, path):
+    for key in path:
+        tree = tree[key.key]
+    return tree
+
+
 @pytest.mark.parametrize("target", ["log_pi_advantage", "log_pi"])
 def test_fisher_is_mean_of_per_sample_squared_gradients(small_column, target):
     column, params, obs, actions, adv = small_column
     step = make_fisher_step(column, target)
     fisher = fisher_diagonal(step, params, obs, actions, adv, batch_size=4)
-    # a plain loop of single-sample gradients, squared, averaged
-    grads = [jax.grad(sample_objective, argnums=1)(column, params, obs[i], actions[i], adv[i], target) for i in range(16)]
-    loop = jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads)
+    loop, grads = _loop_fisher(column, params, obs, actions, adv, target)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10), fisher, loop)
     # and it is not the square of the batch-mean gradient (the reference code's estimate)
     mean_grad = jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) for x in g]), axis=0), *grads)
