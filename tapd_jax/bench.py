@@ -1,7 +1,9 @@
 """`bin/bench`: env steps/s of each phase, through the training code itself (the Trainer's phases).
 
-Each measurement runs a short warm-up phase first (compilation, env start), then times one phase of
-`--steps` env steps. The emulator alone (random actions, no learner) is the ceiling.
+Each measurement runs a short warm-up phase first (compilation), then times one whole phase of
+`--steps` env steps, env start included. The emulator alone (random actions, no learner) is the
+ceiling. `--repeats N` runs every measurement N times in the same process and reports the median.
+Peak memory is the process's peak resident set over all measurements, paper-config networks.
 """
 
 from __future__ import annotations
@@ -48,42 +50,47 @@ def _timed_phase(trainer, kind: str, game: str, steps: int, warmup: int) -> floa
     return time.perf_counter() - start
 
 
-def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config) -> dict:
+def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats: int = 1) -> dict:
+    """{"results": {measure: {"env_steps_per_s" or "seconds": median, "runs": [...], ...}}, ...}."""
     from tapd_jax.phases import Trainer
 
-    results: dict[str, dict] = {}
+    runs: dict[str, list[float]] = {name: [] for name in only}
+    per_update = cfg.num_steps * cfg.num_processes
+    done = -(-steps // per_update) * per_update  # a phase runs whole rollouts
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, Path(tmp), progress_bar=False, tensorboard=False)
-        warmup = 2 * cfg.num_steps * cfg.num_processes
-        emulator = _emulator(cfg, game, steps) if "emulator" in only or len(only) > 1 else None
-        for name in only:
-            if name == "emulator":
-                sps = emulator
-                results[name] = {"env_steps_per_s": sps}
-                continue
-            if name == "fisher":
-                n = cfg.num_steps_fisher * cfg.batch_size_fisher
-                trainer.fisher(0, Phase("fisher", game, 0, cfg.batch_size_fisher))  # compile
-                start = time.perf_counter()
-                trainer.fisher(1, Phase("fisher", game, 0, n))
-                results[name] = {"samples": n, "seconds": time.perf_counter() - start}
-                continue
-            kind = "progress" if name.startswith("progress") else name
-            # laterals as a run has them: progress and explore read the KB once it holds something
-            # (every phase but the first); compress distils a teacher that read it
-            trainer.compresses_done = 0 if name == "progress" else 1
-            trainer.active_laterals = name != "progress"
-            seconds = _timed_phase(trainer, kind, game, steps, warmup)
-            done = -(-steps // (cfg.num_steps * cfg.num_processes)) * cfg.num_steps * cfg.num_processes
-            results[name] = {"env_steps_per_s": done / seconds}
+        for _ in range(repeats):
+            for name in only:
+                if name == "emulator":
+                    runs[name].append(_emulator(cfg, game, steps))
+                elif name == "fisher":
+                    n = cfg.num_steps_fisher * cfg.batch_size_fisher
+                    trainer.fisher(0, Phase("fisher", game, 0, cfg.batch_size_fisher))  # compile
+                    start = time.perf_counter()
+                    trainer.fisher(1, Phase("fisher", game, 0, n))
+                    runs[name].append(time.perf_counter() - start)
+                else:
+                    # laterals as a run has them: progress and explore read the KB once it holds
+                    # something (every phase but the first); compress distils a teacher that read it
+                    trainer.compresses_done = 0 if name == "progress" else 1
+                    trainer.active_laterals = name != "progress"
+                    kind = "progress" if name.startswith("progress") else name
+                    runs[name].append(done / _timed_phase(trainer, kind, game, steps, 2 * per_update))
         trainer.logger.close()
         trainer.checkpointer.close()
-    for r in results.values():
-        if "env_steps_per_s" in r and emulator:
-            r["ratio_to_emulator"] = r["env_steps_per_s"] / emulator
+    results: dict[str, dict] = {}
+    emulator = float(np.median(runs["emulator"])) if "emulator" in runs else None
+    for name, values in runs.items():
+        key = "seconds" if name == "fisher" else "env_steps_per_s"
+        results[name] = {key: float(np.median(values)), "runs": values}
+        if name == "fisher":
+            results[name]["samples"] = cfg.num_steps_fisher * cfg.batch_size_fisher
+        elif emulator:
+            results[name]["ratio_to_emulator"] = results[name]["env_steps_per_s"] / emulator
     return {
         "game": game,
         "steps": steps,
+        "repeats": repeats,
         "num_processes": cfg.num_processes,
         "num_steps": cfg.num_steps,
         "results": results,
@@ -110,15 +117,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--game", default="Pong", choices=ATARI_GAMES)
     p.add_argument("--steps", type=int, default=20_000, help="env steps per measurement (default 20000)")
     p.add_argument("--only", default=",".join(MEASURES), help=f"comma-separated subset of {','.join(MEASURES)}")
+    p.add_argument("--repeats", type=int, default=1, help="runs of every measurement; the median is reported (default 1)")
     p.add_argument("--json", help="also write the results here")
     args = p.parse_args(argv)
     only = tuple(s.strip() for s in args.only.split(",") if s.strip())
     unknown = set(only) - set(MEASURES)
-    if unknown or args.steps <= 0:
-        print(f"bin/bench: error: unknown measures {sorted(unknown)}" if unknown else "bin/bench: error: --steps must be positive", file=sys.stderr)
+    error = (f"unknown measures {sorted(unknown)}" if unknown else "--steps must be positive" if args.steps <= 0
+             else "--repeats must be positive" if args.repeats <= 0 else "no measures given" if not only else None)
+    if error:
+        print(f"bin/bench: error: {error}", file=sys.stderr)
         return 2
-    out = run_bench(args.game, args.steps, only, Config())
-    print(f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}")
+    out = run_bench(args.game, args.steps, only, Config(), args.repeats)
+    print(f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
+          + (f", median of {args.repeats} runs" if args.repeats > 1 else ""))
     print(f"{'measure':<20}{'env steps/s':>14}{'x emulator':>12}{'seconds':>10}")
     for name, r in out["results"].items():
         sps = f"{r['env_steps_per_s']:.0f}" if "env_steps_per_s" in r else "-"
