@@ -12,10 +12,11 @@ The formulation, for a VALID convolution of kernel k and stride s (SAME is paddi
      kernel becomes a stride-1 kernel of q = kp / s taps a side on s*s*C channels;
   3. one matmul of every input position with every tap: Z = X @ W, [N, H/s, W/s, q*q, F];
   4. y[a, b] = sum over taps (i, j) of Z[a + i, b + j, tap (i, j)]: q*q shifted slices, summed.
-Steps 3-4 write q*q*F numbers per position. Where the input has fewer channels than the output
-(s*s*C < F), the q*q shifted slices of the input, concatenated (im2col), are the smaller tensor, and
-one matmul of those patches with the kernel gives y directly. The CPU is memory-bound here, so the
-smaller intermediate is the faster one (measured on both layers that differ).
+Steps 3-4 write q*q*F numbers per position. Where k*k*C is smaller (few input channels: the
+forward model's first layer), the k*k strided slices of the input, concatenated (im2col), are the
+smaller tensor, and one matmul of those patches with the kernel gives y directly. The CPU is
+memory-bound here, so the smaller intermediate is the faster one (forward model layer 1: 105 ms
+instead of 173 ms for forward+backward on 210 frames).
 Same parameters (kernel [k, k, C, F] HWIO, bias [F]) and same numbers as `flax.linen.Conv` up to
 float rounding; `tests/test_conv.py` checks values and gradients against `lax.conv_general_dilated`.
 """
@@ -54,19 +55,25 @@ def conv2d_matmul(x: jax.Array, kernel: jax.Array, stride: int, padding: str) ->
     (oh, top), (ow, left) = _output_and_padding(h, k, s, padding), _output_and_padding(w, k, s, padding)
     kp = -(-k // s) * s  # kernel size padded up to a multiple of the stride
     q = kp // s  # taps a side after space-to-depth
-    need_h, need_w = (oh - 1) * s + kp, (ow - 1) * s + kp  # input rows/cols the output reads, a multiple of s
-    # pad (SAME padding, plus zeros under the added kernel taps) or crop (rows no output reads) to need
-    x = jnp.pad(x, ((0, 0), (top, max(need_h - h - top, 0)), (left, max(need_w - w - left, 0)), (0, 0)))
-    x = x[:, :need_h, :need_w]
+
+    def fit(x, need_h, need_w):  # pad (SAME, and zeros under added taps) or crop (rows no output reads)
+        x = jnp.pad(x, ((0, 0), (top, max(need_h - h - top, 0)), (left, max(need_w - w - left, 0)), (0, 0)))
+        return x[:, :need_h, :need_w]
+
+    if k * k * c < q * q * f:  # im2col: the k*k strided slices, concatenated, are the smaller tensor
+        x = fit(x, (oh - 1) * s + k, (ow - 1) * s + k)
+        rows, cols = (oh - 1) * s + 1, (ow - 1) * s + 1
+        patches = jnp.concatenate([x[:, i : i + rows : s, j : j + cols : s] for i in range(k) for j in range(k)], axis=-1)
+        return (patches.reshape(n * oh * ow, k * k * c) @ kernel.reshape(k * k * c, f)).reshape(n, oh, ow, f)
+
+    need_h, need_w = (oh - 1) * s + kp, (ow - 1) * s + kp  # a multiple of s
+    x = fit(x, need_h, need_w)
     if kp != k:
         kernel = jnp.pad(kernel, ((0, kp - k), (0, kp - k), (0, 0), (0, 0)))
     hq, wq, cq = need_h // s, need_w // s, s * s * c
     if s > 1:  # space-to-depth: (row block, col block, row in block, col in block, channel)
         x = x.reshape(n, hq, s, wq, s, c).transpose(0, 1, 3, 2, 4, 5).reshape(n, hq, wq, cq)
         kernel = kernel.reshape(q, s, q, s, c, f).transpose(0, 2, 1, 3, 4, 5).reshape(q, q, cq, f)
-    if cq < f:  # few input channels (the forward model's first layer): patches are the smaller tensor
-        patches = jnp.concatenate([x[:, i : i + oh, j : j + ow] for i in range(q) for j in range(q)], axis=-1)
-        return (patches.reshape(n * oh * ow, q * q * cq) @ kernel.reshape(q * q * cq, f)).reshape(n, oh, ow, f)
     # one matmul: every position times every tap, [N*hq*wq, cq] @ [cq, q*q*F]
     taps = kernel.reshape(q * q, cq, f).transpose(1, 0, 2).reshape(cq, q * q * f)
     z = (x.reshape(n * hq * wq, cq) @ taps).reshape(n, hq, wq, q * q, f)

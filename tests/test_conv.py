@@ -14,13 +14,13 @@ CASES = [  # (input NHWC, kernel, stride, padding, output features)
     ((3, 20, 20, 32), 4, 2, "VALID", 64),  # conv2
     ((3, 9, 9, 64), 3, 1, "VALID", 32),  # conv3
     ((3, 7, 7, 32), 1, 1, "VALID", 32),  # lateral adaptor
-    ((2, 84, 84, 4), 3, 2, "SAME", 32),  # forward-model encoder, 84 -> 42 (the im2col branch) -> 21 -> 11 -> 6 -> 3
+    ((2, 84, 84, 4), 3, 2, "SAME", 32),  # forward-model encoder, 84 -> 42 (im2col: 3*3*4 < 2*2*32) -> 21 -> 11 -> 6 -> 3
     ((2, 21, 21, 32), 3, 2, "SAME", 32),
     ((2, 11, 11, 32), 3, 2, "SAME", 32),
     ((2, 6, 6, 32), 3, 2, "SAME", 32),
     ((2, 13, 10, 3), 5, 3, "VALID", 5),  # stride does not divide kernel, rows left over, H != W
     ((2, 13, 10, 3), 5, 3, "SAME", 5),
-    ((2, 13, 10, 3), 5, 3, "SAME", 40),  # the same through the im2col branch (3*3*3 < 40 channels)
+    ((2, 13, 10, 3), 5, 3, "SAME", 40),  # the same through im2col (5*5*3 < 2*2*40)
     ((1, 4, 4, 2), 4, 1, "SAME", 5),
 ]
 
