@@ -281,7 +281,10 @@ class Trainer:
 
         def policy(obs):
             nonlocal key
-            actions, values, key = self.a2c.act(active.params, kb_params, obs, key, laterals=laterals)
+            if laterals:  # the KB's activations are kept for the update (Rollout.kb_activations)
+                actions, values, key, kb_acts = self.a2c.act_keeping_kb(active.params, kb_params, obs, key)
+                return np.asarray(actions), values, kb_acts
+            actions, values, key = self.a2c.act(active.params, kb_params, obs, key, laterals=False)
             return np.asarray(actions), values
 
         def value_fn(obs):
@@ -375,7 +378,10 @@ class Trainer:
 
         def policy(obs):
             nonlocal key
-            actions, values, key = self.a2c.act(active.params, kb_params, obs, key, laterals=laterals)
+            if laterals:  # the KB's activations are kept for the update (Rollout.kb_activations)
+                actions, values, key, kb_acts = self.a2c.act_keeping_kb(active.params, kb_params, obs, key)
+                return np.asarray(actions), values, kb_acts
+            actions, values, key = self.a2c.act(active.params, kb_params, obs, key, laterals=False)
             return np.asarray(actions), values
 
         def update(batch, _done):

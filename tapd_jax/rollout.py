@@ -9,13 +9,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from tapd_jax.envs import MetaEnv
 from tapd_jax.steps import Rollout
 
-# policy(obs [N, ...]) -> (actions [N], values [N]); value_fn(obs [N, ...]) -> values [N]
-Policy = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+# policy(obs [N, ...]) -> (actions [N], values [N]) or (actions, values, KB activations on obs);
+# value_fn(obs [N, ...]) -> values [N]
+Policy = Callable[[np.ndarray], tuple]
 ValueFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -43,9 +46,11 @@ class RolloutCollector:
     def collect(self, policy: Policy, value_fn: ValueFn) -> tuple[Rollout, list[Episode]]:
         """One rollout; `value_fn` gives V(final observation) of truncated episodes."""
         episodes: list[Episode] = []
+        kb_activations = []
         for t in range(self.num_steps):
             self.obs[t] = self._current
-            actions, _ = policy(self._current)
+            actions, _, *kept = policy(self._current)
+            kb_activations.extend(kept)
             out = self.env.step(np.asarray(actions))
             self.actions[t] = actions
             self.rewards[t] = np.sign(out.reward) if self.clip_rewards else out.reward
@@ -68,5 +73,7 @@ class RolloutCollector:
             truncations=self.truncations,
             truncation_values=self.truncation_values,
             resets=self.resets,
+            # stacked on the device, [T, N, ...] per layer: they never visit the host
+            kb_activations=jax.tree.map(lambda *steps: jnp.stack(steps), *kb_activations) if kb_activations else None,
         )
         return batch, episodes

@@ -32,6 +32,9 @@ class Rollout:
     truncations: jax.Array  # [T, N] bool time-limit truncations
     truncation_values: jax.Array  # [T, N] value of the final observation where truncated, else 0
     resets: jax.Array  # [T, N] bool: a real episode ended here, so obs[t + 1] starts a new game
+    # the frozen KB's activations on obs[:T] as computed while acting ([T, N, ...] per layer), so the
+    # update need not compute them again; None: the update computes them (or there are no laterals)
+    kb_activations: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +42,7 @@ class A2CSteps:
     """The jitted functions of the active column for one network architecture and config."""
 
     act: Callable[..., tuple[jax.Array, jax.Array, jax.Array]]
+    act_keeping_kb: Callable[..., tuple[jax.Array, jax.Array, jax.Array, Any]]  # act with laterals, + KB activations
     value: Callable[..., jax.Array]
     advantages: Callable[..., jax.Array]
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
@@ -91,6 +95,14 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         actions, key = _choose(logits, key, greedy)
         return actions, values, key
 
+    @jax.jit
+    def act_keeping_kb(params: Any, kb_params: Any, obs: jax.Array, key: jax.Array):
+        """`act` with laterals, also returning the KB's activations on obs (for `Rollout.kb_activations`)."""
+        kb_acts = column.apply(kb_params, obs)[2]
+        logits, values, _ = column.apply(params, obs, [kb_acts])
+        actions, key = _choose(logits, key, False)
+        return actions, values, key, kb_acts
+
     @partial(jax.jit, static_argnames=("laterals",))
     def value(params: Any, kb_params: Any, obs: jax.Array, *, laterals: bool) -> jax.Array:
         return column_forward(column, params, kb_params, obs, laterals)[1]
@@ -106,9 +118,17 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         )
         return returns - values[:-1]
 
+    def forward(params: Any, kb_params: Any, obs: jax.Array, batch: Rollout, laterals: bool):
+        if not laterals or batch.kb_activations is None:
+            return column_forward(column, params, kb_params, obs, laterals)[:2]
+        # the KB activations kept while acting cover obs[:T]; only the bootstrap obs[T] is new
+        last = column.apply(kb_params, batch.obs[-1])[2]
+        kb_acts = jax.tree.map(lambda kept, new: jnp.concatenate([kept.reshape(-1, *new.shape[1:]), new]),
+                               batch.kb_activations, last)
+        return column.apply(params, obs, [kb_acts])[:2]
+
     def update_unjitted(state: TrainState, kb_params: Any, batch: Rollout, laterals: bool):
-        forward = lambda params, obs: column_forward(column, params, kb_params, obs, laterals)[:2]  # noqa: E731
-        return a2c_step(forward, state, batch, tx, cfg)
+        return a2c_step(lambda params, obs: forward(params, kb_params, obs, batch, laterals), state, batch, tx, cfg)
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
@@ -122,7 +142,7 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         penalty = lambda params: ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)  # noqa: E731
         return a2c_step(forward, state, batch, tx, cfg, penalty)
 
-    return A2CSteps(act=act, value=value, advantages=advantages, update=update, update_unjitted=update_unjitted,
+    return A2CSteps(act=act, act_keeping_kb=act_keeping_kb, value=value, advantages=advantages, update=update, update_unjitted=update_unjitted,
                     update_ewc=update_ewc)
 
 

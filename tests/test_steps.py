@@ -86,3 +86,27 @@ def test_greedy_act_is_the_argmax(setup):
     logits, v, _ = column.apply(agent.active.params, obs)
     np.testing.assert_array_equal(actions, np.argmax(logits, -1))
     np.testing.assert_allclose(values, v, rtol=1e-6)
+
+
+def test_kb_activations_kept_while_acting_give_the_same_update(setup):
+    """Rollout.kb_activations (from act_keeping_kb, step by step) stand in for the KB forward of the update."""
+    cfg, column, steps, agent = setup
+    batch = _batch(seed=3)
+    # a KB that differs from the active column's init, so swapped or misplaced activations show
+    kb = jax.tree.map(lambda p: p * 1.5 + 0.01, agent.kb.params)
+    key, kept = jax.random.PRNGKey(0), []
+    for t in range(batch.actions.shape[0]):
+        ref_actions, ref_values, _ = steps.act(agent.active.params, kb, batch.obs[t], key, laterals=True)
+        actions, values, key, kb_acts = steps.act_keeping_kb(agent.active.params, kb, batch.obs[t], key)
+        np.testing.assert_array_equal(actions, ref_actions)  # the same policy, the same key
+        np.testing.assert_allclose(values, ref_values, rtol=1e-5, atol=1e-6)
+        kept.append(kb_acts)
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), *kept)
+    with_kept, m_kept = steps.update(agent.active, kb, batch.replace(kb_activations=stacked), laterals=True)
+    recomputed, m = steps.update(agent.active, kb, batch, laterals=True)
+    np.testing.assert_allclose(m_kept["loss"], m["loss"], rtol=1e-5)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), with_kept.params, recomputed.params)
+    # and they are really used: wrong activations give a different update
+    wrong = jax.tree.map(lambda a: a[::-1], stacked)  # time reversed
+    _, m_wrong = steps.update(agent.active, kb, batch.replace(kb_activations=wrong), laterals=True)
+    assert abs(float(m_wrong["loss"]) - float(m["loss"])) > 1e-6
