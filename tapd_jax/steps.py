@@ -118,7 +118,7 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         )
         return returns - values[:-1]
 
-    def forward(params: Any, kb_params: Any, obs: jax.Array, batch: Rollout, laterals: bool):
+    def forward_reading_kb(params: Any, kb_params: Any, obs: jax.Array, batch: Rollout, laterals: bool):
         if not laterals or batch.kb_activations is None:
             return column_forward(column, params, kb_params, obs, laterals)[:2]
         # the KB activations kept while acting cover obs[:T]; only the bootstrap obs[T] is new
@@ -128,7 +128,7 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         return column.apply(params, obs, [kb_acts])[:2]
 
     def update_unjitted(state: TrainState, kb_params: Any, batch: Rollout, laterals: bool):
-        return a2c_step(lambda params, obs: forward(params, kb_params, obs, batch, laterals), state, batch, tx, cfg)
+        return a2c_step(lambda params, obs: forward_reading_kb(params, kb_params, obs, batch, laterals), state, batch, tx, cfg)
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
