@@ -71,7 +71,8 @@ def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
         chex.assert_rank([actions, advantages], 1)
         # Dense layers: inputs x and output gradients delta from one batched backward pass
         shapes = jax.eval_shape(lambda: batch_objective(params, None, obs, actions, advantages)[1])
-        zeros = {path: jnp.zeros((x.shape[0], _dense_kernel(params, path).shape[1]), x.dtype) for path, x in shapes.items()}
+        zeros = {path: jnp.zeros((x.shape[0], _dense_params(params, path)["kernel"].shape[1]), x.dtype)
+                 for path, x in shapes.items()}
         deltas, inputs = jax.grad(batch_objective, argnums=1, has_aux=True)(params, zeros, obs, actions, advantages)
         # the rest per sample; XLA drops the per-sample Dense gradients computed here, never used
         sums = jax.tree.map(lambda g: jnp.sum(g**2, axis=0), per_sample_grad(params, obs, actions, advantages, target))
@@ -90,10 +91,6 @@ def _dense_params(tree: Any, path: tuple[str, ...]) -> dict:
     for name in path:
         node = node[name]
     return node
-
-
-def _dense_kernel(params: Any, path: tuple[str, ...]) -> jax.Array:
-    return _dense_params(params, path)["kernel"]
 
 
 def fisher_diagonal(step, params: Any, obs, actions, advantages, *, batch_size: int) -> Any:

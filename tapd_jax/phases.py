@@ -268,6 +268,15 @@ class Trainer:
         self.agent = self.agent.replace(lateral_kb=self.agent.kb.params)
         return self.active_laterals
 
+    def _act_active(self, params, kb_params, obs, key, laterals: bool) -> tuple:
+        """One acting step of the active column -> (next key, policy output for the collector);
+        with laterals the KB's activations come back too, kept for the update (Rollout.kb_activations)."""
+        if laterals:
+            actions, values, key, kb_acts = self.a2c.act_keeping_kb(params, kb_params, obs, key)
+            return key, (np.asarray(actions), values, kb_acts)
+        actions, values, key = self.a2c.act(params, kb_params, obs, key, laterals=False)
+        return key, (np.asarray(actions), values)
+
     def progress(self, index: int, phase: Phase, done: int = 0) -> None:
         """A2C on one task, clipped extrinsic reward: a fresh active column reading the KB (P&C,
         TAPD, plain A2C), the one network under online EWC, or the task's progressive column."""
@@ -281,11 +290,8 @@ class Trainer:
 
         def policy(obs):
             nonlocal key
-            if laterals:  # the KB's activations are kept for the update (Rollout.kb_activations)
-                actions, values, key, kb_acts = self.a2c.act_keeping_kb(active.params, kb_params, obs, key)
-                return np.asarray(actions), values, kb_acts
-            actions, values, key = self.a2c.act(active.params, kb_params, obs, key, laterals=False)
-            return np.asarray(actions), values
+            key, out = self._act_active(active.params, kb_params, obs, key, laterals)
+            return out
 
         def value_fn(obs):
             return self.a2c.value(active.params, kb_params, obs, laterals=laterals)
@@ -378,11 +384,8 @@ class Trainer:
 
         def policy(obs):
             nonlocal key
-            if laterals:  # the KB's activations are kept for the update (Rollout.kb_activations)
-                actions, values, key, kb_acts = self.a2c.act_keeping_kb(active.params, kb_params, obs, key)
-                return np.asarray(actions), values, kb_acts
-            actions, values, key = self.a2c.act(active.params, kb_params, obs, key, laterals=False)
-            return np.asarray(actions), values
+            key, out = self._act_active(active.params, kb_params, obs, key, laterals)
+            return out
 
         def update(batch, _done):
             nonlocal active, forward
