@@ -1,7 +1,8 @@
-"""`bin/bench`: env steps/s of each phase, through the training code itself (the Trainer's phases).
+"""`bin/bench`: env steps/s of each phase, through the training code itself (the runner, the loop
+and the learners of a real run).
 
 Each measurement runs a short warm-up phase first (compilation), then times one whole phase of
-`--steps` env steps, env start included. The emulator alone (random actions, no learner) is the
+`--steps` env steps, env start included (the wall time phases.csv records). The emulator alone (random actions, no learner) is the
 ceiling. `--repeats N` runs every measurement N times in the same process and reports the median.
 Peak memory is the process's peak resident set over all measurements, paper-config networks.
 """
@@ -9,6 +10,7 @@ Peak memory is the process's peak resident set over all measurements, paper-conf
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import platform
 import resource
@@ -42,42 +44,64 @@ def _emulator(cfg: Config, game: str, steps: int) -> float:
     return n * cfg.num_processes / elapsed
 
 
-def _timed_phase(trainer, kind: str, game: str, steps: int, warmup: int) -> float:
-    run = getattr(trainer, kind)
-    run(0, Phase(kind, game, 0, warmup))
-    start = time.perf_counter()
-    run(1, Phase(kind, game, 0, steps))
-    return time.perf_counter() - start
+def bench_schedule(game: str, steps: int, only: tuple[str, ...], cfg: Config) -> list[tuple[Phase, str | None]]:
+    """The phases one repeat runs, each with the measure it times (None: a warm-up that compiles, or
+    a phase that brings the run where the measure needs it: laterals read the KB once it holds a
+    compress, and a compress distils a teacher that read it)."""
+    warm = 2 * cfg.num_steps * cfg.num_processes
+    out: list[tuple[Phase, str | None]] = []
+
+    def add(kind: str, measure: str | None, n: int = steps) -> None:
+        out.append((Phase(kind, game, 0, n if measure else warm), measure))
+
+    if "progress" in only:
+        add("progress", None)
+        add("progress", "progress")
+    if {"progress_laterals", "compress", "explore"} & set(only):
+        add("compress", None)
+        add("progress", None)  # from here on the active column reads the KB
+    if "progress_laterals" in only:
+        add("progress", "progress_laterals")
+    for kind in ("compress", "explore"):
+        if kind in only:
+            add(kind, None)
+            add(kind, kind)
+    if "fisher" in only:
+        out.append((Phase("fisher", game, 0, cfg.batch_size_fisher), None))
+        out.append((Phase("fisher", game, 0, cfg.num_steps_fisher * cfg.batch_size_fisher), "fisher"))
+    return out
+
+
+def _timed_phases(cfg: Config, schedule: list[tuple[Phase, str | None]]) -> dict[str, float]:
+    """Runs the schedule through the Runner (the training loop itself, no checkpoints) -> measure: phases.csv row."""
+    from tapd_jax.runner import Runner
+
+    with tempfile.TemporaryDirectory() as tmp:
+        Runner(cfg, Path(tmp), progress_bar=False, tensorboard=False, schedule=[p for p, _ in schedule],
+               save_checkpoints=False).run()
+        with (Path(tmp) / "phases.csv").open() as f:
+            rows = list(csv.DictReader(f))
+    out = {}
+    for (_, measure), row in zip(schedule, rows, strict=True):
+        if measure == "fisher":
+            out[measure] = float(row["wall_s"])
+        elif measure:
+            out[measure] = int(row["env_steps"]) / float(row["wall_s"])
+    return out
 
 
 def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats: int = 1) -> dict:
-    """{"results": {measure: {"env_steps_per_s" or "seconds": median, "runs": [...], ...}}, ...}."""
-    from tapd_jax.phases import Trainer
+    """{"results": {measure: {"env_steps_per_s" or "seconds": median, "runs": [...], ...}}, ...}.
 
+    Each repeat is a fresh run (so the first progress phase again reads no KB), compiled in its
+    own warm-up phases; every phase is timed whole, env start included."""
     runs: dict[str, list[float]] = {name: [] for name in only}
-    per_update = cfg.num_steps * cfg.num_processes
-    done = -(-steps // per_update) * per_update  # a phase runs whole rollouts
-    with tempfile.TemporaryDirectory() as tmp:
-        trainer = Trainer(cfg, Path(tmp), progress_bar=False, tensorboard=False)
-        for _ in range(repeats):
-            for name in only:
-                if name == "emulator":
-                    runs[name].append(_emulator(cfg, game, steps))
-                elif name == "fisher":
-                    n = cfg.num_steps_fisher * cfg.batch_size_fisher
-                    trainer.fisher(0, Phase("fisher", game, 0, cfg.batch_size_fisher))  # compile
-                    start = time.perf_counter()
-                    trainer.fisher(1, Phase("fisher", game, 0, n))
-                    runs[name].append(time.perf_counter() - start)
-                else:
-                    # laterals as a run has them: progress and explore read the KB once it holds
-                    # something (every phase but the first); compress distils a teacher that read it
-                    trainer.compresses_done = 0 if name == "progress" else 1
-                    trainer.active_laterals = name != "progress"
-                    kind = "progress" if name.startswith("progress") else name
-                    runs[name].append(done / _timed_phase(trainer, kind, game, steps, 2 * per_update))
-        trainer.logger.close()
-        trainer.checkpointer.close()
+    schedule = bench_schedule(game, steps, only, cfg)
+    for _ in range(repeats):
+        if "emulator" in only:
+            runs["emulator"].append(_emulator(cfg, game, steps))
+        for name, value in _timed_phases(cfg, schedule).items():
+            runs[name].append(value)
     results: dict[str, dict] = {}
     emulator = float(np.median(runs["emulator"])) if "emulator" in runs else None
     for name, values in runs.items():

@@ -14,7 +14,7 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta
 
 
 class CheckpointError(RuntimeError):

@@ -67,7 +67,7 @@ def train_main(argv: list[str] | None = None) -> int:
 
 def _train(argv: list[str] | None) -> int:
     args = _train_parser().parse_args(argv)
-    from tapd_jax.phases import NumericalError, Stopped, Trainer
+    from tapd_jax.runner import NumericalError, Runner, Stopped
 
     kw = dict(progress_bar=not args.no_progress, tensorboard=not args.no_tensorboard)
     if args.resume:
@@ -76,10 +76,10 @@ def _train(argv: list[str] | None) -> int:
         run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise UsageError(f"--resume: no run directory {run_dir}")
-        trainer = Trainer.resume(run_dir, **kw)
-        first, done = trainer.start
-        print(f"resuming {run_dir} at phase {first + 1}/{len(trainer.schedule)}, {done} env steps into it "
-              f"(run env step {trainer.env_step}); envs restart from fresh seeded resets", file=sys.stderr)
+        runner = Runner.resume(run_dir, **kw)
+        pos = runner.position
+        print(f"resuming {run_dir} at phase {pos.phase_index + 1}/{runner.num_phases}, {pos.phase_steps_done} env steps "
+              f"into it (run env step {pos.env_step}); envs restart from fresh seeded resets", file=sys.stderr)
     else:
         cfg = config_lib.load(args.config, _overrides(args))
         from tapd_jax.envs import run_spec
@@ -94,13 +94,13 @@ def _train(argv: list[str] | None) -> int:
         if run_dir.exists():
             if not args.overwrite:
                 raise UsageError(f"run directory {run_dir} exists (use --resume {run_dir} or --overwrite)")
-            shutil.rmtree(run_dir)
-        trainer = Trainer(cfg, run_dir, **kw)
+            _remove_run_dir(run_dir)
+        runner = Runner(cfg, run_dir, **kw)
         print(f"run directory: {run_dir}", file=sys.stderr)
 
-    with _stop_on_signals(trainer):
+    with _stop_on_signals(runner):
         try:
-            final = trainer.run()
+            final = runner.run()
         except Stopped as e:
             where = f"checkpoint {e.checkpoint}" if e.checkpoint else "no checkpoint yet"
             print(f"bin/train: stopped by signal {e.signum}; {where}; resume with: bin/train --resume {run_dir}", file=sys.stderr)
@@ -113,14 +113,31 @@ def _train(argv: list[str] | None) -> int:
     return 0
 
 
+# what a run directory holds (runner, logger, bin/evaluate): --overwrite removes nothing else
+RUN_DIR_ENTRIES = ("config.yaml", "machine.json", "checkpoints", "tb", "evaluations")
+
+
+def _remove_run_dir(run_dir: Path) -> None:
+    """--overwrite: remove run_dir only if it is recognisably a run directory of this project."""
+    if not run_dir.is_dir():
+        raise UsageError(f"--overwrite: {run_dir} is not a directory; not removed")
+    entries = sorted(run_dir.iterdir())
+    if entries and not (run_dir / "config.yaml").is_file():
+        raise UsageError(f"--overwrite: {run_dir} has no config.yaml, so it is not a run directory; not removed")
+    for entry in entries:
+        if entry.name not in RUN_DIR_ENTRIES and not (entry.suffix == ".csv" and entry.is_file()):
+            raise UsageError(f"--overwrite: {entry} is not something a run writes; {run_dir} not removed")
+    shutil.rmtree(run_dir)
+
+
 @contextlib.contextmanager
-def _stop_on_signals(trainer):
+def _stop_on_signals(runner):
     """SIGINT/SIGTERM: finish the current update, checkpoint, exit 130/143; a second one exits at once."""
 
     def handler(signum, _frame):
-        if trainer.stop_signal is not None:
+        if runner.stop_signal is not None:
             os._exit(128 + signum)
-        trainer.request_stop(signum)
+        runner.request_stop(signum)
         print(f"\nbin/train: signal {signum}: stopping after this update (again to quit at once)", file=sys.stderr)
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -138,7 +155,9 @@ def _evaluate_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="instead of episodes: agent steps per game, mean of the episodes completed")
     p.add_argument("--envs", type=int, help="parallel envs (default: the run's eval_envs)")
     p.add_argument("--games", help="comma-separated games (default: every task of the run)")
-    p.add_argument("--network", choices=("active", "kb", "both"), default="active", help="which network acts")
+    p.add_argument("--network", choices=("active", "kb", "column", "both"),
+                   help="which network acts (default and both: every network the run's own evaluations score: "
+                        "active and kb for P&C and TAPD, kb for Online EWC's one network, column for Progressive Nets)")
     p.add_argument("--random", action="store_true", help="evaluate a uniform random policy instead (for normalisation)")
     p.add_argument("--sample", action="store_true", help="sample actions instead of the greedy argmax")
     p.add_argument("--seed", type=int, help="seed of the evaluation envs and sampling (default: the run's seed)")
@@ -158,7 +177,7 @@ def _evaluate(argv: list[str] | None) -> int:
     from tapd_jax import checkpoint as ckpt
     from tapd_jax.envs import run_spec
     from tapd_jax.evaluation import evaluate, make_act
-    from tapd_jax.methods import run_tasks
+    from tapd_jax.methods import evaluated_networks, run_tasks
     from tapd_jax.state import networks, new_agent
     from tapd_jax.steps import make_a2c_steps, make_progressive_steps
 
@@ -169,7 +188,7 @@ def _evaluate(argv: list[str] | None) -> int:
         raise UsageError("give --episodes or --steps, not both")
     if args.checkpoint is None and not args.random:
         raise UsageError("--checkpoint is required (or --random with --games)")
-    agent, meta, path, steps = None, {"env_step": None, "laterals": False}, None, None
+    agent, meta, path, steps = None, {"env_step": None, "position": {"laterals": False}}, None, None
     if args.checkpoint is not None:
         path = ckpt.resolve(args.checkpoint)
         meta = ckpt.read_meta(path)
@@ -191,20 +210,18 @@ def _evaluate(argv: list[str] | None) -> int:
         agent = ckpt.restore(path, new_agent(cfg, spec, meta.get("progressive_columns", 0)))
         steps = make_a2c_steps(networks(cfg, spec)[0], cfg)
         progressive = make_progressive_steps(spec.num_actions, cfg)
-    if cfg.method in ("online-ewc", "progressive-nets") and args.network != "active" and not args.random:
-        raise UsageError(f"a {cfg.method} run has one network per task: --network active only")
     seed = cfg.seed if args.seed is None else args.seed
-    nets = ("random",) if args.random else ("active", "kb") if args.network == "both" else (args.network,)
+    nets = ("random",) if args.random else _networks(args.network, evaluated_networks(cfg))
 
     def act_for(game: str, net: str):
         if net == "random":
             return None
-        kind, index = net, None
-        if cfg.method == "progressive-nets":  # the task id selects the column
-            kind, index = "column", cfg.tasks.index(game) if game in cfg.tasks else len(agent.columns)
+        index = None
+        if net == "column":  # Progressive Nets: the task id selects the column
+            index = cfg.tasks.index(game) if game in cfg.tasks else len(agent.columns)
             if index >= len(agent.columns):
                 raise UsageError(f"{game}: no progressive column yet at this checkpoint")
-        return make_act(steps, agent, kind, laterals=meta["laterals"], greedy=not args.sample,
+        return make_act(steps, agent, net, laterals=meta["position"]["laterals"], greedy=not args.sample,
                         progressive=progressive, task_index=index)
 
     if args.video:
@@ -242,6 +259,18 @@ def _evaluate(argv: list[str] | None) -> int:
         target.write_text(json.dumps(out, indent=2))
         print(f"wrote {target}")
     return 0
+
+
+def _networks(asked: str | None, evaluated: tuple[str, ...]) -> tuple[str, ...]:
+    """The networks to evaluate: those of the run's own evaluations unless --network picks one.
+    --network active means the task's own column in a Progressive Nets run."""
+    if asked is None or asked == "both":
+        return evaluated
+    if asked == "active" and evaluated == ("column",):
+        return evaluated
+    if asked not in evaluated:
+        raise UsageError(f"--network {asked}: this run's evaluations score {', '.join(evaluated)} (give one of them, or none)")
+    return (asked,)
 
 
 def _stats(scores: list[float]) -> dict[str, float]:

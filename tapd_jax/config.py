@@ -9,6 +9,7 @@ Validation errors raise `ConfigError` with a one-line message naming the key.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from pathlib import Path
 from typing import Any
@@ -114,6 +115,8 @@ def _check_value(key: str, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad
         value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"config key '{key}': must be a finite number, got {value!r}")
     elif kind is str:
         if not isinstance(value, str):
             raise bad

@@ -55,9 +55,10 @@ def make_act(a2c: A2CSteps, agent: AgentState, network: str, *, laterals: bool, 
         raise ValueError(f"network must be active, kb, column or random, got {network!r}")
     params = agent.active.params if network == "active" else agent.kb.params
     use_laterals = laterals and network == "active"
+    kb_params = agent.lateral_kb if use_laterals else None
 
     def act(obs, key):
-        actions, _, key = a2c.act(params, agent.lateral_kb, obs, key, laterals=use_laterals, greedy=greedy)
+        actions, _, key = a2c.act(params, kb_params, obs, key, laterals=use_laterals, greedy=greedy)
         return actions, key
 
     return act

@@ -28,10 +28,11 @@ def sample_objective(column: Column, params: Any, obs: jax.Array, action: jax.Ar
 
 
 def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
-    """Jitted `step(params, obs [B, ...], actions [B], advantages [B]) -> sum over the batch of g^2`.
+    """Jitted `step(params, obs [B, ...], actions [B], advantages [B], weights [B]) -> sum_i w_i g_i^2`.
 
-    One batch of per-sample squared gradients, summed: callers accumulate the sums over batches and
-    divide by the sample count. The batch size is fixed, so the step compiles once.
+    One batch of per-sample squared gradients, weighted and summed: callers accumulate the sums
+    over batches and divide by the sample count (weights 0 leave samples out, e.g. those past the
+    phase's sample count). The batch size is fixed, so the step compiles once.
 
     Dense layers (93% of the Nature column's parameters) never materialise per-sample gradients:
     for y = x W + b applied once per sample, g_i(W) = x_i^T delta_i with delta_i = d obj_i / d y_i,
@@ -67,20 +68,22 @@ def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
         return jnp.sum(objective), inputs
 
     @jax.jit
-    def step(params: Any, obs: jax.Array, actions: jax.Array, advantages: jax.Array) -> Any:
-        chex.assert_rank([actions, advantages], 1)
+    def step(params: Any, obs: jax.Array, actions: jax.Array, advantages: jax.Array, weights: jax.Array) -> Any:
+        chex.assert_rank([actions, advantages, weights], 1)
         # Dense layers: inputs x and output gradients delta from one batched backward pass
         shapes = jax.eval_shape(lambda: batch_objective(params, None, obs, actions, advantages)[1])
         zeros = {path: jnp.zeros((x.shape[0], _dense_params(params, path)["kernel"].shape[1]), x.dtype)
                  for path, x in shapes.items()}
         deltas, inputs = jax.grad(batch_objective, argnums=1, has_aux=True)(params, zeros, obs, actions, advantages)
         # the rest per sample; XLA drops the per-sample Dense gradients computed here, never used
-        sums = jax.tree.map(lambda g: jnp.sum(g**2, axis=0), per_sample_grad(params, obs, actions, advantages, target))
+        grads = per_sample_grad(params, obs, actions, advantages, target)
+        sums = jax.tree.map(lambda g: jnp.tensordot(weights, g**2, axes=1), grads)
         for path, x in inputs.items():
             layer = _dense_params(sums, path)
-            layer["kernel"] = (x**2).T @ deltas[path] ** 2
+            weighted = weights[:, None] * deltas[path] ** 2
+            layer["kernel"] = (x**2).T @ weighted
             if "bias" in layer:
-                layer["bias"] = jnp.sum(deltas[path] ** 2, axis=0)
+                layer["bias"] = jnp.sum(weighted, axis=0)
         return sums
 
     return step
@@ -91,21 +94,6 @@ def _dense_params(tree: Any, path: tuple[str, ...]) -> dict:
     for name in path:
         node = node[name]
     return node
-
-
-def fisher_diagonal(step, params: Any, obs, actions, advantages, *, batch_size: int) -> Any:
-    """Mean over all samples of the per-sample squared gradient, computed `batch_size` at a time.
-
-    The sample count must be a multiple of batch_size (memory stays bounded by one batch).
-    """
-    n = actions.shape[0]
-    if n == 0 or n % batch_size:
-        raise ValueError(f"{n} samples is not a positive multiple of the batch size {batch_size}")
-    total = None
-    for i in range(0, n, batch_size):
-        part = step(params, obs[i : i + batch_size], actions[i : i + batch_size], advantages[i : i + batch_size])
-        total = part if total is None else jax.tree.map(jnp.add, total, part)
-    return jax.tree.map(lambda t: t / n, total)
 
 
 def online_update(fisher_old: Any | None, fisher_new: Any, *, gamma: float) -> Any:

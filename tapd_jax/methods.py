@@ -1,15 +1,19 @@
 """Methods as schedules: the exact sequence of phases (kind, task, visit, steps) a config runs.
 
-Phase kinds (run by `phases.Trainer`):
-- progress: A2C of a fresh active column on the task (laterals on once the KB holds a compress);
-- compress: distil the active column into the KB (KL + value regression + online EWC);
-- fisher:   the KB acts for `steps` samples; per-sample Fisher, online update, anchor <- KB;
-- evaluate: the active column and the KB on every task of the run, `steps` agent steps each;
-- explore:  A2C of the active column on the intrinsic reward only (task-agnostic phase).
+Every difference between methods lives here, as the phase kinds a schedule emits (each kind has
+one learner, `phases.PHASE_KINDS`):
+- progress:        A2C of a fresh active column on the task (laterals on once the KB holds a compress);
+- progress_ewc:    A2C of the one network (held as the KB) under online EWC (the Online EWC baseline);
+- progress_column: A2C of the task's own column, reading the earlier ones (Progressive Nets);
+- explore:         A2C of the active column on the intrinsic reward only (task-agnostic phase);
+- compress:        distil the active column into the KB (KL + value regression + online EWC);
+- fisher:          the KB acts for `steps` samples; per-sample Fisher, online update, anchor <- KB;
+- evaluate:        the phase's `networks` on every task of the run, `steps` agent steps each.
 Phases of the task-agnostic phase carry agnostic=True (their compress distils an exploratory
 policy, their Fisher uses intrinsic advantages); their `visit` is the index of the draw.
 
-A new method is a function here returning its list of phases, registered in SCHEDULES.
+A new method is a function here returning its list of phases, registered in SCHEDULES (and its
+name in config.METHODS).
 """
 
 from __future__ import annotations
@@ -21,16 +25,22 @@ from tapd_jax.envs import TaskSampler
 
 @dataclasses.dataclass(frozen=True)
 class Phase:
-    kind: str  # progress | compress | fisher | evaluate
+    kind: str  # a key of phases.PHASE_KINDS
     task: str
     visit: int  # 0-based visit of the task
-    steps: int  # env steps (progress and compress round up to whole rollouts); samples (fisher); agent steps per task (evaluate)
+    steps: int  # env steps (rounded up to whole rollouts); samples (fisher); agent steps per task (evaluate)
     agnostic: bool = False  # part of the task-agnostic phase
+    networks: str = ""  # evaluate: which networks, "+"-separated: active (with its laterals), kb, column
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
     @property
     def label(self) -> str:
-        """The name logs use: the kind, prefixed agnostic_ inside the task-agnostic phase."""
-        return f"agnostic_{self.kind}" if self.agnostic else self.kind
+        """The name logs use (train_<label>.csv): the kind, every progress kind as progress, prefixed
+        agnostic_ inside the task-agnostic phase."""
+        name = "progress" if self.kind.startswith("progress") else self.kind
+        return f"agnostic_{name}" if self.agnostic else name
 
 
 def a2c_schedule(cfg) -> list[Phase]:
@@ -38,13 +48,21 @@ def a2c_schedule(cfg) -> list[Phase]:
     return [Phase("progress", task, visit, cfg.num_env_steps_progress) for visit in range(cfg.num_visits) for task in cfg.tasks]
 
 
+def fisher_samples(cfg) -> int:
+    return cfg.num_steps_fisher * cfg.batch_size_fisher
+
+
+def evaluation(cfg, task: str, visit: int, networks: str) -> Phase:
+    return Phase("evaluate", task, visit, cfg.eval_steps, networks=networks)
+
+
 def task_visit(cfg, task: str, visit: int) -> list[Phase]:
     """One task visit of Progress & Compress (paper Algorithm 2), then the end-of-visit evaluation."""
     return [
         Phase("progress", task, visit, cfg.num_env_steps_progress),
         Phase("compress", task, visit, cfg.num_env_steps_compress),
-        Phase("fisher", task, visit, cfg.num_steps_fisher * cfg.batch_size_fisher),
-        Phase("evaluate", task, visit, cfg.eval_steps),
+        Phase("fisher", task, visit, fisher_samples(cfg)),
+        evaluation(cfg, task, visit, "active+kb"),
     ]
 
 
@@ -73,23 +91,24 @@ def tapd_schedule(cfg) -> list[Phase]:
         agnostic += [
             Phase("explore", game, draw, cfg.num_env_steps_agnostic, agnostic=True),
             Phase("compress", game, draw, cfg.num_env_steps_agnostic_compress, agnostic=True),
-            Phase("fisher", game, draw, cfg.num_steps_fisher * cfg.batch_size_fisher, agnostic=True),
+            Phase("fisher", game, draw, fisher_samples(cfg), agnostic=True),
         ]
     return agnostic + progress_compress_schedule(cfg)
 
 
 def online_ewc_schedule(cfg) -> list[Phase]:
     """Online EWC (Kirkpatrick et al. 2017, online Fisher of Schwarz et al. 2018): one network,
-    never re-initialised; progress on each task (EWC penalty from the second task on), a Fisher
-    of that network after it, then the end-of-visit evaluation."""
+    never re-initialised, held where the KB is (the network that keeps every task under EWC);
+    progress on each task (EWC penalty from the second task on), a Fisher of that network after
+    it, then the end-of-visit evaluation."""
     return [
         p
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
         for p in (
-            Phase("progress", task, visit, cfg.num_env_steps_progress),
-            Phase("fisher", task, visit, cfg.num_steps_fisher * cfg.batch_size_fisher),
-            Phase("evaluate", task, visit, cfg.eval_steps),
+            Phase("progress_ewc", task, visit, cfg.num_env_steps_progress),
+            Phase("fisher", task, visit, fisher_samples(cfg)),
+            evaluation(cfg, task, visit, "kb"),
         )
     ]
 
@@ -101,7 +120,7 @@ def progressive_nets_schedule(cfg) -> list[Phase]:
         p
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
-        for p in (Phase("progress", task, visit, cfg.num_env_steps_progress), Phase("evaluate", task, visit, cfg.eval_steps))
+        for p in (Phase("progress_column", task, visit, cfg.num_env_steps_progress), evaluation(cfg, task, visit, "column"))
     ]
 
 
@@ -122,3 +141,9 @@ def run_tasks(cfg) -> tuple[str, ...]:
 
 def schedule(cfg) -> list[Phase]:
     return SCHEDULES[cfg.method](cfg)
+
+
+def evaluated_networks(cfg) -> tuple[str, ...]:
+    """The networks a run's evaluations score (a run without evaluations: its active column)."""
+    names = [n for p in schedule(cfg) if p.kind == "evaluate" for n in p.networks.split("+")]
+    return tuple(dict.fromkeys(names)) or ("active",)

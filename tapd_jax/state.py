@@ -1,12 +1,14 @@
-"""Train states of the active column, the KB and the forward model: parameters plus optimiser state.
+"""What a run holds: the train states of the active column, the KB and the forward model
+(parameters plus optimiser state), and the run's position in its schedule.
 
-Everything here is a pytree of arrays only (networks and optimisers live in the jitted steps that
-close over them), so a whole `AgentState` goes through jit without retracing and through Orbax as
-one tree.
+`AgentState` is a pytree of arrays only (networks and optimisers live in the jitted steps that
+close over them), so it goes through jit without retracing and through Orbax as one tree.
+`RunPosition` is plain Python, saved as JSON in the checkpoint metadata.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import jax
@@ -52,14 +54,41 @@ class TrainState:
 class AgentState:
     """Everything that learns: active column (with its adaptors), KB, forward model, and the RNG key."""
 
-    active: TrainState
-    kb: TrainState
+    active: TrainState  # the active column with its lateral adaptors
+    kb: TrainState  # a column without adaptors: the KB (Online EWC: its one network, trained by A2C)
     forward: TrainState
     lateral_kb: Any  # the KB parameters the active column reads through its laterals (as in its progress phase)
-    fisher: Any  # running diagonal Fisher of the KB (zeros until the first compress)
-    anchor: Any  # theta*: the KB's parameters after the last compress (Online EWC: the network's after its task)
+    fisher: Any  # running diagonal Fisher of the KB (zeros until the first Fisher phase)
+    anchor: Any  # theta*: the KB's parameters at the last Fisher phase (after its compress, or its task)
     key: jax.Array
     columns: tuple = ()  # Progressive Nets: one train state per task column, column k reading columns 0..k-1
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPosition:
+    """Where a run stands in its schedule, and the counters the phases read (checkpoint metadata)."""
+
+    phase_index: int = 0
+    phase_steps_done: int = 0  # env steps (or samples) of the current phase already done
+    phase_complete: bool = False
+    env_step: int = 0  # env steps over the whole run (the checkpoint step)
+    compresses_done: int = 0  # the KB holds something (laterals on) once this is > 0
+    fishers_done: int = 0  # a Fisher and an anchor exist (EWC possible) once this is > 0
+    laterals: bool = False  # whether the current active column was trained reading the KB
+
+    def replace(self, **changes: Any) -> RunPosition:
+        return dataclasses.replace(self, **changes)
+
+    def advanced(self, env_steps: int) -> RunPosition:
+        """After an update of `env_steps` env steps."""
+        return self.replace(env_step=self.env_step + env_steps, phase_steps_done=self.phase_steps_done + env_steps)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunPosition:
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
 
 
 def networks(cfg, spec: EnvSpec) -> tuple[Column, ForwardModel]:
@@ -73,9 +102,12 @@ def _dummy_obs(spec: EnvSpec) -> jax.Array:
     return jnp.zeros((1, *spec.obs_shape), spec.obs_dtype)
 
 
-def new_column_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
-    """A freshly initialised column (adaptors included) with a fresh optimiser state."""
+def new_column_state(cfg, spec: EnvSpec, key: jax.Array, *, adaptors: bool = True) -> TrainState:
+    """A freshly initialised column with a fresh optimiser state: the active column with its
+    adaptors reading the KB, or (adaptors=False) a plain column, as the KB is."""
     column, _ = networks(cfg, spec)
+    if not adaptors:
+        column = column.clone(lateral_columns=0)
     params = init_column(column, key, _dummy_obs(spec))
     return TrainState.create(params, make_optimizer(cfg))
 
@@ -100,7 +132,7 @@ def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
     """A fresh agent; `progressive_columns` > 0 builds that many columns (a restore target)."""
     key = jax.random.PRNGKey(cfg.seed)
     key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
-    kb = new_column_state(cfg, spec, k_kb)
+    kb = new_column_state(cfg, spec, k_kb, adaptors=False)
     return AgentState(
         active=new_column_state(cfg, spec, k_active),
         kb=kb,

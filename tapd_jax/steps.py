@@ -1,7 +1,8 @@
-"""Jitted act and update steps. Each update is `update(state, ..., batch) -> (state, metrics)`.
+"""Jitted act and update steps of the networks. Each update is `update(state, ..., batch) -> (state, metrics)`.
 
 `laterals` is a static (Python bool) argument: switching laterals on compiles a second version
-once, never one per call.
+once, never one per call. `kb_params` is the KB the active column reads through its laterals;
+None where laterals are off. The learners (`learners.py`) compose these inside their own jits.
 """
 
 from __future__ import annotations
@@ -14,27 +15,11 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import optax
-from flax import struct
 
 from tapd_jax.losses import a2c_loss, distill_kl, ewc_penalty, forward_loss, intrinsic_reward, nstep_returns
 from tapd_jax.networks import Column, ForwardModel, column_forward, progressive_forward
+from tapd_jax.rollout import Rollout
 from tapd_jax.state import TrainState, make_optimizer
-
-
-@struct.dataclass
-class Rollout:
-    """One rollout of T steps of N envs, time-major."""
-
-    obs: jax.Array  # [T + 1, N, ...] observations, the last one to bootstrap from
-    actions: jax.Array  # [T, N] int32 agent actions
-    rewards: jax.Array  # [T, N] float32 rewards as the learner sees them (clipped)
-    terminals: jax.Array  # [T, N] bool training terminals
-    truncations: jax.Array  # [T, N] bool time-limit truncations
-    truncation_values: jax.Array  # [T, N] value of the final observation where truncated, else 0
-    resets: jax.Array  # [T, N] bool: a real episode ended here, so obs[t + 1] starts a new game
-    # the frozen KB's activations on obs[:T] as computed while acting ([T, N, ...] per layer), so the
-    # update need not compute them again; None: the update computes them (or there are no laterals)
-    kb_activations: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,7 +31,6 @@ class A2CSteps:
     value: Callable[..., jax.Array]
     advantages: Callable[..., jax.Array]
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
-    update_unjitted: Callable[..., tuple[TrainState, dict[str, jax.Array]]]  # to compose inside other jits
     update_ewc: Callable[..., tuple[TrainState, dict[str, jax.Array]]]  # the Online EWC baseline's step
 
 
@@ -127,22 +111,19 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
                                batch.kb_activations, last)
         return column.apply(params, obs, [kb_acts])[:2]
 
-    def update_unjitted(state: TrainState, kb_params: Any, batch: Rollout, laterals: bool):
-        return a2c_step(lambda params, obs: forward_reading_kb(params, kb_params, obs, batch, laterals), state, batch, tx, cfg)
-
     @partial(jax.jit, static_argnames=("laterals",))
     def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
         """One A2C step on a rollout; the KB is read (under stop_gradient) but never moved."""
-        return update_unjitted(state, kb_params, batch, laterals)
+        return a2c_step(lambda params, obs: forward_reading_kb(params, kb_params, obs, batch, laterals), state, batch, tx, cfg)
 
     @jax.jit
     def update_ewc(state: TrainState, batch: Rollout, fisher: Any, anchor: Any, ewc_lambda: jax.Array):
-        """Online EWC (the baseline): A2C of one network plus (lambda/2) sum F (theta - theta*)^2."""
+        """Online EWC (the baseline): A2C of one plain column (no laterals) plus (lambda/2) sum F (theta - theta*)^2."""
         forward = lambda params, obs: column.apply(params, obs)[:2]  # noqa: E731
         penalty = lambda params: ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)  # noqa: E731
         return a2c_step(forward, state, batch, tx, cfg, penalty)
 
-    return A2CSteps(act=act, act_keeping_kb=act_keeping_kb, value=value, advantages=advantages, update=update, update_unjitted=update_unjitted,
+    return A2CSteps(act=act, act_keeping_kb=act_keeping_kb, value=value, advantages=advantages, update=update,
                     update_ewc=update_ewc)
 
 
@@ -225,6 +206,7 @@ class ExploreSteps:
     """Jitted steps of the task-agnostic phase: intrinsic rewards and the joint explore update."""
 
     rewards: Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
+    intrinsic_batch: Callable[..., tuple[Rollout, dict[str, jax.Array]]]  # the rollout as the explore A2C sees it
     update: Callable[..., tuple[TrainState, TrainState, dict[str, jax.Array]]]
 
 
@@ -274,11 +256,19 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
         _, (per_sample, valid, phi_t) = forward_loss_fn(forward_params, batch)
         return rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
 
-    def intrinsic_batch(batch: Rollout, r: jax.Array) -> Rollout:
+    def with_intrinsic_rewards(batch: Rollout, r: jax.Array) -> Rollout:
         if episodic:
             return batch.replace(rewards=r)
         none = jnp.zeros_like(batch.terminals)
         return batch.replace(rewards=r, terminals=none, truncations=none)
+
+    @jax.jit
+    def intrinsic_batch(forward_params: Any, batch: Rollout) -> tuple[Rollout, dict[str, jax.Array]]:
+        """The rollout with intrinsic rewards under the current forward model, terminals and
+        truncations cleared unless intrinsic_episodic (what the explore A2C and the task-agnostic
+        Fisher learn from)."""
+        r, metrics = rewards(forward_params, batch)
+        return with_intrinsic_rewards(batch, r), metrics
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(active: TrainState, forward: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
@@ -289,7 +279,7 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
                 lambda path, g: jnp.zeros_like(g) if "encoder" in jax.tree_util.keystr(path) else g, grads
             )
         r, metrics = rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
-        active, a2c_metrics = a2c.update_unjitted(active, kb_params, intrinsic_batch(batch, r), laterals)
+        active, a2c_metrics = a2c.update(active, kb_params, with_intrinsic_rewards(batch, r), laterals=laterals)
         forward = forward.apply_gradients(grads, tx)
         metrics = {
             **a2c_metrics, **metrics, "forward_loss": loss, "forward_grad_norm": optax.global_norm(grads),
@@ -297,4 +287,4 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
         }
         return active, forward, metrics
 
-    return ExploreSteps(rewards=rewards, update=update)
+    return ExploreSteps(rewards=rewards, intrinsic_batch=intrinsic_batch, update=update)
