@@ -107,11 +107,13 @@ def _f(x: str) -> float:
 
 
 def active_scores(runs: list[Run]) -> dict[str, dict[tuple[int, str], list[float]]]:
-    """method -> (visit, task) -> per-seed score of the active column on the task it just learned."""
+    """method -> (visit, task) -> per-seed score of the active column on the task it just learned
+    (Online EWC has no active column: its one network, evaluated as the KB, learns each task)."""
     out: dict[str, dict[tuple[int, str], list[float]]] = defaultdict(lambda: defaultdict(list))
     for run in runs:
+        learner = "active" if any(r["network"] == "active" for r in run.tables["results"]) else "kb"
         for r in run.tables["results"]:
-            if r["network"] == "active" and r["after_task"] == r["eval_task"]:
+            if r["network"] == learner and r["after_task"] == r["eval_task"]:
                 out[run.method][(int(r["visit"]), r["eval_task"])].append(_f(r["score"]))
     return out
 

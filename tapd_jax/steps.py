@@ -205,6 +205,7 @@ FORWARD_TARGETS = ("stop_gradient", "gradient", "frozen")
 class ExploreSteps:
     """Jitted steps of the task-agnostic phase: intrinsic rewards and the joint explore update."""
 
+    forward_loss: Callable[..., tuple[jax.Array, Any]]  # (forward params, batch) -> (L_forward, per-sample parts)
     rewards: Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
     intrinsic_batch: Callable[..., tuple[Rollout, dict[str, jax.Array]]]  # the rollout as the explore A2C sees it
     update: Callable[..., tuple[TrainState, TrainState, dict[str, jax.Array]]]
@@ -287,4 +288,4 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
         }
         return active, forward, metrics
 
-    return ExploreSteps(rewards=rewards, intrinsic_batch=intrinsic_batch, update=update)
+    return ExploreSteps(forward_loss=forward_loss_fn, rewards=rewards, intrinsic_batch=intrinsic_batch, update=update)

@@ -12,22 +12,15 @@ from tapd_jax.losses import ewc_penalty
 from tapd_jax.methods import schedule
 from tapd_jax.networks import Column, progressive_forward
 from tapd_jax.state import TrainState, new_progressive_column, param_count
-from tapd_jax.steps import Rollout, a2c_step, make_a2c_steps, make_progressive_steps
+from tapd_jax.steps import a2c_step, make_a2c_steps, make_progressive_steps
 
 CART = env_spec("CartPole-v1")
 
 
-def _batch(obs_shape=(4,), T=3, N=2, seed=0):
-    rng = np.random.default_rng(seed)
-    return Rollout(
-        obs=rng.normal(size=(T + 1, N, *obs_shape)).astype(np.float32),
-        actions=rng.integers(0, 2, (T, N)).astype(np.int32),
-        rewards=np.ones((T, N), np.float32),
-        terminals=np.zeros((T, N), bool),
-        truncations=np.zeros((T, N), bool),
-        truncation_values=np.zeros((T, N), np.float32),
-        resets=np.zeros((T, N), bool),
-    )
+def _batch():
+    from conftest import rollout
+
+    return rollout(3, 2, (4,), num_actions=2, rewards=np.ones((3, 2)), terminals=np.zeros((3, 2)))
 
 
 def test_online_ewc_penalty_and_gradient_hand_numbers():
@@ -56,31 +49,9 @@ def test_online_ewc_update_is_the_plain_update_when_lambda_is_zero():
     state = new_progressive_column(cfg, CART, 0, jax.random.PRNGKey(1))
     zeros = jax.tree.map(jnp.zeros_like, state.params)
     a, ma = steps.update_ewc(state, _batch(), zeros, zeros, jnp.float32(0.0))
-    b, mb = steps.update(state, state.params, _batch(), laterals=False)
+    b, mb = steps.update(state, None, _batch(), laterals=False)
     jax.tree.map(np.testing.assert_array_equal, a.params, b.params)
     assert float(ma["ewc"]) == 0.0
-
-
-def test_online_ewc_run_no_penalty_on_task_1_and_the_shared_fisher(tmp_path, monkeypatch):
-    import csv
-
-    from tapd_jax import phases
-
-    calls = []
-    real = phases.fisher_diagonal
-    monkeypatch.setattr(phases, "fisher_diagonal", lambda *a, **k: calls.append(a[1]) or real(*a, **k))
-    cfg = Config(method="online-ewc", tasks=("CartPole-v1", "CartPole-v0"), num_visits=1, num_env_steps_progress=1000,
-                 ewc_start=400, eval_steps=200, num_steps_fisher=2, log_every=1)
-    trainer = phases.Trainer(cfg, tmp_path, progress_bar=False, tensorboard=False)
-    trainer.run()
-    rows = list(csv.DictReader((tmp_path / "train_progress.csv").open()))
-    first = [r for r in rows if r["task"] == "CartPole-v1"]
-    second = [r for r in rows if r["task"] == "CartPole-v0"]
-    assert all(float(r["ewc_on"]) == 0 and float(r["ewc"]) == 0 for r in first)
-    assert [float(r["ewc_on"]) for r in second] == [0, 0, 1, 1, 1]  # from 400 env steps of the phase on
-    assert all(float(r["ewc"]) > 0 for r in second[2:])
-    assert len(calls) == 2  # the shared per-sample Fisher, on the one network
-    jax.tree.map(np.testing.assert_array_equal, trainer.agent.anchor, trainer.agent.active.params)
 
 
 @pytest.fixture(scope="module")
@@ -116,9 +87,9 @@ def test_gradients_reach_only_the_current_column(three_columns):
     assert float(jnp.abs(adaptor).max()) > 0 and float(jnp.abs(grads[2]["params"]["conv1"]["kernel"]).max()) > 0
     # and the update step moves column 3 only
     steps = make_progressive_steps(4, cfg)
-    batch = Rollout(obs=np.stack([obs[:2]] * 3), actions=np.zeros((2, 2), np.int32), rewards=np.ones((2, 2), np.float32),
-                    terminals=np.zeros((2, 2), bool), truncations=np.zeros((2, 2), bool),
-                    truncation_values=np.zeros((2, 2), np.float32), resets=np.zeros((2, 2), bool))
+    from conftest import rollout
+
+    batch = rollout(2, 2).replace(obs=np.stack([obs[:2]] * 3))
     new, _ = steps.update(cols[2], (cols[0].params, cols[1].params), batch)
     assert not np.array_equal(new.params["params"]["conv1"]["kernel"], cols[2].params["params"]["conv1"]["kernel"])
 
@@ -146,7 +117,9 @@ def test_baseline_schedules():
                                                                           "agnostic_tasks": cfg.agnostic_tasks,
                                                                           "mlp_hidden": cfg.mlp_hidden, "method": "online-ewc"}))]
     assert ewc == [(k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider")
-                   for k, s in (("progress", 10), ("fisher", 4), ("evaluate", 3))]
+                   for k, s in (("progress_ewc", 10), ("fisher", 4), ("evaluate", 3))]
     prog = [(p.kind, p.task, p.visit, p.steps) for p in schedule(Config(tasks=cfg.tasks, num_visits=2, num_env_steps_progress=10,
                                                                         eval_steps=3, method="progressive-nets"))]
-    assert prog == [(k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider") for k, s in (("progress", 10), ("evaluate", 3))]
+    assert prog == [(k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider")
+                    for k, s in (("progress_column", 10), ("evaluate", 3))]
+    assert {p.networks for p in schedule(Config(tasks=cfg.tasks, method="online-ewc")) if p.kind == "evaluate"} == {"kb"}

@@ -8,21 +8,14 @@ from tapd_jax import checkpoint as ckpt
 from tapd_jax.config import Config
 from tapd_jax.envs import ATARI_SPEC
 from tapd_jax.state import networks, new_agent
-from tapd_jax.steps import Rollout, make_a2c_steps
+from tapd_jax.steps import make_a2c_steps
 
 
 def _trained_agent(cfg, steps):
     agent = new_agent(cfg, ATARI_SPEC)
-    rng = np.random.default_rng(0)
-    batch = Rollout(
-        obs=rng.integers(0, 256, (3, 2, 4, 84, 84), dtype=np.uint8),
-        actions=rng.integers(0, 4, (2, 2)).astype(np.int32),
-        rewards=np.ones((2, 2), np.float32),
-        terminals=np.zeros((2, 2), bool),
-        truncations=np.zeros((2, 2), bool),
-        truncation_values=np.zeros((2, 2), np.float32),
-        resets=np.zeros((2, 2), bool),
-    )
+    from conftest import rollout
+
+    batch = rollout(2, 2, rewards=np.ones((2, 2)), terminals=np.zeros((2, 2)))
     active, _ = steps.update(agent.active, agent.kb.params, batch, laterals=True)
     return agent.replace(active=active)  # optimiser state is non-trivial now
 

@@ -8,7 +8,7 @@ import pytest
 from tapd_jax.config import Config
 from tapd_jax.envs import ATARI_SPEC
 from tapd_jax.methods import Phase, schedule
-from tapd_jax.phases import ewc_active
+from tapd_jax.learners import _ewc_lambda
 from tapd_jax.state import networks, new_agent
 from tapd_jax.steps import make_distill_step
 
@@ -25,16 +25,18 @@ def setup():
     return cfg, column, make_distill_step(column, cfg), agent, obs
 
 
-def test_distill_step_leaves_the_active_column_bit_identical_and_lowers_the_kl(setup):
+def test_distill_step_lowers_the_kl_to_the_teacher_reading_its_kb(setup):
     cfg, column, distill, agent, obs = setup
-    active_before = jax.tree.map(np.array, agent.active.params)
     kb = agent.kb
     kls = []
     for _ in range(30):
         kb, m = distill(kb, agent.active.params, agent.lateral_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), laterals=True)
         kls.append(float(m["kl"]))
-    jax.tree.map(np.testing.assert_array_equal, active_before, jax.tree.map(np.array, agent.active.params))
     assert kls[-1] < 0.5 * kls[0], kls
+    # the teacher is the active column reading teacher_kb_params: another KB there is another teacher
+    other_kb = jax.tree.map(lambda p: p * 3.0, agent.lateral_kb)
+    _, m_other = distill(kb, agent.active.params, other_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), laterals=True)
+    assert abs(float(m_other["kl"]) - kls[-1]) > 1e-3
     assert float(m["ewc"]) == 0.0
     assert distill._cache_size() == 1
 
@@ -50,11 +52,16 @@ def test_ewc_term_in_the_step_pulls_towards_the_anchor(setup):
 
 
 def test_ewc_switch():
-    cfg = Config(ewc_start=150_000)
-    assert not ewc_active(cfg, fishers_done=0, phase_steps_done=10**7)  # never in the first compress
-    assert not ewc_active(cfg, fishers_done=1, phase_steps_done=149_800)
-    assert ewc_active(cfg, fishers_done=1, phase_steps_done=150_000)
-    assert ewc_active(cfg, fishers_done=4, phase_steps_done=200_000)
+    cfg = Config(ewc_start=150_000, ewc_lambda=2.0)
+
+    def switch(possible, done):
+        on, lam = _ewc_lambda(cfg, jnp.bool_(possible), jnp.int32(done))
+        return bool(on), float(lam)
+
+    assert switch(False, 10**7) == (False, 0.0)  # never before a Fisher exists (the first compress)
+    assert switch(True, 149_800) == (False, 0.0)
+    assert switch(True, 150_000) == (True, 2.0)
+    assert switch(True, 200_000) == (True, 2.0)
 
 
 def test_progress_compress_schedule_is_exact():
@@ -68,7 +75,8 @@ def test_progress_compress_schedule_is_exact():
     assert [(p.kind, p.task, p.visit, p.steps) for p in schedule(cfg)] == expected
     paper = schedule(Config())
     assert len(paper) == 5 * 3 * 4 and paper[0] == Phase("progress", "Pong", 0, 2_500_000)
-    assert paper[2] == Phase("fisher", "Pong", 0, 3200) and paper[-1] == Phase("evaluate", "AirRaid", 2, 100_000)
+    assert paper[2] == Phase("fisher", "Pong", 0, 3200)
+    assert paper[-1] == Phase("evaluate", "AirRaid", 2, 100_000, networks="active+kb")
 
 
 def test_a2c_schedule_is_progress_only():

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.fisher import fisher_diagonal, make_fisher_step, minmax_normalise, online_update, sample_objective
+from tapd_jax.fisher import make_fisher_step, minmax_normalise, online_update, sample_objective
 from tapd_jax.losses import distill_kl, ewc_penalty
 from tapd_jax.networks import Column, init_column
 
@@ -54,7 +54,7 @@ def test_ewc_penalty_and_gradient_hand_numbers():
 
 @pytest.fixture(scope="module")
 def small_column():
-    column = Column(3, mlp_hidden=(8, 8))
+    column = Column(3, mlp_hidden=(8, 8), lateral_columns=0)
     params = init_column(column, jax.random.PRNGKey(0), jnp.zeros((1, 5)))
     rng = np.random.default_rng(0)
     obs = jnp.asarray(rng.normal(size=(16, 5)), jnp.float32)
@@ -65,11 +65,20 @@ def small_column():
 
 @pytest.fixture(scope="module")
 def image_column():
-    column = Column(4)  # the Nature column (convolutions, Dense hidden/actor/critic, unused adaptors)
+    column = Column(4, lateral_columns=0)  # the Nature column, as the KB is (convolutions, Dense hidden/actor/critic)
     params = init_column(column, jax.random.PRNGKey(1), jnp.zeros((1, 4, 84, 84), jnp.uint8))
     rng = np.random.default_rng(1)
     obs = jnp.asarray(rng.integers(0, 256, (6, 4, 84, 84)), jnp.uint8)
     return column, params, obs, jnp.asarray(rng.integers(0, 4, 6), jnp.int32), jnp.asarray(rng.normal(size=6), jnp.float32)
+
+
+def fisher_in_batches(step, params, obs, actions, adv, *, batch_size, weights=None):
+    """Mean of the weighted per-sample squared gradients, the step applied batch_size samples at a time."""
+    n = len(actions)
+    weights = jnp.ones(n, jnp.float32) if weights is None else jnp.asarray(weights, jnp.float32)
+    parts = [step(params, obs[i : i + batch_size], actions[i : i + batch_size], adv[i : i + batch_size],
+                  weights[i : i + batch_size]) for i in range(0, n, batch_size)]
+    return jax.tree.map(lambda *p: sum(p) / float(jnp.sum(weights)), *parts)
 
 
 def _loop_fisher(column, params, obs, actions, adv, target):
@@ -81,7 +90,7 @@ def _loop_fisher(column, params, obs, actions, adv, target):
 @pytest.mark.parametrize("target", ["log_pi_advantage", "log_pi"])
 def test_fisher_of_image_column_matches_loop(image_column, target):
     column, params, obs, actions, adv = image_column
-    fisher = fisher_diagonal(make_fisher_step(column, target), params, obs, actions, adv, batch_size=3)
+    fisher = fisher_in_batches(make_fisher_step(column, target), params, obs, actions, adv, batch_size=3)
     loop, _ = _loop_fisher(column, params, obs, actions, adv, target)
     for path, a in jax.tree_util.tree_leaves_with_path(fisher):
         b = _leaf(loop, path)
@@ -100,7 +109,7 @@ def _leaf(tree, path):
 def test_fisher_is_mean_of_per_sample_squared_gradients(small_column, target):
     column, params, obs, actions, adv = small_column
     step = make_fisher_step(column, target)
-    fisher = fisher_diagonal(step, params, obs, actions, adv, batch_size=4)
+    fisher = fisher_in_batches(step, params, obs, actions, adv, batch_size=4)
     loop, grads = _loop_fisher(column, params, obs, actions, adv, target)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10), fisher, loop)
     # and it is not the square of the batch-mean gradient (the reference code's estimate)
@@ -110,17 +119,27 @@ def test_fisher_is_mean_of_per_sample_squared_gradients(small_column, target):
     assert np.all(actor_f >= np.asarray(mean_grad["params"]["actor"]["kernel"]) ** 2 - 1e-12)  # Jensen
 
 
+def test_weights_leave_samples_out(small_column):
+    """Weight 0 is the sample not taken (a rollout's samples past the phase's count), in both the
+    Dense closed form and the per-sample gradients."""
+    column, params, obs, actions, adv = small_column
+    step = make_fisher_step(column)
+    weights = np.array([1.0] * 10 + [0.0] * 6)
+    masked = fisher_in_batches(step, params, obs, actions, adv, batch_size=8, weights=weights)
+    first_ten, _ = _loop_fisher(column, params, obs[:10], actions[:10], adv[:10], "log_pi_advantage")
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10), masked, first_ten)
+
+
 def test_fisher_step_compiles_once_across_batches(small_column):
     column, params, obs, actions, adv = small_column
     step = make_fisher_step(column)
     counted = chex.assert_max_traces(step.__wrapped__, n=1)
     jitted = jax.jit(counted)
+    ones = jnp.ones(4, jnp.float32)
     for i in range(0, 16, 4):
-        jitted(params, obs[i : i + 4], actions[i : i + 4], adv[i : i + 4])
-    fisher_diagonal(step, params, obs, actions, adv, batch_size=4)  # the step itself: one compilation
+        jitted(params, obs[i : i + 4], actions[i : i + 4], adv[i : i + 4], ones)
+    fisher_in_batches(step, params, obs, actions, adv, batch_size=4)  # the step itself: one compilation
     assert step._cache_size() == 1
-    with pytest.raises(ValueError, match="multiple of the batch size"):
-        fisher_diagonal(step, params, obs[:10], actions[:10], adv[:10], batch_size=4)
 
 
 def test_online_update_arithmetic():

@@ -13,22 +13,16 @@ from tapd_jax.losses import intrinsic_reward
 from tapd_jax.methods import agnostic_draws, schedule
 from tapd_jax.networks import ForwardModel
 from tapd_jax.state import networks, new_agent
-from tapd_jax.steps import Rollout, make_a2c_steps, make_explore_steps
+from tapd_jax.steps import make_a2c_steps, make_explore_steps
 
 
 def _batch(T=3, N=2, seed=0, rewards=None):
-    rng = np.random.default_rng(seed)
+    """A rollout whose env 0 starts a new game after step 1 (a reset: left out of L_forward)."""
+    from conftest import rollout
+
     resets = np.zeros((T, N), bool)
     resets[1, 0] = True
-    return Rollout(
-        obs=rng.integers(0, 256, (T + 1, N, 4, 84, 84), dtype=np.uint8),
-        actions=rng.integers(0, 4, (T, N)).astype(np.int32),
-        rewards=np.zeros((T, N), np.float32) if rewards is None else rewards,
-        terminals=resets.copy(),
-        truncations=np.zeros((T, N), bool),
-        truncation_values=np.zeros((T, N), np.float32),
-        resets=resets,
-    )
+    return rollout(T, N, seed=seed, rewards=np.zeros((T, N)) if rewards is None else rewards, terminals=resets, resets=resets)
 
 
 def _steps(**overrides):
@@ -64,40 +58,46 @@ def test_forward_step_lowers_the_forward_loss_on_a_fixed_batch():
     active, forward = agent.active, agent.forward
     losses = []
     for _ in range(10):
-        active, forward, m = explore.update(active, forward, agent.kb.params, batch, laterals=False)
+        active, forward, m = explore.update(active, forward, None, batch, laterals=False)
         losses.append(float(m["forward_loss"]))
     assert losses[-1] < 0.5 * losses[0], losses
     assert set(m) >= {"intrinsic_reward", "forward_loss", "feature_std", "entropy", "policy_loss"}
 
 
-def _encoder_grads(target):
-    cfg, model, explore, agent = _steps(forward_target=target)
+def _encoder_grads(target, through_target: bool):
+    """The encoder's gradient of the production forward loss (forward_target=target), against the
+    same loss written here with the target phi(s_{t+1}) fixed or trained through."""
     from tapd_jax.losses import forward_loss
 
+    cfg, model, explore, agent = _steps(forward_target=target)
     batch = _batch()
     obs = jnp.asarray(batch.obs.reshape(-1, 4, 84, 84))
+    valid = ~batch.resets.reshape(-1)
 
-    def target_only(params):  # the loss as a function of the encoder through phi(s_{t+1}) only
+    def by_hand(params):
         phi = model.apply(params, obs, method=ForwardModel.encode).reshape(4, 2, -1)
-        fixed = jax.lax.stop_gradient(model.apply(agent.forward.params, obs, method=ForwardModel.encode)).reshape(4, 2, -1)
-        nxt = phi[1:] if target == "gradient" else jax.lax.stop_gradient(phi[1:])
-        pred = model.apply(agent.forward.params, fixed[:-1].reshape(6, -1), batch.actions.reshape(-1), method=ForwardModel.predict)
-        return jnp.mean(forward_loss(nxt.reshape(6, -1), pred))
+        nxt = phi[1:] if through_target else jax.lax.stop_gradient(phi[1:])
+        pred = model.apply(params, phi[:-1].reshape(6, -1), batch.actions.reshape(-1), method=ForwardModel.predict)
+        return jnp.sum(jnp.where(valid, forward_loss(nxt.reshape(6, -1), pred), 0.0)) / jnp.sum(valid)
 
-    return jax.grad(target_only)(agent.forward.params)["params"]["encoder"]
+    production = jax.grad(lambda p: explore.forward_loss(p, batch)[0])(agent.forward.params)["params"]["encoder"]
+    hand = jax.grad(by_hand)(agent.forward.params)["params"]["encoder"]
+    return production, hand
 
 
-def test_stop_gradient_stops_the_targets_gradient():
-    stopped = _encoder_grads("stop_gradient")
-    through = _encoder_grads("gradient")
-    assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree.leaves(stopped))
-    assert any(float(jnp.abs(g).max()) > 0.0 for g in jax.tree.leaves(through))
+@pytest.mark.parametrize("target, through", [("stop_gradient", False), ("gradient", True)])
+def test_forward_loss_target_gradient_per_option(target, through):
+    production, same = _encoder_grads(target, through)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-7), production, same)
+    _, other = _encoder_grads(target, not through)  # the other option's gradient is not the same
+    assert any(not np.allclose(a, b, rtol=1e-3, atol=1e-6) for a, b in zip(jax.tree.leaves(production),
+                                                                            jax.tree.leaves(other), strict=True))
 
 
 @pytest.mark.parametrize("target, encoder_moves", [("stop_gradient", True), ("gradient", True), ("frozen", False)])
 def test_encoder_training_per_option(target, encoder_moves):
     cfg, model, explore, agent = _steps(forward_target=target)
-    _, forward, _ = explore.update(agent.active, agent.forward, agent.kb.params, _batch(), laterals=False)
+    _, forward, _ = explore.update(agent.active, agent.forward, None, _batch(), laterals=False)
     before, after = agent.forward.params["params"], forward.params["params"]
     moved = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(before["encoder"]), jax.tree.leaves(after["encoder"]), strict=True)]
     assert any(moved) == encoder_moves and all(moved) == encoder_moves

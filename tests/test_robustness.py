@@ -121,9 +121,9 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
     import jax.numpy as jnp
 
     from tapd_jax import checkpoint as ckpt
-    from tapd_jax import phases
+    from tapd_jax import learners
 
-    real = phases.make_a2c_steps
+    real = learners.make_a2c_steps
 
     def poisoned(column, cfg):
         steps = real(column, cfg)
@@ -138,7 +138,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
 
         return dataclasses.replace(steps, update=update)
 
-    monkeypatch.setattr(phases, "make_a2c_steps", poisoned)
+    monkeypatch.setattr(learners, "make_a2c_steps", poisoned)
     code = cli.train_main(["--runs-dir", str(tmp_path), "--name", "n", "--no-progress", "--no-tensorboard", "--method", "a2c",
                            "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "4000",
                            "--checkpoint-every", "1000"])

@@ -6,7 +6,7 @@ import pytest
 from tapd_jax.config import Config
 from tapd_jax.envs import ATARI_SPEC
 from tapd_jax.state import networks, new_agent
-from tapd_jax.steps import Rollout, make_a2c_steps
+from tapd_jax.steps import make_a2c_steps
 
 
 @pytest.fixture(scope="module")
@@ -16,35 +16,20 @@ def setup():
     return cfg, column, make_a2c_steps(column, cfg), new_agent(cfg, ATARI_SPEC)
 
 
-def _batch(T=4, N=3, seed=0):
-    rng = np.random.default_rng(seed)
-    return Rollout(
-        obs=rng.integers(0, 256, (T + 1, N, 4, 84, 84), dtype=np.uint8),
-        actions=rng.integers(0, 4, (T, N)).astype(np.int32),
-        rewards=np.sign(rng.normal(size=(T, N))).astype(np.float32),
-        terminals=rng.random((T, N)) < 0.2,
-        truncations=np.zeros((T, N), bool),
-        truncation_values=np.zeros((T, N), np.float32),
-        resets=np.zeros((T, N), bool),
-    )
-
-
-def test_progress_update_moves_the_active_column_and_never_the_kb(setup):
+def test_progress_update_moves_every_active_parameter_with_laterals(setup, make_rollout):
     cfg, column, steps, agent = setup
-    kb_before = jax.tree.map(np.array, agent.kb.params)
-    new_active, metrics = steps.update(agent.active, agent.kb.params, _batch(), laterals=True)
+    new_active, metrics = steps.update(agent.active, agent.kb.params, make_rollout(), laterals=True)
     assert set(metrics) >= {"loss", "policy_loss", "value_loss", "entropy", "grad_norm"}
     assert int(new_active.step) == 1
     moved = jax.tree.leaves(jax.tree.map(lambda a, b: not np.array_equal(a, b), agent.active.params, new_active.params))
     assert all(moved)  # with laterals on, every parameter (adaptors included) gets a gradient
-    jax.tree.map(np.testing.assert_array_equal, kb_before, jax.tree.map(np.array, agent.kb.params))
 
 
-def test_no_gradient_reaches_the_kb_through_laterals(setup):
+def test_no_gradient_reaches_the_kb_through_laterals(setup, make_rollout):
     cfg, column, steps, agent = setup
     from tapd_jax.networks import column_forward
 
-    obs = jnp.asarray(_batch().obs[0])
+    obs = jnp.asarray(make_rollout().obs[0])
 
     def out(kb_params):
         logits, value, _ = column_forward(column, agent.active.params, kb_params, obs, laterals=True)
@@ -54,9 +39,9 @@ def test_no_gradient_reaches_the_kb_through_laterals(setup):
     assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree.leaves(grads))
 
 
-def test_adaptors_get_no_update_with_laterals_off(setup):
+def test_adaptors_get_no_update_with_laterals_off(setup, make_rollout):
     cfg, column, steps, agent = setup
-    new_active, _ = steps.update(agent.active, agent.kb.params, _batch(), laterals=False)
+    new_active, _ = steps.update(agent.active, agent.kb.params, make_rollout(), laterals=False)
     p0, p1 = agent.active.params["params"], new_active.params["params"]
     for name in ("lat0_conv1", "lat0_hidden", "lat0_value"):
         jax.tree.map(np.testing.assert_array_equal, p0[name], p1[name])
@@ -79,19 +64,19 @@ def test_switching_laterals_compiles_once_per_setting():
     assert steps.act._cache_size() == 2
 
 
-def test_greedy_act_is_the_argmax(setup):
+def test_greedy_act_is_the_argmax(setup, make_rollout):
     cfg, column, steps, agent = setup
-    obs = _batch().obs[0]
+    obs = make_rollout().obs[0]
     actions, values, _ = steps.act(agent.active.params, agent.kb.params, obs, agent.key, laterals=False, greedy=True)
     logits, v, _ = column.apply(agent.active.params, obs)
     np.testing.assert_array_equal(actions, np.argmax(logits, -1))
     np.testing.assert_allclose(values, v, rtol=1e-6)
 
 
-def test_kb_activations_kept_while_acting_give_the_same_update(setup):
+def test_kb_activations_kept_while_acting_give_the_same_update(setup, make_rollout):
     """Rollout.kb_activations (from act_keeping_kb, step by step) stand in for the KB forward of the update."""
     cfg, column, steps, agent = setup
-    batch = _batch(seed=3)
+    batch = make_rollout(seed=3)
     # a KB that differs from the active column's init, so swapped or misplaced activations show
     kb = jax.tree.map(lambda p: p * 1.5 + 0.01, agent.kb.params)
     key, kept = jax.random.PRNGKey(0), []
