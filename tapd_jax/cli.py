@@ -171,16 +171,7 @@ def evaluate_main(argv: list[str] | None = None) -> int:
 
 
 def _evaluate(argv: list[str] | None) -> int:
-    import json
-
     args = _evaluate_parser().parse_args(argv)
-    from tapd_jax import checkpoint as ckpt
-    from tapd_jax.envs import run_spec
-    from tapd_jax.evaluation import evaluate, make_act
-    from tapd_jax.methods import evaluated_networks, run_tasks
-    from tapd_jax.state import networks, new_agent
-    from tapd_jax.steps import make_a2c_steps, make_progressive_steps
-
     for flag in ("episodes", "steps", "envs"):
         if getattr(args, flag) is not None and getattr(args, flag) <= 0:
             raise UsageError(f"--{flag} must be positive, got {getattr(args, flag)}")
@@ -188,7 +179,50 @@ def _evaluate(argv: list[str] | None) -> int:
         raise UsageError("give --episodes or --steps, not both")
     if args.checkpoint is None and not args.random:
         raise UsageError("--checkpoint is required (or --random with --games)")
-    agent, meta, path, steps = None, {"env_step": None, "position": {"laterals": False}}, None, None
+    cfg, games, path, meta, act_for = _evaluation_target(args)
+    seed = cfg.seed if args.seed is None else args.seed
+    from tapd_jax.methods import evaluated_networks
+
+    nets = ("random",) if args.random else _networks(args.network, evaluated_networks(cfg))
+    if args.video:
+        from tapd_jax.video import record
+
+        for net in nets:
+            files = record(cfg, act_for(games[0], net), games[0], Path(args.video), name=net,
+                           episodes=args.episodes or 1, seed=seed)
+            print("\n".join(str(f) for f in files))
+        return 0
+    from tapd_jax.evaluation import evaluate
+
+    budget = {"agent_steps": args.steps} if args.steps else {"episodes": args.episodes or cfg.eval_episodes}
+    what = f"{budget.get('episodes', '')} episodes" if "episodes" in budget else f"{args.steps} agent steps"
+    source = "random policy" if args.random else f"checkpoint {path} (env step {meta['env_step']})"
+    print(f"{source}, {what} per game, {'sampled' if args.sample else 'greedy'}, seed {seed}")
+    print(f"{'game':<16}{'network':<9}{'episodes':>9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
+    rows = []
+    for game in games:
+        for net in nets:
+            result = evaluate(cfg, act_for(game, net), game, **budget, num_envs=args.envs or cfg.eval_envs, seed=seed)
+            s = _stats(result.scores)
+            rows.append({"game": game, "network": net, "episodes": len(result.scores), "scores": result.scores,
+                         "agent_steps": result.agent_steps, **s})
+            print(f"{game:<16}{net:<9}{len(result.scores):>9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
+    out = {"checkpoint": str(path) if path else None, "env_step": meta["env_step"], "greedy": not args.sample,
+           "seed": seed, **budget, "results": rows}
+    _write_evaluation(args, path, out)
+    return 0
+
+
+def _evaluation_target(args):
+    """(cfg, games, checkpoint path, meta, act_for(game, network) -> act) of a bin/evaluate call."""
+    from tapd_jax import checkpoint as ckpt
+    from tapd_jax.envs import run_spec
+    from tapd_jax.evaluation import make_act
+    from tapd_jax.methods import run_tasks
+    from tapd_jax.state import networks, new_agent
+    from tapd_jax.steps import make_a2c_steps, make_progressive_steps
+
+    meta, path = {"env_step": None, "position": {"laterals": False}}, None
     if args.checkpoint is not None:
         path = ckpt.resolve(args.checkpoint)
         meta = ckpt.read_meta(path)
@@ -205,17 +239,13 @@ def _evaluate(argv: list[str] | None) -> int:
                 raise UsageError(f"game {game!r} does not fit the run's networks ({spec})")
     except ValueError as e:
         raise UsageError(str(e)) from None
-    progressive = None
-    if path is not None and not args.random:
-        agent = ckpt.restore(path, new_agent(cfg, spec, meta.get("progressive_columns", 0)))
-        steps = make_a2c_steps(networks(cfg, spec)[0], cfg)
-        progressive = make_progressive_steps(spec.num_actions, cfg)
-    seed = cfg.seed if args.seed is None else args.seed
-    nets = ("random",) if args.random else _networks(args.network, evaluated_networks(cfg))
+    if path is None or args.random:
+        return cfg, games, path, meta, lambda game, net: None
+    agent = ckpt.restore(path, new_agent(cfg, spec, meta["progressive_columns"]))
+    steps = make_a2c_steps(networks(cfg, spec)[0], cfg)
+    progressive = make_progressive_steps(spec.num_actions, cfg)
 
     def act_for(game: str, net: str):
-        if net == "random":
-            return None
         index = None
         if net == "column":  # Progressive Nets: the task id selects the column
             index = cfg.tasks.index(game) if game in cfg.tasks else len(agent.columns)
@@ -224,41 +254,23 @@ def _evaluate(argv: list[str] | None) -> int:
         return make_act(steps, agent, net, laterals=meta["position"]["laterals"], greedy=not args.sample,
                         progressive=progressive, task_index=index)
 
-    if args.video:
-        from tapd_jax.video import record
+    return cfg, games, path, meta, act_for
 
-        for net in nets:
-            files = record(cfg, act_for(games[0], net), games[0], Path(args.video), name=net,
-                           episodes=args.episodes or 1, seed=seed)
-            print("\n".join(str(f) for f in files))
-        return 0
-    budget = {"agent_steps": args.steps} if args.steps else {"episodes": args.episodes or cfg.eval_episodes}
-    what = f"{budget.get('episodes', '')} episodes" if "episodes" in budget else f"{args.steps} agent steps"
-    source = "random policy" if args.random else f"checkpoint {path} (env step {meta['env_step']})"
-    print(f"{source}, {what} per game, {'sampled' if args.sample else 'greedy'}, seed {seed}")
-    print(f"{'game':<16}{'network':<9}{'episodes':>9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
-    rows = []
-    for game in games:
-        for net in nets:
-            result = evaluate(cfg, act_for(game, net), game, **budget, num_envs=args.envs or cfg.eval_envs, seed=seed)
-            s = _stats(result.scores)
-            rows.append({"game": game, "network": net, "episodes": len(result.scores), "scores": result.scores,
-                         "agent_steps": result.agent_steps, **s})
-            print(f"{game:<16}{net:<9}{len(result.scores):>9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
-    out = {"checkpoint": str(path) if path else None, "env_step": meta["env_step"], "greedy": not args.sample,
-           "seed": seed, **budget, "results": rows}
+
+def _write_evaluation(args, path: Path | None, out: dict) -> None:
+    """--json, or <run>/evaluations/<what>-<time>.json for a checkpoint's evaluation."""
+    import json
+
     if args.json:
         target = Path(args.json)
     elif path is not None:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         target = path.parent.parent / "evaluations" / f"{'random' if args.random else 'step' + path.name}-{stamp}.json"
     else:
-        target = None
-    if target is not None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(json.dumps(out, indent=2))
-        print(f"wrote {target}")
-    return 0
+        return
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(out, indent=2))
+    print(f"wrote {target}")
 
 
 def _networks(asked: str | None, evaluated: tuple[str, ...]) -> tuple[str, ...]:

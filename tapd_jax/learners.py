@@ -62,7 +62,7 @@ def _count(carry_steps: jax.Array, batch: Rollout) -> jax.Array:
     return carry_steps + batch.actions.size  # env steps: T x N
 
 
-def _ewc_lambda(cfg, ewc_possible: jax.Array, steps_done: jax.Array) -> tuple[jax.Array, jax.Array]:
+def ewc_switch(cfg, ewc_possible: jax.Array, steps_done: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Online EWC is on once a Fisher exists, after ewc_start env steps of the phase -> (on, lambda)."""
     on = ewc_possible & (steps_done >= cfg.ewc_start)
     return on, jnp.where(on, jnp.float32(cfg.ewc_lambda), jnp.float32(0.0))
@@ -192,7 +192,7 @@ class CompressLearner(Learner):
         return actions, carry.replace(key=key), None
 
     def _update(self, carry: CompressCarry, batch: Rollout):
-        on, ewc_lambda = _ewc_lambda(self.cfg, carry.ewc_possible, carry.steps_done)
+        on, ewc_lambda = ewc_switch(self.cfg, carry.ewc_possible, carry.steps_done)
         obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
         kb, metrics = self.steps.distill(carry.kb, carry.teacher, carry.teacher_kb, obs, carry.fisher, carry.anchor,
                                          ewc_lambda, laterals=carry.laterals)
@@ -305,7 +305,7 @@ class OnlineEWCLearner(Learner):
         return self.steps.a2c.value(carry.network.params, None, obs, laterals=False)
 
     def _update(self, carry: EWCCarry, batch: Rollout):
-        on, ewc_lambda = _ewc_lambda(self.cfg, carry.ewc_possible, carry.steps_done)
+        on, ewc_lambda = ewc_switch(self.cfg, carry.ewc_possible, carry.steps_done)
         network, metrics = self.steps.a2c.update_ewc(carry.network, batch, carry.fisher, carry.anchor, ewc_lambda)
         return carry.replace(network=network, steps_done=_count(carry.steps_done, batch)), {**metrics, "ewc_on": on.astype(jnp.float32)}
 

@@ -43,7 +43,9 @@ def test_train_then_evaluate_quick(tmp_path):
     mid = _run(["bin/evaluate", "--checkpoint", str(run / "checkpoints" / "1000"), "--episodes", "1",
                 "--games", "Pong", "--network", "both", "--sample"])
     assert mid.returncode == 0, mid.stderr[-3000:]
-    assert sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 2
+    assert sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 1  # plain A2C trains no KB
+    kb = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--network", "kb"])
+    assert kb.returncode == 2 and "this run's evaluations score active" in kb.stderr
 
 
 @pytest.mark.slow

@@ -7,8 +7,8 @@ import pytest
 
 from tapd_jax.config import Config
 from tapd_jax.envs import ATARI_SPEC
+from tapd_jax.learners import ewc_switch
 from tapd_jax.methods import Phase, schedule
-from tapd_jax.learners import _ewc_lambda
 from tapd_jax.state import networks, new_agent
 from tapd_jax.steps import make_distill_step
 
@@ -55,7 +55,7 @@ def test_ewc_switch():
     cfg = Config(ewc_start=150_000, ewc_lambda=2.0)
 
     def switch(possible, done):
-        on, lam = _ewc_lambda(cfg, jnp.bool_(possible), jnp.int32(done))
+        on, lam = ewc_switch(cfg, jnp.bool_(possible), jnp.int32(done))
         return bool(on), float(lam)
 
     assert switch(False, 10**7) == (False, 0.0)  # never before a Fisher exists (the first compress)

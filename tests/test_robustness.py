@@ -185,7 +185,7 @@ def _one_line_exit_2(args, capsys, match):
 @pytest.mark.parametrize("damage, match", [
     ("truncate_state", "state does not restore"),
     ("corrupt_meta", "unreadable metadata"),
-    ("wrong_version", "format version 0"),
+    ("wrong_version", "format version 1, this code reads 2"),
     ("remove_meta", "no checkpoint found"),
 ])
 def test_bad_checkpoints(saved_run, tmp_path, capsys, command, damage, match):
@@ -199,7 +199,7 @@ def test_bad_checkpoints(saved_run, tmp_path, capsys, command, damage, match):
         (ck / "meta" / "metadata").write_text("{not json")
     elif damage == "wrong_version":
         meta = json.loads((ck / "meta" / "metadata").read_text())
-        (ck / "meta" / "metadata").write_text(json.dumps({**meta, "format_version": 0}))
+        (ck / "meta" / "metadata").write_text(json.dumps({**meta, "format_version": 1}))  # an old checkpoint
     else:
         import shutil
 
@@ -218,3 +218,28 @@ def test_resume_refuses_overrides_and_missing_dirs(saved_run, tmp_path, capsys):
 
 def test_existing_run_dir_needs_resume_or_overwrite(saved_run, capsys):
     _one_line_exit_2(["train", "--runs-dir", str(saved_run.parent), "--name", "r"], capsys, "exists (use --resume")
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_a_non_finite_float_is_a_one_line_error_before_anything_is_written(tmp_path, capsys, value):
+    runs = tmp_path / "runs"
+    _one_line_exit_2(["train", "--runs-dir", str(runs), "--lr", value], capsys, "config key 'lr': must be a finite number")
+    _one_line_exit_2(["train", "--runs-dir", str(runs), "--ewc-lambda", value], capsys, "config key 'ewc_lambda'")
+    assert not runs.exists()
+
+
+def test_overwrite_removes_only_a_run_directory(saved_run, tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    _one_line_exit_2(["train", "--runs-dir", str(tmp_path), "--name", "mine", "--overwrite"], capsys, "not a run directory")
+    assert (mine / "thesis.tex").read_text() == "years of work"
+    run = _copy(saved_run, tmp_path / "run")
+    (run / "notes.txt").write_text("mine too")  # a user's file inside a run directory: refused, nothing removed
+    _one_line_exit_2(["train", "--runs-dir", str(tmp_path), "--name", "run", "--overwrite"], capsys, "notes.txt")
+    assert (run / "notes.txt").exists() and (run / "checkpoints").is_dir()
+    (run / "notes.txt").unlink()
+    code = cli.train_main(["--runs-dir", str(tmp_path), "--name", "run", "--overwrite", "--no-progress", "--no-tensorboard",
+                           "--method", "a2c", "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "200"])
+    assert code == 0
+    assert [int(p.name) for p in (run / "checkpoints").iterdir()] == [200]  # the old run's checkpoints are gone
