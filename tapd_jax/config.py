@@ -17,6 +17,8 @@ from typing import Any
 import yaml
 
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
+# MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace without a version
+MINATAR_GAMES = tuple(f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Freeway", "Asterix", "Seaquest"))
 METHODS = ("a2c", "progress-compress", "tapd", "online-ewc", "progressive-nets")
 
 
@@ -142,10 +144,10 @@ def validate(cfg: Config) -> Config:
     """Cross-field checks; raises ConfigError."""
     for key in ("tasks", "agnostic_tasks"):
         for game in getattr(cfg, key):
-            if game not in ATARI_GAMES and not _is_gym_id(game):
+            if game not in ATARI_GAMES and game not in MINATAR_GAMES and not _is_gym_id(game):
                 raise ConfigError(
-                    f"config key '{key}': unknown game {game!r} (Atari games: {', '.join(ATARI_GAMES)}, "
-                    "or a registered gymnasium id)"
+                    f"config key '{key}': unknown game {game!r} (Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
+                    f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
                 )
     if cfg.method not in METHODS:
         raise ConfigError(f"config key 'method': unknown method {cfg.method!r} (one of {', '.join(METHODS)})")

@@ -1,7 +1,10 @@
 """The Meta-Environment: games, the unified action map, vector envs, task sampling, episode scores.
 
-Observations are uint8 [N, 4, 84, 84] for Atari (scaled inside the network) and float32 [N, D]
-for any other gymnasium env with a discrete action space and vector observations.
+Observations are uint8 [N, 4, 84, 84] for Atari (scaled inside the network), bool [N, 10, 10, 10]
+for MinAtar (channels first like Atari's frames, every game's channels padded with zeros to
+Seaquest's 10, so one network reads every game), and float32 [N, D] for any other gymnasium env
+with a discrete action space and vector observations. Atari games share the paper's 4 unified
+actions; MinAtar games the full 6 (n, l, u, r, d, f).
 
 Per step the learner gets the *training* terminal (a game over, or a lost life when
 `episodic_life`), the truncation flag, the last observation of a truncated episode (to bootstrap
@@ -16,7 +19,7 @@ import dataclasses
 import gymnasium
 import numpy as np
 
-from tapd_jax.config import ATARI_GAMES
+from tapd_jax.config import ATARI_GAMES, MINATAR_GAMES
 
 UNIFIED_ACTIONS = ("NOOP", "FIRE", "RIGHT", "LEFT")
 
@@ -35,6 +38,10 @@ def is_atari(task: str) -> bool:
     return task in ATARI_GAMES
 
 
+def is_minatar(task: str) -> bool:
+    return task in MINATAR_GAMES
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvSpec:
     """What the networks need to know about a task's observations and actions."""
@@ -49,11 +56,15 @@ class EnvSpec:
 
 
 ATARI_SPEC = EnvSpec((4, 84, 84), np.dtype(np.uint8), len(UNIFIED_ACTIONS))
+MINATAR_CHANNELS = 10  # the most any MinAtar game has (Seaquest)
+MINATAR_SPEC = EnvSpec((MINATAR_CHANNELS, 10, 10), np.dtype(bool), 6)
 
 
 def env_spec(task: str) -> EnvSpec:
     if is_atari(task):
         return ATARI_SPEC
+    if is_minatar(task):
+        return MINATAR_SPEC
     env = gymnasium.make(task)
     try:
         obs_space, act_space = env.observation_space, env.action_space
@@ -126,6 +137,10 @@ class MetaEnv:
                 use_fire_reset=training,
             )
             self._action_map = np.asarray(ACTION_MAPS[task], dtype=np.int64)
+        elif is_minatar(task):
+            self._env = MinAtarVector(task, num_envs, sticky_action_prob=sticky_action_prob,
+                                      max_episode_steps=max_episode_frames)
+            self._action_map = np.arange(MINATAR_SPEC.num_actions, dtype=np.int64)
         else:
             self._env = gymnasium.make_vec(
                 task,
@@ -187,6 +202,57 @@ class MetaEnv:
 
     def close(self) -> None:
         self._env.close()
+
+
+class MinAtarVector:
+    """N games of the reference MinAtar implementation (`minatar.Environment`) stepped in turn, with
+    the gymnasium vector interface MetaEnv reads: SAME_STEP autoreset, `info["final_obs"]` where an
+    episode was cut at `max_episode_steps` (a truncation; MinAtar itself has no time limit but
+    Freeway's own 2500 steps, which end as a terminal). Each env is seeded with its own stream
+    (minatar's one RandomState serves sticky actions and game randomness); resets continue it.
+    """
+
+    def __init__(self, task: str, num_envs: int, *, sticky_action_prob: float, max_episode_steps: int):
+        from minatar import Environment
+
+        module = {"SpaceInvaders": "space_invaders"}.get(task.split("/")[1], task.split("/")[1].lower())
+        self.num_envs, self.max_episode_steps = num_envs, max_episode_steps
+        self.envs = [Environment(module, sticky_action_prob=sticky_action_prob) for _ in range(num_envs)]
+        self.channels = self.envs[0].n_channels
+        self._steps = np.zeros(num_envs, np.int64)
+
+    def _obs(self) -> np.ndarray:
+        obs = np.zeros((self.num_envs, *MINATAR_SPEC.obs_shape), bool)
+        for i, env in enumerate(self.envs):
+            obs[i, : self.channels] = np.moveaxis(env.state(), -1, 0)  # the game's channels where they were
+        return obs
+
+    def reset(self, seed: int | None = None):
+        for i, env in enumerate(self.envs):
+            if seed is not None:
+                env.seed(derive_seed(seed, i))
+            env.reset()
+        self._steps[:] = 0
+        return self._obs(), {}
+
+    def step(self, actions: np.ndarray):
+        n = self.num_envs
+        reward, term, trunc = np.zeros(n, np.float32), np.zeros(n, bool), np.zeros(n, bool)
+        final = {}
+        for i, (env, a) in enumerate(zip(self.envs, actions, strict=True)):
+            reward[i], term[i] = env.act(int(a))
+            self._steps[i] += 1
+            trunc[i] = not term[i] and self._steps[i] >= self.max_episode_steps
+            if trunc[i]:
+                final[i] = np.pad(np.moveaxis(env.state(), -1, 0), ((0, MINATAR_CHANNELS - self.channels), (0, 0), (0, 0)))
+            if term[i] or trunc[i]:
+                env.reset()
+                self._steps[i] = 0
+        info = {"final_obs": final} if final else {}
+        return self._obs(), reward, term, trunc, info
+
+    def close(self) -> None:
+        pass
 
 
 def make_env(cfg, task: str, seed: int, *, training: bool = True, num_envs: int | None = None) -> MetaEnv:

@@ -1,8 +1,10 @@
 """Flax modules: the actor-critic column (active column and KB), its lateral adaptors, the forward model.
 
-Shapes: image observations uint8 [N, 4, 84, 84] (channels first, as the envs give them, scaled by
-1/255 here); vector observations float32 [N, D]. A column returns (logits [N, A], value [N],
-activations), the activations being what the other column's adaptors read.
+Shapes: image observations [N, C, H, W], channels first as the envs give them: Atari uint8
+[N, 4, 84, 84] (scaled by 1/255 here), MinAtar bool [N, 10, 10, 10] (0/1 as they are); vector
+observations float32 [N, D]. A column returns (logits [N, A], value [N], activations), the
+activations being what the other column's adaptors read. The frame size picks the torso: the
+Nature CNN for 84 x 84, the MinAtar-sized one for 10 x 10.
 """
 
 from __future__ import annotations
@@ -26,13 +28,23 @@ _zeros = nn.initializers.zeros_init()
 # Nature-CNN (paper Table "Neural network architecture of the active column"): name, features,
 # kernel, stride.
 ATARI_CONVS = (("conv1", 32, 8, 4), ("conv2", 64, 4, 2), ("conv3", 32, 3, 1))
-HIDDEN = 512
+# MinAtar size (the MinAtar baselines' one conv of 16 3x3 and 128 hidden units, with a second conv so
+# the conv laterals have a layer to read): 10x10 -> 8x8x16 -> 6x6x32 -> 128
+MINATAR_CONVS = (("conv1", 16, 3, 1), ("conv2", 32, 3, 1))
+TORSOS = {84: (ATARI_CONVS, 512), 10: (MINATAR_CONVS, 128)}  # frame size -> (convs, hidden units)
 
 
 def _preprocess(obs: jax.Array) -> jax.Array:
-    if obs.ndim == 4:  # [N, C, H, W] uint8 -> [N, H, W, C] float in [0, 1]
-        return jnp.transpose(obs, (0, 2, 3, 1)).astype(jnp.float32) / 255.0
+    if obs.ndim == 4:  # [N, C, H, W] -> [N, H, W, C] float; uint8 frames to [0, 1]
+        x = jnp.transpose(obs, (0, 2, 3, 1)).astype(jnp.float32)
+        return x / 255.0 if obs.dtype == jnp.uint8 else x
     return obs.astype(jnp.float32)
+
+
+def _torso(x: jax.Array) -> tuple[tuple, int]:
+    if x.shape[1] not in TORSOS:
+        raise ValueError(f"no column torso for {x.shape[1]}x{x.shape[2]} frames (known sizes: {sorted(TORSOS)})")
+    return TORSOS[x.shape[1]]
 
 
 class Column(nn.Module):
@@ -71,11 +83,12 @@ class Column(nn.Module):
             return x + sum(make_adaptor(name=f"lat{j}_{name}")(lat[name]) for j, lat in enumerate(lateral))
 
         if x.ndim == 4:
-            for name, feats, k, s in ATARI_CONVS:
+            convs, hidden = _torso(x)
+            for name, feats, k, s in convs:
                 x = nn.relu(Conv(feats, k, s, "VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
                 x = add_lateral(name, x, partial(Conv, feats, 1, kernel_init=_relu_init, bias_init=_zeros))
             x = x.reshape(x.shape[0], -1)
-            hidden_sizes = (HIDDEN,)
+            hidden_sizes = (hidden,)
         else:
             hidden_sizes = self.mlp_hidden
         for i, size in enumerate(hidden_sizes):
@@ -126,14 +139,15 @@ def progressive_forward(columns: Sequence[Column], params: Sequence[Any], obs: j
     return logits, value, acts
 
 
-FEATURES = 288  # 3 x 3 x 32 after five stride-2 SAME convs of an 84 x 84 frame
+FEATURES = 288  # 3 x 3 x 32 after five stride-2 SAME convs of an 84 x 84 frame, or two of a 10 x 10 one
+ENCODER_CONVS = {84: 5, 10: 2}  # frame size -> stride-2 SAME convs of 32 3x3 down to 3 x 3
 
 
 class ForwardModel(nn.Module):
     """Encoder phi (5 x conv 32 3x3/2 SAME ReLU -> 288) and predictor F(phi(s_t), a_t) -> phi_hat(s_{t+1}).
 
-    Paper Table "Neural network architecture of the forward model". Vector observations get an
-    MLP encoder of the same output width.
+    Paper Table "Neural network architecture of the forward model". MinAtar frames take two such
+    convs (10 -> 5 -> 3), the same 288 features; vector observations an MLP encoder of that width.
     """
 
     num_actions: int
@@ -163,7 +177,9 @@ class _Encoder(nn.Module):
     def __call__(self, obs: jax.Array) -> jax.Array:
         x = _preprocess(obs)
         if x.ndim == 4:
-            for _ in range(5):
+            if x.shape[1] not in ENCODER_CONVS:
+                raise ValueError(f"no forward-model encoder for {x.shape[1]}x{x.shape[2]} frames")
+            for _ in range(ENCODER_CONVS[x.shape[1]]):
                 x = nn.relu(Conv(32, 3, 2, "SAME", kernel_init=_relu_init, bias_init=_zeros)(x))
             return x.reshape(x.shape[0], -1)
         for size in self.mlp_hidden:

@@ -1,0 +1,94 @@
+"""MinAtar in the Meta-Environment: one observation shape and action set for every game, the
+reference dynamics, raw scores in the logs, and the MinAtar-sized networks."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tapd_jax.config import MINATAR_GAMES, Config, ConfigError, from_dict
+from tapd_jax.envs import MINATAR_SPEC, MetaEnv, derive_seed, run_spec
+from tapd_jax.rollout import HostCollector
+from tapd_jax.state import networks, new_agent
+
+CHANNELS = {"MinAtar/Breakout": 4, "MinAtar/SpaceInvaders": 6, "MinAtar/Freeway": 7, "MinAtar/Asterix": 4,
+            "MinAtar/Seaquest": 10}
+
+
+@pytest.mark.parametrize("task", MINATAR_GAMES)
+def test_every_game_steps_with_one_shape_and_its_channels_where_they_were(task):
+    from minatar import Environment
+
+    env = MetaEnv(task, 3, seed=7, sticky_action_prob=0.0)
+    assert env.spec == MINATAR_SPEC and MINATAR_SPEC.num_actions == 6
+    obs = env.reset()
+    assert obs.shape == (3, 10, 10, 10) and obs.dtype == bool
+    # the same game, seeded as MetaEnv seeds its env 0, stepped by hand with the same actions
+    module = {"MinAtar/SpaceInvaders": "space_invaders"}.get(task, task.split("/")[1].lower())
+    ref = Environment(module, sticky_action_prob=0.0)
+    ref.seed(derive_seed(7, 0))
+    ref.reset()
+    rng = np.random.default_rng(0)
+    c = CHANNELS[task]
+    for _ in range(30):
+        np.testing.assert_array_equal(obs[0, :c], np.moveaxis(ref.state(), -1, 0))
+        assert not obs[:, c:].any()  # padding channels stay empty
+        a = rng.integers(0, 6, 3)
+        out = env.step(a)
+        r, done = ref.act(int(a[0]))
+        assert out.reward[0] == r and out.terminal[0] == done
+        if done:
+            ref.reset()
+        obs = out.obs
+    env.close()
+
+
+def test_raw_rewards_reach_the_scores_and_the_learner_sees_them_as_configured(monkeypatch):
+    env = MetaEnv("MinAtar/Seaquest", 2, seed=0)
+    env.reset()
+    for e in env._env.envs:  # a game that pays 5 a step for 3 steps, then ends (like a surfacing bonus)
+        steps = iter([(5, False), (5, False), (5, True)] * 10)
+        monkeypatch.setattr(e, "act", lambda a, steps=steps: next(steps))
+
+    def act(carry, obs):
+        return np.zeros(2, np.int32), carry, None
+
+    for clip, seen in ((True, 1.0), (False, 5.0)):
+        _, batch, episodes = HostCollector(env, 3, clip_rewards=clip).collect(act, None, None)
+        assert np.all(batch.rewards == seen)
+        assert [e.score for e in episodes] == [15.0, 15.0] and [e.length for e in episodes] == [3, 3]
+
+
+def test_time_limit_truncates_with_the_final_observation():
+    env = MetaEnv("MinAtar/Freeway", 2, seed=1, max_episode_frames=5)
+    env.reset()
+    for _ in range(5):
+        out = env.step(np.zeros(2, np.int64))
+    assert out.truncated.all() and not out.terminal.any() and out.final_obs.shape == (2, 10, 10, 10)
+    assert out.episode_lengths == [5, 5]
+
+
+def test_minatar_tasks_are_config_tasks_and_do_not_mix_with_atari():
+    assert from_dict({"tasks": ["MinAtar/Breakout", "MinAtar/Seaquest"]}).tasks == ("MinAtar/Breakout", "MinAtar/Seaquest")
+    with pytest.raises(ConfigError, match="unknown game 'MinAtar/Pong'"):
+        from_dict({"tasks": ["MinAtar/Pong"]})
+    with pytest.raises(ValueError, match="unlike"):
+        run_spec(("MinAtar/Breakout", "Pong"))
+
+
+def test_minatar_networks_sizes_and_laterals():
+    cfg = Config(tasks=("MinAtar/Breakout",), agnostic_tasks=("MinAtar/Breakout",))
+    column, model = networks(cfg, MINATAR_SPEC)
+    agent = new_agent(cfg, MINATAR_SPEC)
+    p = agent.active.params["params"]
+    assert p["conv1"]["kernel"].shape == (3, 3, 10, 16) and p["conv2"]["kernel"].shape == (3, 3, 16, 32)
+    assert p["hidden"]["kernel"].shape == (6 * 6 * 32, 128) and p["actor"]["kernel"].shape == (128, 6)
+    assert p["lat0_conv1"]["kernel"].shape == (1, 1, 16, 16) and "lat0_conv1" not in agent.kb.params["params"]
+    obs = jnp.asarray(np.random.default_rng(0).random((5, 10, 10, 10)) < 0.1)
+    logits, value, acts = column.apply(agent.kb.params, obs)
+    assert logits.shape == (5, 6) and value.shape == (5,) and set(acts) == {"conv1", "conv2", "hidden", "value"}
+    with_laterals = column.apply(agent.active.params, obs, [acts])[0]
+    assert not np.allclose(with_laterals, column.apply(agent.active.params, obs)[0])
+    phi, pred = model.apply(agent.forward.params, obs, jnp.zeros(5, jnp.int32))
+    assert phi.shape == (5, 288) and pred.shape == (5, 288)
+    # bool frames enter as 0/1, not scaled as uint8 frames are
+    np.testing.assert_array_equal(column.apply(agent.kb.params, obs)[0], column.apply(agent.kb.params, obs.astype(jnp.float32))[0])
