@@ -1,7 +1,8 @@
 """The phase loop: drives one learner through one phase on the host's vector envs.
 
 `run_phase(learner, phase, agent, position, hooks)` begins the phase (or picks it up where a
-resumed run left it), collects rollouts with the learner's act, updates, logs, checks every
+resumed run left it), collects rollouts with the learner's act (on the host, or under `lax.scan`
+for JAX-native envs: `rollout.make_collector`), updates, logs, checks every
 number is finite, checkpoints every checkpoint_every env steps and stops on request, all through
 `hooks` from the runner. It returns the agent and position after the learner's finish.
 """
@@ -18,12 +19,12 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from tapd_jax.envs import derive_seed, make_env
+from tapd_jax.envs import derive_seed
 from tapd_jax.evaluation import evaluate
 from tapd_jax.learners import Evaluator, Learner
 from tapd_jax.logger import RunLogger
 from tapd_jax.methods import Phase
-from tapd_jax.rollout import HostCollector
+from tapd_jax.rollout import make_collector
 from tapd_jax.state import AgentState, RunPosition
 
 RESULTS_FIELDS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
@@ -82,8 +83,7 @@ def run_rollouts(learner: Learner, phase: Phase, carry: Any, agent: AgentState, 
     per_update = cfg.num_steps * cfg.num_processes
     num_updates = math.ceil(phase.steps / per_update)
     first = position.phase_steps_done // per_update
-    env = make_env(cfg, phase.task, derive_seed(cfg.seed, position.phase_index, position.phase_steps_done))
-    collector = HostCollector(env, cfg.num_steps, clip_rewards=cfg.clip_rewards)
+    collector = make_collector(cfg, phase.task, derive_seed(cfg.seed, position.phase_index, position.phase_steps_done))
     log = _TrainLog(phase, position, hooks, first * per_update, num_updates * per_update)
     try:
         for u in range(first + 1, num_updates + 1):
@@ -104,7 +104,7 @@ def run_rollouts(learner: Learner, phase: Phase, carry: Any, agent: AgentState, 
                     hooks.stop()
     finally:
         log.close()
-        env.close()
+        collector.close()
     return carry, position
 
 

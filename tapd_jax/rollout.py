@@ -1,4 +1,8 @@
-"""Rollouts: the `Rollout` type, and the host collector that steps a vector env with a learner's act.
+"""Rollouts: the `Rollout` type, and the collectors that step envs with a learner's act.
+
+Two collectors, one interface: `HostCollector` steps Python vector envs (ALE, the reference
+MinAtar, gymnasium) from the host; `DeviceCollector` runs a whole rollout of JAX-native envs
+(`jax_envs`) as one jitted `lax.scan`, the learner's act inside it. `make_collector` picks.
 
 The host owns the envs; the device acts. `collect(act, value, carry)` runs `num_steps` steps of
 `act(carry, obs) -> (actions, carry, extras)` (extras: the KB activations a learner keeps, or
@@ -18,6 +22,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+
+from tapd_jax.envs import make_env
+from tapd_jax.jax_envs import JaxMinAtar, is_jax_native
 
 
 @struct.dataclass
@@ -50,6 +57,9 @@ Value = Callable[[Any, np.ndarray], jax.Array] | None
 
 class HostCollector:
     """Steps one vector env (`MetaEnv`) across rollouts, keeping its current observation between them."""
+
+    def close(self) -> None:
+        self.env.close()
 
     def __init__(self, env, num_steps: int, *, clip_rewards: bool = True):
         self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
@@ -85,3 +95,54 @@ class HostCollector:
         batch = Rollout(obs=obs, actions=actions, rewards=rewards, terminals=terminals, truncations=truncations,
                         truncation_values=truncation_values, resets=resets, kb_activations=stacked)
         return carry, batch, episodes
+
+
+class DeviceCollector:
+    """Rollouts of a JAX-native vector env, each one jitted `lax.scan` of `act` and the env step
+    (one compilation per learner's act). Gives what `HostCollector` gives for the same policy."""
+
+    def __init__(self, env: JaxMinAtar, seed: int, num_steps: int, *, clip_rewards: bool = True):
+        self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
+        self.state, self.obs = jax.jit(env.reset, static_argnums=0)(seed)
+        self._compiled: dict = {}
+
+    def collect(self, act: Act, value: Value, carry: Any) -> tuple[Any, Rollout, list[Episode]]:
+        fn = self._compiled.get((act, value))
+        if fn is None:
+            fn = self._compiled[(act, value)] = jax.jit(lambda c, s, o: self._rollout(act, value, c, s, o))
+        carry, self.state, self.obs, batch, (ended, scores, lengths) = fn(carry, self.state, self.obs)
+        ended, scores, lengths = np.asarray(ended), np.asarray(scores), np.asarray(lengths)
+        t, i = np.nonzero(ended)  # time-major, as the host collector lists them
+        return carry, batch, [Episode(float(scores[a, b]), int(lengths[a, b])) for a, b in zip(t, i, strict=True)]
+
+    def _rollout(self, act, value, carry, state, obs):
+        def step(c, _):
+            carry, state, obs = c
+            actions, carry, extras = act(carry, obs)
+            state, out = self.env.step(state, actions)
+            if value is None:
+                bootstrap = jnp.zeros(out.reward.shape, jnp.float32)
+            else:
+                bootstrap = jax.lax.cond(out.truncated.any(), lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0),
+                                         lambda: jnp.zeros(out.reward.shape, jnp.float32))
+            reward = jnp.sign(out.reward) if self.clip_rewards else out.reward
+            ys = (obs, actions.astype(jnp.int32), reward, out.terminal, out.truncated, bootstrap, out.ended, extras,
+                  (out.ended, out.score, out.length))
+            return (carry, state, out.obs), ys
+
+        (carry, state, last), ys = jax.lax.scan(step, (carry, state, obs), None, length=self.num_steps)
+        frames, actions, rewards, terminals, truncations, bootstrap, resets, extras, episodes = ys
+        batch = Rollout(obs=jnp.concatenate([frames, last[None]]), actions=actions, rewards=rewards, terminals=terminals,
+                        truncations=truncations, truncation_values=bootstrap, resets=resets, kb_activations=extras)
+        return carry, state, last, batch, episodes
+
+    def close(self) -> None:
+        pass
+
+
+def make_collector(cfg, task: str, seed: int) -> HostCollector | DeviceCollector:
+    """The device collector for JAX-native tasks when cfg.minatar_source allows, else the host one."""
+    if is_jax_native(task) and cfg.minatar_source == "auto":
+        env = JaxMinAtar(task, cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames)
+        return DeviceCollector(env, seed, cfg.num_steps, clip_rewards=cfg.clip_rewards)
+    return HostCollector(make_env(cfg, task, seed), cfg.num_steps, clip_rewards=cfg.clip_rewards)

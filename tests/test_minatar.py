@@ -1,6 +1,7 @@
 """MinAtar in the Meta-Environment: one observation shape and action set for every game, the
 reference dynamics, raw scores in the logs, and the MinAtar-sized networks."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -92,3 +93,70 @@ def test_minatar_networks_sizes_and_laterals():
     assert phi.shape == (5, 288) and pred.shape == (5, 288)
     # bool frames enter as 0/1, not scaled as uint8 frames are
     np.testing.assert_array_equal(column.apply(agent.kb.params, obs)[0], column.apply(agent.kb.params, obs.astype(jnp.float32))[0])
+
+
+def _fixed_policy(carry, obs):
+    """A deterministic policy of the frame (so two drivers can be compared step by step)."""
+    actions = (jnp.sum(obs, axis=(1, 2, 3)) + carry) % 6
+    return actions.astype(jnp.int32), carry + 1, None
+
+
+def test_device_rollouts_are_the_plain_loop_of_the_same_env_steps():
+    from tapd_jax.jax_envs import JaxMinAtar
+    from tapd_jax.rollout import DeviceCollector
+
+    env = JaxMinAtar("MinAtar/Breakout", 4, sticky_action_prob=0.1, max_episode_steps=15)
+    collector = DeviceCollector(env, seed=3, num_steps=8, clip_rewards=True)
+    state, obs = env.reset(3)
+    carry, loop_episodes, scan_episodes = jnp.int32(0), [], []
+    for _ in range(3):  # three rollouts of the scan against a Python loop over the same env
+        carry_scan, batch, episodes = collector.collect(_fixed_policy, None, carry)
+        scan_episodes += [(e.score, e.length) for e in episodes]
+        for t in range(8):
+            np.testing.assert_array_equal(batch.obs[t], obs)
+            actions, carry, _ = _fixed_policy(carry, obs)
+            state, out = env.step(state, actions)
+            np.testing.assert_array_equal(batch.actions[t], actions)
+            np.testing.assert_array_equal(batch.rewards[t], np.sign(out.reward))
+            np.testing.assert_array_equal(batch.terminals[t], out.terminal)
+            np.testing.assert_array_equal(batch.truncations[t], out.truncated)
+            np.testing.assert_array_equal(batch.resets[t], out.ended)
+            loop_episodes += [(float(out.score[i]), int(out.length[i])) for i in np.flatnonzero(out.ended)]
+            obs = out.obs
+        np.testing.assert_array_equal(batch.obs[-1], obs)
+        assert int(carry_scan) == int(carry)
+    assert scan_episodes == loop_episodes
+    assert loop_episodes and all(length <= 15 for _, length in loop_episodes)
+
+
+@pytest.mark.parametrize("task", ["MinAtar/SpaceInvaders", "MinAtar/Breakout"])
+def test_the_jax_native_game_is_the_reference_game(task):
+    """Same actions, no sticky actions: gymnax's port gives the reference's frames, rewards and ends
+    (SpaceInvaders is deterministic; Breakout's random ball start is copied from the port's state)."""
+    from minatar import Environment
+
+    from tapd_jax.jax_envs import JaxMinAtar
+
+    env = JaxMinAtar(task, 1, sticky_action_prob=0.0, max_episode_steps=10**6)
+    state, obs = env.reset(0)
+    ref = Environment("space_invaders" if task.endswith("SpaceInvaders") else "breakout", sticky_action_prob=0.0)
+    ref.seed(0)
+    ref.reset()
+    c = CHANNELS[task]
+    rng = np.random.default_rng(1)
+    step = jax.jit(env.step)
+    new_game = True
+    for _ in range(300):
+        if new_game and task.endswith("Breakout"):  # the ball's start (one of two) is each side's own draw
+            inner = state.inner.env_state
+            ref.env.ball_x, ref.env.ball_y = int(inner.ball_x[0]), int(inner.ball_y[0])
+            ref.env.ball_dir, ref.env.last_x, ref.env.last_y = int(inner.ball_dir[0]), int(inner.last_x[0]), int(inner.last_y[0])
+        np.testing.assert_array_equal(np.asarray(obs[0, :c]), np.moveaxis(ref.state(), -1, 0))
+        a = int(rng.integers(0, 6))
+        state, out = step(state, jnp.array([a]))
+        r, done = ref.act(a)
+        assert float(out.reward[0]) == r and bool(out.terminal[0]) == done
+        new_game = done
+        if done:
+            ref.reset()
+        obs = out.obs
