@@ -79,8 +79,7 @@ class Learner:
     def begin(self, agent: AgentState, position: RunPosition, phase: Phase) -> tuple[AgentState, RunPosition]:
         return agent, position
 
-    def value(self, carry: Any, obs: jax.Array) -> jax.Array | None:
-        return None
+    value = None  # value(carry, obs) -> V for truncation bootstraps; None: the phase learns from no returns
 
     def finish(self, carry: Any, agent: AgentState, position: RunPosition, phase: Phase):
         return self.write(carry, agent), position, None

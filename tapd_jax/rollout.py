@@ -15,6 +15,7 @@ hand it to an update that is still running) while the next one is collected. Obs
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -98,46 +99,57 @@ class HostCollector:
 
 
 class DeviceCollector:
-    """Rollouts of a JAX-native vector env, each one jitted `lax.scan` of `act` and the env step
-    (one compilation per learner's act). Gives what `HostCollector` gives for the same policy."""
+    """Rollouts of a JAX-native vector env, each one jitted `lax.scan` of `act` and the env step.
+    Gives what `HostCollector` gives for the same policy. The compiled rollout is shared by every
+    phase with the same env, rollout length and act (`_rollout_fn`), so a phase compiles nothing new."""
 
     def __init__(self, env: JaxMinAtar, seed: int, num_steps: int, *, clip_rewards: bool = True):
         self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
-        self.state, self.obs = jax.jit(env.reset, static_argnums=0)(seed)
-        self._compiled: dict = {}
+        self.state, self.obs = _reset_fn(env)(seed)
 
     def collect(self, act: Act, value: Value, carry: Any) -> tuple[Any, Rollout, list[Episode]]:
-        fn = self._compiled.get((act, value))
-        if fn is None:
-            fn = self._compiled[(act, value)] = jax.jit(lambda c, s, o: self._rollout(act, value, c, s, o))
+        fn = _rollout_fn(self.env, self.num_steps, self.clip_rewards, act, value)
         carry, self.state, self.obs, batch, (ended, scores, lengths) = fn(carry, self.state, self.obs)
         ended, scores, lengths = np.asarray(ended), np.asarray(scores), np.asarray(lengths)
         t, i = np.nonzero(ended)  # time-major, as the host collector lists them
         return carry, batch, [Episode(float(scores[a, b]), int(lengths[a, b])) for a, b in zip(t, i, strict=True)]
 
-    def _rollout(self, act, value, carry, state, obs):
+    def close(self) -> None:
+        pass
+
+
+@functools.cache
+def _reset_fn(env: JaxMinAtar):
+    return jax.jit(env.reset)
+
+
+@functools.cache
+def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, value: Value):
+    """The jitted rollout: `(carry, env state, obs) -> (carry, env state, obs, Rollout, (ended, scores, lengths))`."""
+
+    def rollout(carry, state, obs):
         def step(c, _):
             carry, state, obs = c
             actions, carry, extras = act(carry, obs)
-            state, out = self.env.step(state, actions)
+            state, out = env.step(state, actions)
+            zeros = jnp.zeros(out.reward.shape, jnp.float32)
             if value is None:
-                bootstrap = jnp.zeros(out.reward.shape, jnp.float32)
-            else:
-                bootstrap = jax.lax.cond(out.truncated.any(), lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0),
-                                         lambda: jnp.zeros(out.reward.shape, jnp.float32))
-            reward = jnp.sign(out.reward) if self.clip_rewards else out.reward
+                bootstrap = zeros
+            else:  # V of the final frame where an episode was cut, computed only when one was
+                bootstrap = jax.lax.cond(out.truncated.any(),
+                                         lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0), lambda: zeros)
+            reward = jnp.sign(out.reward) if clip_rewards else out.reward
             ys = (obs, actions.astype(jnp.int32), reward, out.terminal, out.truncated, bootstrap, out.ended, extras,
                   (out.ended, out.score, out.length))
             return (carry, state, out.obs), ys
 
-        (carry, state, last), ys = jax.lax.scan(step, (carry, state, obs), None, length=self.num_steps)
+        (carry, state, last), ys = jax.lax.scan(step, (carry, state, obs), None, length=num_steps)
         frames, actions, rewards, terminals, truncations, bootstrap, resets, extras, episodes = ys
         batch = Rollout(obs=jnp.concatenate([frames, last[None]]), actions=actions, rewards=rewards, terminals=terminals,
                         truncations=truncations, truncation_values=bootstrap, resets=resets, kb_activations=extras)
         return carry, state, last, batch, episodes
 
-    def close(self) -> None:
-        pass
+    return jax.jit(rollout)
 
 
 def make_collector(cfg, task: str, seed: int) -> HostCollector | DeviceCollector:
