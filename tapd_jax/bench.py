@@ -21,27 +21,52 @@ from pathlib import Path
 
 import numpy as np
 
-from tapd_jax.config import ATARI_GAMES, Config
-from tapd_jax.envs import make_env
+from tapd_jax.config import ATARI_GAMES, MINATAR_GAMES, Config
 from tapd_jax.methods import Phase
 
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 
 
 def _emulator(cfg: Config, game: str, steps: int) -> float:
-    env = make_env(cfg, game, seed=0)
-    rng = np.random.default_rng(0)
-    env.reset()
-    for _ in range(50):  # warm-up
-        env.step(rng.integers(0, 4, cfg.num_processes))
-    n = -(-steps // cfg.num_processes)
-    actions = rng.integers(0, 4, (n, cfg.num_processes))
+    """Env steps/s of the envs alone, uniform random actions: the host's vector env stepped in a
+    plain loop, or a JAX-native game's jitted scan (the collector a run uses, no learner)."""
+    import jax
+
+    from tapd_jax.rollout import DeviceCollector, make_collector
+
+    collector = make_collector(cfg, game, seed=0)
+    n_actions, n = collector.env.spec.num_actions, cfg.num_processes
+    if not isinstance(collector, DeviceCollector):
+        env, rng = collector.env, np.random.default_rng(0)
+        for _ in range(50):  # warm-up
+            env.step(rng.integers(0, n_actions, n))
+        actions = rng.integers(0, n_actions, (-(-steps // n), n))
+        start = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        elapsed = time.perf_counter() - start
+        env.close()
+        return actions.size / elapsed
+
+    def act(key, obs):
+        key, sub = jax.random.split(key)
+        return jax.random.randint(sub, (n,), 0, n_actions), key, None
+
+    key, _, _ = collector.collect(act, None, jax.random.PRNGKey(0))  # warm-up (and compilation)
+    rollouts = -(-steps // (cfg.num_steps * n))
     start = time.perf_counter()
-    for a in actions:
-        env.step(a)
-    elapsed = time.perf_counter() - start
-    env.close()
-    return n * cfg.num_processes / elapsed
+    for _ in range(rollouts):
+        key, batch, _ = collector.collect(act, None, key)
+    jax.block_until_ready(batch.obs)
+    return rollouts * cfg.num_steps * n / (time.perf_counter() - start)
+
+
+def bench_config(game: str) -> Config:
+    """The paper's config for an Atari game; for a MinAtar game its shape at MinAtar scale: 64 envs x 5
+    steps, sticky actions 0.1 (the rest the paper's)."""
+    if game in ATARI_GAMES:
+        return Config()
+    return Config(tasks=(game,), agnostic_tasks=(game,), num_processes=64, num_steps=5, sticky_action_prob=0.1)
 
 
 def bench_schedule(game: str, steps: int, only: tuple[str, ...], cfg: Config) -> list[tuple[Phase, str | None]]:
@@ -138,7 +163,8 @@ def _devices() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bin/bench", description=__doc__)
-    p.add_argument("--game", default="Pong", choices=ATARI_GAMES)
+    p.add_argument("--game", default="Pong", choices=ATARI_GAMES + MINATAR_GAMES,
+                   help="an Atari game (the paper's config) or a MinAtar one (64 envs x 5 steps); default Pong")
     p.add_argument("--steps", type=int, default=20_000, help="env steps per measurement (default 20000)")
     p.add_argument("--only", default=",".join(MEASURES), help=f"comma-separated subset of {','.join(MEASURES)}")
     p.add_argument("--repeats", type=int, default=1, help="runs of every measurement; the median is reported (default 1)")
@@ -151,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     if error:
         print(f"bin/bench: error: {error}", file=sys.stderr)
         return 2
-    out = run_bench(args.game, args.steps, only, Config(), args.repeats)
+    out = run_bench(args.game, args.steps, only, bench_config(args.game), args.repeats)
     print(f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
           + (f", median of {args.repeats} runs" if args.repeats > 1 else ""))
     print(f"{'measure':<20}{'env steps/s':>14}{'x emulator':>12}{'seconds':>10}")

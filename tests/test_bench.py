@@ -9,7 +9,8 @@ from tapd_jax import bench
 
 def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert bench.main(["--steps", "400", "--only", "emulator,progress,fisher", "--repeats", "2", "--json", str(out)]) == 0
+    assert bench.main(["--game", "MinAtar/Breakout", "--steps", "640", "--only", "emulator,progress,fisher", "--repeats", "2",
+                       "--json", str(out)]) == 0
     table = capsys.readouterr().out
     assert "median of 2 runs" in table and "peak memory" in table
     data = json.loads(out.read_text())

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+TINY = str(ROOT / "tests" / "minatar_tiny.yaml")  # every method end to end on MinAtar; Pong is the one Atari smoke run
+TASKS = ("MinAtar/Breakout", "MinAtar/SpaceInvaders")
 
 
 def _run(args, **kw):
@@ -49,39 +51,35 @@ def test_train_then_evaluate_quick(tmp_path):
 
 
 @pytest.mark.slow
-def test_progress_compress_quick_then_evaluate_a_boundary(tmp_path):
-    train = _run([
-        "bin/train", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "pc",
-        "--method", "progress-compress", "--tasks", "Pong,SpaceInvaders", "--num-visits", "2",
-        "--num-env-steps-progress", "1000", "--num-env-steps-compress", "600", "--ewc-start", "200", "--log-every", "1",
-    ])
+def test_progress_compress_then_evaluate_a_boundary(tmp_path):
+    train = _run(["bin/train", "--config", TINY, "--runs-dir", str(tmp_path), "--name", "pc", "--method", "progress-compress",
+                  "--minatar-source", "auto"])  # Breakout and SpaceInvaders under lax.scan
     assert train.returncode == 0, train.stderr[-3000:]
     run = tmp_path / "pc"
     results = list(csv.DictReader((run / "results.csv").open()))
     seen = {(r["after_task"], r["visit"], r["eval_task"], r["network"]) for r in results}
-    assert seen == {(a, v, e, n) for a in ("Pong", "SpaceInvaders") for v in ("0", "1")
-                    for e in ("Pong", "SpaceInvaders") for n in ("active", "kb")}
+    assert seen == {(a, v, e, n) for a in TASKS for v in ("0", "1") for e in TASKS for n in ("active", "kb")}
     assert len(results) == 16
     for r in results:
-        assert int(r["agent_steps"]) == 500
+        assert int(r["agent_steps"]) == 80
         if int(r["episodes"]):
             assert float(r["score"]) == float(r["score"])  # finite where an episode completed
 
     compress = list(csv.DictReader((run / "train_compress.csv").open()))
-    assert len(compress) == 4 * 3  # 4 compresses of 3 rollouts of 200 env steps
-    first, later = compress[:3], compress[3:]
+    assert len(compress) == 4 * 5  # 4 compresses of 5 rollouts of 8 x 5 env steps
+    first, later = compress[:5], compress[5:]
     assert all(float(r["ewc_on"]) == 0.0 and float(r["ewc"]) == 0.0 for r in first)
     for i, r in enumerate(later):
-        on = i % 3 >= 1  # the phase has passed ewc_start=200 env steps from its second rollout on
+        on = i % 5 >= 2  # the phase has passed ewc_start=80 env steps from its third rollout on
         assert float(r["ewc_on"]) == float(on)
         assert (float(r["ewc"]) > 0.0) == on
     assert len(list(csv.DictReader((run / "train_fisher_estimate.csv").open()))) == 4
 
-    # a mid-run boundary: the end of the first task visit (Pong): 1000 + 600 + 400 (Fisher) env steps.
+    # a mid-run boundary: the end of the first task visit: 400 + 200 + 80 (64 Fisher samples, 2 rollouts) env steps.
     # bin/evaluate with the run's seed and eval steps gives exactly the in-training evaluation.
-    boundary = run / "checkpoints" / "2000"
+    boundary = run / "checkpoints" / "680"
     out = tmp_path / "eval.json"
-    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--steps", "500", "--games", "Pong,SpaceInvaders",
+    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--steps", "80", "--games", ",".join(TASKS),
                "--network", "both", "--json", str(out)])
     assert ev.returncode == 0, ev.stderr[-3000:]
     got = {(r["game"], r["network"]): (r["episodes"], r["mean"]) for r in json.loads(out.read_text())["results"]}
@@ -100,19 +98,19 @@ def test_progress_compress_quick_then_evaluate_a_boundary(tmp_path):
 
 
 @pytest.mark.slow
-def test_variation_1_quick_then_evaluate(tmp_path):
-    train = _run(["bin/train", "--variation", "1", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "v1"])
+def test_variation_1_then_evaluate(tmp_path):
+    train = _run(["bin/train", "--variation", "1", "--config", TINY, "--runs-dir", str(tmp_path), "--name", "v1"])
     assert train.returncode == 0, train.stderr[-3000:]
     run = tmp_path / "v1"
     explore = list(csv.DictReader((run / "train_agnostic_explore.csv").open()))
-    draws = [r["task"] for r in explore]
-    assert set(draws) <= {"SpaceInvaders", "BeamRider"} and len({(r["task"], r["visit"]) for r in explore}) == 4
+    assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
+    assert len({(r["task"], r["visit"]) for r in explore}) == 2
     for r in explore:
         assert float(r["intrinsic_reward"]) == float(r["intrinsic_reward"]) and float(r["feature_std"]) >= 0
-    assert len({r["visit"] for r in csv.DictReader((run / "train_agnostic_compress.csv").open())}) == 4
+    assert len({r["visit"] for r in csv.DictReader((run / "train_agnostic_compress.csv").open())}) == 2
     results = list(csv.DictReader((run / "results.csv").open()))
-    assert len(results) == 5 * 3 * 5 * 2  # every task visit x every task x (active, KB)
-    ev = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "SpaceInvaders"])
+    assert len(results) == 2 * 2 * 2 * 2  # every task visit x every task x (active, KB)
+    ev = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "MinAtar/SpaceInvaders"])
     assert ev.returncode == 0, ev.stderr[-3000:]
     rep = _run(["bin/report", str(run), "--out", str(tmp_path / "report")])
     assert rep.returncode == 0, rep.stderr[-3000:]
@@ -123,27 +121,21 @@ def test_variation_1_quick_then_evaluate(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("variation, explores", [(2, 2), (3, 1)])
 def test_variations_2_and_3_small(tmp_path, variation, explores):
-    train = _run([
-        "bin/train", "--variation", str(variation), "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path),
-        "--name", "v", "--num-samples-drawn", "2", "--num-env-steps-agnostic", "400", "--num-env-steps-agnostic-compress",
-        "400", "--tasks", "Pong", "--num-visits", "1", "--num-env-steps-progress", "400", "--num-env-steps-compress", "400",
-    ])
+    train = _run(["bin/train", "--variation", str(variation), "--config", TINY, "--runs-dir", str(tmp_path), "--name", "v",
+                  "--tasks", "MinAtar/Breakout", "--num-visits", "1"])
     assert train.returncode == 0, train.stderr[-3000:]
     explore = list(csv.DictReader((tmp_path / "v" / "train_agnostic_explore.csv").open()))
-    assert {r["task"] for r in explore} == {"SpaceInvaders"} and len({r["visit"] for r in explore}) == explores
-    ev = _run(["bin/evaluate", "--checkpoint", str(tmp_path / "v"), "--episodes", "1", "--games", "Pong"])
+    assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len({r["visit"] for r in explore}) == explores
+    ev = _run(["bin/evaluate", "--checkpoint", str(tmp_path / "v"), "--episodes", "1"])
     assert ev.returncode == 0, ev.stderr[-3000:]
 
 
 @pytest.mark.slow
-def test_all_four_methods_then_one_report(tmp_path):
-    small = ["--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--tasks", "Pong,SpaceInvaders",
-             "--num-visits", "1", "--num-env-steps-progress", "400", "--num-env-steps-compress", "400",
-             "--num-samples-drawn", "2", "--num-env-steps-agnostic", "400", "--num-env-steps-agnostic-compress", "400",
-             "--eval-steps", "200"]
+def test_every_method_then_one_report(tmp_path):
     runs = []
-    for method in ("tapd", "progress-compress", "online-ewc", "progressive-nets"):
-        r = _run(["bin/train", *small, "--method", method, "--name", method])
+    for method in ("tapd", "progress-compress", "online-ewc", "progressive-nets", "a2c"):
+        r = _run(["bin/train", "--config", TINY, "--runs-dir", str(tmp_path), "--num-visits", "1", "--method", method,
+                  "--name", method])
         assert r.returncode == 0, (method, r.stderr[-3000:])
         runs.append(str(tmp_path / method))
     assert len(list(csv.DictReader((tmp_path / "progressive-nets" / "columns.csv").open()))) == 2
@@ -152,6 +144,10 @@ def test_all_four_methods_then_one_report(tmp_path):
     md = (tmp_path / "report" / "report.md").read_text()
     for label in ("tapd-v1", "progress-compress", "online-ewc", "progressive-nets"):
         assert f"| *{label}* |" in md and f"| {label} | progress |" in md
+    for method in ("online-ewc", "progressive-nets"):  # their evaluations score their own networks
+        ev = _run(["bin/evaluate", "--checkpoint", str(tmp_path / method), "--episodes", "1"])
+        assert ev.returncode == 0, (method, ev.stderr[-3000:])
+        assert sum(ln.startswith("MinAtar/") for ln in ev.stdout.splitlines()) == 2
 
 
 def test_variation_flag_conflicts_with_another_method(tmp_path):

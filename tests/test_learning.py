@@ -14,7 +14,7 @@ def test_a2c_solves_cartpole(tmp_path):
     # The paper's A2C (RMSprop 7e-4, clip 0.5, entropy 0.01, 10 envs) with 10-step rollouts and
     # gamma 0.98, which keep CartPole's returns (always +1) in a range the critic tracks.
     cfg = Config(
-        tasks=("CartPole-v1",), num_visits=1, num_env_steps_progress=BUDGET, num_steps=10, gamma=0.98,
+        method="a2c", tasks=("CartPole-v1",), num_visits=1, num_env_steps_progress=BUDGET, num_steps=10, gamma=0.98,
         seed=0, checkpoint_every=10**9, log_every=100,
     )
     Runner(cfg, tmp_path, progress_bar=False, tensorboard=False).run()

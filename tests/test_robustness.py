@@ -15,22 +15,19 @@ import numpy as np
 import pytest
 
 from tapd_jax import cli
-from tapd_jax.config import Config
+from tapd_jax.config import Config, load
 from tapd_jax.methods import schedule
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
 
-# Two Atari tasks, one visit: progress 1000, compress 600, Fisher 320 samples (2 rollouts), evaluate.
-RUN_ARGS = [
-    "--config", "configs/quick.yaml", "--method", "progress-compress", "--tasks", "Pong,SpaceInvaders",
-    "--num-visits", "1", "--num-env-steps-progress", "1000", "--num-env-steps-compress", "600", "--ewc-start", "200",
-    "--checkpoint-every", "400", "--log-every", "1", "--eval-steps", "200",
-]
-CFG = Config(
-    method="progress-compress", tasks=("Pong", "SpaceInvaders"), num_visits=1, num_env_steps_progress=1000,
-    num_env_steps_compress=600, num_steps_fisher=10, eval_steps=200, eval_envs=1,
-)
+# Two MinAtar tasks, one visit: progress 2000, compress 800, Fisher 64 samples (2 rollouts), evaluate;
+# a checkpoint every 400 env steps (10 rollouts of 8 x 5).
+TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
+RUN_ARGS = ["--config", TINY, "--method", "progress-compress", "--num-visits", "1", "--num-env-steps-progress", "2000",
+            "--num-env-steps-compress", "800", "--checkpoint-every", "400"]
+CFG = load(TINY, {"method": "progress-compress", "num_visits": 1, "num_env_steps_progress": 2000,
+                  "num_env_steps_compress": 800, "checkpoint_every": 400})
 
 
 def _start(args):
@@ -95,7 +92,7 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
     assert proc.returncode == 0, err[-3000:]
     assert kills >= 3
     assert_ran_exactly_once(run, CFG)
-    ev = subprocess.run([sys.executable, "bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"],
+    ev = subprocess.run([sys.executable, "bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "MinAtar/Breakout"],
                         cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
     assert ev.returncode == 0, ev.stderr
 
@@ -223,8 +220,8 @@ def test_existing_run_dir_needs_resume_or_overwrite(saved_run, capsys):
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
 def test_a_non_finite_float_is_a_one_line_error_before_anything_is_written(tmp_path, capsys, value):
     runs = tmp_path / "runs"
-    _one_line_exit_2(["train", "--runs-dir", str(runs), "--lr", value], capsys, "config key 'lr': must be a finite number")
-    _one_line_exit_2(["train", "--runs-dir", str(runs), "--ewc-lambda", value], capsys, "config key 'ewc_lambda'")
+    _one_line_exit_2(["train", "--runs-dir", str(runs), f"--lr={value}"], capsys, "config key 'lr': must be a finite number")
+    _one_line_exit_2(["train", "--runs-dir", str(runs), f"--ewc-lambda={value}"], capsys, "config key 'ewc_lambda'")
     assert not runs.exists()
 
 
