@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from tapd_jax.config import ATARI_GAMES, MINATAR_GAMES, Config
-from tapd_jax.methods import Phase
+from tapd_jax.methods import Phase, fisher_samples
 
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 
@@ -93,7 +93,7 @@ def bench_schedule(game: str, steps: int, only: tuple[str, ...], cfg: Config) ->
             add(kind, kind)
     if "fisher" in only:
         out.append((Phase("fisher", game, 0, cfg.batch_size_fisher), None))
-        out.append((Phase("fisher", game, 0, cfg.num_steps_fisher * cfg.batch_size_fisher), "fisher"))
+        out.append((Phase("fisher", game, 0, fisher_samples(cfg)), "fisher"))
     return out
 
 
@@ -133,7 +133,7 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
         key = "seconds" if name == "fisher" else "env_steps_per_s"
         results[name] = {key: float(np.median(values)), "runs": values}
         if name == "fisher":
-            results[name]["samples"] = cfg.num_steps_fisher * cfg.batch_size_fisher
+            results[name]["samples"] = fisher_samples(cfg)
         elif emulator:
             results[name]["ratio_to_emulator"] = results[name]["env_steps_per_s"] / emulator
     return {

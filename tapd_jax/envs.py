@@ -221,11 +221,14 @@ class MinAtarVector:
         self.channels = self.envs[0].n_channels
         self._steps = np.zeros(num_envs, np.int64)
 
+    def _frame(self, env) -> np.ndarray:
+        """One game's frame, channels first, its channels where they were and zeros after."""
+        frame = np.zeros(MINATAR_SPEC.obs_shape, bool)
+        frame[: self.channels] = np.moveaxis(env.state(), -1, 0)
+        return frame
+
     def _obs(self) -> np.ndarray:
-        obs = np.zeros((self.num_envs, *MINATAR_SPEC.obs_shape), bool)
-        for i, env in enumerate(self.envs):
-            obs[i, : self.channels] = np.moveaxis(env.state(), -1, 0)  # the game's channels where they were
-        return obs
+        return np.stack([self._frame(env) for env in self.envs])
 
     def reset(self, seed: int | None = None):
         for i, env in enumerate(self.envs):
@@ -244,7 +247,7 @@ class MinAtarVector:
             self._steps[i] += 1
             trunc[i] = not term[i] and self._steps[i] >= self.max_episode_steps
             if trunc[i]:
-                final[i] = np.pad(np.moveaxis(env.state(), -1, 0), ((0, MINATAR_CHANNELS - self.channels), (0, 0), (0, 0)))
+                final[i] = self._frame(env)
             if term[i] or trunc[i]:
                 env.reset()
                 self._steps[i] = 0

@@ -69,12 +69,15 @@ def ewc_switch(cfg, ewc_possible: jax.Array, steps_done: jax.Array) -> tuple[jax
 
 
 class Learner:
-    """Defaults of the interface above; subclasses define init, act, update, write."""
+    """Defaults of the interface above; subclasses define init, act, update, write. A subclass
+    whose update composes several steps defines `_update` instead, and it is jitted whole."""
 
     checkpoints_mid_phase = True
 
     def __init__(self, steps: RunSteps):
         self.steps, self.cfg = steps, steps.cfg
+        if hasattr(self, "_update"):
+            self.update = jax.jit(self._update)
 
     def begin(self, agent: AgentState, position: RunPosition, phase: Phase) -> tuple[AgentState, RunPosition]:
         return agent, position
@@ -171,10 +174,6 @@ class CompressLearner(Learner):
     online EWC from the second compress on, after ewc_start env steps of the phase. The KB acts
     (paper Algorithm 2) unless compress_actor is active."""
 
-    def __init__(self, steps: RunSteps):
-        super().__init__(steps)
-        self.update = jax.jit(self._update)
-
     def init(self, agent, position, phase) -> CompressCarry:
         return CompressCarry(
             kb=agent.kb, teacher=agent.active.params, teacher_kb=agent.lateral_kb if position.laterals else None,
@@ -222,10 +221,6 @@ class FisherLearner(Learner):
     phase the intrinsic ones exactly as the explore A2C gets them."""
 
     checkpoints_mid_phase = False  # samples are not checkpointed: a stopped Fisher phase is redone
-
-    def __init__(self, steps: RunSteps):
-        super().__init__(steps)
-        self.update = jax.jit(self._update)
 
     def init(self, agent, position, phase) -> FisherCarry:
         kb = agent.kb.params
@@ -284,10 +279,6 @@ class EWCCarry:
 class OnlineEWCLearner(Learner):
     """progress_ewc: A2C of the one network, never re-initialised, plus (lambda/2) sum F (theta -
     theta*)^2 from the second task on, after ewc_start env steps of the phase."""
-
-    def __init__(self, steps: RunSteps):
-        super().__init__(steps)
-        self.update = jax.jit(self._update)
 
     def begin(self, agent, position, phase):
         return agent, position.replace(laterals=False)

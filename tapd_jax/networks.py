@@ -118,9 +118,11 @@ class _MLPAdaptor(nn.Module):
 def init_column(column: Column, key: jax.Array, obs: jax.Array) -> Any:
     """Column parameters, adaptors included (initialised reading columns' activations)."""
     k_probe, k_init = jax.random.split(key)
+    if not column.lateral_columns:  # a plain column (the KB) reads no one: no activations to probe
+        return column.init(k_init, obs)
     plain = Column(column.num_actions, column.mlp_hidden, lateral_columns=0)
     _, _, acts = plain.apply(plain.init(k_probe, obs), obs)
-    return column.init(k_init, obs, [acts] * column.lateral_columns if column.lateral_columns else None)
+    return column.init(k_init, obs, [acts] * column.lateral_columns)
 
 
 def column_forward(column: Column, params: Any, kb_params: Any, obs: jax.Array, laterals: bool) -> tuple[jax.Array, jax.Array, Activations]:

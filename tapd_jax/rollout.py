@@ -59,12 +59,12 @@ Value = Callable[[Any, np.ndarray], jax.Array] | None
 class HostCollector:
     """Steps one vector env (`MetaEnv`) across rollouts, keeping its current observation between them."""
 
-    def close(self) -> None:
-        self.env.close()
-
     def __init__(self, env, num_steps: int, *, clip_rewards: bool = True):
         self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
         self._current = env.reset()
+
+    def close(self) -> None:
+        self.env.close()
 
     def collect(self, act: Act, value: Value, carry: Any) -> tuple[Any, Rollout, list[Episode]]:
         """One rollout. `value` gives V(final observation) of truncated episodes (None: zeros, for
