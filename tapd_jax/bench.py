@@ -25,6 +25,11 @@ from tapd_jax.config import ATARI_GAMES, MINATAR_GAMES, Config
 from tapd_jax.methods import Phase, fisher_samples
 
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
+# the PyTorch reference loop (`torch_baseline`, MinAtar games, `--torch`): A2C without and with laterals
+TORCH_MEASURES = {"torch_progress": False, "torch_progress_laterals": True}
+# what each measure is compared with in the "x torch" column (compress: the laterals loop, as issue 13 asks)
+TORCH_REFERENCE = {"progress": "torch_progress", "progress_laterals": "torch_progress_laterals",
+                   "compress": "torch_progress_laterals"}
 
 
 def _emulator(cfg: Config, game: str, steps: int) -> float:
@@ -127,6 +132,11 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
             runs["emulator"].append(_emulator(cfg, game, steps))
         for name, value in _timed_phases(cfg, schedule).items():
             runs[name].append(value)
+        for name, laterals in TORCH_MEASURES.items():
+            if name in only:
+                from tapd_jax import torch_baseline
+
+                runs[name].append(torch_baseline.run(cfg, game, steps, laterals=laterals))
     results: dict[str, dict] = {}
     emulator = float(np.median(runs["emulator"])) if "emulator" in runs else None
     for name, values in runs.items():
@@ -136,6 +146,9 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
             results[name]["samples"] = fisher_samples(cfg)
         elif emulator:
             results[name]["ratio_to_emulator"] = results[name]["env_steps_per_s"] / emulator
+    for name, reference in TORCH_REFERENCE.items():
+        if name in results and reference in results:  # medians of the same repeats, so one host state
+            results[name]["ratio_to_torch"] = results[name]["env_steps_per_s"] / results[reference]["env_steps_per_s"]
     return {
         "game": game,
         "steps": steps,
@@ -147,6 +160,12 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
         "machine": f"{platform.processor() or platform.machine()}, {_cpu_count()} cores, python {platform.python_version()}",
         "jax_devices": _devices(),
     }
+
+
+def _has_torch() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("torch") is not None
 
 
 def _cpu_count() -> int:
@@ -168,24 +187,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=20_000, help="env steps per measurement (default 20000)")
     p.add_argument("--only", default=",".join(MEASURES), help=f"comma-separated subset of {','.join(MEASURES)}")
     p.add_argument("--repeats", type=int, default=1, help="runs of every measurement; the median is reported (default 1)")
+    p.add_argument("--torch", action="store_true",
+                   help="MinAtar games: also time the PyTorch reference loop (tapd_jax/torch_baseline.py, needs torch) "
+                        "without and with laterals, in each repeat, and give each phase's ratio to it")
     p.add_argument("--json", help="also write the results here")
     args = p.parse_args(argv)
-    only = tuple(s.strip() for s in args.only.split(",") if s.strip())
-    unknown = set(only) - set(MEASURES)
+    only = tuple(s.strip() for s in args.only.split(",") if s.strip()) + (tuple(TORCH_MEASURES) if args.torch else ())
+    unknown = set(only) - set(MEASURES) - set(TORCH_MEASURES)
     error = (f"unknown measures {sorted(unknown)}" if unknown else "--steps must be positive" if args.steps <= 0
-             else "--repeats must be positive" if args.repeats <= 0 else "no measures given" if not only else None)
+             else "--repeats must be positive" if args.repeats <= 0 else "no measures given" if not only
+             else "--torch: the PyTorch loop runs MinAtar games only" if args.torch and args.game not in MINATAR_GAMES
+             else "--torch needs torch: pip install -e '.[torch]'" if args.torch and not _has_torch() else None)
     if error:
         print(f"bin/bench: error: {error}", file=sys.stderr)
         return 2
     out = run_bench(args.game, args.steps, only, bench_config(args.game), args.repeats)
     print(f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
           + (f", median of {args.repeats} runs" if args.repeats > 1 else ""))
-    print(f"{'measure':<20}{'env steps/s':>14}{'x emulator':>12}{'seconds':>10}")
+    print(f"{'measure':<24}{'env steps/s':>14}{'x emulator':>12}{'x torch':>10}{'seconds':>10}")
     for name, r in out["results"].items():
         sps = f"{r['env_steps_per_s']:.0f}" if "env_steps_per_s" in r else "-"
         ratio = f"{r['ratio_to_emulator']:.2f}" if "ratio_to_emulator" in r else "-"
+        torch_ratio = f"{r['ratio_to_torch']:.2f}" if "ratio_to_torch" in r else "-"
         secs = f"{r['seconds']:.1f}" if "seconds" in r else "-"
-        print(f"{name:<20}{sps:>14}{ratio:>12}{secs:>10}")
+        print(f"{name:<24}{sps:>14}{ratio:>12}{torch_ratio:>10}{secs:>10}")
     print(f"peak memory {out['peak_rss_gib']:.2f} GiB")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))

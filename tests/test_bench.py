@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from tapd_jax import bench
 
@@ -29,3 +30,33 @@ def test_bench_rejects_bad_arguments(capsys):
     assert "unknown measures ['warp']" in capsys.readouterr().err
     assert bench.main(["--repeats", "0"]) == 2
     assert "--repeats must be positive" in capsys.readouterr().err
+    assert bench.main(["--game", "Pong", "--torch"]) == 2
+    assert "MinAtar games only" in capsys.readouterr().err
+
+
+def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, capsys):
+    """--torch adds the PyTorch loop's two measures to every repeat; each phase's ratio divides the
+    medians (made-up timings here, so the ratios are known)."""
+    from tapd_jax import torch_baseline
+
+    phases = iter([{"progress": 900.0, "progress_laterals": 600.0, "compress": 300.0},
+                   {"progress": 1200.0, "progress_laterals": 500.0, "compress": 400.0},
+                   {"progress": 1000.0, "progress_laterals": 700.0, "compress": 350.0}])
+    torch_sps = iter([100.0, 50.0, 300.0, 150.0, 200.0, 100.0])  # no laterals, laterals; per repeat
+    monkeypatch.setattr(bench, "_timed_phases", lambda cfg, schedule: next(phases))
+    monkeypatch.setattr(torch_baseline, "run", lambda cfg, game, steps, *, laterals: next(torch_sps))
+    monkeypatch.setattr(bench, "_has_torch", lambda: True)
+    out = bench.run_bench("MinAtar/Breakout", 320, ("progress", "progress_laterals", "compress", *bench.TORCH_MEASURES),
+                          bench.bench_config("MinAtar/Breakout"), repeats=3)["results"]
+    assert out["torch_progress"]["env_steps_per_s"] == 200.0 and out["torch_progress_laterals"]["env_steps_per_s"] == 100.0
+    assert out["progress"]["ratio_to_torch"] == 1000.0 / 200.0
+    assert out["progress_laterals"]["ratio_to_torch"] == 600.0 / 100.0
+    assert out["compress"]["ratio_to_torch"] == 350.0 / 100.0  # against the loop with laterals
+
+
+def test_torch_baseline_runs_a2c_on_minatar():
+    pytest.importorskip("torch")
+    from tapd_jax import torch_baseline
+
+    cfg = bench.bench_config("MinAtar/SpaceInvaders")
+    assert torch_baseline.run(cfg, "MinAtar/SpaceInvaders", 640, laterals=True) > 0
