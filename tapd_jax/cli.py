@@ -159,6 +159,8 @@ def _evaluate_parser() -> argparse.ArgumentParser:
                    help="which network acts (default and both: every network the run's own evaluations score: "
                         "active and kb for P&C and TAPD, kb for Online EWC's one network, column for Progressive Nets)")
     p.add_argument("--random", action="store_true", help="evaluate a uniform random policy instead (for normalisation)")
+    p.add_argument("--config", help="--random without --checkpoint: the YAML config whose env settings to use "
+                                    "(sticky actions, time limits; default: the paper's)")
     p.add_argument("--sample", action="store_true", help="sample actions instead of the greedy argmax")
     p.add_argument("--seed", type=int, help="seed of the evaluation envs and sampling (default: the run's seed)")
     p.add_argument("--json", help="write the results here (default: <run>/evaluations/<what>-<time>.json)")
@@ -224,13 +226,15 @@ def _evaluation_target(args):
 
     meta, path = {"env_step": None, "position": {"laterals": False}}, None
     if args.checkpoint is not None:
+        if args.config:
+            raise UsageError("--config is for --random without --checkpoint (a checkpoint has its own config)")
         path = ckpt.resolve(args.checkpoint)
         meta = ckpt.read_meta(path)
         cfg = config_lib.from_dict(meta["config"])
     else:
         if not args.games:
             raise UsageError("--random without --checkpoint needs --games")
-        cfg = config_lib.Config()
+        cfg = config_lib.load(args.config)
     games = tuple(g.strip() for g in args.games.split(",") if g.strip()) if args.games else tuple(cfg.tasks)
     try:
         spec = run_spec(run_tasks(cfg) if path else games)

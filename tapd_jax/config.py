@@ -19,7 +19,7 @@ import yaml
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
 # MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace without a version
 MINATAR_GAMES = tuple(f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Freeway", "Asterix", "Seaquest"))
-METHODS = ("a2c", "progress-compress", "tapd", "online-ewc", "progressive-nets")
+METHODS = ("a2c", "progress-compress", "tapd", "online-ewc", "progressive-nets", "finetune")
 
 
 class ConfigError(ValueError):

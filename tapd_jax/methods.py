@@ -113,6 +113,18 @@ def online_ewc_schedule(cfg) -> list[Phase]:
     ]
 
 
+def finetune_schedule(cfg) -> list[Phase]:
+    """Fine-tuning, the lower bound of forgetting: one network (held as the KB, as Online EWC's),
+    never re-initialised, trained on each task in turn with no KB, no laterals and no EWC (its
+    progress_ewc phases never see a Fisher, so their penalty is never on), evaluated after each visit."""
+    return [
+        p
+        for visit in range(cfg.num_visits)
+        for task in cfg.tasks
+        for p in (Phase("progress_ewc", task, visit, cfg.num_env_steps_progress), evaluation(cfg, task, visit, "kb"))
+    ]
+
+
 def progressive_nets_schedule(cfg) -> list[Phase]:
     """Progressive Nets (Rusu et al. 2016): a new column on the first visit to each task, the
     task's own column trained again on later visits; no compress, no Fisher."""
@@ -130,6 +142,7 @@ SCHEDULES = {
     "tapd": tapd_schedule,
     "online-ewc": online_ewc_schedule,
     "progressive-nets": progressive_nets_schedule,
+    "finetune": finetune_schedule,
 }
 
 

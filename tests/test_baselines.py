@@ -123,3 +123,8 @@ def test_baseline_schedules():
     assert prog == [(k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider")
                     for k, s in (("progress_column", 10), ("evaluate", 3))]
     assert {p.networks for p in schedule(Config(tasks=cfg.tasks, method="online-ewc")) if p.kind == "evaluate"} == {"kb"}
+    # finetune: Online EWC's one network with no Fisher phase, so its penalty never turns on
+    fine = schedule(Config(tasks=cfg.tasks, num_visits=2, num_env_steps_progress=10, eval_steps=3, method="finetune"))
+    assert [(p.kind, p.task, p.visit, p.steps) for p in fine] == [
+        (k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider") for k, s in (("progress_ewc", 10), ("evaluate", 3))]
+    assert {p.networks for p in fine if p.kind == "evaluate"} == {"kb"}

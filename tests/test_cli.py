@@ -133,18 +133,20 @@ def test_variations_2_and_3_small(tmp_path, variation, explores):
 @pytest.mark.slow
 def test_every_method_then_one_report(tmp_path):
     runs = []
-    for method in ("tapd", "progress-compress", "online-ewc", "progressive-nets", "a2c"):
+    for method in ("tapd", "progress-compress", "online-ewc", "progressive-nets", "a2c", "finetune"):
         r = _run(["bin/train", "--config", TINY, "--runs-dir", str(tmp_path), "--num-visits", "1", "--method", method,
                   "--name", method])
         assert r.returncode == 0, (method, r.stderr[-3000:])
         runs.append(str(tmp_path / method))
     assert len(list(csv.DictReader((tmp_path / "progressive-nets" / "columns.csv").open()))) == 2
+    fine = list(csv.DictReader((tmp_path / "finetune" / "train_progress.csv").open()))
+    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"} and {r["ewc_on"] for r in fine} == {"0.0"}
     rep = _run(["bin/report", *runs, "--out", str(tmp_path / "report")])
     assert rep.returncode == 0, rep.stderr[-3000:]
     md = (tmp_path / "report" / "report.md").read_text()
-    for label in ("tapd-v1", "progress-compress", "online-ewc", "progressive-nets"):
+    for label in ("tapd-v1", "progress-compress", "online-ewc", "progressive-nets", "finetune"):
         assert f"| *{label}* |" in md and f"| {label} | progress |" in md
-    for method in ("online-ewc", "progressive-nets"):  # their evaluations score their own networks
+    for method in ("online-ewc", "progressive-nets", "finetune"):  # their evaluations score their own networks
         ev = _run(["bin/evaluate", "--checkpoint", str(tmp_path / method), "--episodes", "1"])
         assert ev.returncode == 0, (method, ev.stderr[-3000:])
         assert sum(ln.startswith("MinAtar/") for ln in ev.stdout.splitlines()) == 2
