@@ -443,10 +443,16 @@ def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = Non
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bin/report", description="Tables and figures of the paper from run directories.")
-    p.add_argument("runs", nargs="+", help="run directories (several seeds of a method are averaged)")
+    p.add_argument("runs", nargs="+", help="run directories (several seeds of a method are averaged), or one "
+                                           "bin/sweep directory (its report over seeds: <sweep>/report/sweep.md)")
     p.add_argument("--out", default="report", help="output directory (default: report/)")
     p.add_argument("--random", help="JSON of `bin/evaluate --random` (random-policy scores for normalisation)")
     args = p.parse_args(argv)
+    if len(args.runs) == 1 and (Path(args.runs[0]) / "sweep.json").is_file():  # a bin/sweep directory
+        from tapd_jax.sweep_report import build_sweep_report
+
+        print(f"wrote {build_sweep_report(Path(args.runs[0]), Path(args.random) if args.random else None)}")
+        return 0
     missing = [r for r in args.runs if not Path(r).is_dir()]
     if len(missing) == len(args.runs):
         print(f"bin/report: error: no such run directory: {', '.join(missing)}", file=sys.stderr)

@@ -1,0 +1,136 @@
+"""bin/sweep: the grid's checks, and sweeps through a real local Ray instance (a kill of a worker,
+of the driver, and the same command given again)."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tapd_jax import sweep
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--methods", "tapd-v1,zork"], "unknown method 'zork'"),
+    (["--set", "learning_rate=0.1"], "'learning_rate' is not a config key"),
+    (["--set", "seed=3"], "'seed' is an axis of the grid"),
+    (["--methods", ""], "empty grid"),
+    (["--seeds", ","], "empty grid"),
+    (["--seeds", "a,b"], "expected comma-separated integers"),
+    (["--set", "lr=-1"], "must be positive"),
+])
+def test_bad_grids_one_line_exit_2_nothing_written(tmp_path, capsys, args, message):
+    out = tmp_path / "sweep"
+    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and err.startswith("bin/sweep: error:")
+    assert not out.exists()
+
+
+def test_grid_points_and_names():
+    points = sweep.parse_grid(TINY, "tapd-v2,online-ewc", "0,1", ["lr=1e-3", "lr=2e-3", "num_visits=1"])
+    assert [p.name for p in points] == [f"{m}_s{s}_lr={lr}" for m in ("tapd-v2", "online-ewc") for s in (0, 1)
+                                        for lr in ("0.001", "0.002")]
+    assert points[0].overrides == {"method": "tapd", "variation": 2, "seed": 0, "lr": 1e-3, "num_visits": 1}
+
+
+_STARTED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_sweep_left_running():
+    yield
+    while _STARTED:  # a failed test must not leave a sweep (and its Ray instance) training
+        proc = _STARTED.pop()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=60)
+
+
+def _sweep(out, *extra, **kw):
+    cmd = [sys.executable, str(ROOT / "bin" / "sweep"), "--config", TINY, "--sweep-dir", str(out), "--no-progress",
+           "--num-cpus", "2", *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, **kw)
+    _STARTED.append(proc)
+    return proc
+
+
+def _phase_rows(run):
+    with (run / "phases.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _no_row_twice(run):
+    for log in run.glob("train_*.csv"):
+        with log.open() as f:
+            keys = [(r["phase_index"], r["env_step"]) for r in csv.DictReader(f)]
+        assert len(keys) == len(set(keys)), log
+
+
+def _wait_for(predicate, timeout):
+    end = time.time() + timeout
+    while time.time() < end:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def _has_mid_run_checkpoint(run):
+    ckpts = run / "checkpoints"
+    return ckpts.is_dir() and any(p.name.isdigit() and int(p.name) > 0 for p in ckpts.iterdir())
+
+
+@pytest.mark.slow
+def test_sweep_survives_a_killed_worker_and_a_second_command_starts_nothing(tmp_path):
+    out = tmp_path / "sweep"
+    proc = _sweep(out, "--methods", "progress-compress,a2c", "--seeds", "0", "--set", "num_visits=1")
+    victim = out / "runs" / "progress-compress_s0"
+    assert _wait_for(lambda: _has_mid_run_checkpoint(victim) and sweep.read_attempts(out, victim.name), 240)
+    pid = int(sweep.read_attempts(out, victim.name)[0]["pid"])
+    os.kill(pid, signal.SIGKILL)  # the Ray worker training the run
+    text, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, text[-3000:]
+    attempts = sweep.read_attempts(out, victim.name)
+    assert [a["from_state"] for a in attempts] == ["new", "partial"] and int(attempts[1]["from_env_step"]) > 0
+    assert "resumed from its checkpoint" in text and "report:" in text
+    for run in (victim, out / "runs" / "a2c_s0"):
+        assert sweep.run_state(run)[0] == "finished"
+        rows = _phase_rows(run)
+        assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))  # every phase exactly once
+        _no_row_twice(run)
+    assert (out / "report" / "sweep.md").exists()
+    again = _sweep(out, "--methods", "progress-compress,a2c", "--seeds", "0", "--set", "num_visits=1", "--no-report")
+    text, _ = again.communicate(timeout=120)
+    assert again.returncode == 0 and "nothing to run: all 2 runs" in text
+    assert len(sweep.read_attempts(out, victim.name)) == 2  # no new attempt
+    changed = _sweep(out, "--methods", "progress-compress", "--seeds", "0", "--set", "num_visits=1")
+    text, _ = changed.communicate(timeout=120)
+    assert changed.returncode == 2 and "holds a different sweep" in text
+
+
+@pytest.mark.slow
+def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
+    out = tmp_path / "sweep"
+    args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=2", "--no-report")
+    proc = _sweep(out, *args, start_new_session=True)
+    run = out / "runs" / "finetune_s0"
+    assert _wait_for(lambda: _has_mid_run_checkpoint(run), 240)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and what it started (its local Ray instance, the worker)
+    proc.communicate()
+    assert sweep.run_state(run)[0] == "partial"
+    again = _sweep(out, *args)
+    text, _ = again.communicate(timeout=600)
+    assert again.returncode == 0, text[-3000:]
+    assert sweep.run_state(run)[0] == "finished"
+    assert sweep.read_attempts(out, run.name)[-1]["from_state"] == "partial"
+    rows = _phase_rows(run)
+    assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
+    _no_row_twice(run)

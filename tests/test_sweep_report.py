@@ -1,0 +1,101 @@
+"""The sweep report's numbers against hand-computed ones on small made-up run directories."""
+
+import csv
+import json
+import math
+
+import pytest
+import yaml
+
+from tapd_jax import sweep_report as sr
+from tapd_jax.report import load_run
+
+A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
+# progress 100 env steps (10 updates of 2 envs x 5 steps), compress 10, Fisher 4 samples (one 10-step rollout):
+# P&C phases 0 progress A, 1 compress, 2 fisher, 3 evaluate, 4 progress B (starts at env step 120), ..., 7 evaluate
+CONFIG = dict(tasks=[A, B], num_visits=1, num_env_steps_progress=100, num_env_steps_compress=10, num_processes=2,
+              num_steps=5, num_steps_fisher=1, batch_size_fisher=4, eval_steps=10)
+RANDOM = {A: 1.0, B: 0.0}
+
+
+def _write(path, name, fields, rows):
+    with (path / f"{name}.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fields)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def make_run(root, name, method, seed, results, episodes, wall=(60.0,)):
+    """results: {(phase_index, after_task): {(network, eval_task): score}}; episodes: [(phase_index, env_step, task, score)]."""
+    path = root / name
+    path.mkdir()
+    (path / "config.yaml").write_text(yaml.safe_dump({**CONFIG, "method": method, "seed": seed}))
+    _write(path, "results", ["env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes",
+                             "agent_steps"],
+           [dict(env_step=0, phase_index=i, after_task=t, visit=0, eval_task=e, network=n, score=s, episodes=1, agent_steps=10)
+            for (i, t), cells in results.items() for (n, e), s in cells.items()])
+    _write(path, "episodes", ["phase_index", "env_step", "phase", "task", "visit", "score", "length"],
+           [dict(phase_index=i, env_step=k, phase="progress", task=t, visit=0, score=s, length=5) for i, k, t, s in episodes])
+    _write(path, "phases", ["phase_index", "env_step", "kind", "label", "task", "visit", "env_steps", "wall_s", "resumed"],
+           [dict(phase_index=i, env_step=0, kind="progress", label="progress", task=A, visit=0, env_steps=0, wall_s=w, resumed=0)
+            for i, w in enumerate(wall)])
+    _write(path, "train_progress", ["phase_index", "env_step", "phase", "task", "visit", "entropy"], [])
+    return path
+
+
+def pc_run(root, seed, first_a=4.0):
+    return make_run(root, f"pc_s{seed}", "progress-compress", seed, {
+        (3, A): {("active", A): first_a, ("active", B): 1.0, ("kb", A): 3.0, ("kb", B): 0.5},
+        (7, B): {("active", A): 2.0, ("active", B): 6.0, ("kb", A): 2.0, ("kb", B): 5.0},
+    }, [(0, 10, A, 0.0), (0, 50, A, 2.0), (0, 100, A, 4.0), (4, 130, B, 3.0)], wall=(60.0, 60.0))
+
+
+def test_ci95_is_the_t_interval_of_the_mean():
+    mean, half = sr.ci95([4.0, 6.0])
+    assert mean == 5.0 and half == pytest.approx(12.706 * math.sqrt(2) / math.sqrt(2))
+    mean, half = sr.ci95([1.0, 2.0, 3.0, float("nan")])  # nan ignored: n = 3, sd 1, t 4.303
+    assert mean == 2.0 and half == pytest.approx(4.303 / math.sqrt(3))
+    assert sr.ci95([7.0])[0] == 7.0 and math.isnan(sr.ci95([7.0])[1])
+
+
+def test_first_visit_retention_and_forgetting_by_hand(tmp_path):
+    run = load_run(pc_run(tmp_path, 0), [])
+    assert sr.first_visit_scores(run) == {A: 4.0, B: 6.0}  # the active column on the task it just learned
+    labels, m = sr.retention_matrix(run, [A, B], RANDOM)
+    assert labels == ["Breakout v1", "SpaceInvaders v1"]
+    # the KB: (score - random) / (first visit - random)
+    assert m[0].tolist() == pytest.approx([(3 - 1) / (4 - 1), (2 - 1) / (4 - 1)])
+    assert m[1].tolist() == pytest.approx([0.5 / 6, 5 / 6])
+    assert sr.forgetting(run, [A, B]) == {A: 3.0 - 2.0, B: 0.0}
+
+
+def test_auc_and_forward_transfer_by_hand(tmp_path):
+    run = load_run(pc_run(tmp_path, 0), [])
+    # 10 bins of 10 env steps: 0 | carried 0 0 0 | 2 at step 50 | carried 2 2 2 2 | 4 at step 100
+    assert sr.first_visit_auc(run, A, bins=10) == pytest.approx((0 * 4 + 2 * 5 + 4) / 10)
+    # B's episodes are counted from its own phase's start (env step 120): one at step 10 of it
+    assert sr.first_visit_auc(run, B, bins=10) == pytest.approx(3.0)
+    assert sr.forward_transfer(1.4, 1.0, 0.5) == pytest.approx((1.4 - 0.5) / (1.0 - 0.5) - 1)
+    assert math.isnan(sr.forward_transfer(1.4, 0.5, 0.5))  # from scratch no better than random
+
+
+def test_sweep_report_tables(tmp_path):
+    sweep = tmp_path / "sweep"
+    (sweep / "runs").mkdir(parents=True)
+    (sweep / "sweep.json").write_text("{}")
+    pc_run(sweep / "runs", 0, first_a=4.0)
+    pc_run(sweep / "runs", 1, first_a=6.0)
+    make_run(sweep / "runs", "a2c_s0", "a2c", 0, {}, [(0, 10, A, 2.0), (1, 110, B, 3.0)])
+    random = tmp_path / "random.json"
+    random.write_text(json.dumps({"results": [{"game": A, "mean": 1.0}, {"game": B, "mean": 0.0}]}))
+    md = sr.build_sweep_report(sweep, random).read_text()
+    assert "| progress-compress | 5.00 ± 12.71 | 6.00 ± 0.00 |" in md  # first visit: A over seeds 4 and 6, B 6 and 6
+    # retention of A after A: seed 0 (3 - 1) / (4 - 1), seed 1 (3 - 1) / (6 - 1): mean 0.53
+    assert "| MinAtar/Breakout | 0.53 | 0.27 |" in md
+    # forgetting of A: seed 0 3 - 2 = 1, seed 1 the same (the KB's scores do not depend on first_a)
+    assert "| progress-compress | 1.00 ± 0.00 | 0.00 ± 0.00 |" in md
+    # transfer of A over 20 bins of 5 steps: bin 0 before any episode (left out), 0 in bins 1-8, 2 in 9-18,
+    # 4 in 19: AUC 24/19, against a2c's constant 2.0, random 1: (24/19 - 1) / (2 - 1) - 1 = -0.74
+    assert "| progress-compress | -0.74 ± 0.00 |" in md
+    assert (sweep / "report" / "first_visit_curves.png").exists() and (sweep / "report" / "report.md").exists()
+    assert "| progress-compress | 2.0 ± 0.0 | 2 |" in md  # wall time: 120 s per run
