@@ -301,9 +301,9 @@ class Driver:
             print(f"bin/sweep: {done_before} of {len(self.points)} runs have finished already; running the other {len(todo)}")
         for p in todo:
             self.seen_attempts[p.name] = len(read_attempts(self.sweep_dir, p.name))
-        import ray
-
         import signal
+
+        import ray
 
         started_here = not (self.args.address or ray.is_initialized())
         if started_here:

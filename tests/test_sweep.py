@@ -83,9 +83,16 @@ def _wait_for(predicate, timeout):
     return False
 
 
-def _has_mid_run_checkpoint(run):
-    ckpts = run / "checkpoints"
-    return ckpts.is_dir() and any(p.name.isdigit() and int(p.name) > 0 for p in ckpts.iterdir())
+def _past_first_phase(run):
+    """The run has finished its first phase (so it has a checkpoint past env step 0) and is not done."""
+    return (run / "phases.csv").exists() and len(_phase_rows(run)) >= 1 and sweep.run_state(run)[0] == "partial"
+
+
+def _kept_from_before_the_kill(run, before, from_env_step):
+    """The rows of phases.csv up to the checkpoint the run resumed from are the first attempt's own
+    (wall times and all): a run restarted from scratch would have written them anew."""
+    kept = [r for r in before if int(r["env_step"]) <= from_env_step]
+    assert kept and _phase_rows(run)[: len(kept)] == kept
 
 
 @pytest.mark.slow
@@ -93,13 +100,15 @@ def test_sweep_survives_a_killed_worker_and_a_second_command_starts_nothing(tmp_
     out = tmp_path / "sweep"
     proc = _sweep(out, "--methods", "progress-compress,a2c", "--seeds", "0", "--set", "num_visits=1")
     victim = out / "runs" / "progress-compress_s0"
-    assert _wait_for(lambda: _has_mid_run_checkpoint(victim) and sweep.read_attempts(out, victim.name), 240)
+    assert _wait_for(lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 240)
     pid = int(sweep.read_attempts(out, victim.name)[0]["pid"])
     os.kill(pid, signal.SIGKILL)  # the Ray worker training the run
+    before = _phase_rows(victim)
     text, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, text[-3000:]
     attempts = sweep.read_attempts(out, victim.name)
     assert [a["from_state"] for a in attempts] == ["new", "partial"] and int(attempts[1]["from_env_step"]) > 0
+    _kept_from_before_the_kill(victim, before, int(attempts[1]["from_env_step"]))
     assert "resumed from its checkpoint" in text and "report:" in text
     for run in (victim, out / "runs" / "a2c_s0"):
         assert sweep.run_state(run)[0] == "finished"
@@ -122,15 +131,18 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=2", "--no-report")
     proc = _sweep(out, *args, start_new_session=True)
     run = out / "runs" / "finetune_s0"
-    assert _wait_for(lambda: _has_mid_run_checkpoint(run), 240)
+    assert _wait_for(lambda: _past_first_phase(run), 240)
     os.killpg(proc.pid, signal.SIGKILL)  # the driver and what it started (its local Ray instance, the worker)
+    before = _phase_rows(run)
     proc.communicate()
     assert sweep.run_state(run)[0] == "partial"
     again = _sweep(out, *args)
     text, _ = again.communicate(timeout=600)
     assert again.returncode == 0, text[-3000:]
     assert sweep.run_state(run)[0] == "finished"
-    assert sweep.read_attempts(out, run.name)[-1]["from_state"] == "partial"
+    last = sweep.read_attempts(out, run.name)[-1]
+    assert last["from_state"] == "partial"
+    _kept_from_before_the_kill(run, before, int(last["from_env_step"]))
     rows = _phase_rows(run)
     assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
     _no_row_twice(run)
