@@ -199,8 +199,10 @@ def _evaluate(argv: list[str] | None) -> int:
     budget = {"agent_steps": args.steps} if args.steps else {"episodes": args.episodes or cfg.eval_episodes}
     what = f"{budget.get('episodes', '')} episodes" if "episodes" in budget else f"{args.steps} agent steps"
     source = "random policy" if args.random else f"checkpoint {path} (env step {meta['env_step']})"
-    print(f"{source}, {what} per game, {'sampled' if args.sample else 'greedy'}, seed {seed}")
-    print(f"{'game':<16}{'network':<9}{'episodes':>9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
+    policy = "" if args.random else f", {'sampled' if args.sample else 'greedy'}"
+    print(f"{source}, {what} per game{policy}, seed {seed}")
+    width = max(16, *(len(g) + 2 for g in games))
+    print(f"{'game':<{width}}{'network':<9}{'episodes':>9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
     rows = []
     for game in games:
         for net in nets:
@@ -208,8 +210,8 @@ def _evaluate(argv: list[str] | None) -> int:
             s = _stats(result.scores)
             rows.append({"game": game, "network": net, "episodes": len(result.scores), "scores": result.scores,
                          "agent_steps": result.agent_steps, **s})
-            print(f"{game:<16}{net:<9}{len(result.scores):>9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
-    out = {"checkpoint": str(path) if path else None, "env_step": meta["env_step"], "greedy": not args.sample,
+            print(f"{game:<{width}}{net:<9}{len(result.scores):>9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
+    out = {"checkpoint": str(path) if path else None, "env_step": meta["env_step"], "greedy": None if args.random else not args.sample, "random": args.random,
            "seed": seed, **budget, "results": rows}
     _write_evaluation(args, path, out)
     return 0
