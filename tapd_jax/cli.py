@@ -108,6 +108,11 @@ def _train(argv: list[str] | None) -> int:
         except NumericalError as e:
             print(f"bin/train: numerical fault: {e}", file=sys.stderr)
             return 3
+    from tapd_jax.report import results_table
+
+    table = results_table(run_dir)
+    if table:
+        print(f"raw scores after each task visit ({run_dir}/results.csv):\n{table}")
     print(f"final checkpoint: {final}")
     print(f"evaluate with: bin/evaluate --checkpoint {final}")
     return 0

@@ -380,6 +380,26 @@ def compute_table(runs: list[Run]) -> str:
 
 
 # ---------------------------------------------------------------- the report
+def results_table(run_dir: Path) -> str | None:
+    """results.csv as a text table: one row per evaluation (after which task visit, which network),
+    one column per task scored (raw score, mean of the completed episodes; - where none completed)."""
+    problems: list[str] = []
+    rows = _read_csv(Path(run_dir) / "results.csv", problems)
+    if not rows:
+        return None
+    tasks = list(dict.fromkeys(r["eval_task"] for r in rows))
+    keyed: dict[tuple[int, str, int, str], dict[str, float]] = defaultdict(dict)
+    for r in rows:
+        keyed[(int(r["phase_index"]), r["after_task"], int(r["visit"]), r["network"])][r["eval_task"]] = _f(r["score"])
+    first = max(len("after task visit"), *(len(f"{t} v{v + 1}") for _, t, v, _ in keyed))
+    widths = [max(9, len(t) + 2) for t in tasks]
+    lines = [f"{'after task visit':<{first}}  {'network':<8}" + "".join(f"{t:>{w}}" for t, w in zip(tasks, widths, strict=True))]
+    for (_, task, visit, network), scores in sorted(keyed.items()):
+        cells = "".join(f"{_cell(scores.get(t, float('nan'))):>{w}}" for t, w in zip(tasks, widths, strict=True))
+        lines.append(f"{f'{task} v{visit + 1}':<{first}}  {network:<8}" + cells)
+    return "\n".join(lines)
+
+
 def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     problems: list[str] = [f"`{p}`: no such directory" for p in run_dirs if not Path(p).is_dir()]

@@ -99,3 +99,16 @@ def test_sweep_report_tables(tmp_path):
     assert "| progress-compress | -0.74 ± 0.00 |" in md
     assert (sweep / "report" / "first_visit_curves.png").exists() and (sweep / "report" / "report.md").exists()
     assert "| progress-compress | 2.0 ± 0.0 | 2 |" in md  # wall time: 120 s per run
+
+
+def test_results_table_of_a_run(tmp_path):
+    from tapd_jax.report import results_table
+
+    run = pc_run(tmp_path, 0)
+    lines = results_table(run).splitlines()
+    assert lines[0].split() == ["after", "task", "visit", "network", A, B]
+    assert [ln.split() for ln in lines[1:]] == [  # in the run's order: the visit to A, then to B
+        [A, "v1", "active", "4.00", "1.00"], [A, "v1", "kb", "3.00", "0.50"],
+        [B, "v1", "active", "2.00", "6.00"], [B, "v1", "kb", "2.00", "5.00"]]
+    (tmp_path / "empty").mkdir()
+    assert results_table(tmp_path / "empty") is None  # no evaluations (plain A2C): no table
