@@ -160,3 +160,18 @@ def test_the_jax_native_game_is_the_reference_game(task):
         if done:
             ref.reset()
         obs = out.obs
+
+
+def test_minatar_source_picks_the_collector():
+    """auto: gymnax under lax.scan only where it is the faster source (Breakout); gymnax: every
+    game it ports; host: the reference for every game."""
+    from tapd_jax.config import Config
+    from tapd_jax.rollout import DeviceCollector, HostCollector, make_collector
+
+    expect = {("auto", "MinAtar/Breakout"): DeviceCollector, ("auto", "MinAtar/SpaceInvaders"): HostCollector,
+              ("auto", "MinAtar/Freeway"): HostCollector, ("gymnax", "MinAtar/SpaceInvaders"): DeviceCollector,
+              ("gymnax", "MinAtar/Asterix"): HostCollector, ("host", "MinAtar/Breakout"): HostCollector}
+    for (source, task), kind in expect.items():
+        collector = make_collector(Config(tasks=(task,), num_processes=2, num_steps=2, minatar_source=source), task, seed=0)
+        assert type(collector) is kind, (source, task)
+        collector.close()
