@@ -312,6 +312,8 @@ class Driver:
             ray.init(address=self.args.address, log_to_driver=False, logging_level="ERROR")
 
         def stop(signum, frame):  # SIGTERM / SIGINT: shut down (the runs keep their checkpoints), then exit
+            print(f"bin/sweep: stopped by signal {signum}; the same command again resumes every unfinished run",
+                  file=sys.stderr, flush=True)
             raise SystemExit(128 + signum)
 
         previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
