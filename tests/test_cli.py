@@ -97,59 +97,7 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
         assert (tmp_path / "report" / fig).stat().st_size > 10_000
 
 
-@pytest.mark.slow
-def test_variation_1_then_evaluate(tmp_path):
-    train = _run(["bin/train", "--variation", "1", "--config", TINY, "--runs-dir", str(tmp_path), "--name", "v1"])
-    assert train.returncode == 0, train.stderr[-3000:]
-    run = tmp_path / "v1"
-    explore = list(csv.DictReader((run / "train_agnostic_explore.csv").open()))
-    assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
-    assert len({(r["task"], r["visit"]) for r in explore}) == 2
-    for r in explore:
-        assert float(r["intrinsic_reward"]) == float(r["intrinsic_reward"]) and float(r["feature_std"]) >= 0
-    assert len({r["visit"] for r in csv.DictReader((run / "train_agnostic_compress.csv").open())}) == 2
-    results = list(csv.DictReader((run / "results.csv").open()))
-    assert len(results) == 2 * 2 * 2 * 2  # every task visit x every task x (active, KB)
-    ev = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "MinAtar/SpaceInvaders"])
-    assert ev.returncode == 0, ev.stderr[-3000:]
-    rep = _run(["bin/report", str(run), "--out", str(tmp_path / "report")])
-    assert rep.returncode == 0, rep.stderr[-3000:]
-    for fig in ("learning_curves.png", "forward_transfer.png", "agnostic_phase.png"):
-        assert (tmp_path / "report" / fig).stat().st_size > 10_000
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("variation, explores", [(2, 2), (3, 1)])
-def test_variations_2_and_3_small(tmp_path, variation, explores):
-    train = _run(["bin/train", "--variation", str(variation), "--config", TINY, "--runs-dir", str(tmp_path), "--name", "v",
-                  "--tasks", "MinAtar/Breakout", "--num-visits", "1"])
-    assert train.returncode == 0, train.stderr[-3000:]
-    explore = list(csv.DictReader((tmp_path / "v" / "train_agnostic_explore.csv").open()))
-    assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len({r["visit"] for r in explore}) == explores
-    ev = _run(["bin/evaluate", "--checkpoint", str(tmp_path / "v"), "--episodes", "1"])
-    assert ev.returncode == 0, ev.stderr[-3000:]
-
-
-@pytest.mark.slow
-def test_every_method_then_one_report(tmp_path):
-    runs = []
-    for method in ("tapd", "progress-compress", "online-ewc", "progressive-nets", "a2c", "finetune"):
-        r = _run(["bin/train", "--config", TINY, "--runs-dir", str(tmp_path), "--num-visits", "1", "--method", method,
-                  "--name", method])
-        assert r.returncode == 0, (method, r.stderr[-3000:])
-        runs.append(str(tmp_path / method))
-    assert len(list(csv.DictReader((tmp_path / "progressive-nets" / "columns.csv").open()))) == 2
-    fine = list(csv.DictReader((tmp_path / "finetune" / "train_progress.csv").open()))
-    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"} and {r["ewc_on"] for r in fine} == {"0.0"}
-    rep = _run(["bin/report", *runs, "--out", str(tmp_path / "report")])
-    assert rep.returncode == 0, rep.stderr[-3000:]
-    md = (tmp_path / "report" / "report.md").read_text()
-    for label in ("tapd-v1", "progress-compress", "online-ewc", "progressive-nets", "finetune"):
-        assert f"| *{label}* |" in md and f"| {label} | progress |" in md
-    for method in ("online-ewc", "progressive-nets", "finetune"):  # their evaluations score their own networks
-        ev = _run(["bin/evaluate", "--checkpoint", str(tmp_path / method), "--episodes", "1"])
-        assert ev.returncode == 0, (method, ev.stderr[-3000:])
-        assert sum(ln.startswith("MinAtar/") for ln in ev.stdout.splitlines()) == 2
+# TAPD's variations and every method end to end: tests/test_sweep.py (one sweep of all of them)
 
 
 def test_variation_flag_conflicts_with_another_method(tmp_path):

@@ -2,6 +2,7 @@
 of the driver, and the same command given again)."""
 
 import csv
+import math
 import os
 import signal
 import subprocess
@@ -84,8 +85,11 @@ def _wait_for(predicate, timeout):
 
 
 def _past_first_phase(run):
-    """The run has finished its first phase (so it has a checkpoint past env step 0) and is not done."""
-    return (run / "phases.csv").exists() and len(_phase_rows(run)) >= 1 and sweep.run_state(run)[0] == "partial"
+    """The run has finished its first phase and written that phase's end checkpoint, and is not done."""
+    if not (run / "phases.csv").exists() or not _phase_rows(run):
+        return False
+    state, step = sweep.run_state(run)
+    return state == "partial" and step >= int(_phase_rows(run)[0]["env_step"])
 
 
 def _kept_from_before_the_kill(run, before, from_env_step):
@@ -95,30 +99,74 @@ def _kept_from_before_the_kill(run, before, from_env_step):
     assert kept and _phase_rows(run)[: len(kept)] == kept
 
 
+def _csv(path):
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def _evaluate(run, *args):
+    return subprocess.run([sys.executable, str(ROOT / "bin" / "evaluate"), "--checkpoint", str(run), "--episodes", "1", *args],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
 @pytest.mark.slow
-def test_sweep_survives_a_killed_worker_and_a_second_command_starts_nothing(tmp_path):
+def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
+    """Every method end to end on the tiny MinAtar config, as one sweep through a real local Ray
+    instance (two runs at a time); the worker of the P&C run is SIGKILLed after its first phase."""
     out = tmp_path / "sweep"
-    proc = _sweep(out, "--methods", "progress-compress,a2c", "--seeds", "0", "--set", "num_visits=1")
+    grid = ("--methods", "tapd-v1,tapd-v2,tapd-v3,progress-compress,online-ewc,progressive-nets,finetune,a2c",
+            "--seeds", "0", "--set", "num_visits=1")
+    proc = _sweep(out, *grid)
     victim = out / "runs" / "progress-compress_s0"
-    assert _wait_for(lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 240)
+    assert _wait_for(lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 600)
     pid = int(sweep.read_attempts(out, victim.name)[0]["pid"])
     os.kill(pid, signal.SIGKILL)  # the Ray worker training the run
     before = _phase_rows(victim)
-    text, _ = proc.communicate(timeout=600)
+    text, _ = proc.communicate(timeout=1200)
     assert proc.returncode == 0, text[-3000:]
     attempts = sweep.read_attempts(out, victim.name)
     assert [a["from_state"] for a in attempts] == ["new", "partial"] and int(attempts[1]["from_env_step"]) > 0
     _kept_from_before_the_kill(victim, before, int(attempts[1]["from_env_step"]))
     assert "resumed from its checkpoint" in text and "report:" in text
-    for run in (victim, out / "runs" / "a2c_s0"):
-        assert sweep.run_state(run)[0] == "finished"
+    runs = {p.name.split("_s")[0]: p for p in (out / "runs").iterdir()}
+    assert len(runs) == 8
+    for run in runs.values():
+        assert sweep.run_state(run)[0] == "finished", run
         rows = _phase_rows(run)
         assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))  # every phase exactly once
         _no_row_twice(run)
-    assert (out / "report" / "sweep.md").exists()
-    again = _sweep(out, "--methods", "progress-compress,a2c", "--seeds", "0", "--set", "num_visits=1", "--no-report")
+
+    # the task-agnostic phase of each variation (tiny: agnostic games Breakout and Asterix, 2 draws)
+    explore = _csv(runs["tapd-v1"] / "train_agnostic_explore.csv")
+    assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
+    assert len({(r["task"], r["visit"]) for r in explore}) == 2
+    assert all(math.isfinite(float(r["intrinsic_reward"])) and float(r["feature_std"]) >= 0 for r in explore)
+    assert len({r["visit"] for r in _csv(runs["tapd-v1"] / "train_agnostic_compress.csv")}) == 2
+    for variation, draws in (("tapd-v2", 2), ("tapd-v3", 1)):
+        explore = _csv(runs[variation] / "train_agnostic_explore.csv")
+        assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len({r["visit"] for r in explore}) == draws
+    assert len(_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2  # each task visit x each task x (active, KB)
+    assert len(_csv(runs["progressive-nets"] / "columns.csv")) == 2
+    fine = _csv(runs["finetune"] / "train_progress.csv")
+    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"} and {r["ewc_on"] for r in fine} == {"0.0"}
+
+    md = (out / "report" / "report.md").read_text()
+    for label in ("tapd-v1", "tapd-v2", "tapd-v3", "progress-compress", "online-ewc", "progressive-nets", "finetune"):
+        assert f"| *{label}* |" in md and f"| {label} | progress |" in md
+    for fig in ("learning_curves.png", "forward_transfer.png", "agnostic_phase.png", "first_visit_curves.png"):
+        assert (out / "report" / fig).stat().st_size > 10_000
+    sweep_md = (out / "report" / "sweep.md").read_text()
+    assert "## Retention" in sweep_md and "**finetune**" in sweep_md and "## Forward transfer" in sweep_md
+    for method in ("online-ewc", "progressive-nets", "finetune"):  # their evaluations score their own networks
+        ev = _evaluate(runs[method])
+        assert ev.returncode == 0, (method, ev.stderr[-3000:])
+        assert sum(ln.startswith("MinAtar/") for ln in ev.stdout.splitlines()) == 2
+    ev = _evaluate(runs["tapd-v3"], "--games", "MinAtar/SpaceInvaders")
+    assert ev.returncode == 0, ev.stderr[-3000:]
+
+    again = _sweep(out, *grid, "--no-report")
     text, _ = again.communicate(timeout=120)
-    assert again.returncode == 0 and "nothing to run: all 2 runs" in text
+    assert again.returncode == 0 and "nothing to run: all 8 runs" in text
     assert len(sweep.read_attempts(out, victim.name)) == 2  # no new attempt
     changed = _sweep(out, "--methods", "progress-compress", "--seeds", "0", "--set", "num_visits=1")
     text, _ = changed.communicate(timeout=120)
