@@ -201,6 +201,9 @@ def main(argv: list[str] | None = None) -> int:
     if error:
         print(f"bin/bench: error: {error}", file=sys.stderr)
         return 2
+    from tapd_jax import xla_cache
+
+    xla_cache.enable()  # the warm-up phases compile; the timed phases never did
     out = run_bench(args.game, args.steps, only, bench_config(args.game), args.repeats)
     print(f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
           + (f", median of {args.repeats} runs" if args.repeats > 1 else ""))

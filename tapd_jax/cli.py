@@ -54,6 +54,9 @@ def _overrides(args: argparse.Namespace) -> dict:
 
 
 def _run(main, prog: str, argv: list[str] | None) -> int:
+    from tapd_jax import xla_cache
+
+    xla_cache.enable()
     try:
         return main(argv)
     except (UsageError, config_lib.ConfigError, CheckpointError) as e:

@@ -139,10 +139,12 @@ def run_state(run_dir: Path) -> tuple[str, int]:
 
 def run_point(sweep_dir: str, name: str, overrides: dict[str, Any]) -> dict[str, Any]:
     """Train one point to the end, from its newest checkpoint when it has one -> summary."""
+    from tapd_jax import xla_cache
     from tapd_jax.cli import _remove_run_dir
     from tapd_jax.runner import Runner
 
     _exit_when_orphaned()
+    xla_cache.enable()  # every seed of a config compiles the same programs: once per machine
     sweep = Path(sweep_dir)
     run_dir = sweep / "runs" / name
     (sweep / "locks").mkdir(exist_ok=True)

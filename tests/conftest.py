@@ -1,12 +1,19 @@
 import os
+import tempfile
 
 # Tests run on the CPU, one XLA thread pool shared with the emulator.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# One compilation cache for the whole session, in-process and in every command a test starts: the
+# end-to-end runs compile the same programs (tapd_jax/xla_cache.py); kept out of ~/.cache.
+os.environ.setdefault("TAPD_JAX_COMPILATION_CACHE", tempfile.mkdtemp(prefix="tapd-jax-xla-"))
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from tapd_jax import xla_cache  # noqa: E402
 from tapd_jax.rollout import Rollout  # noqa: E402
+
+xla_cache.enable()
 
 
 def rollout(T=4, N=3, obs_shape=(4, 84, 84), *, seed=0, num_actions=4, rewards=None, terminals=None, resets=None) -> Rollout:

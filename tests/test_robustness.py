@@ -240,3 +240,14 @@ def test_overwrite_removes_only_a_run_directory(saved_run, tmp_path, capsys):
                            "--method", "a2c", "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "200"])
     assert code == 0
     assert [int(p.name) for p in (run / "checkpoints").iterdir()] == [200]  # the old run's checkpoints are gone
+
+
+def test_compilation_cache_dir_from_the_environment(monkeypatch, tmp_path):
+    from tapd_jax import xla_cache
+
+    monkeypatch.setenv(xla_cache.ENV_VAR, "off")
+    assert xla_cache.cache_dir() is None and xla_cache.enable() is None
+    monkeypatch.setenv(xla_cache.ENV_VAR, str(tmp_path / "x"))
+    assert xla_cache.cache_dir() == tmp_path / "x"
+    monkeypatch.delenv(xla_cache.ENV_VAR)
+    assert xla_cache.cache_dir() == Path.home() / ".cache" / "tapd_jax" / "xla"
