@@ -90,7 +90,8 @@ def parse_grid(config_path: str | None, methods: str, seeds: str, sets: list[str
         raise GridError("empty grid: give at least one method (--methods) and one seed (--seeds)")
     keys = sorted(axes)
     points = []
-    for method, seed, values in itertools.product(names, seed_list, itertools.product(*(axes[k] for k in keys))):
+    # seed-major: the first seed of every method comes first, so a sweep cut short has whole comparisons
+    for seed, method, values in itertools.product(seed_list, names, itertools.product(*(axes[k] for k in keys))):
         chosen = dict(zip(keys, values, strict=True))
         suffix = "".join(f"_{k}={_slug(v)}" for k, v in chosen.items() if len(axes[k]) > 1)
         overrides = {**SWEEP_METHODS[method], "seed": seed, **chosen}
@@ -242,7 +243,10 @@ def _parser() -> argparse.ArgumentParser:
 def _check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
     if (sweep_dir / "sweep.json").exists():
         old = json.loads((sweep_dir / "sweep.json").read_text())
-        if old.get("config") != grid["config"] or old.get("points") != grid["points"]:
+        def by_name(points):
+            return {p["name"]: p for p in points or []}
+
+        if old.get("config") != grid["config"] or by_name(old.get("points")) != by_name(grid["points"]):
             raise GridError(f"{sweep_dir} holds a different sweep (another config or grid); give a new --sweep-dir")
     elif sweep_dir.exists() and any(sweep_dir.iterdir()):
         raise GridError(f"{sweep_dir} exists and is not a sweep directory")

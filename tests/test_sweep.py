@@ -37,8 +37,8 @@ def test_bad_grids_one_line_exit_2_nothing_written(tmp_path, capsys, args, messa
 
 def test_grid_points_and_names():
     points = sweep.parse_grid(TINY, "tapd-v2,online-ewc", "0,1", ["lr=1e-3", "lr=2e-3", "num_visits=1"])
-    assert [p.name for p in points] == [f"{m}_s{s}_lr={lr}" for m in ("tapd-v2", "online-ewc") for s in (0, 1)
-                                        for lr in ("0.001", "0.002")]
+    assert [p.name for p in points] == [f"{m}_s{s}_lr={lr}" for s in (0, 1) for m in ("tapd-v2", "online-ewc")
+                                        for lr in ("0.001", "0.002")]  # seed-major: whole comparisons first
     assert points[0].overrides == {"method": "tapd", "variation": 2, "seed": 0, "lr": 1e-3, "num_visits": 1}
 
 
