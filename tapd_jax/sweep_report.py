@@ -136,6 +136,15 @@ def load_random(path: Path | None = None) -> dict[str, float]:
     return {r["game"]: float(r["mean"]) for r in json.loads(path.read_text())["results"]}
 
 
+def _finished(run: Run) -> bool:
+    """Every phase of the run's schedule has its row in phases.csv."""
+    from tapd_jax import config as config_lib
+    from tapd_jax.methods import schedule
+
+    cfg = config_lib.from_dict({k: v for k, v in run.config.items() if k in config_lib.FIELDS})
+    return {int(r["phase_index"]) for r in run.tables["phases"]} >= set(range(len(schedule(cfg))))
+
+
 def _wall_s(run: Run) -> float:
     return sum(_f(r["wall_s"]) for r in run.tables["phases"])
 
@@ -149,6 +158,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     build_report(run_dirs, out, random_path)
     problems: list[str] = []
     runs = [r for r in (load_run(p, problems) for p in run_dirs) if r is not None]
+    finished = {r.path for r in runs if _finished(r)}
     random = {**load_random(random_path)} if random_path else {}
     for run in runs:
         random.update(run.random)
@@ -157,8 +167,10 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     for run in runs:
         by_method[run.method].append(run)
     methods = sorted(by_method)
-    md = [f"# Sweep `{sweep_dir}`", "", f"{len(runs)} runs: " + ", ".join(f"{m} ({len(by_method[m])} seeds)" for m in methods),
-          "", "Means over seeds ± the half-width of their 95% confidence interval (Student's t); the per-run "
+    md = [f"# Sweep `{sweep_dir}`", "", f"{len(runs)} runs ({len(finished)} finished): " + ", ".join(
+              f"{m} ({len(by_method[m])} seeds, {sum(r.path in finished for r in by_method[m])} finished)" for m in methods),
+          "", "First visits count every run that has one; retention, forgetting, transfer and wall time only finished runs. "
+          "Means over seeds ± the half-width of their 95% confidence interval (Student's t); the per-run "
           "tables and figures are in [report.md](report.md). Random-policy scores: "
           + (", ".join(f"{t} {random[t]:.2f}" for t in tasks if t in random) or "none (normalised with 0)"), ""]
 
@@ -172,8 +184,8 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     md += ["", "## Retention", "", "The keeper network (KB; Progressive Nets' columns) on each task (rows) after each "
            "task visit (columns), (score - random) / (first-visit score - random): 1 keeps the first visit's score.", ""]
     for m in evaluated:
-        mats = [retention_matrix(r, tasks, random) for r in by_method[m]]
-        width = min(mat.shape[1] for _, mat in mats)
+        mats = [retention_matrix(r, tasks, random) for r in by_method[m] if r.path in finished]
+        width = min((mat.shape[1] for _, mat in mats), default=0)
         if width == 0:
             continue
         with warnings.catch_warnings():
@@ -185,7 +197,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     md += ["## Forgetting", "", "Best keeper score from the task's first visit on minus its final score (raw; 0: nothing "
            "lost).", "", "| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
     for m in evaluated:
-        f = [forgetting(r, tasks) for r in by_method[m]]
+        f = [forgetting(r, tasks) for r in by_method[m] if r.path in finished]
         md.append(f"| {m} | " + " | ".join(_cell(*ci95([x.get(t, float("nan")) for x in f])) for t in tasks) + " |")
 
     md += ["", "## Forward transfer", ""]
@@ -193,7 +205,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     if not scratch:
         md += ["(no a2c runs in the sweep: no from-scratch reference)"]
     else:
-        ref = {t: ci95([first_visit_auc(r, t) for r in scratch])[0] for t in tasks}
+        ref = {t: ci95([first_visit_auc(r, t) for r in scratch if r.path in finished])[0] for t in tasks}
         md += [f"(AUC - random) / (AUC of from-scratch A2C - random) - 1 over the first visit ({CURVE_BINS} bins); "
                "0: as fast as from scratch. From-scratch AUC: "
                + ", ".join(f"{t} {_cell(ref[t])}" for t in tasks), "",
@@ -201,16 +213,18 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
         for m in methods:
             if m == "a2c":
                 continue
-            cells = [_cell(*ci95([forward_transfer(first_visit_auc(r, t), ref[t], random.get(t, 0.0)) for r in by_method[m]]))
-                     for t in tasks]
+            cells = [_cell(*ci95([forward_transfer(first_visit_auc(r, t), ref[t], random.get(t, 0.0))
+                                  for r in by_method[m] if r.path in finished])) for t in tasks]
             md.append(f"| {m} | " + " | ".join(cells) + " |")
     figure = first_visit_figure(by_method, tasks, out)
     if figure is not None:
         md += ["", "## First-visit learning curves", "", "Mean raw score of the episodes ending in each bin, mean over "
                "seeds with a 95% band.", "", f"![first-visit curves]({figure.name})"]
-    md += ["", "## Wall time", "", "| method | wall time per run (min) | runs |", "|---|---|---|"]
+    md += ["", "## Wall time", "", "Sum of the run's phase wall times (a resumed run: its last attempt's phases and the "
+           "earlier ones it kept).", "", "| method | wall time per run (min) | finished runs |", "|---|---|---|"]
     for m in methods:
-        md.append(f"| {m} | {_cell(*ci95([_wall_s(r) / 60 for r in by_method[m]]), digits=1)} | {len(by_method[m])} |")
+        walls = [_wall_s(r) / 60 for r in by_method[m] if r.path in finished]
+        md.append(f"| {m} | {_cell(*ci95(walls), digits=1)} | {len(walls)} |")
     if problems:
         md += ["", "## Missing or damaged inputs", ""] + [f"- {p}" for p in dict.fromkeys(problems)]
     path = out / "sweep.md"

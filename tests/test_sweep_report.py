@@ -26,7 +26,8 @@ def _write(path, name, fields, rows):
 
 
 def make_run(root, name, method, seed, results, episodes, wall=(60.0,)):
-    """results: {(phase_index, after_task): {(network, eval_task): score}}; episodes: [(phase_index, env_step, task, score)]."""
+    """results: {(phase_index, after_task): {(network, eval_task): score}}; episodes: [(phase_index, env_step, task, score)];
+    phases.csv has a row for each wall time (a finished run: one per phase of its schedule)."""
     path = root / name
     path.mkdir()
     (path / "config.yaml").write_text(yaml.safe_dump({**CONFIG, "method": method, "seed": seed}))
@@ -47,7 +48,7 @@ def pc_run(root, seed, first_a=4.0):
     return make_run(root, f"pc_s{seed}", "progress-compress", seed, {
         (3, A): {("active", A): first_a, ("active", B): 1.0, ("kb", A): 3.0, ("kb", B): 0.5},
         (7, B): {("active", A): 2.0, ("active", B): 6.0, ("kb", A): 2.0, ("kb", B): 5.0},
-    }, [(0, 10, A, 0.0), (0, 50, A, 2.0), (0, 100, A, 4.0), (4, 130, B, 3.0)], wall=(60.0, 60.0))
+    }, [(0, 10, A, 0.0), (0, 50, A, 2.0), (0, 100, A, 4.0), (4, 130, B, 3.0)], wall=(30.0, 30.0, 0, 0, 30.0, 30.0, 0, 0))
 
 
 def test_ci95_is_the_t_interval_of_the_mean():
@@ -85,11 +86,16 @@ def test_sweep_report_tables(tmp_path):
     (sweep / "sweep.json").write_text("{}")
     pc_run(sweep / "runs", 0, first_a=4.0)
     pc_run(sweep / "runs", 1, first_a=6.0)
-    make_run(sweep / "runs", "a2c_s0", "a2c", 0, {}, [(0, 10, A, 2.0), (1, 110, B, 3.0)])
+    make_run(sweep / "runs", "a2c_s0", "a2c", 0, {}, [(0, 10, A, 2.0), (1, 110, B, 3.0)], wall=(30.0, 30.0))
+    unfinished = make_run(sweep / "runs", "pc_s2", "progress-compress", 2, {  # stopped after A: first visit only
+        (3, A): {("active", A): 5.0, ("active", B): 1.0, ("kb", A): 0.0, ("kb", B): 0.5}}, [], wall=(30.0, 30.0, 0, 0))
     random = tmp_path / "random.json"
     random.write_text(json.dumps({"results": [{"game": A, "mean": 1.0}, {"game": B, "mean": 0.0}]}))
     md = sr.build_sweep_report(sweep, random).read_text()
-    assert "| progress-compress | 5.00 ± 12.71 | 6.00 ± 0.00 |" in md  # first visit: A over seeds 4 and 6, B 6 and 6
+    assert "4 runs (3 finished)" in md and "progress-compress (3 seeds, 2 finished)" in md
+    # first visit: A over seeds 4, 6 and the unfinished run's 5; B 6 and 6 (the unfinished run has none)
+    assert "| progress-compress | 5.00 ± 2.48 | 6.00 ± 0.00 |" in md
+    assert unfinished.exists()  # and it is in no other table: the rest equals the two finished seeds
     # retention of A after A: seed 0 (3 - 1) / (4 - 1), seed 1 (3 - 1) / (6 - 1): mean 0.53
     assert "| MinAtar/Breakout | 0.53 | 0.27 |" in md
     # forgetting of A: seed 0 3 - 2 = 1, seed 1 the same (the KB's scores do not depend on first_a)
