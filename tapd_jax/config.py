@@ -79,9 +79,8 @@ class Config:
     clip_rewards: bool = _field(True, "Give the learner sign(reward); raw scores are logged regardless.")
     sticky_action_prob: float = _field(0.0, "Sticky actions: ALE repeat_action_probability (v5 registers 0.25); MinAtar's (0.1 in its paper).")
     minatar_source: str = _field(
-        "auto", "MinAtar games: auto (gymnax under lax.scan for Breakout, the reference on the host for the others: the "
-        "faster source of each game here), gymnax (gymnax for Breakout, SpaceInvaders and Freeway) or host (the "
-        "reference minatar for every game)."
+        "auto", "MinAtar games: auto (gymnax under lax.scan for Breakout, SpaceInvaders, Freeway, faster in the training "
+        "loop here; the reference on the host for the others) or host (the reference minatar for every game)."
     )
     noop_max: int = _field(30, "Up to this many no-ops at an ALE reset.")
     max_episode_frames: int = _field(108_000, "ALE frames (MinAtar: agent steps) before an episode is truncated.", positive=True)
@@ -164,8 +163,8 @@ def validate(cfg: Config) -> Config:
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     if cfg.forward_target not in ("stop_gradient", "gradient", "frozen"):
         raise ConfigError(f"config key 'forward_target': must be stop_gradient, gradient or frozen, got {cfg.forward_target!r}")
-    if cfg.minatar_source not in ("auto", "gymnax", "host"):
-        raise ConfigError(f"config key 'minatar_source': must be auto, gymnax or host, got {cfg.minatar_source!r}")
+    if cfg.minatar_source not in ("auto", "host"):
+        raise ConfigError(f"config key 'minatar_source': must be auto or host, got {cfg.minatar_source!r}")
     if not 0.0 <= cfg.sticky_action_prob <= 1.0:
         raise ConfigError(f"config key 'sticky_action_prob': must be in [0, 1], got {cfg.sticky_action_prob}")
     if cfg.noop_max < 0:

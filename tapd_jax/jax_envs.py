@@ -1,9 +1,10 @@
 """JAX-native MinAtar: gymnax's ports, vmapped over the envs, for rollouts under `lax.scan`.
 
-Which games (README, Fidelity notes): Breakout, SpaceInvaders and Freeway can step here, their
+Which games (README, Fidelity notes): Breakout, SpaceInvaders and Freeway step here, their
 trajectories being identical to the reference implementation's for the same actions (checked
-step by step); by default (`minatar_source: auto`) only Breakout does, the one of the three where
-gymnax is the faster source on this CPU (`FASTER_ON_DEVICE`); Asterix (gymnax's spawn sampling can overwrite an entity when 7 of 8 rows are full)
+step by step), and faster in the training loop than the reference stepped from the host
+(progress, 64 envs x 5 steps, one process: SpaceInvaders 8.0k against 5.4k env steps/s, Freeway
+7.1k against 5.9k); Asterix (gymnax's spawn sampling can overwrite an entity when 7 of 8 rows are full)
 and Seaquest (100-row entity buffers: ~12k env steps/s for 64 envs, slower than the reference on
 the host) stay on the host path (`envs.MinAtarVector`). Made to match the reference: the full 6
 actions, sticky actions at `sticky_action_prob`, no time limit but `max_episode_steps`
@@ -27,11 +28,6 @@ GYMNAX_IDS = {
     "MinAtar/SpaceInvaders": "SpaceInvaders-MinAtar",
     "MinAtar/Freeway": "Freeway-MinAtar",
 }
-# where gymnax under lax.scan beats the reference stepped from the host (`minatar_source: auto`);
-# measured here (bin/bench's emulator, 64 envs, same load): Breakout 223k-271k vs 105k-117k env
-# steps/s; SpaceInvaders 3.1k-3.7k vs 14.8k-15.6k; Freeway 1.6k vs 44k-59k (gymnax's SpaceInvaders
-# and Freeway steps cost 20-50 ms per vmapped call on this CPU)
-FASTER_ON_DEVICE = frozenset({"MinAtar/Breakout"})
 FREEWAY_STEPS = 2500  # Freeway's own game timer (the reference ends the game there as a terminal)
 
 
@@ -94,6 +90,9 @@ class JaxMinAtar:
         env, params = self._env()
         key, sub = jax.random.split(jax.random.PRNGKey(seed))
         obs, inner = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(sub, self.num_envs), params)
+        # strongly typed, as step returns them: a weakly typed leaf (gymnax's resets make one) would
+        # give the rollout a second signature, so its second call would compile it again
+        inner = jax.tree.map(lambda x: jax.lax.convert_element_type(x, x.dtype) if hasattr(x, "dtype") else x, inner)
         zeros = jnp.zeros(self.num_envs)
         return EnvState(inner, key, zeros, zeros.astype(jnp.int32)), self._frames(obs)
 

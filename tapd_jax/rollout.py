@@ -25,7 +25,7 @@ import numpy as np
 from flax import struct
 
 from tapd_jax.envs import make_env
-from tapd_jax.jax_envs import FASTER_ON_DEVICE, JaxMinAtar, is_jax_native
+from tapd_jax.jax_envs import JaxMinAtar, is_jax_native
 
 
 @struct.dataclass
@@ -153,10 +153,8 @@ def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, v
 
 
 def make_collector(cfg, task: str, seed: int) -> HostCollector | DeviceCollector:
-    """The device collector where cfg.minatar_source asks for gymnax (auto: only where it is the faster
-    source, `jax_envs.FASTER_ON_DEVICE`), else the host one."""
-    on_device = task in FASTER_ON_DEVICE if cfg.minatar_source == "auto" else cfg.minatar_source == "gymnax"
-    if is_jax_native(task) and on_device:
+    """The device collector for JAX-native tasks when cfg.minatar_source allows, else the host one."""
+    if is_jax_native(task) and cfg.minatar_source == "auto":
         env = JaxMinAtar(task, cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames)
         return DeviceCollector(env, seed, cfg.num_steps, clip_rewards=cfg.clip_rewards)
     return HostCollector(make_env(cfg, task, seed), cfg.num_steps, clip_rewards=cfg.clip_rewards)

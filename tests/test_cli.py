@@ -53,7 +53,7 @@ def test_train_then_evaluate_quick(tmp_path):
 @pytest.mark.slow
 def test_progress_compress_then_evaluate_a_boundary(tmp_path):
     train = _run(["bin/train", "--config", TINY, "--runs-dir", str(tmp_path), "--name", "pc", "--method", "progress-compress",
-                  "--minatar-source", "auto"])  # Breakout under lax.scan, SpaceInvaders on the host
+                  "--minatar-source", "auto"])  # Breakout and SpaceInvaders under lax.scan
     assert train.returncode == 0, train.stderr[-3000:]
     run = tmp_path / "pc"
     results = list(csv.DictReader((run / "results.csv").open()))

@@ -163,15 +163,34 @@ def test_the_jax_native_game_is_the_reference_game(task):
 
 
 def test_minatar_source_picks_the_collector():
-    """auto: gymnax under lax.scan only where it is the faster source (Breakout); gymnax: every
-    game it ports; host: the reference for every game."""
+    """auto: gymnax under lax.scan for the games it ports faithfully, the reference for the others;
+    host: the reference for every game."""
     from tapd_jax.config import Config
     from tapd_jax.rollout import DeviceCollector, HostCollector, make_collector
 
-    expect = {("auto", "MinAtar/Breakout"): DeviceCollector, ("auto", "MinAtar/SpaceInvaders"): HostCollector,
-              ("auto", "MinAtar/Freeway"): HostCollector, ("gymnax", "MinAtar/SpaceInvaders"): DeviceCollector,
-              ("gymnax", "MinAtar/Asterix"): HostCollector, ("host", "MinAtar/Breakout"): HostCollector}
+    expect = {("auto", "MinAtar/Breakout"): DeviceCollector, ("auto", "MinAtar/SpaceInvaders"): DeviceCollector,
+              ("auto", "MinAtar/Freeway"): DeviceCollector, ("auto", "MinAtar/Asterix"): HostCollector,
+              ("auto", "MinAtar/Seaquest"): HostCollector, ("host", "MinAtar/Breakout"): HostCollector}
     for (source, task), kind in expect.items():
         collector = make_collector(Config(tasks=(task,), num_processes=2, num_steps=2, minatar_source=source), task, seed=0)
         assert type(collector) is kind, (source, task)
         collector.close()
+
+
+@pytest.mark.parametrize("task", ["MinAtar/Breakout", "MinAtar/SpaceInvaders", "MinAtar/Freeway"])
+def test_reset_state_has_the_step_states_types(task):
+    """A weakly typed leaf in the reset state (gymnax's resets make one) gave the jitted rollout a
+    second signature: its second call compiled it again (SpaceInvaders' emulator measured 3k instead
+    of 100k env steps/s over 40 rollouts)."""
+    import jax.numpy as jnp
+
+    from tapd_jax.jax_envs import JaxMinAtar
+
+    env = JaxMinAtar(task, 3, 0.1, 100)
+    state, _ = jax.jit(env.reset)(0)
+    stepped, _ = jax.jit(env.step)(state, jnp.zeros(3, jnp.int32))
+
+    def signature(tree):
+        return [(x.shape, x.dtype, x.weak_type) for x in jax.tree.leaves(tree)]
+
+    assert signature(state) == signature(stepped)
