@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import gzip
 import json
 import math
 import sys
@@ -39,11 +40,13 @@ class Run:
 
 
 def _read_csv(path: Path, problems: list[str]) -> list[dict[str, str]] | None:
-    if not path.exists():
+    """Rows of a run's CSV, or of its gzipped copy (`<name>.csv.gz`, as results/ keeps them)."""
+    zipped = path.with_name(path.name + ".gz")
+    if not path.exists() and not zipped.exists():
         return None
     rows, bad = [], 0
     try:
-        with path.open(newline="") as f:
+        with (path.open(newline="") if path.exists() else gzip.open(zipped, "rt", newline="")) as f:
             reader = csv.DictReader(f)
             for r in reader:  # a row cut by a kill has missing trailing fields (None), extra ones a None key
                 if None in r or any(v is None for v in r.values()):

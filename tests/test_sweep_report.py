@@ -131,3 +131,16 @@ def test_calibration_window_means_and_bar(tmp_path):
     assert calibration.window_mean(steps, scores, 50, 50) == 2.0  # (0, 50]: 10 and 40
     assert np.isnan(calibration.window_mean(steps, scores, 30, 10))
     assert calibration.bar(0.56, 0.65) == 0.56 + 3 * 0.65 and calibration.bar(1.0, 0.1) == 3.0
+
+
+def test_a_gzipped_csv_reads_as_the_csv(tmp_path):
+    import gzip
+    import shutil
+
+    run = load_run(pc_run(tmp_path, 0), [])
+    path = tmp_path / "pc_s0" / "episodes.csv"
+    with path.open("rb") as src, gzip.open(path.with_name("episodes.csv.gz"), "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    path.unlink()
+    again = load_run(tmp_path / "pc_s0", [])
+    assert again.tables["episodes"] == run.tables["episodes"] and len(run.tables["episodes"]) == 4
