@@ -14,7 +14,8 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
-FORMAT_VERSION = 2  # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta
+FORMAT_VERSION = 3  # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic
+READS = (2, 3)  # a version-2 checkpoint restores with fresh intrinsic-reward statistics (it ran before they existed)
 
 
 class CheckpointError(RuntimeError):
@@ -76,15 +77,22 @@ def read_meta(path: str | Path) -> dict[str, Any]:
         meta = ocp.Checkpointer(ocp.JsonCheckpointHandler()).restore(path / "meta")
     except Exception as e:  # Orbax raises many kinds for unreadable files
         raise CheckpointError(f"checkpoint {path}: unreadable metadata ({type(e).__name__})") from None
-    if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
+    if not isinstance(meta, dict) or meta.get("format_version") not in READS:
         version = meta.get("format_version") if isinstance(meta, dict) else None
-        raise CheckpointError(f"checkpoint {path}: format version {version!r}, this code reads {FORMAT_VERSION}")
+        raise CheckpointError(f"checkpoint {path}: format version {version!r}, this code reads {', '.join(map(str, READS))}")
     return meta
 
 
 def restore(path: str | Path, target: Any) -> Any:
-    """The `state` item restored into the structure, shapes and dtypes of `target`."""
+    """The `state` item restored into the structure, shapes and dtypes of `target` (an AgentState
+    from a version-2 checkpoint: with the target's own intrinsic-reward statistics, fresh ones)."""
     path = Path(path).absolute()
+    if getattr(target, "intrinsic", None) is not None and read_meta(path)["format_version"] == 2:
+        return _restore(path, target.replace(intrinsic=None)).replace(intrinsic=target.intrinsic)
+    return _restore(path, target)
+
+
+def _restore(path: Path, target: Any) -> Any:
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
     try:
         return ocp.StandardCheckpointer().restore(path / "state", abstract)

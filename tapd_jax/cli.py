@@ -240,7 +240,7 @@ def _evaluation_target(args):
             raise UsageError("--config is for --random without --checkpoint (a checkpoint has its own config)")
         path = ckpt.resolve(args.checkpoint)
         meta = ckpt.read_meta(path)
-        cfg = config_lib.from_dict(meta["config"])
+        cfg = config_lib.from_saved(meta["config"])
     else:
         if not args.games:
             raise UsageError("--random without --checkpoint needs --games")

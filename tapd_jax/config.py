@@ -19,6 +19,18 @@ import yaml
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
 # MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace without a version
 MINATAR_GAMES = tuple(f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Freeway", "Asterix", "Seaquest"))
+INTRINSIC_NORMS = ("none", "return_std", "standardise")
+AGNOSTIC_KB_VALUES = ("regress", "none", "reset")
+VALUE_ADAPTOR_INITS = ("zeros", "orthogonal")
+# The options that keep the intrinsic reward's scale out of the task-agnostic phase's products (issue
+# 15), at the paper's (and this code's before them) settings: `--paper-literal`. Their defaults
+# were chosen by measurement (README, "The task-agnostic phase without scale leaks").
+PAPER_LITERAL = {
+    "intrinsic_reward_norm": "none",
+    "agnostic_kb_value": "regress",
+    "value_adaptor_init": "orthogonal",
+    "fisher_advantage_norm": False,
+}
 METHODS = ("a2c", "progress-compress", "tapd", "online-ewc", "progressive-nets", "finetune")
 
 
@@ -67,11 +79,27 @@ class Config:
     compress_actor: str = _field("kb", "Who acts in a compress phase: kb (paper Algorithm 2) or active (reference code).")
     fisher_target: str = _field("log_pi_advantage", "Per-sample Fisher of log pi * A (paper) or log_pi (classical EWC).")
     fisher_minmax: bool = _field(False, "Per-tensor min-max normalise each new Fisher (the authors' code).")
+    fisher_advantage_norm: bool = _field(
+        True, "Divide each Fisher rollout's advantages by their root mean square, so the Fisher is free of the "
+        "reward scale (false: the paper's log pi * A).")
+    ewc_penalty_gamma: bool = _field(
+        False, "EWC penalty (lambda/2) ewc_gamma F ||theta - theta*||^2 as the paper's eq. 10 writes it (false: "
+        "without ewc_gamma, as its Algorithm 1).")
     variation: int = _field(1, "TAPD variation (paper Section 4.2): 1 draws games, 2 one game, 3 one explore.")
     intrinsic_eps: float = _field(1e-6, "eps of the intrinsic reward log(L_forward + eps).", positive=True)
     forward_target: str = _field(
         "stop_gradient", "Forward-model target features: stop_gradient, gradient (reference code) or frozen (random encoder)."
     )
+    intrinsic_reward_norm: str = _field(
+        "standardise", "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of the "
+        "discounted intrinsic return, Burda et al. 2018) or standardise (running mean and std of the reward).")
+    agnostic_kb_value: str = _field(
+        "none", "The KB's value in task-agnostic compresses: regress (onto the explorer's intrinsic value, as every "
+        "compress), none (no value regression there) or reset (regress, then re-initialise the KB's value head when "
+        "the task-agnostic phase ends).")
+    value_adaptor_init: str = _field(
+        "zeros", "Initial weight of the value lateral adaptor (a fresh column reading the KB's value): zeros, or "
+        "orthogonal (+-1, the other adaptors' init).")
     intrinsic_episodic: bool = _field(False, "Cut intrinsic returns at terminals (default: non-episodic, Burda et al.).")
     agnostic_new_column: bool = _field(True, "Each task-agnostic draw starts a new active column (paper); false keeps it.")
     method: str = _field("progress-compress", f"Training method, one of {', '.join(METHODS)}.")
@@ -163,6 +191,10 @@ def validate(cfg: Config) -> Config:
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     if cfg.forward_target not in ("stop_gradient", "gradient", "frozen"):
         raise ConfigError(f"config key 'forward_target': must be stop_gradient, gradient or frozen, got {cfg.forward_target!r}")
+    for key, allowed in (("intrinsic_reward_norm", INTRINSIC_NORMS), ("agnostic_kb_value", AGNOSTIC_KB_VALUES),
+                         ("value_adaptor_init", VALUE_ADAPTOR_INITS)):
+        if getattr(cfg, key) not in allowed:
+            raise ConfigError(f"config key '{key}': must be {', '.join(allowed[:-1])} or {allowed[-1]}, got {getattr(cfg, key)!r}")
     if cfg.minatar_source not in ("auto", "host"):
         raise ConfigError(f"config key 'minatar_source': must be auto or host, got {cfg.minatar_source!r}")
     if not 0.0 <= cfg.sticky_action_prob <= 1.0:
@@ -190,6 +222,17 @@ def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
     elif cfg.agnostic_phase:
         raise ConfigError(f"config key 'agnostic_phase': true needs method tapd, not {cfg.method!r}")
     return validate(cfg)
+
+
+def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Config:
+    """The config a run saved (its config.yaml, a checkpoint's meta): keys it lacks take the values the
+    code had when it was written, not today's defaults (a run from before PAPER_LITERAL's keys ran so).
+    `known_keys_only` drops keys this code no longer has (reports) instead of raising (resuming)."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"config: expected a mapping of keys to values, got {type(values).__name__}")
+    if known_keys_only:
+        values = {k: v for k, v in values.items() if k in FIELDS}
+    return from_dict({**PAPER_LITERAL, **values})
 
 
 def load(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Config:

@@ -32,9 +32,18 @@ from flax import struct
 from tapd_jax.envs import EnvSpec
 from tapd_jax.evaluation import Act, make_act
 from tapd_jax.fisher import make_fisher_step, minmax_normalise, online_update
-from tapd_jax.methods import Phase
+from tapd_jax.methods import Phase, agnostic_draws
+from tapd_jax.reward_norm import RewardStats
 from tapd_jax.rollout import Rollout
-from tapd_jax.state import AgentState, RunPosition, TrainState, networks, new_progressive_column, reinit_active
+from tapd_jax.state import (
+    AgentState,
+    RunPosition,
+    TrainState,
+    networks,
+    new_progressive_column,
+    reinit_active,
+    reset_kb_value_head,
+)
 from tapd_jax.steps import make_a2c_steps, make_distill_step, make_explore_steps, make_progressive_steps
 
 
@@ -58,14 +67,21 @@ class RunSteps:
                    make_explore_steps(column, forward_model, cfg, a2c), make_progressive_steps(spec.num_actions, cfg))
 
 
+def advantage_normalised(advantages: jax.Array) -> jax.Array:
+    """A / sqrt(mean(A^2)) over a rollout's samples (fisher_advantage_norm); all-zero A stay zero."""
+    return advantages / jnp.sqrt(jnp.mean(advantages**2) + 1e-12)
+
+
 def _count(carry_steps: jax.Array, batch: Rollout) -> jax.Array:
     return carry_steps + batch.actions.size  # env steps: T x N
 
 
 def ewc_switch(cfg, ewc_possible: jax.Array, steps_done: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Online EWC is on once a Fisher exists, after ewc_start env steps of the phase -> (on, lambda)."""
+    """Online EWC is on once a Fisher exists, after ewc_start env steps of the phase -> (on, the
+    penalty's factor: lambda, or lambda * ewc_gamma as the paper's eq. 10 has it)."""
     on = ewc_possible & (steps_done >= cfg.ewc_start)
-    return on, jnp.where(on, jnp.float32(cfg.ewc_lambda), jnp.float32(0.0))
+    factor = cfg.ewc_lambda * (cfg.ewc_gamma if cfg.ewc_penalty_gamma else 1.0)
+    return on, jnp.where(on, jnp.float32(factor), jnp.float32(0.0))
 
 
 class Learner:
@@ -94,6 +110,7 @@ class ActiveCarry:
     active: TrainState
     kb_params: Any  # the KB the laterals read, as it was when the phase began (None: laterals off)
     forward: TrainState | None  # the forward model (explore only)
+    intrinsic: RewardStats | None  # the intrinsic reward's running statistics (explore only)
     key: jax.Array
     laterals: bool = struct.field(pytree_node=False)  # static: two compilations, never one per call
 
@@ -106,6 +123,9 @@ class ProgressLearner(Learner):
         return True
 
     def begin(self, agent, position, phase):
+        if (self.cfg.agnostic_kb_value == "reset" and not phase.agnostic and self.cfg.method == "tapd"
+                and position.compresses_done == len(agnostic_draws(self.cfg))):  # the task-agnostic phase just ended
+            agent = reset_kb_value_head(self.cfg, self.steps.spec, agent)
         if self.fresh_column():  # a new active column, adaptors and optimiser state
             agent = reinit_active(self.cfg, self.steps.spec, agent)
         agent = agent.replace(lateral_kb=agent.kb.params)  # the KB as it is now, frozen for the phase
@@ -113,7 +133,7 @@ class ProgressLearner(Learner):
 
     def init(self, agent, position, phase) -> ActiveCarry:
         return ActiveCarry(active=agent.active, kb_params=agent.lateral_kb if position.laterals else None,
-                           forward=None, key=agent.key, laterals=position.laterals)
+                           forward=None, intrinsic=None, key=agent.key, laterals=position.laterals)
 
     def act(self, carry: ActiveCarry, obs):
         a2c = self.steps.a2c
@@ -143,15 +163,15 @@ class ExploreLearner(ProgressLearner):
         return self.cfg.agnostic_new_column
 
     def init(self, agent, position, phase) -> ActiveCarry:
-        return super().init(agent, position, phase).replace(forward=agent.forward)
+        return super().init(agent, position, phase).replace(forward=agent.forward, intrinsic=agent.intrinsic)
 
     def update(self, carry: ActiveCarry, batch: Rollout):
-        active, forward, metrics = self.steps.explore.update(carry.active, carry.forward, carry.kb_params, batch,
-                                                             laterals=carry.laterals)
-        return carry.replace(active=active, forward=forward), metrics
+        active, forward, intrinsic, metrics = self.steps.explore.update(
+            carry.active, carry.forward, carry.intrinsic, carry.kb_params, batch, laterals=carry.laterals)
+        return carry.replace(active=active, forward=forward, intrinsic=intrinsic), metrics
 
     def write(self, carry: ActiveCarry, agent):
-        return agent.replace(active=carry.active, forward=carry.forward, key=carry.key)
+        return agent.replace(active=carry.active, forward=carry.forward, intrinsic=carry.intrinsic, key=carry.key)
 
 
 # ---------------------------------------------------------------- the KB
@@ -165,6 +185,7 @@ class CompressCarry:
     key: jax.Array
     steps_done: jax.Array  # env steps of the phase
     ewc_possible: jax.Array  # a Fisher exists
+    value_coef: jax.Array  # weight of the KB value regression (0 in task-agnostic compresses under agnostic_kb_value none)
     laterals: bool = struct.field(pytree_node=False)
 
 
@@ -172,13 +193,16 @@ class CompressLearner(Learner):
     """compress: distil the active column (the teacher, reading the KB as it was during its
     progress phase, so it stays fixed while the KB moves) into the KB: KL + value regression +
     online EWC from the second compress on, after ewc_start env steps of the phase. The KB acts
-    (paper Algorithm 2) unless compress_actor is active."""
+    (paper Algorithm 2) unless compress_actor is active. In the task-agnostic phase the teacher's
+    value is an intrinsic one: agnostic_kb_value none leaves it out of the KB."""
 
     def init(self, agent, position, phase) -> CompressCarry:
         return CompressCarry(
             kb=agent.kb, teacher=agent.active.params, teacher_kb=agent.lateral_kb if position.laterals else None,
             fisher=agent.fisher, anchor=agent.anchor, key=agent.key,
             steps_done=jnp.int32(position.phase_steps_done), ewc_possible=jnp.bool_(position.fishers_done > 0),
+            value_coef=jnp.float32(0.0 if phase.agnostic and self.cfg.agnostic_kb_value == "none"
+                                   else self.cfg.distill_value_coef),
             laterals=position.laterals,
         )
 
@@ -193,7 +217,7 @@ class CompressLearner(Learner):
         on, ewc_lambda = ewc_switch(self.cfg, carry.ewc_possible, carry.steps_done)
         obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
         kb, metrics = self.steps.distill(carry.kb, carry.teacher, carry.teacher_kb, obs, carry.fisher, carry.anchor,
-                                         ewc_lambda, laterals=carry.laterals)
+                                         ewc_lambda, carry.value_coef, laterals=carry.laterals)
         return carry.replace(kb=kb, steps_done=_count(carry.steps_done, batch)), {**metrics, "ewc_on": on.astype(jnp.float32)}
 
     def write(self, carry: CompressCarry, agent):
@@ -207,6 +231,7 @@ class CompressLearner(Learner):
 class FisherCarry:
     params: Any  # the KB, acting
     forward_params: Any  # the forward model giving the intrinsic rewards (task-agnostic phase), else None
+    intrinsic: RewardStats | None  # their normalisation's statistics (task-agnostic phase), else None
     key: jax.Array
     sums: Any  # sum over the samples so far of the per-sample squared gradients
     steps_done: jax.Array  # samples collected so far
@@ -218,13 +243,17 @@ class FisherLearner(Learner):
     """fisher: the KB acts for phase.steps samples; F <- ewc_gamma F + F_new (per-sample
     squared gradients of log pi * A), theta* <- KB. A_t are n-step advantages under the KB's value
     head with the rewards the phase learns from: clipped extrinsic ones, or in the task-agnostic
-    phase the intrinsic ones exactly as the explore A2C gets them."""
+    phase the intrinsic ones as the explore A2C gets them (normalised with the statistics the
+    explore left). fisher_advantage_norm divides each rollout's A by their root mean square, so
+    F = mean (A / rms(A))^2 (d log pi)^2: free of the reward scale, and the classical Fisher where
+    |A| is constant."""
 
     checkpoints_mid_phase = False  # samples are not checkpointed: a stopped Fisher phase is redone
 
     def init(self, agent, position, phase) -> FisherCarry:
         kb = agent.kb.params
-        return FisherCarry(params=kb, forward_params=agent.forward.params if phase.agnostic else None, key=agent.key,
+        return FisherCarry(params=kb, forward_params=agent.forward.params if phase.agnostic else None,
+                           intrinsic=agent.intrinsic if phase.agnostic else None, key=agent.key,
                            sums=jax.tree.map(jnp.zeros_like, kb), steps_done=jnp.int32(0), samples=jnp.int32(phase.steps),
                            agnostic=phase.agnostic)
 
@@ -237,14 +266,17 @@ class FisherLearner(Learner):
 
     def _update(self, carry: FisherCarry, batch: Rollout):
         if carry.agnostic:
-            batch, _ = self.steps.explore.intrinsic_batch(carry.forward_params, batch)
+            batch, _ = self.steps.explore.intrinsic_batch(carry.forward_params, carry.intrinsic, batch)
         advantages = self.steps.a2c.advantages(carry.params, None, batch, laterals=False).reshape(-1)
+        raw_abs_mean = jnp.mean(jnp.abs(advantages))
+        if self.cfg.fisher_advantage_norm:
+            advantages = advantage_normalised(advantages)
         index = carry.steps_done + jnp.arange(advantages.shape[0])
         weights = (index < carry.samples).astype(jnp.float32)
         obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
         sums = self.steps.fisher(carry.params, obs, batch.actions.reshape(-1), advantages, weights)
         carry = carry.replace(sums=jax.tree.map(jnp.add, carry.sums, sums), steps_done=_count(carry.steps_done, batch))
-        return carry, {"advantage_abs_mean": jnp.mean(jnp.abs(advantages))}
+        return carry, {"advantage_abs_mean": raw_abs_mean}
 
     def write(self, carry: FisherCarry, agent):
         return agent.replace(key=carry.key)

@@ -55,7 +55,7 @@ class Column(nn.Module):
     them: 1, the KB, for P&C and TAPD; k for the k+1-th column of Progressive Nets) an adaptor adds
     into the matching layer after its nonlinearity: a 1x1 conv for conv features, a linear map for
     the other MLP layers, a 512-512 one-hidden-layer MLP for the last hidden layer, a scalar linear
-    for the value. Adaptor j of layer L is named lat{j}_{L}. The lateral inputs are put under
+    for the value (zero at init unless value_adaptor_init is orthogonal). Adaptor j of layer L is named lat{j}_{L}. The lateral inputs are put under
     stop_gradient here: nothing through them moves the columns they come from. Initialise with
     `lateral` given so the adaptor parameters exist; `lateral=None` then gives exactly the column
     without adaptors.
@@ -64,6 +64,7 @@ class Column(nn.Module):
     num_actions: int
     mlp_hidden: tuple[int, ...] = (64, 64)
     lateral_columns: int = 1
+    value_adaptor_init: str = "orthogonal"  # or "zeros" (config value_adaptor_init)
 
     @nn.compact
     def __call__(
@@ -100,7 +101,10 @@ class Column(nn.Module):
                 adaptor = partial(nn.Dense, size, kernel_init=_relu_init, bias_init=_zeros)
             x = add_lateral(name, x, adaptor)
         value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="critic")(x)
-        value = add_lateral("value", value, partial(nn.Dense, 1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros))
+        # the value adaptor reads the other column's value: at init +-1 (orthogonal) it hands a fresh
+        # column that value's scale; zeros (the default) starts it at the column's own value
+        value_init = _zeros if self.value_adaptor_init == "zeros" else nn.initializers.orthogonal(1.0)
+        value = add_lateral("value", value, partial(nn.Dense, 1, kernel_init=value_init, bias_init=_zeros))
         logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), bias_init=_zeros, name="actor")(x)
         acts["value"] = value
         return logits, value[:, 0], acts
@@ -120,7 +124,7 @@ def init_column(column: Column, key: jax.Array, obs: jax.Array) -> Any:
     k_probe, k_init = jax.random.split(key)
     if not column.lateral_columns:  # a plain column (the KB) reads no one: no activations to probe
         return column.init(k_init, obs)
-    plain = Column(column.num_actions, column.mlp_hidden, lateral_columns=0)
+    plain = column.clone(lateral_columns=0)
     _, _, acts = plain.apply(plain.init(k_probe, obs), obs)
     return column.init(k_init, obs, [acts] * column.lateral_columns)
 

@@ -177,7 +177,7 @@ def _phase_starts(run: Run) -> dict[int, int]:
     from tapd_jax import config as config_lib
     from tapd_jax.methods import schedule
 
-    cfg = config_lib.from_dict({k: v for k, v in run.config.items() if k in config_lib.FIELDS})
+    cfg = config_lib.from_saved(run.config, known_keys_only=True)
     per = cfg.num_steps * cfg.num_processes
     starts, step = {}, 0
     for i, p in enumerate(schedule(cfg)):

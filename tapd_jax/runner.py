@@ -75,7 +75,7 @@ class Runner:
         path = ckpt_lib.resolve(run_dir)
         meta = ckpt_lib.read_meta(path)
         try:
-            cfg = config_lib.from_dict(meta["config"])
+            cfg = config_lib.from_saved(meta["config"])
         except config_lib.ConfigError as e:
             raise CheckpointError(f"checkpoint {path}: its config no longer loads ({e})") from None
         if _schedule_json(methods.schedule(cfg)) != meta.get("schedule"):

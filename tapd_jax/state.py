@@ -18,6 +18,7 @@ from flax import struct
 
 from tapd_jax.envs import EnvSpec
 from tapd_jax.networks import Column, ForwardModel, init_column
+from tapd_jax.reward_norm import RewardStats, init_stats
 
 
 def make_optimizer(cfg) -> optax.GradientTransformation:
@@ -62,6 +63,7 @@ class AgentState:
     anchor: Any  # theta*: the KB's parameters at the last Fisher phase (after its compress, or its task)
     key: jax.Array
     columns: tuple = ()  # Progressive Nets: one train state per task column, column k reading columns 0..k-1
+    intrinsic: RewardStats | None = None  # running statistics of the intrinsic reward (task-agnostic phase)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,11 +93,15 @@ class RunPosition:
         return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
 
 
+def make_column(cfg, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
+    """The column of this config (active column, KB with lateral_columns=0, a Progressive column)."""
+    actions = spec_or_actions if isinstance(spec_or_actions, int) else spec_or_actions.num_actions
+    return Column(actions, tuple(cfg.mlp_hidden), lateral_columns=lateral_columns,
+                  value_adaptor_init=cfg.value_adaptor_init)
+
+
 def networks(cfg, spec: EnvSpec) -> tuple[Column, ForwardModel]:
-    return (
-        Column(spec.num_actions, tuple(cfg.mlp_hidden)),
-        ForwardModel(spec.num_actions, tuple(cfg.mlp_hidden)),
-    )
+    return make_column(cfg, spec), ForwardModel(spec.num_actions, tuple(cfg.mlp_hidden))
 
 
 def _dummy_obs(spec: EnvSpec) -> jax.Array:
@@ -120,7 +126,7 @@ def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
 
 def new_progressive_column(cfg, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
     """Column k of Progressive Nets: the column architecture with adaptors from k earlier columns."""
-    column = Column(spec.num_actions, tuple(cfg.mlp_hidden), lateral_columns=k)
+    column = make_column(cfg, spec, lateral_columns=k)
     return TrainState.create(init_column(column, key, _dummy_obs(spec)), make_optimizer(cfg))
 
 
@@ -144,7 +150,22 @@ def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
         columns=tuple(
             new_progressive_column(cfg, spec, k, jax.random.fold_in(key, 1000 + k)) for k in range(progressive_columns)
         ),
+        intrinsic=init_stats(cfg.num_processes),
     )
+
+
+def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
+    """The KB's critic re-initialised (kernel and bias as a fresh column's), its optimiser state
+    for it zeroed; the rest of the KB as it is (agnostic_kb_value: reset)."""
+    key, sub = jax.random.split(agent.key)
+    fresh = new_column_state(cfg, spec, sub, adaptors=False)
+
+    def take_critic(path, mine, new):
+        return new if "critic" in jax.tree_util.keystr(path) else mine
+
+    kb = agent.kb.replace(params=jax.tree_util.tree_map_with_path(take_critic, agent.kb.params, fresh.params),
+                          opt_state=jax.tree_util.tree_map_with_path(take_critic, agent.kb.opt_state, fresh.opt_state))
+    return agent.replace(kb=kb, key=key)
 
 
 def reinit_active(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:

@@ -16,10 +16,12 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from tapd_jax import reward_norm
 from tapd_jax.losses import a2c_loss, distill_kl, ewc_penalty, forward_loss, intrinsic_reward, nstep_returns
 from tapd_jax.networks import Column, ForwardModel, column_forward, progressive_forward
+from tapd_jax.reward_norm import RewardStats
 from tapd_jax.rollout import Rollout
-from tapd_jax.state import TrainState, make_optimizer
+from tapd_jax.state import TrainState, make_column, make_optimizer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,7 +150,7 @@ def make_progressive_steps(num_actions: int, cfg) -> ProgressiveSteps:
     tx = make_optimizer(cfg)
 
     def columns(n: int) -> list[Column]:
-        return [Column(num_actions, tuple(cfg.mlp_hidden), lateral_columns=k) for k in range(n)]
+        return [make_column(cfg, num_actions, lateral_columns=k) for k in range(n)]
 
     @partial(jax.jit, static_argnames=("greedy",))
     def act(params: tuple, obs: jax.Array, key: jax.Array, *, greedy: bool = False):
@@ -169,16 +171,18 @@ def make_progressive_steps(num_actions: int, cfg) -> ProgressiveSteps:
 def make_distill_step(column: Column, cfg):
     """Jitted compress step on the KB: KL(pi_active || pi_kb) + c (V_kb - V_active)^2 + EWC.
 
-    `update(kb, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, *, laterals)`.
+    `update(kb, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, value_coef, *, laterals)`.
     The teacher is the active column reading `teacher_kb_params` (the KB as it was when the
     compress began) through its laterals, so it is a fixed policy; nothing here moves it.
-    `ewc_lambda` is a traced scalar (0 switches the penalty off without a recompile).
+    `ewc_lambda` and `value_coef` (c) are traced scalars (0 switches the penalty or the value
+    regression off without a recompile).
     """
-    temperature, value_coef = cfg.distill_temperature, cfg.distill_value_coef
+    temperature = cfg.distill_temperature
     tx = make_optimizer(cfg)
 
     @partial(jax.jit, static_argnames=("laterals",))
-    def update(kb: TrainState, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, *, laterals: bool):
+    def update(kb: TrainState, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, value_coef, *,
+               laterals: bool):
         teacher_logits, teacher_values, _ = column_forward(column, active_params, teacher_kb_params, obs, laterals)
 
         def loss_fn(params):
@@ -206,9 +210,9 @@ class ExploreSteps:
     """Jitted steps of the task-agnostic phase: intrinsic rewards and the joint explore update."""
 
     forward_loss: Callable[..., tuple[jax.Array, Any]]  # (forward params, batch) -> (L_forward, per-sample parts)
-    rewards: Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
+    rewards: Callable[..., tuple[jax.Array, dict[str, jax.Array]]]  # raw r_i = log(L_forward + eps), [T, N]
     intrinsic_batch: Callable[..., tuple[Rollout, dict[str, jax.Array]]]  # the rollout as the explore A2C sees it
-    update: Callable[..., tuple[TrainState, TrainState, dict[str, jax.Array]]]
+    update: Callable[..., tuple[TrainState, TrainState, RewardStats, dict[str, jax.Array]]]
 
 
 def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2CSteps) -> ExploreSteps:
@@ -218,13 +222,15 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
     stop_gradient ("stop_gradient", default), trained through ("gradient", the reference code), or
     the encoder is never trained ("frozen": random features, Burda et al. 2018). Transitions across
     a game reset (the next frame belongs to a new game) are left out of L_forward and get the
-    batch-mean reward. The intrinsic return is non-episodic unless cfg.intrinsic_episodic: a
-    log reward is mostly negative, and cutting returns at terminals would pay the agent to die.
-    The rollout's extrinsic rewards are never read.
+    batch-mean reward. The rewards are then normalised as cfg.intrinsic_reward_norm says
+    (`reward_norm.py`; statistics updated with each explore rollout). The intrinsic return is
+    non-episodic unless cfg.intrinsic_episodic: a log reward is mostly negative, and cutting
+    returns at terminals would pay the agent to die. The rollout's extrinsic rewards are never read.
     """
     if cfg.forward_target not in FORWARD_TARGETS:
         raise ValueError(f"forward_target must be one of {FORWARD_TARGETS}, got {cfg.forward_target!r}")
     eps, target, episodic = cfg.intrinsic_eps, cfg.forward_target, cfg.intrinsic_episodic
+    norm, gamma = cfg.intrinsic_reward_norm, cfg.gamma
     tx = make_optimizer(cfg)
 
     def forward_loss_fn(params: Any, batch: Rollout):
@@ -253,7 +259,7 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
 
     @jax.jit
     def rewards(forward_params: Any, batch: Rollout):
-        """Intrinsic rewards [T, N] of a rollout under the current forward model (no update)."""
+        """Raw intrinsic rewards [T, N] of a rollout under the current forward model (no update, no normalisation)."""
         _, (per_sample, valid, phi_t) = forward_loss_fn(forward_params, batch)
         return rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
 
@@ -263,29 +269,36 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
         none = jnp.zeros_like(batch.terminals)
         return batch.replace(rewards=r, terminals=none, truncations=none)
 
+    def return_cuts(batch: Rollout) -> jax.Array:  # where the intrinsic return is cut (never, unless episodic)
+        return (batch.terminals | batch.truncations) if episodic else jnp.zeros_like(batch.terminals)
+
     @jax.jit
-    def intrinsic_batch(forward_params: Any, batch: Rollout) -> tuple[Rollout, dict[str, jax.Array]]:
-        """The rollout with intrinsic rewards under the current forward model, terminals and
-        truncations cleared unless intrinsic_episodic (what the explore A2C and the task-agnostic
-        Fisher learn from)."""
+    def intrinsic_batch(forward_params: Any, stats: RewardStats, batch: Rollout) -> tuple[Rollout, dict[str, jax.Array]]:
+        """The rollout with intrinsic rewards under the current forward model, normalised with
+        `stats` as they are (not updated), terminals and truncations cleared unless
+        intrinsic_episodic (what the task-agnostic Fisher learns from)."""
         r, metrics = rewards(forward_params, batch)
-        return with_intrinsic_rewards(batch, r), metrics
+        return with_intrinsic_rewards(batch, reward_norm.normalise(stats, r, norm=norm)), metrics
 
     @partial(jax.jit, static_argnames=("laterals",))
-    def update(active: TrainState, forward: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
-        """Rewards from the forward model before its step, then one A2C step and one forward step."""
+    def update(active: TrainState, forward: TrainState, stats: RewardStats, kb_params: Any, batch: Rollout, *, laterals: bool):
+        """Rewards from the forward model before its step, the statistics updated with them and the
+        rewards normalised, then one A2C step and one forward step -> (active, forward, stats, metrics)."""
         (loss, (per_sample, valid, phi_t)), grads = jax.value_and_grad(forward_loss_fn, has_aux=True)(forward.params, batch)
         if target == "frozen":
             grads = jax.tree_util.tree_map_with_path(
                 lambda path, g: jnp.zeros_like(g) if "encoder" in jax.tree_util.keystr(path) else g, grads
             )
         r, metrics = rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
-        active, a2c_metrics = a2c.update(active, kb_params, with_intrinsic_rewards(batch, r), laterals=laterals)
+        stats = reward_norm.update(stats, r, return_cuts(batch), norm=norm, gamma=gamma)
+        r_learned = reward_norm.normalise(stats, r, norm=norm)
+        active, a2c_metrics = a2c.update(active, kb_params, with_intrinsic_rewards(batch, r_learned), laterals=laterals)
         forward = forward.apply_gradients(grads, tx)
         metrics = {
             **a2c_metrics, **metrics, "forward_loss": loss, "forward_grad_norm": optax.global_norm(grads),
-            "forward_param_norm": optax.global_norm(forward.params),
+            "forward_param_norm": optax.global_norm(forward.params), "intrinsic_reward_learned": jnp.mean(r_learned),
+            "intrinsic_norm_mean": stats.mean, "intrinsic_norm_std": jnp.sqrt(stats.var),
         }
-        return active, forward, metrics
+        return active, forward, stats, metrics
 
     return ExploreSteps(forward_loss=forward_loss_fn, rewards=rewards, intrinsic_batch=intrinsic_batch, update=update)

@@ -141,7 +141,7 @@ def _finished(run: Run) -> bool:
     from tapd_jax import config as config_lib
     from tapd_jax.methods import schedule
 
-    cfg = config_lib.from_dict({k: v for k, v in run.config.items() if k in config_lib.FIELDS})
+    cfg = config_lib.from_saved(run.config, known_keys_only=True)
     return {int(r["phase_index"]) for r in run.tables["phases"]} >= set(range(len(schedule(cfg))))
 
 

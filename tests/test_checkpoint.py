@@ -71,6 +71,9 @@ def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
     meta_file.write_text(json.dumps({**data, "format_version": 999}))
     with pytest.raises(ckpt.CheckpointError, match="format version 999"):
         ckpt.read_meta(path)
+    with pytest.raises(ckpt.CheckpointError, match="format version 999"):
+        ckpt.restore(path, new_agent(cfg, ATARI_SPEC))
+    meta_file.write_text(json.dumps(data))
     # a state that does not fit the target (CartPole networks) is refused, not mis-restored
     from tapd_jax.envs import env_spec
 

@@ -12,6 +12,8 @@ from tapd_jax.methods import Phase, schedule
 from tapd_jax.state import networks, new_agent
 from tapd_jax.steps import make_distill_step
 
+VALUE_COEF = jnp.float32(Config().distill_value_coef)
+
 
 @pytest.fixture(scope="module")
 def setup():
@@ -30,12 +32,12 @@ def test_distill_step_lowers_the_kl_to_the_teacher_reading_its_kb(setup):
     kb = agent.kb
     kls = []
     for _ in range(30):
-        kb, m = distill(kb, agent.active.params, agent.lateral_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), laterals=True)
+        kb, m = distill(kb, agent.active.params, agent.lateral_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), VALUE_COEF, laterals=True)
         kls.append(float(m["kl"]))
     assert kls[-1] < 0.5 * kls[0], kls
     # the teacher is the active column reading teacher_kb_params: another KB there is another teacher
     other_kb = jax.tree.map(lambda p: p * 3.0, agent.lateral_kb)
-    _, m_other = distill(kb, agent.active.params, other_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), laterals=True)
+    _, m_other = distill(kb, agent.active.params, other_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), VALUE_COEF, laterals=True)
     assert abs(float(m_other["kl"]) - kls[-1]) > 1e-3
     assert float(m["ewc"]) == 0.0
     assert distill._cache_size() == 1
@@ -46,7 +48,7 @@ def test_ewc_term_in_the_step_pulls_towards_the_anchor(setup):
     fisher = jax.tree.map(lambda p: jnp.full_like(p, 10.0), agent.kb.params)
     anchor = jax.tree.map(lambda p: p + 0.01, agent.kb.params)  # theta - theta* = -0.01 everywhere
     n = sum(p.size for p in jax.tree.leaves(anchor))
-    _, m = distill(agent.kb, agent.active.params, agent.lateral_kb, obs, fisher, anchor, jnp.float32(2.0), laterals=False)
+    _, m = distill(agent.kb, agent.active.params, agent.lateral_kb, obs, fisher, anchor, jnp.float32(2.0), VALUE_COEF, laterals=False)
     np.testing.assert_allclose(m["ewc"], 0.5 * 2.0 * 10.0 * 1e-4 * n, rtol=1e-3)
     assert distill._cache_size() == 2  # one per laterals setting; lambda is traced
 

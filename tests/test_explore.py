@@ -58,7 +58,7 @@ def test_forward_step_lowers_the_forward_loss_on_a_fixed_batch():
     active, forward = agent.active, agent.forward
     losses = []
     for _ in range(10):
-        active, forward, m = explore.update(active, forward, None, batch, laterals=False)
+        active, forward, _, m = explore.update(active, forward, agent.intrinsic, None, batch, laterals=False)
         losses.append(float(m["forward_loss"]))
     assert losses[-1] < 0.5 * losses[0], losses
     assert set(m) >= {"intrinsic_reward", "forward_loss", "feature_std", "entropy", "policy_loss"}
@@ -97,7 +97,7 @@ def test_forward_loss_target_gradient_per_option(target, through):
 @pytest.mark.parametrize("target, encoder_moves", [("stop_gradient", True), ("gradient", True), ("frozen", False)])
 def test_encoder_training_per_option(target, encoder_moves):
     cfg, model, explore, agent = _steps(forward_target=target)
-    _, forward, _ = explore.update(agent.active, agent.forward, None, _batch(), laterals=False)
+    _, forward, _, _ = explore.update(agent.active, agent.forward, agent.intrinsic, None, _batch(), laterals=False)
     before, after = agent.forward.params["params"], forward.params["params"]
     moved = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(before["encoder"]), jax.tree.leaves(after["encoder"]), strict=True)]
     assert any(moved) == encoder_moves and all(moved) == encoder_moves
@@ -108,8 +108,8 @@ def test_extrinsic_reward_is_never_used():
     cfg, model, explore, agent = _steps()
     zero = _batch(rewards=np.zeros((3, 2), np.float32))
     rand = _batch(rewards=np.random.default_rng(5).normal(size=(3, 2)).astype(np.float32) * 100)
-    out_a = explore.update(agent.active, agent.forward, agent.kb.params, zero, laterals=True)
-    out_b = explore.update(agent.active, agent.forward, agent.kb.params, rand, laterals=True)
+    out_a = explore.update(agent.active, agent.forward, agent.intrinsic, agent.kb.params, zero, laterals=True)
+    out_b = explore.update(agent.active, agent.forward, agent.intrinsic, agent.kb.params, rand, laterals=True)
     jax.tree.map(np.testing.assert_array_equal, out_a, out_b)
 
 
