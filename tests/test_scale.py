@@ -1,0 +1,201 @@
+"""Issue 15: what keeps the intrinsic reward's scale out of the task-agnostic phase's products.
+
+The normalisations against hand-computed numbers, their statistics through a checkpoint, the two
+scale experiments (tapd_jax/scale_checks.py) under the defaults and the paper-literal settings,
+the Fisher's advantage normalisation against a plain loop, the KB value options, eq. 10's gamma.
+"""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tapd_jax import checkpoint as ckpt
+from tapd_jax import reward_norm, scale_checks
+from tapd_jax.config import PAPER_LITERAL, Config
+from tapd_jax.envs import EnvSpec
+from tapd_jax.fisher import sample_objective
+from tapd_jax.learners import CompressLearner, FisherLearner, ProgressLearner, RunSteps, ewc_switch
+from tapd_jax.methods import Phase
+from tapd_jax.state import RunPosition, make_column, new_agent
+
+REWARDS = np.array([[-4.0, -6.0], [-5.0, -3.0], [-2.0, -8.0]], np.float32)  # [T=3, N=2]
+MORE = np.array([[-1.0, -9.0]], np.float32)
+NO_CUTS = np.zeros((3, 2), bool)
+
+
+def test_standardise_hand_numbers():
+    """Mean and population variance of every reward seen, the rewards standardised with them."""
+    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="standardise", gamma=0.99)
+    # the six rewards: mean -28/6, var = mean(r^2) - mean^2 = 154/6 - (28/6)^2
+    np.testing.assert_allclose([stats.count, stats.mean, stats.var], [6, -28 / 6, 154 / 6 - (28 / 6) ** 2], rtol=1e-6)
+    out = reward_norm.normalise(stats, REWARDS, norm="standardise")
+    np.testing.assert_allclose(out, (REWARDS + 28 / 6) / np.sqrt(154 / 6 - (28 / 6) ** 2 + 1e-8), rtol=1e-5)
+    # a second rollout merges: the statistics of all eight rewards
+    stats = reward_norm.update(stats, MORE, np.zeros((1, 2), bool), norm="standardise", gamma=0.99)
+    every = np.concatenate([REWARDS.ravel(), MORE.ravel()])
+    np.testing.assert_allclose([stats.count, stats.mean, stats.var], [8, every.mean(), every.var()], rtol=1e-5)
+
+
+def test_return_std_hand_numbers():
+    """G_t = r_t + gamma G_{t-1} per env, continued across rollouts; rewards / std(every G)."""
+    g = 0.5
+    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="return_std", gamma=g)
+    env0 = [-4.0, -4.0 * g - 5.0, (-4.0 * g - 5.0) * g - 2.0]  # -4, -7, -5.5
+    env1 = [-6.0, -6.0 * g - 3.0, (-6.0 * g - 3.0) * g - 8.0]  # -6, -6, -11
+    returns = np.array(env0 + env1)
+    np.testing.assert_allclose(stats.discounted, [env0[-1], env1[-1]], rtol=1e-6)
+    np.testing.assert_allclose([stats.mean, stats.var], [returns.mean(), returns.var()], rtol=1e-5)
+    np.testing.assert_allclose(reward_norm.normalise(stats, REWARDS, norm="return_std"),
+                               REWARDS / np.sqrt(returns.var() + 1e-8), rtol=1e-5)
+    stats = reward_norm.update(stats, MORE, np.zeros((1, 2), bool), norm="return_std", gamma=g)
+    every = np.concatenate([returns, [env0[-1] * g - 1.0, env1[-1] * g - 9.0]])
+    np.testing.assert_allclose(stats.discounted, every[-2:], rtol=1e-6)
+    np.testing.assert_allclose(stats.var, every.var(), rtol=1e-5)
+    # an episodic return is cut after a terminal: env 0's G starts again at step 2
+    cuts = NO_CUTS.copy()
+    cuts[1, 0] = True
+    cut = reward_norm.discounted_returns(jnp.zeros(2), REWARDS, cuts, g)
+    np.testing.assert_allclose(cut[:, 0], [-4.0, -7.0, -2.0], rtol=1e-6)
+
+
+def test_none_leaves_rewards_and_statistics_alone():
+    stats = reward_norm.init_stats(2)
+    assert reward_norm.update(stats, REWARDS, NO_CUTS, norm="none", gamma=0.99) is stats
+    np.testing.assert_array_equal(reward_norm.normalise(stats, REWARDS, norm="none"), REWARDS)
+    with pytest.raises(ValueError, match="intrinsic_reward_norm"):
+        reward_norm.normalise(stats, REWARDS, norm="whiten")
+
+
+def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path):
+    spec = EnvSpec((4,), np.dtype(np.float32), 2)
+    cfg = Config(num_processes=2, tasks=("CartPole-v1",))
+    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS / 3.0, NO_CUTS, norm="return_std", gamma=0.99)
+    agent = new_agent(cfg, spec).replace(intrinsic=stats)
+    saver = ckpt.Checkpointer(tmp_path)
+    path = saver.save(7, agent, {"config": cfg.to_dict()}, permanent=True)
+    saver.close()
+    restored = ckpt.restore(path, new_agent(cfg, spec)).intrinsic
+    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(stats), strict=True):
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    # a checkpoint written before the statistics existed (format 2): restored with fresh ones
+    old = ckpt.Checkpointer(tmp_path / "old")
+    path = old.save(7, agent.replace(intrinsic=None), {"config": cfg.to_dict()}, permanent=True)
+    old.close()
+    meta_file = next((path / "meta").glob("*"))
+    meta_file.write_text(json.dumps({**json.loads(meta_file.read_text()), "format_version": 2}))
+    back = ckpt.restore(path, new_agent(cfg, spec))
+    assert float(back.intrinsic.count) == 0.0 and back.intrinsic.discounted.shape == (2,)
+    np.testing.assert_array_equal(back.kb.params["params"]["actor"]["kernel"], agent.kb.params["params"]["actor"]["kernel"])
+
+
+def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
+    """Reward -5 + N(0, 0.5^2), non-episodic, 25 updates: standardised rewards keep the policy
+    near uniform (ln 6 = 1.79); the raw ones drive it to one action."""
+    kept = scale_checks.offset_experiment(Config())
+    assert min(kept["entropy"]) > 1.0, kept["entropy"]
+    collapsed = scale_checks.offset_experiment(Config(**PAPER_LITERAL))
+    assert collapsed["entropy"][-1] < 0.1, collapsed["entropy"]
+    assert collapsed["value_mean"][-1] < -100  # the value chasing -5 / (1 - gamma)
+
+
+def test_fresh_column_reading_a_kb_of_value_minus_300():
+    """Default (value adaptor at zero): |V| of fresh columns below 5 and the zero-reward progress
+    keeps its entropy; orthogonal (+-1): |V| about 300 and the policy collapses within 10 updates."""
+    default = scale_checks.kb_value_experiment(Config())
+    assert max(default["start_abs_value_max"]) < 5.0, default
+    assert min(default["entropy"]) > 1.5, default["entropy"]
+    literal = scale_checks.kb_value_experiment(Config(**PAPER_LITERAL))
+    assert min(literal["start_abs_value_max"]) > 250.0, literal
+    assert literal["entropy"][-1] < 0.5, literal["entropy"]
+
+
+# ---------------------------------------------------------------- the Fisher, the KB value, eq. 10
+SPEC = EnvSpec((5,), np.dtype(np.float32), 3)
+
+
+def _steps(**overrides):
+    cfg = Config(tasks=("CartPole-v1",), mlp_hidden=(8, 8), num_processes=4, num_steps=4, **overrides)
+    return cfg, RunSteps.build(cfg, SPEC)
+
+
+@pytest.mark.parametrize("normalised", [True, False])
+def test_fisher_advantage_norm_against_a_plain_loop(make_rollout, normalised):
+    """F = mean_i (d/dtheta log pi(a_i|s_i) * A_i / s)^2 with s = rms of the rollout's A (1 when off)."""
+    cfg, steps = _steps(fisher_advantage_norm=normalised)
+    agent = new_agent(cfg, SPEC)
+    batch = make_rollout(4, 4, (5,), seed=3, num_actions=3)
+    batch = batch.replace(rewards=batch.rewards * 40.0 - 7.0)  # a large, offset reward scale
+    learner = FisherLearner(steps)
+    phase = Phase("fisher", "CartPole-v1", 0, 16)
+    carry, _ = learner.update(learner.init(agent, RunPosition(), phase), batch)
+    adv = np.asarray(steps.a2c.advantages(agent.kb.params, None, batch, laterals=False)).reshape(-1)
+    scale = np.sqrt(np.mean(adv**2)) if normalised else 1.0
+    obs = batch.obs[:-1].reshape(16, 5)
+    column = make_column(cfg, SPEC, lateral_columns=0)  # the KB's
+    grads = [jax.grad(sample_objective, argnums=1)(column, agent.kb.params, obs[i], batch.actions.reshape(-1)[i],
+                                                   adv[i] / scale, "log_pi_advantage") for i in range(16)]
+    loop = jax.tree.map(lambda *g: np.sum(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-9 * float(np.max(b)) + 1e-30),
+                 carry.sums, loop)
+    if normalised:  # free of the reward scale: about the same Fisher from rewards 10x larger (A = R - V, V fixed)
+        louder = batch.replace(rewards=batch.rewards * 10.0)
+        big, _ = learner.update(learner.init(agent, RunPosition(), phase), louder)
+        adv_big = np.asarray(steps.a2c.advantages(agent.kb.params, None, louder, laterals=False))
+        assert np.sqrt(np.mean(adv_big**2)) > 5 * scale  # the raw advantages did grow
+        total = lambda tree: sum(float(np.sum(x)) for x in jax.tree.leaves(tree))  # noqa: E731
+        np.testing.assert_allclose(total(big.sums), total(carry.sums), rtol=0.1)
+
+
+@pytest.mark.parametrize("option, coef", [("none", 0.0), ("regress", 0.5), ("reset", 0.5)])
+def test_agnostic_compress_value_regression_per_option(option, coef):
+    cfg, steps = _steps(agnostic_kb_value=option, method="tapd")
+    agent = new_agent(cfg, SPEC)
+    learner = CompressLearner(steps)
+    agnostic = learner.init(agent, RunPosition(), Phase("compress", "CartPole-v1", 0, 16, agnostic=True))
+    task = learner.init(agent, RunPosition(), Phase("compress", "CartPole-v1", 0, 16))
+    assert float(agnostic.value_coef) == coef and float(task.value_coef) == 0.5
+
+
+def test_distill_without_value_regression_leaves_the_kb_critic(make_rollout):
+    cfg, steps = _steps()
+    agent = new_agent(cfg, SPEC)
+    obs = make_rollout(4, 4, (5,), seed=1, num_actions=3).obs[:-1].reshape(16, 5)
+    zero = jnp.float32(0.0)
+    kb, m = steps.distill(agent.kb, agent.active.params, None, obs, agent.fisher, agent.anchor, zero, zero, laterals=False)
+    np.testing.assert_array_equal(kb.params["params"]["critic"]["kernel"], agent.kb.params["params"]["critic"]["kernel"])
+    assert not np.array_equal(kb.params["params"]["actor"]["kernel"], agent.kb.params["params"]["actor"]["kernel"])
+    kb, _ = steps.distill(agent.kb, agent.active.params, None, obs, agent.fisher, agent.anchor, zero, jnp.float32(0.5),
+                          laterals=False)
+    assert not np.array_equal(kb.params["params"]["critic"]["kernel"], agent.kb.params["params"]["critic"]["kernel"])
+
+
+@pytest.mark.parametrize("option", ["reset", "regress"])
+def test_kb_value_head_reset_when_the_agnostic_phase_ends(option):
+    """reset: the first downstream progress re-initialises the KB's critic (only it); not before, not after."""
+    cfg, steps = _steps(agnostic_kb_value=option, method="tapd", variation=2, num_samples_drawn=2,
+                        agnostic_tasks=("CartPole-v1",))
+    agent = new_agent(cfg, SPEC)
+    critic = jax.tree.map(lambda x: x + 3.0, agent.kb.params["params"]["critic"])
+    agent = agent.replace(kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}}))
+    learner = ProgressLearner(steps)
+    task = Phase("progress", "CartPole-v1", 0, 16)
+    for done, expect_reset in ((2, option == "reset"), (1, False), (3, False)):
+        after, _ = learner.begin(agent, RunPosition(compresses_done=done), task)
+        kb, before = after.kb.params["params"], agent.kb.params["params"]
+        reset = not np.array_equal(kb["critic"]["kernel"], before["critic"]["kernel"])
+        assert reset == expect_reset, (done, option)
+        np.testing.assert_array_equal(kb["hidden"]["kernel"], before["hidden"]["kernel"])
+        if reset:
+            assert float(np.max(np.abs(kb["critic"]["bias"]))) == 0.0
+            np.testing.assert_array_equal(after.lateral_kb["params"]["critic"]["kernel"], kb["critic"]["kernel"])
+
+
+def test_ewc_penalty_gamma_of_eq_10():
+    for on, factor in ((False, 2.0), (True, 2.0 * 0.3)):
+        cfg = dataclasses.replace(Config(), ewc_lambda=2.0, ewc_gamma=0.3, ewc_penalty_gamma=on, ewc_start=0)
+        _, lam = ewc_switch(cfg, jnp.bool_(True), jnp.int32(5))
+        np.testing.assert_allclose(float(lam), factor, rtol=1e-6)
