@@ -35,6 +35,8 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="RUN_DIR", help="go on with a run from its newest checkpoint (its own config)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-tensorboard", action="store_true", help="CSV logs only")
+    p.add_argument("--paper-literal", action="store_true",
+                   help="the paper's settings of the scale options (config.PAPER_LITERAL) under the other overrides")
     group = p.add_argument_group("config overrides (one per config key; lists comma-separated)")
     for name in config_lib.FIELDS:
         group.add_argument(f"--{name.replace('_', '-')}", dest=f"cfg_{name}", metavar="V", help=config_lib.field_doc(name))
@@ -42,7 +44,7 @@ def _train_parser() -> argparse.ArgumentParser:
 
 
 def _overrides(args: argparse.Namespace) -> dict:
-    out = {}
+    out = dict(config_lib.PAPER_LITERAL) if getattr(args, "paper_literal", False) else {}
     for name in config_lib.FIELDS:
         text = getattr(args, f"cfg_{name}")
         if text is not None:

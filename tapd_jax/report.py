@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from tapd_jax import config as config_lib
+
 CURVE_POINTS = 100
 
 
@@ -61,6 +63,33 @@ def _read_csv(path: Path, problems: list[str]) -> list[dict[str, str]] | None:
     return rows
 
 
+# the scale options (config.PAPER_LITERAL) and eq. 10's gamma, by the methods whose runs they change
+LABELLED_KEYS = {
+    "tapd": (*config_lib.PAPER_LITERAL, "ewc_penalty_gamma"),
+    "progress-compress": ("value_adaptor_init", "fisher_advantage_norm", "ewc_penalty_gamma"),
+    "online-ewc": ("fisher_advantage_norm", "ewc_penalty_gamma"),
+    "progressive-nets": ("value_adaptor_init",),
+}
+
+
+def run_label(config: dict) -> str:
+    """The group a run's rows and lines go under: its method (TAPD with its variation), then
+    "(paper-literal)" when the scale options it depends on are all at the paper's settings (as
+    every run made before they existed), else "(key=value, ...)" for those off today's defaults."""
+    method = config.get("method", "?")
+    label = f"tapd-v{config.get('variation', 1)}" if method == "tapd" else method
+    keys = LABELLED_KEYS.get(method, ())
+    saved = {**config_lib.PAPER_LITERAL, **config}  # keys a run lacks: it ran before they existed
+    defaults = config_lib.Config()
+    off = {k: saved.get(k, getattr(defaults, k)) for k in keys if saved.get(k, getattr(defaults, k)) != getattr(defaults, k)}
+    literal = [k for k in keys if k in config_lib.PAPER_LITERAL]
+    if literal and off and all(saved[k] == config_lib.PAPER_LITERAL[k] for k in literal) and set(off) <= set(literal):
+        return f"{label} (paper-literal)"
+    if off:
+        return f"{label} ({', '.join(f'{k}={str(v).lower()}' for k, v in off.items())})"
+    return label
+
+
 def load_run(path: Path, problems: list[str]) -> Run | None:
     cfg_path = path / "config.yaml"
     if not cfg_path.exists():
@@ -71,9 +100,7 @@ def load_run(path: Path, problems: list[str]) -> Run | None:
     except yaml.YAMLError:
         problems.append(f"`{cfg_path}`: not valid YAML (skipped)")
         return None
-    method = config.get("method", "?")
-    if method == "tapd":
-        method = f"tapd-v{config.get('variation', 1)}"
+    method = run_label(config)
     tables = {}
     for name in ("results", "episodes", "train_progress", "train_agnostic_explore", "phases"):
         rows = _read_csv(path / f"{name}.csv", problems)

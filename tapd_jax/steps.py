@@ -191,7 +191,9 @@ def make_distill_step(column: Column, cfg):
             value_loss = jnp.mean((values - jax.lax.stop_gradient(teacher_values)) ** 2)
             ewc = ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)
             loss = kl + value_coef * value_loss + ewc
-            return loss, {"loss": loss, "kl": kl, "value_loss": value_loss, "ewc": ewc}
+            return loss, {"loss": loss, "kl": kl, "value_loss": value_loss, "ewc": ewc,
+                          "kb_value_abs_mean": jnp.mean(jnp.abs(values)),
+                          "teacher_value_abs_mean": jnp.mean(jnp.abs(teacher_values))}
 
         grads, metrics = jax.grad(loss_fn, has_aux=True)(kb.params)
         metrics["grad_norm"] = optax.global_norm(grads)

@@ -1,7 +1,7 @@
 """`bin/sweep`: methods x seeds x config overrides of one config, each run a Ray task, into one sweep directory.
 
 A sweep directory holds
-  sweep.json       the grid (the config file's text and every point's overrides): what a rerun must match
+  sweep.json       the grid (the config file's text, every point's overrides and full config): what a rerun must match
   config.yaml      the config every run starts from
   runs/<name>/     one run directory per point (a `bin/train` run directory)
   attempts/<name>.csv  one row per attempt at the run: pid, start, what it started from
@@ -61,8 +61,9 @@ class Point:
         return {"name": self.name, "method": self.method, "seed": self.seed, "overrides": self.overrides}
 
 
-def parse_grid(config_path: str | None, methods: str, seeds: str, sets: list[str]) -> list[Point]:
-    """Every point of methods x seeds x (each --set key's values), its config checked; raises GridError."""
+def parse_grid(config_path: str | None, methods: str, seeds: str, sets: list[str], *, paper_literal: bool = False) -> list[Point]:
+    """Every point of methods x seeds x (each --set key's values), its config checked; raises GridError.
+    `paper_literal`: config.PAPER_LITERAL under every point's --set values."""
     names = [m.strip() for m in methods.split(",") if m.strip()]
     unknown = [m for m in names if m not in SWEEP_METHODS]
     if unknown:
@@ -94,7 +95,7 @@ def parse_grid(config_path: str | None, methods: str, seeds: str, sets: list[str
     for seed, method, values in itertools.product(seed_list, names, itertools.product(*(axes[k] for k in keys))):
         chosen = dict(zip(keys, values, strict=True))
         suffix = "".join(f"_{k}={_slug(v)}" for k, v in chosen.items() if len(axes[k]) > 1)
-        overrides = {**SWEEP_METHODS[method], "seed": seed, **chosen}
+        overrides = {**(config_lib.PAPER_LITERAL if paper_literal else {}), **SWEEP_METHODS[method], "seed": seed, **chosen}
         point = Point(f"{method}_s{seed}{suffix}", method, seed, overrides)
         try:
             cfg = config_lib.load(config_path, overrides)
@@ -229,6 +230,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a config override for every run; give one key several times to make it an axis of the grid")
+    p.add_argument("--paper-literal", action="store_true",
+                   help="every run at the paper's settings of the scale options (config.PAPER_LITERAL), under --set")
     p.add_argument("--sweep-dir", help="the sweep directory (default: sweeps/<config file name>)")
     p.add_argument("--cpus-per-run", type=float, default=1.0, help="Ray CPUs per run (default 1; fractions allowed)")
     p.add_argument("--gpus-per-run", type=float, default=0.0, help="Ray GPUs per run (default 0; 0.5 puts two runs on a GPU)")
@@ -241,6 +244,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
+    """A rerun must be the same sweep: the same config text and points, and (so that runs not yet
+    started are not made under other defaults than the ones before them) the same full configs."""
     if (sweep_dir / "sweep.json").exists():
         old = json.loads((sweep_dir / "sweep.json").read_text())
         def by_name(points):
@@ -248,6 +253,17 @@ def _check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
 
         if old.get("config") != grid["config"] or by_name(old.get("points")) != by_name(grid["points"]):
             raise GridError(f"{sweep_dir} holds a different sweep (another config or grid); give a new --sweep-dir")
+        if "configs" in old:
+            for name, cfg in grid["configs"].items():
+                changed = sorted(k for k in set(cfg) | set(old["configs"].get(name, {}))
+                                 if cfg.get(k) != old["configs"].get(name, {}).get(k))
+                if changed:
+                    raise GridError(f"{sweep_dir}: the code's defaults changed since the sweep began ({name}: "
+                                    f"{', '.join(changed)}); give them with --set, or a new --sweep-dir")
+        elif any(not (sweep_dir / "runs" / p["name"] / "config.yaml").exists() for p in grid["points"]):
+            raise GridError(f"{sweep_dir} was made before sweeps recorded their runs' full configs, and some of its "
+                            "runs have not started: they would take today's defaults; finish it with the code that "
+                            "began it, or give a new --sweep-dir")
     elif sweep_dir.exists() and any(sweep_dir.iterdir()):
         raise GridError(f"{sweep_dir} exists and is not a sweep directory")
 
@@ -267,10 +283,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.cpus_per_run <= 0 or args.gpus_per_run < 0 or args.max_retries < 0:
             raise GridError("--cpus-per-run must be positive, --gpus-per-run and --max-retries not negative")
-        points = parse_grid(args.config, args.methods, args.seeds, args.set)
+        points = parse_grid(args.config, args.methods, args.seeds, args.set, paper_literal=args.paper_literal)
         config_text = Path(args.config).read_text() if args.config else "{}\n"  # no file: the paper's table
         sweep_dir = Path(args.sweep_dir or Path("sweeps") / (Path(args.config).stem if args.config else "paper"))
-        grid = json.loads(json.dumps({"config": config_text, "points": [p.to_dict() for p in points]}))  # as stored
+        configs = {p.name: config_lib.load(args.config, p.overrides).to_dict() for p in points}
+        grid = json.loads(json.dumps({"config": config_text, "points": [p.to_dict() for p in points],
+                                      "configs": configs}))  # as stored
         _check_sweep_dir(sweep_dir, grid)
     except GridError as e:
         print(f"bin/sweep: error: {e}", file=sys.stderr)

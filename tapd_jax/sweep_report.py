@@ -56,7 +56,7 @@ def learner_network(run: Run) -> str:
 def keeper_network(run: Run) -> str:
     """The network that keeps every task: the KB (P&C, TAPD, Online EWC, finetune) or, for
     Progressive Nets, its columns (scored as `active` rows, each task by its own column)."""
-    return "active" if run.method == "progressive-nets" else "kb"
+    return "active" if run.method.startswith("progressive-nets") else "kb"
 
 
 def first_visit_scores(run: Run) -> dict[str, float]:

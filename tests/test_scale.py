@@ -199,3 +199,18 @@ def test_ewc_penalty_gamma_of_eq_10():
         cfg = dataclasses.replace(Config(), ewc_lambda=2.0, ewc_gamma=0.3, ewc_penalty_gamma=on, ewc_start=0)
         _, lam = ewc_switch(cfg, jnp.bool_(True), jnp.int32(5))
         np.testing.assert_allclose(float(lam), factor, rtol=1e-6)
+
+
+def test_run_labels_name_the_scale_settings():
+    from tapd_jax.report import run_label
+
+    today = Config(method="tapd", agnostic_phase=True).to_dict()
+    assert run_label(today) == "tapd-v1"
+    assert run_label({**today, **PAPER_LITERAL}) == "tapd-v1 (paper-literal)"
+    old = {k: v for k, v in today.items() if k not in PAPER_LITERAL}  # a run from before the options existed
+    assert run_label(old) == "tapd-v1 (paper-literal)"
+    assert run_label({**today, "intrinsic_reward_norm": "none"}) == "tapd-v1 (intrinsic_reward_norm=none)"
+    pc = Config(method="progress-compress").to_dict()
+    assert run_label({**pc, "intrinsic_reward_norm": "none"}) == "progress-compress"  # no intrinsic reward there
+    assert run_label({**pc, **PAPER_LITERAL}) == "progress-compress (paper-literal)"
+    assert run_label(Config(method="a2c").to_dict()) == "a2c"

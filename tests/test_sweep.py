@@ -2,6 +2,7 @@
 of the driver, and the same command given again)."""
 
 import csv
+import json
 import math
 import os
 import signal
@@ -40,6 +41,27 @@ def test_grid_points_and_names():
     assert [p.name for p in points] == [f"{m}_s{s}_lr={lr}" for s in (0, 1) for m in ("tapd-v2", "online-ewc")
                                         for lr in ("0.001", "0.002")]  # seed-major: whole comparisons first
     assert points[0].overrides == {"method": "tapd", "variation": 2, "seed": 0, "lr": 1e-3, "num_visits": 1}
+
+
+def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsys):
+    from tapd_jax import config as config_lib
+
+    (point,) = sweep.parse_grid(TINY, "tapd-v1", "0", ["intrinsic_reward_norm=return_std"], paper_literal=True)
+    assert point.overrides == {**config_lib.PAPER_LITERAL, "method": "tapd", "variation": 1, "seed": 0,
+                               "intrinsic_reward_norm": "return_std"}  # --set over --paper-literal
+    # a sweep directory whose recorded configs differ from what today's defaults make of its grid
+    out = tmp_path / "sweep"
+    grid = {"config": Path(TINY).read_text(), "points": [point.to_dict()],
+            "configs": {point.name: {**config_lib.load(TINY, point.overrides).to_dict(), "value_adaptor_init": "x"}}}
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps(grid))
+    args = ["--methods", "tapd-v1", "--seeds", "0", "--paper-literal", "--set", "intrinsic_reward_norm=return_std"]
+    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *args]) == 2
+    assert "defaults changed since the sweep began (tapd-v1_s0: value_adaptor_init)" in capsys.readouterr().err
+    # one from before configs were recorded, with a run not yet started: refused too
+    (out / "sweep.json").write_text(json.dumps({k: v for k, v in grid.items() if k != "configs"}))
+    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *args]) == 2
+    assert "some of its runs have not started" in capsys.readouterr().err
 
 
 _STARTED: list[subprocess.Popen] = []
