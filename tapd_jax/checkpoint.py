@@ -87,8 +87,10 @@ def restore(path: str | Path, target: Any) -> Any:
     """The `state` item restored into the structure, shapes and dtypes of `target` (an AgentState
     from a version-2 checkpoint: with the target's own intrinsic-reward statistics, fresh ones)."""
     path = Path(path).absolute()
-    if getattr(target, "intrinsic", None) is not None and read_meta(path)["format_version"] == 2:
-        return _restore(path, target.replace(intrinsic=None)).replace(intrinsic=target.intrinsic)
+    from tapd_jax.state import AgentState, AgentStateV2
+
+    if isinstance(target, AgentState) and read_meta(path)["format_version"] == 2:
+        return _restore(path, AgentStateV2.of(target)).upgraded(target.intrinsic)
     return _restore(path, target)
 
 

@@ -66,6 +66,27 @@ class AgentState:
     intrinsic: RewardStats | None = None  # running statistics of the intrinsic reward (task-agnostic phase)
 
 
+@struct.dataclass
+class AgentStateV2:
+    """AgentState as checkpoint format 2 holds it (before the intrinsic statistics): a restore target."""
+
+    active: TrainState
+    kb: TrainState
+    forward: TrainState
+    lateral_kb: Any
+    fisher: Any
+    anchor: Any
+    key: jax.Array
+    columns: tuple = ()
+
+    @classmethod
+    def of(cls, agent: AgentState) -> AgentStateV2:
+        return cls(**{f.name: getattr(agent, f.name) for f in dataclasses.fields(cls)})
+
+    def upgraded(self, intrinsic: RewardStats | None) -> AgentState:
+        return AgentState(**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)}, intrinsic=intrinsic)
+
+
 @dataclasses.dataclass(frozen=True)
 class RunPosition:
     """Where a run stands in its schedule, and the counters the phases read (checkpoint metadata)."""

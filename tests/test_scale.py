@@ -6,7 +6,7 @@ the Fisher's advantage normalisation against a plain loop, the KB value options,
 """
 
 import dataclasses
-import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -81,15 +81,15 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
     restored = ckpt.restore(path, new_agent(cfg, spec)).intrinsic
     for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(stats), strict=True):
         assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
-    # a checkpoint written before the statistics existed (format 2): restored with fresh ones
-    old = ckpt.Checkpointer(tmp_path / "old")
-    path = old.save(7, agent.replace(intrinsic=None), {"config": cfg.to_dict()}, permanent=True)
-    old.close()
-    meta_file = next((path / "meta").glob("*"))
-    meta_file.write_text(json.dumps({**json.loads(meta_file.read_text()), "format_version": 2}))
-    back = ckpt.restore(path, new_agent(cfg, spec))
+    # a checkpoint written by the code before the statistics existed (format 2, commit 7bfe89a):
+    # restored with fresh ones
+    old = Path(__file__).parent / "data" / "checkpoint_v2" / "checkpoints" / "7"
+    assert ckpt.read_meta(old)["format_version"] == 2
+    old_cfg = Config(num_processes=2, tasks=("CartPole-v1",), mlp_hidden=(4,))
+    back = ckpt.restore(old, new_agent(old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)))
     assert float(back.intrinsic.count) == 0.0 and back.intrinsic.discounted.shape == (2,)
-    np.testing.assert_array_equal(back.kb.params["params"]["actor"]["kernel"], agent.kb.params["params"]["actor"]["kernel"])
+    made = new_agent(old_cfg, EnvSpec((4,), np.dtype(np.float32), 2))  # what that code saved (same seed, same init)
+    np.testing.assert_array_equal(back.kb.params["params"]["actor"]["kernel"], made.kb.params["params"]["actor"]["kernel"])
 
 
 def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
