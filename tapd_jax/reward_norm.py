@@ -7,7 +7,13 @@ to a deterministic one within a few updates and fits the KB's value to hundreds.
 - none:        r as it is (the paper);
 - return_std:  r / std(G), G_t = gamma G_{t-1} + r_t the running discounted intrinsic return of
                each env (Burda et al. 2018, RND's reward filter); scales, keeps the offset's sign;
-- standardise: (r - mean(r)) / std(r) over every reward seen: no offset, unit scale.
+- standardise: (r - mean(r)) / std(r) over every reward seen: unit scale, and no offset while the
+               reward is stationary; it is not: the forward model learns, r falls (about -0.4 to
+               -3.6 over a 40k-step MinAtar explore), the running mean lags behind and leaves an
+               offset of about -0.8 std, enough to collapse the policy again (README);
+- batch_centre: (r - mean of the rollout's r) / std, the std a running one of those centred
+               rewards: no offset whatever the drift (each rollout's novelty relative to its own
+               mean; a constant shift of a non-episodic reward changes no policy's ranking).
 
 The statistics (count, mean, var of what they track; each env's G) run over the whole
 task-agnostic phase, are updated with each rollout before it is normalised, and are part of the
@@ -20,7 +26,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-NORMS = ("none", "return_std", "standardise")
+NORMS = ("none", "return_std", "standardise", "batch_centre")
 VAR_EPS = 1e-8  # under the square root: a constant stream divides by 1e-4, not by 0
 
 
@@ -71,6 +77,8 @@ def update(stats: RewardStats, rewards: jax.Array, dones: jax.Array, *, norm: st
     if norm == "return_std":
         g = discounted_returns(stats.discounted, rewards, dones, gamma)
         return merge(stats, g).replace(discounted=g[-1])
+    if norm == "batch_centre":
+        return merge(stats, rewards - jnp.mean(rewards))
     if norm == "none":
         return stats
     raise ValueError(f"intrinsic_reward_norm must be one of {NORMS}, got {norm!r}")
@@ -82,6 +90,8 @@ def normalise(stats: RewardStats, rewards: jax.Array, *, norm: str) -> jax.Array
         return (rewards - stats.mean) / jnp.sqrt(stats.var + VAR_EPS)
     if norm == "return_std":
         return rewards / jnp.sqrt(stats.var + VAR_EPS)
+    if norm == "batch_centre":
+        return (rewards - jnp.mean(rewards)) / jnp.sqrt(stats.var + VAR_EPS)
     if norm == "none":
         return rewards
     raise ValueError(f"intrinsic_reward_norm must be one of {NORMS}, got {norm!r}")

@@ -40,6 +40,21 @@ def test_standardise_hand_numbers():
     np.testing.assert_allclose([stats.count, stats.mean, stats.var], [8, every.mean(), every.var()], rtol=1e-5)
 
 
+def test_batch_centre_hand_numbers():
+    """Each rollout centred on its own mean, over the running std of every centred reward so far."""
+    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="batch_centre", gamma=0.99)
+    centred = REWARDS - REWARDS.mean()  # the mean is -28/6
+    np.testing.assert_allclose([stats.mean, stats.var], [0.0, centred.var()], atol=1e-6, rtol=1e-6)
+    np.testing.assert_allclose(reward_norm.normalise(stats, REWARDS, norm="batch_centre"),
+                               centred / np.sqrt(centred.var() + 1e-8), rtol=1e-5)
+    # a drifting stream: the second rollout 100 lower is centred on its own mean, not on a lagging one
+    later = REWARDS - 100.0
+    stats = reward_norm.update(stats, later, NO_CUTS, norm="batch_centre", gamma=0.99)
+    out = reward_norm.normalise(stats, later, norm="batch_centre")
+    np.testing.assert_allclose(float(np.mean(out)), 0.0, atol=1e-5)
+    np.testing.assert_allclose(stats.var, centred.var(), rtol=1e-5)  # the same deviations twice
+
+
 def test_return_std_hand_numbers():
     """G_t = r_t + gamma G_{t-1} per env, continued across rollouts; rewards / std(every G)."""
     g = 0.5
