@@ -331,7 +331,9 @@ class Driver:
 
         started_here = not (self.args.address or ray.is_initialized())
         if started_here:
-            ray.init(num_cpus=self.args.num_cpus, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+            # address "local": a new instance even where `ray start` left one running (ray.init() would join that)
+            ray.init(address="local", num_cpus=self.args.num_cpus, include_dashboard=False, log_to_driver=False,
+                     logging_level="ERROR")
         elif not ray.is_initialized():
             ray.init(address=self.args.address, log_to_driver=False, logging_level="ERROR")
 
