@@ -156,6 +156,13 @@ def schedule(cfg) -> list[Phase]:
     return SCHEDULES[cfg.method](cfg)
 
 
+def phase_env_steps(cfg) -> list[int]:
+    """The env steps each phase of the schedule takes: rollout phases (Fisher samples too) rounded
+    up to whole rollouts of num_steps x num_processes, evaluations none (their envs are their own)."""
+    per_update = cfg.num_steps * cfg.num_processes
+    return [0 if p.kind == "evaluate" else -(-p.steps // per_update) * per_update for p in schedule(cfg)]
+
+
 def evaluated_networks(cfg) -> tuple[str, ...]:
     """The networks a run's evaluations score (a run without evaluations: its active column)."""
     names = [n for p in schedule(cfg) if p.kind == "evaluate" for n in p.networks.split("+")]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import functools
 import gzip
 import json
 import math
@@ -39,6 +40,11 @@ class Run:
     tables: dict[str, list[dict[str, str]]]  # csv name -> rows
     machine: dict[str, Any]
     random: dict[str, float]  # game -> random-policy score, from evaluations/random-*.json
+
+    @functools.cached_property
+    def cfg(self) -> config_lib.Config:
+        """The run's Config, rebuilt from its config.yaml (keys it lacks as the code had them then)."""
+        return config_lib.from_saved(self.config, known_keys_only=True)
 
 
 def _read_csv(path: Path, problems: list[str]) -> list[dict[str, str]] | None:
@@ -201,17 +207,10 @@ def normalised(scores, tasks: list[str], visits: int, random: dict[str, float]) 
 # ---------------------------------------------------------------- figures
 def _phase_starts(run: Run) -> dict[int, int]:
     """Env step at which each phase began, recomputed from the run's own schedule."""
-    from tapd_jax import config as config_lib
-    from tapd_jax.methods import schedule
+    from tapd_jax.methods import phase_env_steps
 
-    cfg = config_lib.from_saved(run.config, known_keys_only=True)
-    per = cfg.num_steps * cfg.num_processes
-    starts, step = {}, 0
-    for i, p in enumerate(schedule(cfg)):
-        starts[i] = step
-        if p.kind != "evaluate":
-            step += -(-p.steps // per) * per
-    return starts
+    steps = phase_env_steps(run.cfg)
+    return {i: sum(steps[:i]) for i in range(len(steps))}
 
 
 def _curve(xs: np.ndarray, ys: np.ndarray, grid: np.ndarray) -> np.ndarray:

@@ -22,7 +22,6 @@ import dataclasses
 import fcntl
 import itertools
 import json
-import math
 import os
 import sys
 import time
@@ -117,11 +116,10 @@ def _slug(value: Any) -> str:
 
 
 def scheduled_env_steps(cfg) -> int:
-    """The env steps a finished run has taken: every rollout phase rounded up to whole rollouts."""
-    from tapd_jax.methods import schedule
+    """The env steps a finished run has taken."""
+    from tapd_jax.methods import phase_env_steps
 
-    per_update = cfg.num_steps * cfg.num_processes
-    return sum(math.ceil(p.steps / per_update) * per_update for p in schedule(cfg) if p.kind != "evaluate")
+    return sum(phase_env_steps(cfg))
 
 
 # ---------------------------------------------------------------- one run (the Ray task's body)

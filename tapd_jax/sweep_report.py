@@ -138,11 +138,9 @@ def load_random(path: Path | None = None) -> dict[str, float]:
 
 def _finished(run: Run) -> bool:
     """Every phase of the run's schedule has its row in phases.csv."""
-    from tapd_jax import config as config_lib
     from tapd_jax.methods import schedule
 
-    cfg = config_lib.from_saved(run.config, known_keys_only=True)
-    return {int(r["phase_index"]) for r in run.tables["phases"]} >= set(range(len(schedule(cfg))))
+    return {int(r["phase_index"]) for r in run.tables["phases"]} >= set(range(len(schedule(run.cfg))))
 
 
 def _wall_s(run: Run) -> float:

@@ -7,9 +7,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tapd_jax.config import PAPER_LITERAL, Config
 from tapd_jax.report import build_report, main
 
 RESULTS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
+
+
+# a run of today's code records every key; without these it reads as one from before they existed (paper-literal)
+TODAYS_SCALE_OPTIONS = {k: getattr(Config(), k) for k in PAPER_LITERAL}
 
 
 def _run(root: Path, name: str, method: str, seed: int, active: dict, kb: dict | None = None, random=None) -> Path:
@@ -17,7 +22,8 @@ def _run(root: Path, name: str, method: str, seed: int, active: dict, kb: dict |
     d = root / name
     d.mkdir(parents=True)
     cfg = {"method": method, "seed": seed, "tasks": ["Pong", "BeamRider"], "num_visits": 2,
-           "num_env_steps_progress": 1000, "num_env_steps_compress": 200, "num_steps_fisher": 1, "batch_size_fisher": 32}
+           "num_env_steps_progress": 1000, "num_env_steps_compress": 200, "num_steps_fisher": 1, "batch_size_fisher": 32,
+           **TODAYS_SCALE_OPTIONS}
     (d / "config.yaml").write_text(yaml.safe_dump(cfg))
     with (d / "results.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=RESULTS)
