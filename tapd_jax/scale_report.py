@@ -12,8 +12,8 @@ DIR is a run directory or a sweep directory (its runs/). Runs are grouped by `re
   (the collapse shows there) and the first-visit score (results.csv);
 - the KB's final retention per task: its last evaluation, normalised by random and by the first
   visit (sweep_report.retention_matrix).
-Writes OUT/scale.md and OUT/scale.png (the entropy curves: task-agnostic phase and the first task's
-first progress phase).
+Writes OUT/scale.md, OUT/scale.png (the entropy curves: task-agnostic phase and the first task's
+first progress phase) and OUT/first_visit_curves.png (each task's first visit, per group).
 """
 
 from __future__ import annotations
@@ -26,8 +26,16 @@ from pathlib import Path
 
 import numpy as np
 
-from tapd_jax.report import Run, _curve, _f, _phase_starts, _pyplot, _save, load_run
-from tapd_jax.sweep_report import RANDOM_SCORES, _cell, ci95, first_visit_scores, load_random, retention_matrix
+from tapd_jax.report import Run, _colours, _curve, _f, _phase_starts, _pyplot, _save, load_run
+from tapd_jax.sweep_report import (
+    RANDOM_SCORES,
+    _cell,
+    ci95,
+    first_visit_figure,
+    first_visit_scores,
+    load_random,
+    retention_matrix,
+)
 
 PROBE_ENVS, PROBE_STEPS = 16, 200
 
@@ -145,6 +153,10 @@ def build(paths: list[Path], out: Path) -> Path:
     figure = _figure(groups, tasks[0] if tasks else None, out)
     if figure:
         md += ["", f"![entropy]({figure.name})"]
+    curves = first_visit_figure(groups, tasks, out)
+    if curves:
+        md += ["", "First-visit learning curves (mean raw score of the episodes ending in each bin; 95% bands):", "",
+               f"![first visits]({curves.name})"]
     (out / "scale.md").write_text("\n".join(md) + "\n")
     return out / "scale.md"
 
@@ -154,6 +166,7 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
         return None
     plt = _pyplot()
     fig, (ax_explore, ax_progress) = plt.subplots(1, 2, figsize=(12, 4))
+    colours = _colours(sorted(groups))
     for label, runs in sorted(groups.items()):
         explore = [r.tables["train_agnostic_explore"] for r in runs if r.tables["train_agnostic_explore"]]
         if explore:
@@ -161,7 +174,7 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
             grid = np.linspace(0, length, 100)
             curves = [_curve(np.array([int(r["env_step"]) for r in rows]), np.array([_f(r["entropy"]) for r in rows]), grid)
                       for rows in explore]
-            ax_explore.plot(grid[1:], np.nanmean(curves, axis=0), label=label)
+            ax_explore.plot(grid[1:], np.nanmean(curves, axis=0), color=colours[label], label=label)
         progress = [(r, first_progress_rows(r, task)) for r in runs]
         progress = [(r, rows) for r, rows in progress if rows]
         if progress:
@@ -171,7 +184,7 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
                 start = _phase_starts(r)[int(rows[0]["phase_index"])]
                 curves.append(_curve(np.array([int(x["env_step"]) - start for x in rows]),
                                      np.array([_f(x["entropy"]) for x in rows]), grid))
-            ax_progress.plot(grid[1:], np.nanmean(curves, axis=0), label=label)
+            ax_progress.plot(grid[1:], np.nanmean(curves, axis=0), color=colours[label], label=label)
     ax_explore.set(title="explore policy entropy, task-agnostic phase", xlabel="env steps", ylabel="entropy")
     ax_progress.set(title=f"policy entropy, first progress phase of {task}", xlabel="env steps of the phase")
     for ax in (ax_explore, ax_progress):
