@@ -19,7 +19,7 @@ import yaml
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
 # MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace without a version
 MINATAR_GAMES = tuple(f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Freeway", "Asterix", "Seaquest"))
-INTRINSIC_NORMS = ("none", "return_std", "standardise", "batch_centre")
+INTRINSIC_NORMS = ("none", "return_std", "standardise", "batch_centre", "centred_return_std")
 AGNOSTIC_KB_VALUES = ("regress", "none", "reset")
 VALUE_ADAPTOR_INITS = ("zeros", "orthogonal")
 # The options that keep the intrinsic reward's scale out of the task-agnostic phase's products (issue
@@ -92,8 +92,10 @@ class Config:
     )
     intrinsic_reward_norm: str = _field(
         "batch_centre", "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of the "
-        "discounted intrinsic return, Burda et al. 2018), standardise (running mean and std of the reward) or "
-        "batch_centre (minus the rollout's mean, over a running std of the centred rewards); tapd_jax/reward_norm.py.")
+        "discounted intrinsic return, Burda et al. 2018), standardise (running mean and std of the reward), "
+        "batch_centre (minus the rollout's mean, over a running std of the centred rewards) or centred_return_std "
+        "(minus the rollout's mean, over a running std of the centred rewards' discounted return); "
+        "tapd_jax/reward_norm.py.")
     agnostic_kb_value: str = _field(
         "none", "The KB's value in task-agnostic compresses: regress (onto the explorer's intrinsic value, as every "
         "compress), none (no value regression there) or reset (regress, then re-initialise the KB's value head when "

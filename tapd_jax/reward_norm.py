@@ -13,7 +13,11 @@ to a deterministic one within a few updates and fits the KB's value to hundreds.
                offset of about -0.8 std, enough to collapse the policy again (README);
 - batch_centre: (r - mean of the rollout's r) / std, the std a running one of those centred
                rewards: no offset whatever the drift (each rollout's novelty relative to its own
-               mean; a constant shift of a non-episodic reward changes no policy's ranking).
+               mean; a constant shift of a non-episodic reward changes no policy's ranking);
+- centred_return_std: (r - mean of the rollout's r) / std(G), G the running discounted return of
+               those centred rewards: batch_centre's zero offset at return_std's scale (a unit
+               of reward is a unit of return, not of one step's reward, so the signal does not
+               outweigh the entropy bonus by an order of magnitude).
 
 The statistics (count, mean, var of what they track; each env's G) run over the whole
 task-agnostic phase, are updated with each rollout before it is normalised, and are part of the
@@ -26,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-NORMS = ("none", "return_std", "standardise", "batch_centre")
+NORMS = ("none", "return_std", "standardise", "batch_centre", "centred_return_std")
 VAR_EPS = 1e-8  # under the square root: a constant stream divides by 1e-4, not by 0
 
 
@@ -79,6 +83,9 @@ def update(stats: RewardStats, rewards: jax.Array, dones: jax.Array, *, norm: st
         return merge(stats, g).replace(discounted=g[-1])
     if norm == "batch_centre":
         return merge(stats, rewards - jnp.mean(rewards))
+    if norm == "centred_return_std":
+        g = discounted_returns(stats.discounted, rewards - jnp.mean(rewards), dones, gamma)
+        return merge(stats, g).replace(discounted=g[-1])
     if norm == "none":
         return stats
     raise ValueError(f"intrinsic_reward_norm must be one of {NORMS}, got {norm!r}")
@@ -90,7 +97,7 @@ def normalise(stats: RewardStats, rewards: jax.Array, *, norm: str) -> jax.Array
         return (rewards - stats.mean) / jnp.sqrt(stats.var + VAR_EPS)
     if norm == "return_std":
         return rewards / jnp.sqrt(stats.var + VAR_EPS)
-    if norm == "batch_centre":
+    if norm in ("batch_centre", "centred_return_std"):
         return (rewards - jnp.mean(rewards)) / jnp.sqrt(stats.var + VAR_EPS)
     if norm == "none":
         return rewards

@@ -77,6 +77,23 @@ def test_return_std_hand_numbers():
     np.testing.assert_allclose(cut[:, 0], [-4.0, -7.0, -2.0], rtol=1e-6)
 
 
+def test_centred_return_std_hand_numbers():
+    """Rollout-centred rewards over the std of their running discounted return (per env)."""
+    g = 0.5
+    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="centred_return_std", gamma=g)
+    c = REWARDS - REWARDS.mean()  # mean -28/6
+    env0 = [c[0, 0], c[0, 0] * g + c[1, 0], (c[0, 0] * g + c[1, 0]) * g + c[2, 0]]
+    env1 = [c[0, 1], c[0, 1] * g + c[1, 1], (c[0, 1] * g + c[1, 1]) * g + c[2, 1]]
+    returns = np.array(env0 + env1)
+    np.testing.assert_allclose(stats.discounted, [env0[-1], env1[-1]], rtol=1e-5)
+    np.testing.assert_allclose(stats.var, returns.var(), rtol=1e-5)
+    np.testing.assert_allclose(reward_norm.normalise(stats, REWARDS, norm="centred_return_std"),
+                               c / np.sqrt(returns.var() + 1e-8), rtol=1e-5)
+    # an offset of the whole stream changes nothing
+    shifted = reward_norm.update(reward_norm.init_stats(2), REWARDS - 50.0, NO_CUTS, norm="centred_return_std", gamma=g)
+    np.testing.assert_allclose(shifted.var, stats.var, rtol=1e-5)
+
+
 def test_none_leaves_rewards_and_statistics_alone():
     stats = reward_norm.init_stats(2)
     assert reward_norm.update(stats, REWARDS, NO_CUTS, norm="none", gamma=0.99) is stats
