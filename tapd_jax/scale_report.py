@@ -19,6 +19,7 @@ first progress phase) and OUT/first_visit_curves.png (each task's first visit, p
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from collections import defaultdict
@@ -73,15 +74,20 @@ def start_entropy(run: Run, task: str) -> float:
     return float(np.mean([_f(r["entropy"]) for r in rows[: max(1, len(rows) // 10)]])) if rows else float("nan")
 
 
+KB_VALUE_FILE = "evaluations/kb_value_agnostic_end.json"  # the probe's result, kept with the run
+
+
 def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     """task -> mean |V_kb| on the frames the KB meets acting on it, from the checkpoint at the end
-    of the task-agnostic phase ({} for a run without one, or whose checkpoint is gone)."""
+    of the task-agnostic phase; written to the run's KB_VALUE_FILE, which is read where the
+    checkpoint is gone (a snapshot without checkpoints). {} for a run without that phase."""
     agnostic = [r for r in run.tables["phases"] if r["label"].startswith("agnostic_")]
     if not agnostic:
         return {}
     path = run.path / "checkpoints" / str(max(int(r["env_step"]) for r in agnostic))
+    kept = run.path / KB_VALUE_FILE
     if not (path / "meta").is_dir():
-        return {}
+        return json.loads(kept.read_text()) if kept.exists() else {}
     import jax
 
     from tapd_jax import checkpoint as ckpt
@@ -108,6 +114,8 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
 
         evaluate(cfg, act, task, agent_steps=PROBE_ENVS * PROBE_STEPS, num_envs=PROBE_ENVS, seed=cfg.seed)
         out[task] = float(np.mean(np.abs(np.concatenate([np.asarray(v) for v in values]))))
+    kept.parent.mkdir(exist_ok=True)
+    kept.write_text(json.dumps(out))
     return out
 
 

@@ -71,6 +71,11 @@ def test_kb_value_probe_reads_the_checkpoint_at_the_end_of_the_agnostic_phase(tm
     assert set(values) == set(TASKS)
     for v in values.values():  # -50 plus the critic's own small output on MinAtar frames
         assert 45.0 < v < 55.0
+    # kept with the run: a copy without checkpoints still has it
+    import shutil
+
+    shutil.rmtree(path / "checkpoints")
+    assert scale_report.kb_value_at_agnostic_end(load_run(path, [])) == values
 
 
 def test_table_groups_by_setting(tmp_path):
