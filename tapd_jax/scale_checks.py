@@ -109,7 +109,8 @@ def kb_value_experiment(cfg: Config, *, kb_value: float = -300.0, updates: int =
 SETTINGS = {
     "paper-literal": PAPER_LITERAL,
     "defaults": {},
-    **{f"intrinsic_reward_norm={v}": {"intrinsic_reward_norm": v} for v in ("return_std", "standardise", "batch_centre", "centred_return_std")},
+    **{f"intrinsic_reward_norm={v}": {"intrinsic_reward_norm": v}
+       for v in ("return_std", "standardise", "batch_centre", "centred_return_std")},
     "value_adaptor_init=zeros": {"value_adaptor_init": "zeros"},
 }
 
