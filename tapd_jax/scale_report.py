@@ -79,15 +79,17 @@ KB_VALUE_FILE = "evaluations/kb_value_agnostic_end.json"  # the probe's result, 
 
 def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     """task -> mean |V_kb| on the frames the KB meets acting on it, from the checkpoint at the end
-    of the task-agnostic phase; written to the run's KB_VALUE_FILE, which is read where the
-    checkpoint is gone (a snapshot without checkpoints). {} for a run without that phase."""
+    of the task-agnostic phase; written to the run's KB_VALUE_FILE and read from it from then on
+    (also where the checkpoint is gone: a snapshot). {} for a run without that phase."""
     agnostic = [r for r in run.tables["phases"] if r["label"].startswith("agnostic_")]
     if not agnostic:
         return {}
     path = run.path / "checkpoints" / str(max(int(r["env_step"]) for r in agnostic))
     kept = run.path / KB_VALUE_FILE
+    if kept.exists():  # measured before (the checkpoint at the phase's end is kept for good: it does not change)
+        return json.loads(kept.read_text())
     if not (path / "meta").is_dir():
-        return json.loads(kept.read_text()) if kept.exists() else {}
+        return {}
     import jax
 
     from tapd_jax import checkpoint as ckpt
