@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from tapd_jax import reward_norm
 from tapd_jax.config import Config
 from tapd_jax.fisher import sample_objective
 from tapd_jax.losses import distill_kl
@@ -102,7 +103,8 @@ def test_compress_teacher_reads_the_kb_of_the_progress_phase(pc):
 
 
 def _loop_fisher(cfg, runner, spy):
-    """F_new of each Fisher phase by a plain loop of single-sample gradients of log pi_kb(a|s) A."""
+    """F_new of each Fisher phase by a plain loop of single-sample gradients of log pi_kb(a|s) A
+    (A over its rollout's root mean square where fisher_advantage_norm, the default)."""
     column = networks(cfg, runner.spec)[0]
     a2c = runner.learners["fisher"].steps.a2c
     out = []
@@ -110,8 +112,10 @@ def _loop_fisher(cfg, runner, spy):
         batches = [b for _, b, *_ in spy.phase_updates(k)]
         obs = np.concatenate([b.obs[:-1].reshape(-1, 4) for b in batches])[: phase.steps]
         actions = np.concatenate([b.actions.reshape(-1) for b in batches])[: phase.steps]
-        adv = np.concatenate([np.asarray(a2c.advantages(carry.params, None, b, laterals=False)).reshape(-1)
-                              for b in batches])[: phase.steps]
+        per_rollout = [np.asarray(a2c.advantages(carry.params, None, b, laterals=False)).reshape(-1) for b in batches]
+        if cfg.fisher_advantage_norm:
+            per_rollout = [a / np.sqrt(np.mean(a**2) + 1e-12) for a in per_rollout]
+        adv = np.concatenate(per_rollout)[: phase.steps]
         grads = [jax.grad(sample_objective, argnums=1)(column, carry.params, obs[i], actions[i], adv[i], cfg.fisher_target)
                  for i in range(phase.steps)]
         out.append(jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads))
@@ -162,6 +166,10 @@ def test_the_explore_return_is_not_cut_at_terminals_unless_episodic(tmp_path, ta
     carry, batch, after, _ = spies["explore"].updates[0]
     assert batch.terminals.any()  # CartPole episodes end inside a rollout
     rewards, _ = steps.explore.rewards(carry.forward.params, batch)
+    # normalised as the run's config says (reward_norm: its own tests), returns cut only where episodic
+    cuts = (batch.terminals | batch.truncations) if episodic else np.zeros_like(batch.terminals)
+    stats = reward_norm.update(carry.intrinsic, rewards, cuts, norm=cfg.intrinsic_reward_norm, gamma=cfg.gamma)
+    rewards = reward_norm.normalise(stats, rewards, norm=cfg.intrinsic_reward_norm)
     cleared = np.zeros_like(batch.terminals)
     a2c_batch = batch.replace(rewards=rewards) if episodic else batch.replace(rewards=rewards, terminals=cleared,
                                                                               truncations=cleared)
