@@ -120,17 +120,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=3, help="seeds of each experiment (default 3)")
     args = p.parse_args(argv)
     print("offset experiment: non-episodic A2C, reward -5 + N(0, 0.5^2), 25 updates of 16 envs x 5 steps")
-    print(f"{'setting':34s} {'entropy at update 5 / 10 / 25 (per seed)':60s} value mean at 25")
+    print(f"{'setting':38s} {'entropy at update 5 / 10 / 25 (min of 25), per seed':60s} value mean at 25")
     for name, over in SETTINGS.items():
         if name.startswith("value_adaptor"):
             continue
         cfg = Config(**{**PAPER_LITERAL, **over}) if name != "defaults" else Config()
         runs = [offset_experiment(cfg, seed=s) for s in range(args.seeds)]
-        ent = "  ".join(f"{r['entropy'][4]:.2f}/{r['entropy'][9]:.2f}/{r['entropy'][24]:.2f}" for r in runs)
+        ent = "  ".join(f"{r['entropy'][4]:.2f}/{r['entropy'][9]:.2f}/{r['entropy'][24]:.2f} ({min(r['entropy']):.2f})"
+                        for r in runs)
         values = " ".join(f"{r['value_mean'][-1]:.1f}" for r in runs)
-        print(f"{name:34s} {ent:60s} {values}")
+        print(f"{name:38s} {ent:60s} {values}")
     print("\nKB-value experiment: fresh active columns reading a KB of value -300; zero-reward progress, 10 updates")
-    print(f"{'setting':34s} {'max |V| at init (6 columns)':40s} entropy at update 1 / 3 / 10 (per seed)")
+    print(f"{'setting':38s} {'max |V| at init (6 columns)':40s} entropy at update 1 / 3 / 10 (per seed)")
     for name, over in SETTINGS.items():
         if name.startswith("intrinsic"):
             continue
@@ -138,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         runs = [kb_value_experiment(cfg, seed=s) for s in range(args.seeds)]
         starts = " ".join(f"{v:.1f}" for v in runs[0]["start_abs_value_max"])
         ent = "  ".join(f"{r['entropy'][0]:.2f}/{r['entropy'][2]:.2f}/{r['entropy'][9]:.2f}" for r in runs)
-        print(f"{name:34s} {starts:40s} {ent}")
+        print(f"{name:38s} {starts:40s} {ent}")
     return 0
 
 
