@@ -91,7 +91,7 @@ class Config:
         "stop_gradient", "Forward-model target features: stop_gradient, gradient (reference code) or frozen (random encoder)."
     )
     intrinsic_reward_norm: str = _field(
-        "batch_centre", "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of the "
+        "return_std", "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of the "
         "discounted intrinsic return, Burda et al. 2018), standardise (running mean and std of the reward), "
         "batch_centre (minus the rollout's mean, over a running std of the centred rewards) or centred_return_std "
         "(minus the rollout's mean, over a running std of the centred rewards' discounted return); "

@@ -125,10 +125,14 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
 
 
 def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
-    """Reward -5 + N(0, 0.5^2), non-episodic, 25 updates: standardised rewards keep the policy
-    near uniform (ln 6 = 1.79); the raw ones drive it to one action."""
+    """Reward -5 + N(0, 0.5^2), non-episodic, 25 updates: rewards over the running std of the
+    discounted return (the default) keep the policy's entropy above 1.0 (ln 6 = 1.79 is uniform;
+    seed 0 here; seed 1 dips to 0.63 at update 4 and is back at 1.65 by update 25, README); the
+    raw ones drive it to one action. The centred normalisations keep it near 1.79 for every seed."""
     kept = scale_checks.offset_experiment(Config())
     assert min(kept["entropy"]) > 1.0, kept["entropy"]
+    centred = scale_checks.offset_experiment(Config(intrinsic_reward_norm="centred_return_std"), seed=1)
+    assert min(centred["entropy"]) > 1.5, centred["entropy"]
     collapsed = scale_checks.offset_experiment(Config(**PAPER_LITERAL))
     assert collapsed["entropy"][-1] < 0.1, collapsed["entropy"]
     assert collapsed["value_mean"][-1] < -100  # the value chasing -5 / (1 - gamma)
