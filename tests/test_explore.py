@@ -26,7 +26,7 @@ def _batch(T=3, N=2, seed=0, rewards=None):
 
 
 def _steps(**overrides):
-    cfg = Config(**overrides)
+    cfg = Config(**{"num_processes": 2, **overrides})  # the made-up rollouts' 2 envs (return_std keeps a return per env)
     column, model = networks(cfg, ATARI_SPEC)
     a2c = make_a2c_steps(column, cfg)
     return cfg, model, make_explore_steps(column, model, cfg, a2c), new_agent(cfg, ATARI_SPEC)
