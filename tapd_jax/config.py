@@ -22,6 +22,16 @@ MINATAR_GAMES = tuple(f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Fre
 INTRINSIC_NORMS = ("none", "return_std", "standardise", "batch_centre", "centred_return_std")
 AGNOSTIC_KB_VALUES = ("regress", "none", "reset")
 VALUE_ADAPTOR_INITS = ("zeros", "orthogonal")
+# keys whose value is one of a few names -> those names (validate's one check of them)
+CHOICES = {
+    "compress_actor": ("kb", "active"),
+    "fisher_target": ("log_pi_advantage", "log_pi"),
+    "forward_target": ("stop_gradient", "gradient", "frozen"),
+    "intrinsic_reward_norm": INTRINSIC_NORMS,
+    "agnostic_kb_value": AGNOSTIC_KB_VALUES,
+    "value_adaptor_init": VALUE_ADAPTOR_INITS,
+    "minatar_source": ("auto", "host"),
+}
 # The options that keep the intrinsic reward's scale out of the task-agnostic phase's products (issue
 # 15), at the paper's (and this code's before them) settings: `--paper-literal`. Their defaults
 # were chosen by measurement (README, "The task-agnostic phase without scale leaks").
@@ -186,20 +196,11 @@ def validate(cfg: Config) -> Config:
                 )
     if cfg.method not in METHODS:
         raise ConfigError(f"config key 'method': unknown method {cfg.method!r} (one of {', '.join(METHODS)})")
-    if cfg.compress_actor not in ("kb", "active"):
-        raise ConfigError(f"config key 'compress_actor': must be kb or active, got {cfg.compress_actor!r}")
-    if cfg.fisher_target not in ("log_pi_advantage", "log_pi"):
-        raise ConfigError(f"config key 'fisher_target': must be log_pi_advantage or log_pi, got {cfg.fisher_target!r}")
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
-    if cfg.forward_target not in ("stop_gradient", "gradient", "frozen"):
-        raise ConfigError(f"config key 'forward_target': must be stop_gradient, gradient or frozen, got {cfg.forward_target!r}")
-    for key, allowed in (("intrinsic_reward_norm", INTRINSIC_NORMS), ("agnostic_kb_value", AGNOSTIC_KB_VALUES),
-                         ("value_adaptor_init", VALUE_ADAPTOR_INITS)):
+    for key, allowed in CHOICES.items():
         if getattr(cfg, key) not in allowed:
             raise ConfigError(f"config key '{key}': must be {', '.join(allowed[:-1])} or {allowed[-1]}, got {getattr(cfg, key)!r}")
-    if cfg.minatar_source not in ("auto", "host"):
-        raise ConfigError(f"config key 'minatar_source': must be auto or host, got {cfg.minatar_source!r}")
     if not 0.0 <= cfg.sticky_action_prob <= 1.0:
         raise ConfigError(f"config key 'sticky_action_prob': must be in [0, 1], got {cfg.sticky_action_prob}")
     if cfg.noop_max < 0:
