@@ -60,37 +60,48 @@ def assert_ran_exactly_once(run: Path, cfg: Config) -> None:
     assert final == step
 
 
+def _newest_checkpoint(run: Path) -> int:
+    ckpts = run / "checkpoints"
+    steps = [int(p.name) for p in ckpts.iterdir() if p.name.isdigit()] if ckpts.is_dir() else []
+    return max(steps, default=-1)
+
+
 @pytest.mark.slow
 def test_sigkill_at_random_moments_then_resume(tmp_path):
+    # Kill moments are placed by the run's progress (its newest checkpoint), not by wall-clock time,
+    # so that a faster or slower machine cannot finish the run before the kills (CI did once): three
+    # kills at random points of the schedule, a random delay after each (mid-update, mid-phase),
+    # and, second, one while Orbax is writing (its temporary directory exists).
     rng = random.Random(1234)
     run = tmp_path / "k"
+    total = sum(-(-p.steps // (CFG.num_steps * CFG.num_processes)) * CFG.num_steps * CFG.num_processes
+                for p in schedule(CFG) if p.kind != "evaluate")
+    targets = [rng.uniform(lo, hi) * total for lo, hi in ((0.05, 0.25), (0.3, 0.5), (0.55, 0.7))]
     proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k"])
     kills = 0
-    moments = [rng.uniform(4, 25) for _ in range(3)] + ["checkpoint-write"]
-    for moment in moments:
-        if moment == "checkpoint-write":  # kill while Orbax is writing (its temporary directory exists)
-            deadline = time.time() + 120
-            while proc.poll() is None and time.time() < deadline:
+    for target in [targets[0], "checkpoint-write", *targets[1:]]:
+        deadline = time.time() + 300
+        while proc.poll() is None and time.time() < deadline:
+            if target == "checkpoint-write":
                 ckpts = run / "checkpoints"
                 if ckpts.is_dir() and any("tmp" in p.name for p in ckpts.iterdir()):
                     break
-                time.sleep(0.005)
-        else:
-            try:
-                proc.wait(timeout=moment)
-            except subprocess.TimeoutExpired:
-                pass
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGKILL)
-            proc.wait()
-            kills += 1
-        if not (run / "checkpoints").is_dir() or not any(p.name.isdigit() for p in (run / "checkpoints").iterdir()):
+            elif _newest_checkpoint(run) >= target:
+                time.sleep(rng.uniform(0, 1.5))
+                break
+            time.sleep(0.005)
+        if proc.poll() is not None:
+            break  # finished (or failed): the assertions below say which
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        kills += 1
+        if _newest_checkpoint(run) < 0:
             proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k", "--overwrite"])  # killed before any checkpoint
         else:
             proc = _start(["--resume", str(run)])
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err[-3000:]
-    assert kills >= 3
+    assert kills == 4
     assert_ran_exactly_once(run, CFG)
     ev = subprocess.run([sys.executable, "bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "MinAtar/Breakout"],
                         cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
