@@ -9,6 +9,7 @@ close over them), so it goes through jit without retracing and through Orbax as 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
@@ -129,26 +130,34 @@ def _dummy_obs(spec: EnvSpec) -> jax.Array:
     return jnp.zeros((1, *spec.obs_shape), spec.obs_dtype)
 
 
+@functools.cache
+def _jitted_init(module: Column | ForwardModel, spec: EnvSpec):
+    """key -> parameters of `module` (modules hash by their fields), one compiled program each.
+    Flax's init run eagerly dispatches every op on its own: a few seconds per run start and per
+    fresh active column on the CPU, where this is a single call (the compilation cache keeps it)."""
+    if isinstance(module, ForwardModel):
+        return jax.jit(lambda key: module.init(key, _dummy_obs(spec), jnp.zeros((1,), jnp.int32)))
+    return jax.jit(lambda key: init_column(module, key, _dummy_obs(spec)))
+
+
 def new_column_state(cfg, spec: EnvSpec, key: jax.Array, *, adaptors: bool = True) -> TrainState:
     """A freshly initialised column with a fresh optimiser state: the active column with its
     adaptors reading the KB, or (adaptors=False) a plain column, as the KB is."""
     column, _ = networks(cfg, spec)
     if not adaptors:
         column = column.clone(lateral_columns=0)
-    params = init_column(column, key, _dummy_obs(spec))
-    return TrainState.create(params, make_optimizer(cfg))
+    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
 
 
 def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
     _, model = networks(cfg, spec)
-    params = model.init(key, _dummy_obs(spec), jnp.zeros((1,), jnp.int32))
-    return TrainState.create(params, make_optimizer(cfg))
+    return TrainState.create(_jitted_init(model, spec)(key), make_optimizer(cfg))
 
 
 def new_progressive_column(cfg, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
     """Column k of Progressive Nets: the column architecture with adaptors from k earlier columns."""
     column = make_column(cfg, spec, lateral_columns=k)
-    return TrainState.create(init_column(column, key, _dummy_obs(spec)), make_optimizer(cfg))
+    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
 
 
 def param_count(tree: Any) -> int:
