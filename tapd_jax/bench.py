@@ -5,6 +5,9 @@ Each measurement runs a short warm-up phase first (compilation), then times one 
 `--steps` env steps, env start included (the wall time phases.csv records). The emulator alone (random actions, no learner) is the
 ceiling. `--repeats N` runs every measurement N times in the same process and reports the median.
 Peak memory is the process's peak resident set over all measurements, paper-config networks.
+For progress (with and without laterals) it also gives the arithmetic of one env step as XLA
+compiles it (MFLOP/step) and the rate the measured speed is (GFLOP/s): a speed target divided by
+the measured one, times that rate, is what the target asks of the machine.
 """
 
 from __future__ import annotations
@@ -64,6 +67,48 @@ def _emulator(cfg: Config, game: str, steps: int) -> float:
         key, batch, _ = collector.collect(act, None, key)
     jax.block_until_ready(batch.obs)
     return rollouts * cfg.num_steps * n / (time.perf_counter() - start)
+
+
+# the A2C measures whose arithmetic `flops_per_env_step` counts (laterals on or off)
+FLOP_MEASURES = {"progress": False, "progress_laterals": True}
+
+
+def flops_per_env_step(cfg: Config, game: str, *, laterals: bool) -> dict[str, float]:
+    """Floating-point operations of one progress env step as XLA compiles it (its cost analysis of
+    the programs a run executes): the acting step on num_processes frames (KB and active column when
+    `laterals`) and the A2C update on a rollout, per env step -> {"act", "update", "total"} in FLOP.
+    Times env steps/s, the GFLOP/s a measured or a target speed asks of the machine."""
+    import jax
+
+    from tapd_jax.envs import run_spec
+    from tapd_jax.learners import RunSteps
+    from tapd_jax.methods import run_tasks
+    from tapd_jax.rollout import Rollout
+    from tapd_jax.state import new_agent
+
+    spec = run_spec(run_tasks(cfg))
+    a2c = RunSteps.build(cfg, spec).a2c
+    agent = new_agent(cfg, spec)
+    T, N = cfg.num_steps, cfg.num_processes
+    frames = np.zeros((N, *spec.obs_shape), spec.obs_dtype)
+
+    def flops(fn, *args, **kwargs) -> float:
+        cost = fn.lower(*args, **kwargs).compile().cost_analysis()
+        return float((cost[0] if isinstance(cost, list) else cost)["flops"])
+
+    active, kb = agent.active.params, agent.kb.params
+    if laterals:
+        act = flops(a2c.act_keeping_kb, active, kb, frames, agent.key)
+        kb_acts = a2c.act_keeping_kb(active, kb, frames, agent.key)[3]
+        kept = jax.tree.map(lambda x: np.broadcast_to(x, (T, *x.shape)), kb_acts)  # the KB activations acting keeps
+    else:
+        act, kept = flops(a2c.act, active, None, frames, agent.key, laterals=False), None
+    zeros = np.zeros((T, N), np.float32)
+    batch = Rollout(obs=np.zeros((T + 1, *frames.shape), frames.dtype), actions=zeros.astype(np.int32), rewards=zeros,
+                    terminals=zeros.astype(bool), truncations=zeros.astype(bool), truncation_values=zeros,
+                    resets=zeros.astype(bool), kb_activations=kept)
+    update = flops(a2c.update, agent.active, kb, batch, laterals=laterals)
+    return {"act": act / N, "update": update / (T * N), "total": act / N + update / (T * N)}
 
 
 def bench_config(game: str) -> Config:
@@ -146,6 +191,11 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
             results[name]["samples"] = fisher_samples(cfg)
         elif emulator:
             results[name]["ratio_to_emulator"] = results[name]["env_steps_per_s"] / emulator
+    for name, laterals in FLOP_MEASURES.items():
+        if name in results:
+            per_step = flops_per_env_step(cfg, game, laterals=laterals)["total"]
+            results[name]["mflop_per_env_step"] = per_step / 1e6
+            results[name]["gflop_per_s"] = per_step * results[name]["env_steps_per_s"] / 1e9
     for name, reference in TORCH_REFERENCE.items():
         if name in results and reference in results:  # medians of the same repeats, so one host state
             results[name]["ratio_to_torch"] = results[name]["env_steps_per_s"] / results[reference]["env_steps_per_s"]
@@ -207,13 +257,15 @@ def main(argv: list[str] | None = None) -> int:
     out = run_bench(args.game, args.steps, only, bench_config(args.game), args.repeats)
     print(f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
           + (f", median of {args.repeats} runs" if args.repeats > 1 else ""))
-    print(f"{'measure':<24}{'env steps/s':>14}{'x emulator':>12}{'x torch':>10}{'seconds':>10}")
+    print(f"{'measure':<24}{'env steps/s':>14}{'x emulator':>12}{'x torch':>10}{'seconds':>10}{'MFLOP/step':>12}{'GFLOP/s':>10}")
     for name, r in out["results"].items():
         sps = f"{r['env_steps_per_s']:.0f}" if "env_steps_per_s" in r else "-"
         ratio = f"{r['ratio_to_emulator']:.2f}" if "ratio_to_emulator" in r else "-"
         torch_ratio = f"{r['ratio_to_torch']:.2f}" if "ratio_to_torch" in r else "-"
         secs = f"{r['seconds']:.1f}" if "seconds" in r else "-"
-        print(f"{name:<24}{sps:>14}{ratio:>12}{torch_ratio:>10}{secs:>10}")
+        mflop = f"{r['mflop_per_env_step']:.2f}" if "mflop_per_env_step" in r else "-"
+        gflops = f"{r['gflop_per_s']:.1f}" if "gflop_per_s" in r else "-"
+        print(f"{name:<24}{sps:>14}{ratio:>12}{torch_ratio:>10}{secs:>10}{mflop:>12}{gflops:>10}")
     print(f"peak memory {out['peak_rss_gib']:.2f} GiB")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))

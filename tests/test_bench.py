@@ -60,3 +60,19 @@ def test_torch_baseline_runs_a2c_on_minatar():
 
     cfg = bench.bench_config("MinAtar/SpaceInvaders")
     assert torch_baseline.run(cfg, "MinAtar/SpaceInvaders", 640, laterals=True) > 0
+
+
+def test_flops_per_env_step_of_the_minatar_column_by_hand():
+    """A plain MinAtar column's forward is 406,400 multiply-adds a frame (conv 3x3 10->16 on 8x8:
+    92,160; conv 3x3 16->32 on 6x6: 165,888; dense 1152->128: 147,456; actor and critic 128->7: 896),
+    so 0.813 MFLOP. Progress without laterals acts with one forward a frame and updates with a
+    forward and a backward (about twice a forward, less conv1's unneeded input gradient) on
+    T+1 frames a T-step rollout; with laterals acting adds the KB's forward and the adaptors."""
+    cfg = bench.bench_config("MinAtar/Breakout")
+    forward = 2 * 406_400
+    plain = bench.flops_per_env_step(cfg, "MinAtar/Breakout", laterals=False)
+    assert forward <= plain["act"] < 1.1 * forward  # the forward and the sampling
+    assert 2.6 * forward < plain["update"] < 3.6 * forward
+    lat = bench.flops_per_env_step(cfg, "MinAtar/Breakout", laterals=True)
+    assert 2 * forward < lat["act"] < 2.6 * forward
+    assert lat["total"] == lat["act"] + lat["update"] and lat["total"] > plain["total"]
