@@ -84,10 +84,10 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     agnostic = [r for r in run.tables["phases"] if r["label"].startswith("agnostic_")]
     if not agnostic:
         return {}
-    path = run.path / "checkpoints" / str(max(int(r["env_step"]) for r in agnostic))
     kept = run.path / KB_VALUE_FILE
     if kept.exists():  # measured before (the checkpoint at the phase's end is kept for good: it does not change)
         return json.loads(kept.read_text())
+    path = run.path / "checkpoints" / str(max(int(r["env_step"]) for r in agnostic))
     if not (path / "meta").is_dir():
         return {}
     import jax

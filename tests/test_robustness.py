@@ -16,7 +16,7 @@ import pytest
 
 from tapd_jax import cli
 from tapd_jax.config import Config, load
-from tapd_jax.methods import schedule
+from tapd_jax.methods import phase_env_steps, schedule
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
@@ -74,8 +74,7 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
     # and, second, one while Orbax is writing (its temporary directory exists).
     rng = random.Random(1234)
     run = tmp_path / "k"
-    total = sum(-(-p.steps // (CFG.num_steps * CFG.num_processes)) * CFG.num_steps * CFG.num_processes
-                for p in schedule(CFG) if p.kind != "evaluate")
+    total = sum(phase_env_steps(CFG))
     targets = [rng.uniform(lo, hi) * total for lo, hi in ((0.05, 0.25), (0.3, 0.5), (0.55, 0.7))]
     proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k"])
     kills = 0
