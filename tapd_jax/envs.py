@@ -15,6 +15,9 @@ truncation), so a lost life never cuts a logged score.
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import sys
+import types
 
 import gymnasium
 import numpy as np
@@ -204,6 +207,30 @@ class MetaEnv:
         self._env.close()
 
 
+class _ImportedOnFirstUse(types.ModuleType):
+    """Stands in for a module until one of its attributes is read, then imports the real one."""
+
+    def __getattr__(self, name: str):
+        return getattr(importlib.import_module(self.__name__), name)
+
+
+def import_minatar():
+    """The reference `minatar` package. Its environment module imports matplotlib.pyplot and seaborn
+    (with scipy) at the top, for rendering only: 1.1 s of every process start here. They are held
+    back until rendering reads them; anything else importing them later gets the real modules."""
+    held = [name for name in ("seaborn", "matplotlib.pyplot") if name not in sys.modules]
+    for name in held:
+        sys.modules[name] = _ImportedOnFirstUse(name)
+    try:
+        import minatar
+        import minatar.gym  # noqa: F401  (registers nothing until register_envs())
+    finally:
+        for name in held:
+            if isinstance(sys.modules.get(name), _ImportedOnFirstUse):
+                del sys.modules[name]
+    return minatar
+
+
 class MinAtarVector:
     """N games of the reference MinAtar implementation (`minatar.Environment`) stepped in turn, with
     the gymnasium vector interface MetaEnv reads: SAME_STEP autoreset, `info["final_obs"]` where an
@@ -213,7 +240,7 @@ class MinAtarVector:
     """
 
     def __init__(self, task: str, num_envs: int, *, sticky_action_prob: float, max_episode_steps: int):
-        from minatar import Environment
+        Environment = import_minatar().Environment
 
         module = {"SpaceInvaders": "space_invaders"}.get(task.split("/")[1], task.split("/")[1].lower())
         self.num_envs, self.max_episode_steps = num_envs, max_episode_steps

@@ -51,7 +51,10 @@ def _vector_env(game: str, num_envs: int, sticky: float, seed: int):
     import warnings
 
     import gymnasium as gym
-    from minatar import gym as minatar_gym
+
+    from tapd_jax.envs import import_minatar
+
+    minatar_gym = import_minatar().gym
 
     with warnings.catch_warnings():  # minatar registers every id again; v0 (the full action set) "is out of date"
         warnings.simplefilter("ignore")

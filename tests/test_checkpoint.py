@@ -54,9 +54,15 @@ def test_pruning_keeps_permanent_ones_and_the_last_periodic(tmp_path):
     for step, boundary in [(10, False), (20, True), (30, False), (40, False), (50, False)]:
         saver.save(step, agent, {"config": cfg.to_dict()}, permanent=boundary)
     saver.close()
-    kept = sorted(int(p.name) for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit())
-    assert kept == [20, 40, 50]
+    kept = lambda: sorted(int(p.name) for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit())  # noqa: E731
+    assert kept() == [20, 40, 50]
     assert ckpt.resolve(tmp_path).name == "50"
+    # a resumed run's checkpointer learns which of the earlier ones are permanent from their meta
+    saver = ckpt.Checkpointer(tmp_path, keep=2)
+    saver.save(60, agent, {"config": cfg.to_dict()}, permanent=True)
+    saver.save(70, agent, {"config": cfg.to_dict()}, permanent=False)
+    saver.close()
+    assert kept() == [20, 50, 60, 70]
 
 
 def test_bad_checkpoints_give_checkpoint_errors(tmp_path):

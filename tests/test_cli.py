@@ -20,6 +20,23 @@ def _run(args, **kw):
     return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800, **kw)
 
 
+def _run_together(*commands):
+    """Several commands at once (each mostly process start-up on one core); their CompletedProcesses."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    procs = [subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for args in commands]
+    done = []
+    try:
+        for proc in procs:
+            stdout, stderr = proc.communicate(timeout=1800)
+            done.append(subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+    return done
+
+
 @pytest.mark.slow
 def test_train_then_evaluate_quick(tmp_path):
     train = _run([
@@ -36,17 +53,18 @@ def test_train_then_evaluate_quick(tmp_path):
     steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
     assert steps == [600, 1000, 1200, 1800, 2000]  # every 600 run env steps, and both phase boundaries
 
-    ev = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"])
+    ev, mid, kb = _run_together(
+        ["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"],
+        ["bin/evaluate", "--checkpoint", str(run / "checkpoints" / "1000"), "--episodes", "1", "--games", "Pong",
+         "--network", "both", "--sample"],
+        ["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--network", "kb"],
+    )
     assert ev.returncode == 0, ev.stderr[-3000:]
     line = next(ln for ln in ev.stdout.splitlines() if ln.startswith("Pong"))
     score = float(line.split()[2])
     assert -21 <= score <= 21
-
-    mid = _run(["bin/evaluate", "--checkpoint", str(run / "checkpoints" / "1000"), "--episodes", "1",
-                "--games", "Pong", "--network", "both", "--sample"])
     assert mid.returncode == 0, mid.stderr[-3000:]
     assert sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 1  # plain A2C trains no KB
-    kb = _run(["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--network", "kb"])
     assert kb.returncode == 2 and "this run's evaluations score active" in kb.stderr
 
 
@@ -79,8 +97,11 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
     # bin/evaluate with the run's seed and eval steps gives exactly the in-training evaluation.
     boundary = run / "checkpoints" / "680"
     out = tmp_path / "eval.json"
-    ev = _run(["bin/evaluate", "--checkpoint", str(boundary), "--steps", "80", "--games", ",".join(TASKS),
-               "--network", "both", "--json", str(out)])
+    ev, rep = _run_together(
+        ["bin/evaluate", "--checkpoint", str(boundary), "--steps", "80", "--games", ",".join(TASKS), "--network", "both",
+         "--json", str(out)],
+        ["bin/report", str(run), "--out", str(tmp_path / "report")],
+    )
     assert ev.returncode == 0, ev.stderr[-3000:]
     got = {(r["game"], r["network"]): (r["episodes"], r["mean"]) for r in json.loads(out.read_text())["results"]}
     want = {(r["eval_task"], r["network"]): (int(r["episodes"]), float(r["score"]))
@@ -89,7 +110,6 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
     for k in want:
         assert got[k][0] == want[k][0] and (got[k][1] == want[k][1] or math.isnan(want[k][1])), (k, got[k], want[k])
 
-    rep = _run(["bin/report", str(run), "--out", str(tmp_path / "report")])
     assert rep.returncode == 0, rep.stderr[-3000:]
     md = (tmp_path / "report" / "report.md").read_text()
     assert "| *progress-compress* |" in md and "KB after each task visit" in md and "## Compute" in md

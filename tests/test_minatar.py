@@ -194,3 +194,25 @@ def test_reset_state_has_the_step_states_types(task):
         return [(x.shape, x.dtype, x.weak_type) for x in jax.tree.leaves(tree)]
 
     assert signature(state) == signature(stepped)
+
+
+def test_minatar_envs_start_without_its_rendering_imports_which_still_work_when_read():
+    """minatar imports matplotlib.pyplot and seaborn for rendering (1.1 s a process); a training
+    process never renders, so they wait until read (envs.import_minatar). In a fresh interpreter."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+from tapd_jax.envs import MetaEnv
+env = MetaEnv("MinAtar/SpaceInvaders", 2, seed=0, sticky_action_prob=0.1)
+env.reset(); env.step([0, 5])
+assert "seaborn" not in sys.modules and "matplotlib.pyplot" not in sys.modules and "scipy.stats" not in sys.modules
+import minatar.environment as rendering
+assert len(rendering.sns.color_palette("cubehelix", 6)) == 6 and "scipy.stats" in sys.modules
+import matplotlib.pyplot as plt, seaborn
+assert plt is sys.modules["matplotlib.pyplot"] and hasattr(plt, "subplots") and type(seaborn).__name__ == "module"
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -126,9 +126,11 @@ def _csv(path):
         return list(csv.DictReader(f))
 
 
-def _evaluate(run, *args):
-    return subprocess.run([sys.executable, str(ROOT / "bin" / "evaluate"), "--checkpoint", str(run), "--episodes", "1", *args],
-                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+def _evaluate_started(run, *args):
+    proc = subprocess.Popen([sys.executable, str(ROOT / "bin" / "evaluate"), "--checkpoint", str(run), "--episodes", "1", *args],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _STARTED.append(proc)
+    return proc
 
 
 @pytest.mark.slow
@@ -179,12 +181,14 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
         assert (out / "report" / fig).stat().st_size > 10_000
     sweep_md = (out / "report" / "sweep.md").read_text()
     assert "## Retention" in sweep_md and "**finetune**" in sweep_md and "## Forward transfer" in sweep_md
-    for method in ("online-ewc", "progressive-nets", "finetune"):  # their evaluations score their own networks
-        ev = _evaluate(runs[method])
-        assert ev.returncode == 0, (method, ev.stderr[-3000:])
-        assert sum(ln.startswith("MinAtar/") for ln in ev.stdout.splitlines()) == 2
-    ev = _evaluate(runs["tapd-v3"], "--games", "MinAtar/SpaceInvaders")
-    assert ev.returncode == 0, ev.stderr[-3000:]
+    # their evaluations score their own networks (the four commands at once: each is mostly start-up)
+    evaluations = {m: _evaluate_started(runs[m]) for m in ("online-ewc", "progressive-nets", "finetune")}
+    evaluations["tapd-v3"] = _evaluate_started(runs["tapd-v3"], "--games", "MinAtar/SpaceInvaders")
+    for method, started in evaluations.items():
+        stdout, stderr = started.communicate(timeout=600)
+        assert started.returncode == 0, (method, stderr[-3000:])
+        if method != "tapd-v3":
+            assert sum(ln.startswith("MinAtar/") for ln in stdout.splitlines()) == 2
 
     again = _sweep(out, *grid, "--no-report")
     text, _ = again.communicate(timeout=120)
