@@ -14,6 +14,7 @@ truncation), so a lost life never cuts a logged score.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import sys
@@ -214,20 +215,28 @@ class _ImportedOnFirstUse(types.ModuleType):
         return getattr(importlib.import_module(self.__name__), name)
 
 
-def import_minatar():
-    """The reference `minatar` package. Its environment module imports matplotlib.pyplot and seaborn
-    (with scipy) at the top, for rendering only: 1.1 s of every process start here. They are held
-    back until rendering reads them; anything else importing them later gets the real modules."""
+@contextlib.contextmanager
+def rendering_imports_held_back():
+    """minatar's and gymnax's game modules import matplotlib.pyplot and seaborn (with scipy and
+    pandas) at the top, for rendering only: 1.1 s of every process start here, each. Inside this,
+    an import of them binds a stand-in that imports the real module when first read; anything
+    importing them after it gets the real modules."""
     held = [name for name in ("seaborn", "matplotlib.pyplot") if name not in sys.modules]
     for name in held:
         sys.modules[name] = _ImportedOnFirstUse(name)
     try:
-        import minatar
-        import minatar.gym  # noqa: F401  (registers nothing until register_envs())
+        yield
     finally:
         for name in held:
             if isinstance(sys.modules.get(name), _ImportedOnFirstUse):
                 del sys.modules[name]
+
+
+def import_minatar():
+    """The reference `minatar` package (its gym module too), without its rendering imports."""
+    with rendering_imports_held_back():
+        import minatar
+        import minatar.gym  # noqa: F401  (registers nothing until register_envs())
     return minatar
 
 

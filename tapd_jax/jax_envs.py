@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tapd_jax.envs import MINATAR_CHANNELS, MINATAR_SPEC
+from tapd_jax.envs import MINATAR_CHANNELS, MINATAR_SPEC, rendering_imports_held_back
 
 GYMNAX_IDS = {
     "MinAtar/Breakout": "Breakout-MinAtar",
@@ -73,8 +73,9 @@ class JaxMinAtar:
         return MINATAR_SPEC
 
     def _env(self):
-        import gymnax
-        from gymnax.wrappers.purerl import StickyActionWrapper
+        with rendering_imports_held_back():
+            import gymnax
+            from gymnax.wrappers.purerl import StickyActionWrapper
 
         env, params = gymnax.make(GYMNAX_IDS[self.task], use_minimal_action_set=False)
         steps = min(self.max_episode_steps, FREEWAY_STEPS) if self.task == "MinAtar/Freeway" else self.max_episode_steps

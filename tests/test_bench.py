@@ -8,8 +8,10 @@ import pytest
 from tapd_jax import bench
 
 
-def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys):
+def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
     out = tmp_path / "bench.json"
+    # XLA's count is tested by hand below; here a made-up count, to check the rate made of it
+    monkeypatch.setattr(bench, "flops_per_env_step", lambda cfg, game, *, laterals: {"total": 4.0e6})
     assert bench.main(["--game", "MinAtar/Breakout", "--steps", "640", "--only", "emulator,progress,fisher", "--repeats", "2",
                        "--json", str(out)]) == 0
     table = capsys.readouterr().out
@@ -21,6 +23,9 @@ def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys):
         assert len(res[name]["runs"]) == 2 and all(v > 0 for v in res[name]["runs"])
         assert res[name][key] == np.median(res[name]["runs"])
     assert res["progress"]["ratio_to_emulator"] == res["progress"]["env_steps_per_s"] / res["emulator"]["env_steps_per_s"]
+    assert res["progress"]["mflop_per_env_step"] == 4.0
+    assert res["progress"]["gflop_per_s"] == pytest.approx(4.0e-3 * res["progress"]["env_steps_per_s"])
+    assert "gflop_per_s" not in res["emulator"]
     assert res["fisher"]["samples"] == 3200  # the paper's 100 batches of 32
     assert 0 < data["peak_rss_gib"] < 24
 

@@ -196,22 +196,29 @@ def test_reset_state_has_the_step_states_types(task):
     assert signature(state) == signature(stepped)
 
 
-def test_minatar_envs_start_without_its_rendering_imports_which_still_work_when_read():
-    """minatar imports matplotlib.pyplot and seaborn for rendering (1.1 s a process); a training
-    process never renders, so they wait until read (envs.import_minatar). In a fresh interpreter."""
+def test_minatar_envs_start_without_their_rendering_imports_which_still_work_when_read():
+    """minatar and gymnax import matplotlib.pyplot and seaborn for rendering (1.1 s a process
+    each); a training process never renders, so they wait until read (envs.rendering_imports_held_back).
+    Both sources, in a fresh interpreter."""
     import subprocess
     import sys
 
     code = """
 import sys
+import jax.numpy as jnp
 from tapd_jax.envs import MetaEnv
+from tapd_jax.jax_envs import JaxMinAtar
 env = MetaEnv("MinAtar/SpaceInvaders", 2, seed=0, sticky_action_prob=0.1)
 env.reset(); env.step([0, 5])
+device = JaxMinAtar("MinAtar/Breakout", 2, sticky_action_prob=0.1, max_episode_steps=100)
+state, obs = device.reset(0); device.step(state, jnp.zeros(2, jnp.int32))
 assert "seaborn" not in sys.modules and "matplotlib.pyplot" not in sys.modules and "scipy.stats" not in sys.modules
 import minatar.environment as rendering
 assert len(rendering.sns.color_palette("cubehelix", 6)) == 6 and "scipy.stats" in sys.modules
 import matplotlib.pyplot as plt, seaborn
 assert plt is sys.modules["matplotlib.pyplot"] and hasattr(plt, "subplots") and type(seaborn).__name__ == "module"
+import gymnax.environments.misc.pong as pong
+assert pong.plt.subplots is plt.subplots
 print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
