@@ -2,12 +2,15 @@
 
 <run_dir>/checkpoints/<env_step>/ holds one checkpoint; Orbax writes it to a temporary directory
 and renames it when complete, so a crash never leaves a half-written checkpoint under a step name.
+Deleting one is a rename too (into checkpoints/deleted/, emptied after), so a crash never leaves a
+half-deleted one under a step name either.
 `meta` carries the format version, the full config and the schedule position, so a checkpoint is
 restored into an abstract target rebuilt from its own config.
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +18,7 @@ import jax
 import orbax.checkpoint as ocp
 
 FORMAT_VERSION = 3  # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic
+TRASH = "deleted"  # where a deleted checkpoint goes in one rename before it is removed
 READS = (2, 3)  # a version-2 checkpoint restores with fresh intrinsic-reward statistics (it ran before they existed)
 
 
@@ -32,10 +36,12 @@ class Checkpointer:
         self._manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(
-                max_to_keep=None, enable_async_checkpointing=False, create=True, cleanup_tmp_directories=True
+                max_to_keep=None, enable_async_checkpointing=False, create=True, cleanup_tmp_directories=True,
+                todelete_subdir=TRASH,
             ),
             item_names=("state", "meta"),
         )
+        self._empty_trash()  # what a crash left there
 
     def save(self, env_step: int, state: Any, meta: dict[str, Any], *, permanent: bool) -> Path:
         meta = {**meta, "format_version": FORMAT_VERSION, "env_step": env_step, "permanent": permanent}
@@ -52,13 +58,20 @@ class Checkpointer:
         self._manager.wait_until_finished()
         self._permanent[env_step] = permanent
         self._prune()
+        self._empty_trash()
         return self.directory / str(env_step)
+
+    def _empty_trash(self) -> None:
+        shutil.rmtree(self.directory / TRASH, ignore_errors=True)
 
     def _prune(self) -> None:
         steps = self._manager.all_steps()
         for step in steps:
             if step not in self._permanent:  # one saved before this process (a resumed run)
-                self._permanent[step] = bool(read_meta(self.directory / str(step)).get("permanent"))
+                try:
+                    self._permanent[step] = bool(read_meta(self.directory / str(step)).get("permanent"))
+                except CheckpointError:  # half-deleted by a crash of a version before the trash: prunable
+                    self._permanent[step] = False
         periodic = [s for s in steps if not self._permanent[s]]
         for step in sorted(periodic)[: -self.keep]:
             self._manager.delete(step)

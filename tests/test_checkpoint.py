@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -85,3 +86,39 @@ def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
 
     with pytest.raises(ckpt.CheckpointError, match="does not restore"):
         ckpt.restore(path, new_agent(Config(), env_spec("CartPole-v1")))
+
+
+class _Killed(BaseException):
+    """The process dying at this point (BaseException: no `except Exception` on the way stops it)."""
+
+
+def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_name(tmp_path, monkeypatch):
+    """Pruning deletes checkpoints; a deletion is many file removals, and a kill among them once left
+    a half-deleted checkpoint under its step name, which the resumed run then failed to read (the
+    SIGKILL test, seen once). Here the removal dies after the files of `meta/` are gone."""
+    import shutil
+
+    cfg = Config(num_processes=2)
+    agent = new_agent(cfg, ATARI_SPEC)
+    meta = {"config": cfg.to_dict()}
+    saver = ckpt.Checkpointer(tmp_path, keep=1)
+    saver.save(10, agent, meta, permanent=False)
+
+    def removal_killed_midway(path, *args, **kwargs):
+        for f in Path(path).rglob("*"):
+            if f.is_file() and "meta" in f.parent.name:
+                f.unlink()
+        raise _Killed
+
+    monkeypatch.setattr(shutil, "rmtree", removal_killed_midway)
+    with pytest.raises(_Killed):
+        saver.save(20, agent, meta, permanent=False)  # prunes 10
+    monkeypatch.undo()
+    steps = lambda: sorted(p.name for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit())  # noqa: E731
+    assert steps() == ["20"]
+    restored = ckpt.restore(tmp_path / "checkpoints" / "20", agent)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(agent), strict=True))
+    again = ckpt.Checkpointer(tmp_path, keep=1)  # the resumed run: clears what the kill left, prunes as before
+    again.save(30, agent, meta, permanent=False)
+    again.close()
+    assert steps() == ["30"] and not (tmp_path / "checkpoints" / ckpt.TRASH).exists()
