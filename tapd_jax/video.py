@@ -2,7 +2,9 @@
 
 The native vector env cannot render, so this builds the equivalent single env: ALE v5 at
 frameskip 1 under AtariPreprocessing (frameskip 4 with max-pooling, 84x84 gray, up to noop_max
-no-ops) and a 4-frame stack, giving the networks the same [4, 84, 84] uint8 input. Needs the
+no-ops) and a 4-frame stack, giving the networks the same [4, 84, 84] uint8 input; for MinAtar the
+reference game's gymnasium env (`MinAtar/<Game>-v0`, the full action set, the config's sticky
+actions and episode cut), its frames laid out as the Meta-Environment's (channels first, padded). Needs the
 `video` extra (moviepy).
 """
 
@@ -14,7 +16,7 @@ import gymnasium
 import jax
 import numpy as np
 
-from tapd_jax.envs import ACTION_MAPS, derive_seed, is_atari
+from tapd_jax.envs import ACTION_MAPS, MINATAR_SPEC, derive_seed, import_minatar, is_atari, is_minatar
 
 
 def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int) -> list[Path]:
@@ -25,18 +27,7 @@ def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed
         raise RuntimeError("--video needs moviepy: pip install -e '.[video]'") from None
     out_dir.mkdir(parents=True, exist_ok=True)
     prefix = f"{game}-{name}"
-    if is_atari(game):
-        import ale_py
-
-        gymnasium.register_envs(ale_py)
-        env = gymnasium.make(f"ALE/{game}-v5", frameskip=1, repeat_action_probability=cfg.sticky_action_prob,
-                             render_mode="rgb_array", max_num_frames_per_episode=cfg.max_episode_frames)
-        env = gymnasium.wrappers.AtariPreprocessing(env, noop_max=cfg.noop_max, frame_skip=4, screen_size=84)
-        env = gymnasium.wrappers.FrameStackObservation(env, 4)
-        action_map = np.asarray(ACTION_MAPS[game])
-    else:
-        env = gymnasium.make(game, render_mode="rgb_array")
-        action_map = np.arange(env.action_space.n)
+    env, action_map, frame = rendering_env(cfg, game)
     env = gymnasium.wrappers.RecordVideo(env, str(out_dir), name_prefix=prefix, episode_trigger=lambda _: True,
                                          disable_logger=True)
     key = jax.random.PRNGKey(derive_seed(seed, 0x71D))
@@ -44,6 +35,7 @@ def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed
     try:
         for episode in range(episodes):
             obs, _ = env.reset(seed=derive_seed(seed, episode))
+            obs = frame(obs)
             done = False
             while not done:
                 if act is None:
@@ -52,7 +44,51 @@ def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed
                     a, key = act(np.asarray(obs)[None], key)
                     action = int(a[0])
                 obs, _, terminated, truncated, _ = env.step(int(action_map[action]))
+                obs = frame(obs)
                 done = terminated or truncated
     finally:
         env.close()
     return sorted(out_dir.glob(f"{prefix}*.mp4"))
+
+
+def rendering_env(cfg, game: str):
+    """A single rgb_array env of `game` -> (env, agent action -> env action, env obs -> network frame)."""
+    if is_atari(game):
+        import ale_py
+
+        gymnasium.register_envs(ale_py)
+        env = gymnasium.make(f"ALE/{game}-v5", frameskip=1, repeat_action_probability=cfg.sticky_action_prob,
+                             render_mode="rgb_array", max_num_frames_per_episode=cfg.max_episode_frames)
+        env = gymnasium.wrappers.AtariPreprocessing(env, noop_max=cfg.noop_max, frame_skip=4, screen_size=84)
+        env = gymnasium.wrappers.FrameStackObservation(env, 4)
+        return env, np.asarray(ACTION_MAPS[game]), np.asarray
+    if is_minatar(game):
+        import warnings
+
+        minatar = import_minatar()
+        with warnings.catch_warnings():  # register_envs registers every id again; v0 "is out of date"
+            warnings.simplefilter("ignore")
+            if f"{game}-v0" not in gymnasium.registry:
+                minatar.gym.register_envs()
+            env = gymnasium.make(f"{game}-v0", sticky_action_prob=cfg.sticky_action_prob, render_mode="rgb_array",
+                                 max_episode_steps=cfg.max_episode_frames)  # the training envs' cut
+
+        def frame(obs):  # [10, 10, C] -> [10, 10, 10] channels first, the game's channels where they were
+            out = np.zeros(MINATAR_SPEC.obs_shape, bool)
+            out[: obs.shape[-1]] = np.moveaxis(np.asarray(obs, bool), -1, 0)
+            return out
+
+        return _MinAtarPixels(env), np.arange(MINATAR_SPEC.num_actions), frame
+    env = gymnasium.make(game, render_mode="rgb_array")
+    return env, np.arange(env.action_space.n), np.asarray
+
+
+class _MinAtarPixels(gymnasium.Wrapper):
+    """MinAtar renders [10, 10, 3] floats in [0, 1]: uint8 pixels, each cell 16x16, for the video."""
+
+    CELL = 16
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
+
+    def render(self):
+        rgb = np.clip(np.asarray(self.env.render()) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        return np.kron(rgb, np.ones((self.CELL, self.CELL, 1), np.uint8))

@@ -223,3 +223,26 @@ print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+def test_the_video_env_of_a_minatar_game_gives_the_networks_frames():
+    """bin/evaluate --video builds a single rendering env (video.rendering_env); for MinAtar it was
+    gymnasium.make("MinAtar/Breakout"), an id that does not exist. Its frames are MetaEnv's layout,
+    and those of the reference game stepped by hand; it renders RGB."""
+    from tapd_jax.config import Config
+    from tapd_jax.video import rendering_env
+
+    cfg = Config(sticky_action_prob=0.0, max_episode_frames=50)
+    env, action_map, frame = rendering_env(cfg, "MinAtar/SpaceInvaders")
+    assert list(action_map) == list(range(6))
+    obs = frame(env.reset(seed=3)[0])
+    assert obs.shape == MINATAR_SPEC.obs_shape and obs.dtype == bool and obs[:6].any() and not obs[6:].any()
+    pixels = env.render()
+    assert pixels.shape == (160, 160, 3) and pixels.dtype == np.uint8 and pixels.max() > 100  # 16x16 a cell
+    steps, done = 0, False
+    while not done:
+        raw, _, terminated, truncated, _ = env.step(5)
+        np.testing.assert_array_equal(frame(raw)[:6], np.moveaxis(raw, -1, 0))
+        steps, done = steps + 1, terminated or truncated
+    assert steps <= 50  # the config's episode cut
+    env.close()
