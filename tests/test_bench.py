@@ -81,3 +81,28 @@ def test_flops_per_env_step_of_the_minatar_column_by_hand():
     lat = bench.flops_per_env_step(cfg, "MinAtar/Breakout", laterals=True)
     assert 2 * forward < lat["act"] < 2.6 * forward
     assert lat["total"] == lat["act"] + lat["update"] and lat["total"] > plain["total"]
+
+
+def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
+    """`fused_reference` bounds bench's progress speed only if it computes the same network: its
+    forward equals `networks.Column`'s from the same parameters; and its fused cycles move them."""
+    import jax
+    import jax.numpy as jnp
+
+    from tapd_jax import fused_reference
+    from tapd_jax.envs import MINATAR_SPEC
+    from tapd_jax.state import make_column, new_column_state
+
+    cfg = bench.bench_config("MinAtar/Breakout")
+    params = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(3), adaptors=False).params
+    frames = jax.random.bernoulli(jax.random.PRNGKey(4), 0.2, (16, *MINATAR_SPEC.obs_shape))
+    logits, values = fused_reference.forward(params, frames)
+    want_logits, want_values, _ = make_column(cfg, MINATAR_SPEC, lateral_columns=0).apply(params, frames)
+    np.testing.assert_allclose(logits, want_logits, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(values, want_values, rtol=1e-5, atol=1e-6)
+    init, run, per_cycle = fused_reference.make_cycles("MinAtar/Breakout", cycles=2)
+    start = init(0)
+    after = run(start)
+    assert per_cycle == 320
+    moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), start[0], after[0])
+    assert all(jax.tree.leaves(moved)) and all(np.isfinite(x).all() for x in jax.tree.leaves(after[0]))
