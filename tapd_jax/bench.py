@@ -30,9 +30,12 @@ from tapd_jax.methods import Phase, fisher_samples
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 # the PyTorch reference loop (`torch_baseline`, MinAtar games, `--torch`): A2C without and with laterals
 TORCH_MEASURES = {"torch_progress": False, "torch_progress_laterals": True}
+# the same A2C fused into one jitted scan of many cycles (`fused_reference`, `--reference`): the bound
+# restructuring the learner could reach on this machine
+REFERENCE_MEASURE = "fused_reference"
 # what each measure is compared with in the "x torch" column (compress: the laterals loop, as issue 13 asks)
 TORCH_REFERENCE = {"progress": "torch_progress", "progress_laterals": "torch_progress_laterals",
-                   "compress": "torch_progress_laterals"}
+                   "compress": "torch_progress_laterals", REFERENCE_MEASURE: "torch_progress"}
 
 
 def _emulator(cfg: Config, game: str, steps: int) -> float:
@@ -182,6 +185,10 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
                 from tapd_jax import torch_baseline
 
                 runs[name].append(torch_baseline.run(cfg, game, steps, laterals=laterals))
+        if REFERENCE_MEASURE in only:
+            from tapd_jax import fused_reference
+
+            runs[REFERENCE_MEASURE].append(fused_reference.env_steps_per_s(game, steps))
     results: dict[str, dict] = {}
     emulator = float(np.median(runs["emulator"])) if "emulator" in runs else None
     for name, values in runs.items():
@@ -212,6 +219,12 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
     }
 
 
+def _jax_native(game: str) -> bool:
+    from tapd_jax.jax_envs import is_jax_native
+
+    return is_jax_native(game)
+
+
 def _has_torch() -> bool:
     import importlib.util
 
@@ -240,14 +253,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--torch", action="store_true",
                    help="MinAtar games: also time the PyTorch reference loop (tapd_jax/torch_baseline.py, needs torch) "
                         "without and with laterals, in each repeat, and give each phase's ratio to it")
+    p.add_argument("--reference", action="store_true",
+                   help="JAX-native MinAtar games: also time the same A2C fused into one jitted scan of many cycles "
+                        "(tapd_jax/fused_reference.py, no laterals), in each repeat: the bound of restructuring the learner")
     p.add_argument("--json", help="also write the results here")
     args = p.parse_args(argv)
-    only = tuple(s.strip() for s in args.only.split(",") if s.strip()) + (tuple(TORCH_MEASURES) if args.torch else ())
-    unknown = set(only) - set(MEASURES) - set(TORCH_MEASURES)
+    only = (tuple(s.strip() for s in args.only.split(",") if s.strip()) + (tuple(TORCH_MEASURES) if args.torch else ())
+            + ((REFERENCE_MEASURE,) if args.reference else ()))
+    unknown = set(only) - set(MEASURES) - set(TORCH_MEASURES) - {REFERENCE_MEASURE}
     error = (f"unknown measures {sorted(unknown)}" if unknown else "--steps must be positive" if args.steps <= 0
              else "--repeats must be positive" if args.repeats <= 0 else "no measures given" if not only
              else "--torch: the PyTorch loop runs MinAtar games only" if args.torch and args.game not in MINATAR_GAMES
-             else "--torch needs torch: pip install -e '.[torch]'" if args.torch and not _has_torch() else None)
+             else "--torch needs torch: pip install -e '.[torch]'" if args.torch and not _has_torch()
+             else "--reference: the fused reference runs JAX-native MinAtar games only"
+             if REFERENCE_MEASURE in only and not _jax_native(args.game) else None)
     if error:
         print(f"bin/bench: error: {error}", file=sys.stderr)
         return 2

@@ -13,12 +13,14 @@ is near it, the remaining gap to a speed target is XLA:CPU's arithmetic on these
 not this code (README "MinAtar scale"). `tests/test_bench.py` checks it is the same network as
 `networks.Column` (same outputs from the same parameters).
 
-    python -m tapd_jax.fused_reference [--game MinAtar/Breakout] [--cycles 50] [--repeats 3]
+    python -m tapd_jax.fused_reference [--game MinAtar/Breakout] [--steps 64000] [--repeats 3]
+    bin/bench --game MinAtar/Breakout --torch --reference --repeats 3   (timed beside the learner)
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from typing import Any
 
@@ -53,6 +55,7 @@ def forward(params: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
     return logits, (x @ p["critic"]["kernel"] + p["critic"]["bias"])[:, 0]
 
 
+@functools.cache
 def make_cycles(game: str, cycles: int):
     """-> (init(seed) -> carry, run(carry) -> carry): `run` is `cycles` rollouts and updates in one jit."""
     cfg = bench_config(game)
@@ -100,31 +103,27 @@ def make_cycles(game: str, cycles: int):
     return init, run, envs * steps
 
 
-def env_steps_per_s(game: str = "MinAtar/Breakout", cycles: int = 50, calls: int = 4, repeats: int = 3) -> list[float]:
-    """`repeats` timings of `calls` calls of `cycles` fused cycles each, after one compiling call."""
+def env_steps_per_s(game: str = "MinAtar/Breakout", steps: int = 64_000) -> float:
+    """Env steps/s of about `steps` env steps in one call, after a compiling call."""
+    cycles = max(1, round(steps / (64 * 5)))
     init, run, per_cycle = make_cycles(game, cycles)
     carry = jax.block_until_ready(run(init(0)))
-    speeds = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(calls):
-            carry = run(carry)
-        jax.block_until_ready(carry)
-        speeds.append(calls * cycles * per_cycle / (time.perf_counter() - start))
-    return speeds
+    start = time.perf_counter()
+    jax.block_until_ready(run(carry))
+    return cycles * per_cycle / (time.perf_counter() - start)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tapd_jax.fused_reference", description=__doc__.split("\n")[0])
     p.add_argument("--game", default="MinAtar/Breakout", choices=sorted(GYMNAX_IDS))
-    p.add_argument("--cycles", type=int, default=50, help="rollouts + updates in one jitted call")
+    p.add_argument("--steps", type=int, default=64_000, help="env steps a measurement, in one jitted call")
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args(argv)
     from tapd_jax import xla_cache
 
     xla_cache.enable()
-    speeds = env_steps_per_s(args.game, args.cycles, repeats=args.repeats)
-    print(f"{args.game}, fused A2C reference, 64 envs x 5 steps, {args.cycles} cycles a call: "
+    speeds = [env_steps_per_s(args.game, args.steps) for _ in range(args.repeats)]
+    print(f"{args.game}, fused A2C reference, 64 envs x 5 steps, {args.steps} env steps a call: "
           f"{np.median(speeds):,.0f} env steps/s (median of {args.repeats}: {', '.join(f'{s:,.0f}' for s in speeds)})")
     return 0
 

@@ -37,6 +37,8 @@ def test_bench_rejects_bad_arguments(capsys):
     assert "--repeats must be positive" in capsys.readouterr().err
     assert bench.main(["--game", "Pong", "--torch"]) == 2
     assert "MinAtar games only" in capsys.readouterr().err
+    assert bench.main(["--game", "MinAtar/Seaquest", "--reference"]) == 2  # on the host path
+    assert "JAX-native MinAtar games only" in capsys.readouterr().err
 
 
 def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, capsys):
@@ -51,8 +53,14 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
     monkeypatch.setattr(bench, "_timed_phases", lambda cfg, schedule: next(phases))
     monkeypatch.setattr(torch_baseline, "run", lambda cfg, game, steps, *, laterals: next(torch_sps))
     monkeypatch.setattr(bench, "_has_torch", lambda: True)
-    out = bench.run_bench("MinAtar/Breakout", 320, ("progress", "progress_laterals", "compress", *bench.TORCH_MEASURES),
+    from tapd_jax import fused_reference  # --reference: the fused loop, against the loop without laterals
+
+    fused_sps = iter([700.0, 2000.0, 1500.0])
+    monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda game, steps: next(fused_sps))
+    out = bench.run_bench("MinAtar/Breakout", 320, ("progress", "progress_laterals", "compress", *bench.TORCH_MEASURES,
+                                                    bench.REFERENCE_MEASURE),
                           bench.bench_config("MinAtar/Breakout"), repeats=3)["results"]
+    assert out["fused_reference"]["env_steps_per_s"] == 1500.0 and out["fused_reference"]["ratio_to_torch"] == 1500.0 / 200.0
     assert out["torch_progress"]["env_steps_per_s"] == 200.0 and out["torch_progress_laterals"]["env_steps_per_s"] == 100.0
     assert out["progress"]["ratio_to_torch"] == 1000.0 / 200.0
     assert out["progress_laterals"]["ratio_to_torch"] == 600.0 / 100.0
@@ -100,7 +108,7 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     want_logits, want_values, _ = make_column(cfg, MINATAR_SPEC, lateral_columns=0).apply(params, frames)
     np.testing.assert_allclose(logits, want_logits, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(values, want_values, rtol=1e-5, atol=1e-6)
-    init, run, per_cycle = fused_reference.make_cycles("MinAtar/Breakout", cycles=2)
+    init, run, per_cycle = fused_reference.make_cycles("MinAtar/Breakout", 2)
     start = init(0)
     after = run(start)
     assert per_cycle == 320
