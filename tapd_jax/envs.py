@@ -264,7 +264,9 @@ class MinAtarVector:
         return frame
 
     def _obs(self) -> np.ndarray:
-        return np.stack([self._frame(env) for env in self.envs])
+        frames = np.zeros((self.num_envs, *MINATAR_SPEC.obs_shape), bool)  # one copy for all envs, not one each
+        frames[:, : self.channels] = np.stack([env.state() for env in self.envs]).transpose(0, 3, 1, 2)
+        return frames
 
     def reset(self, seed: int | None = None):
         for i, env in enumerate(self.envs):

@@ -10,6 +10,7 @@ number is finite, checkpoints every checkpoint_every env steps and stops on requ
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import math
 import time
 from pathlib import Path
@@ -142,24 +143,37 @@ class _TrainLog:
         self.bar.close()
 
 
+EVAL_THREADS = 2  # evaluations at once: one steps its Python envs while the other's act runs in XLA
+
+
 def run_evaluation(evaluator: Evaluator, phase: Phase, agent: AgentState, position: RunPosition, hooks: Hooks) -> AgentState:
     """Every (task, network) of the phase, eval_steps agent steps each, into results.csv. Every
     evaluation uses the same env seeds (cfg.seed), so visits compare like with like and
-    `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers."""
+    `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers. Two run at once
+    (each has its own envs, seeds and key, so the numbers are those of one after the other; the
+    envs' Python and the networks' XLA overlap: 24 evaluations of the MinAtar config 73 -> RESULT s);
+    rows are written in the phase's order."""
     cfg = hooks.cfg
-    acts = evaluator.acts(agent, position, phase)
-    bar = tqdm(acts, desc=f"[{position.phase_index + 1}/{hooks.num_phases}] evaluate after {phase.task} visit {phase.visit + 1}",
+    acts = list(evaluator.acts(agent, position, phase))
+    bar = tqdm(total=len(acts), desc=f"[{position.phase_index + 1}/{hooks.num_phases}] evaluate after {phase.task} visit {phase.visit + 1}",
                disable=not hooks.progress_bar, dynamic_ncols=True, unit=" evals")
+    pool = concurrent.futures.ThreadPoolExecutor(EVAL_THREADS, thread_name_prefix="evaluate")
     try:
-        for task, network, act in bar:
-            if hooks.stop_requested():  # a stop abandons the evaluation; resume redoes it whole
-                hooks.stop()
-            result = evaluate(cfg, act, task, agent_steps=phase.steps, num_envs=cfg.eval_envs, seed=cfg.seed)
+        futures = [pool.submit(evaluate, cfg, act, task, agent_steps=phase.steps, num_envs=cfg.eval_envs, seed=cfg.seed)
+                   for task, _, act in acts]
+        for (task, network, _), future in zip(acts, futures, strict=True):
+            while not future.done():  # a stop abandons the evaluation; resume redoes it whole
+                if hooks.stop_requested():
+                    hooks.stop()
+                concurrent.futures.wait([future], timeout=0.2)
+            result = future.result()
             hooks.write_result(dict(
                 env_step=position.env_step, phase_index=position.phase_index, after_task=phase.task, visit=phase.visit,
                 eval_task=task, network="active" if network == "column" else network, score=result.mean,
                 episodes=len(result.scores), agent_steps=result.agent_steps,
             ))
+            bar.update()
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)  # a stop waits for the (at most two) running ones
         bar.close()
     return agent
