@@ -151,7 +151,7 @@ def run_evaluation(evaluator: Evaluator, phase: Phase, agent: AgentState, positi
     evaluation uses the same env seeds (cfg.seed), so visits compare like with like and
     `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers. Two run at once
     (each has its own envs, seeds and key, so the numbers are those of one after the other; the
-    envs' Python and the networks' XLA overlap: 24 evaluations of the MinAtar config 73 -> RESULT s);
+    envs' Python and the networks' XLA overlap: the main command's 24 evaluations took 53 s, not 73);
     rows are written in the phase's order."""
     cfg = hooks.cfg
     acts = list(evaluator.acts(agent, position, phase))
