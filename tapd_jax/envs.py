@@ -240,6 +240,26 @@ def import_minatar():
     return minatar
 
 
+def make_minatar_gym(task: str, **kwargs) -> gymnasium.Env:
+    """The reference game's single gymnasium env, `MinAtar/<Game>-v0` (the full action set)."""
+    import warnings
+
+    minatar = import_minatar()
+    with warnings.catch_warnings():  # register_envs registers every id again; v0 "is out of date"
+        warnings.simplefilter("ignore")
+        if f"{task}-v0" not in gymnasium.registry:
+            minatar.gym.register_envs()
+        return gymnasium.make(f"{task}-v0", **kwargs)
+
+
+def minatar_frames(states: np.ndarray) -> np.ndarray:
+    """MinAtar states [N, 10, 10, C] -> the Meta-Environment's frames [N, 10, 10, 10] bool: channels
+    first, each game's channels where they were and zeros after."""
+    frames = np.zeros((len(states), *MINATAR_SPEC.obs_shape), bool)
+    frames[:, : states.shape[-1]] = np.asarray(states, bool).transpose(0, 3, 1, 2)
+    return frames
+
+
 class MinAtarVector:
     """N games of the reference MinAtar implementation (`minatar.Environment`) stepped in turn, with
     the gymnasium vector interface MetaEnv reads: SAME_STEP autoreset, `info["final_obs"]` where an
@@ -257,16 +277,8 @@ class MinAtarVector:
         self.channels = self.envs[0].n_channels
         self._steps = np.zeros(num_envs, np.int64)
 
-    def _frame(self, env) -> np.ndarray:
-        """One game's frame, channels first, its channels where they were and zeros after."""
-        frame = np.zeros(MINATAR_SPEC.obs_shape, bool)
-        frame[: self.channels] = np.moveaxis(env.state(), -1, 0)
-        return frame
-
     def _obs(self) -> np.ndarray:
-        frames = np.zeros((self.num_envs, *MINATAR_SPEC.obs_shape), bool)  # one copy for all envs, not one each
-        frames[:, : self.channels] = np.stack([env.state() for env in self.envs]).transpose(0, 3, 1, 2)
-        return frames
+        return minatar_frames(np.stack([env.state() for env in self.envs]))  # one copy for all envs, not one each
 
     def reset(self, seed: int | None = None):
         for i, env in enumerate(self.envs):
@@ -285,7 +297,7 @@ class MinAtarVector:
             self._steps[i] += 1
             trunc[i] = not term[i] and self._steps[i] >= self.max_episode_steps
             if trunc[i]:
-                final[i] = self._frame(env)
+                final[i] = minatar_frames(env.state()[None])[0]
             if term[i] or trunc[i]:
                 env.reset()
                 self._steps[i] = 0

@@ -1,7 +1,7 @@
 """A reference for bin/bench's MinAtar progress speed: the same A2C, fused the fastest way we know.
 
 What it is: the MinAtar column without laterals (conv 16 3x3 -> conv 32 3x3 -> dense 128 -> actor
-and critic, the convolutions as im2col matmuls), written as plain functions of the column's own
+and critic, the convolutions conv.py's matmul formulation), written as plain functions of the column's own
 parameter tree; the learner's own JAX-native env (`jax_envs.JaxMinAtar`: gymnax, sticky actions,
 episode scores) stepped under `lax.scan`, 64 envs x 5 steps (bench's config); the learner's n-step
 returns and A2C loss (`losses.py`) and `state.make_optimizer`'s clipped RMSprop; and K whole cycles (rollout + update) in one
@@ -29,18 +29,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from tapd_jax.bench import bench_config
+from tapd_jax.conv import conv2d_matmul
 from tapd_jax.envs import MINATAR_SPEC
 from tapd_jax.jax_envs import GYMNAX_IDS, JaxMinAtar
 from tapd_jax.losses import a2c_loss, nstep_returns
 from tapd_jax.state import make_optimizer, new_column_state
 
 
-def _conv3x3(x: jax.Array, layer: dict) -> jax.Array:
-    """VALID 3x3 stride-1 convolution, NHWC, as the 9 shifted slices concatenated (im2col) and one matmul."""
-    n, h, w, c = x.shape
-    patches = jnp.concatenate([x[:, i : i + h - 2, j : j + w - 2] for i in range(3) for j in range(3)], -1)
-    out = patches.reshape(-1, 9 * c) @ layer["kernel"].reshape(9 * c, -1)
-    return out.reshape(n, h - 2, w - 2, -1) + layer["bias"]
+def _conv(x: jax.Array, layer: dict) -> jax.Array:
+    """The column's VALID stride-1 convolution, NHWC: conv.py's matmul formulation (im2col at these sizes)."""
+    return conv2d_matmul(x, layer["kernel"], 1, "VALID") + layer["bias"]
 
 
 def forward(params: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -48,8 +46,8 @@ def forward(params: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
     first) -> (logits, values)."""
     p = params["params"]
     x = jnp.transpose(obs, (0, 2, 3, 1)).astype(jnp.float32)
-    x = jax.nn.relu(_conv3x3(x, p["conv1"]))
-    x = jax.nn.relu(_conv3x3(x, p["conv2"]))
+    x = jax.nn.relu(_conv(x, p["conv1"]))
+    x = jax.nn.relu(_conv(x, p["conv2"]))
     x = jax.nn.relu(x.reshape(x.shape[0], -1) @ p["hidden"]["kernel"] + p["hidden"]["bias"])
     logits = x @ p["actor"]["kernel"] + p["actor"]["bias"]
     return logits, (x @ p["critic"]["kernel"] + p["critic"]["bias"])[:, 0]
@@ -105,7 +103,8 @@ def make_cycles(game: str, cycles: int):
 
 def env_steps_per_s(game: str = "MinAtar/Breakout", steps: int = 64_000) -> float:
     """Env steps/s of about `steps` env steps in one call, after a compiling call."""
-    cycles = max(1, round(steps / (64 * 5)))
+    cfg = bench_config(game)
+    cycles = max(1, round(steps / (cfg.num_processes * cfg.num_steps)))
     init, run, per_cycle = make_cycles(game, cycles)
     carry = jax.block_until_ready(run(init(0)))
     start = time.perf_counter()
@@ -123,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
 
     xla_cache.enable()
     speeds = [env_steps_per_s(args.game, args.steps) for _ in range(args.repeats)]
-    print(f"{args.game}, fused A2C reference, 64 envs x 5 steps, {args.steps} env steps a call: "
+    cfg = bench_config(args.game)
+    print(f"{args.game}, fused A2C reference, {cfg.num_processes} envs x {cfg.num_steps} steps, {args.steps} env steps a call: "
           f"{np.median(speeds):,.0f} env steps/s (median of {args.repeats}: {', '.join(f'{s:,.0f}' for s in speeds)})")
     return 0
 

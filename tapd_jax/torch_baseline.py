@@ -48,20 +48,11 @@ def _modules():
 
 
 def _vector_env(game: str, num_envs: int, sticky: float, seed: int):
-    import warnings
-
     import gymnasium as gym
 
-    from tapd_jax.envs import import_minatar
+    from tapd_jax.envs import make_minatar_gym
 
-    minatar_gym = import_minatar().gym
-
-    with warnings.catch_warnings():  # minatar registers every id again; v0 (the full action set) "is out of date"
-        warnings.simplefilter("ignore")
-        if f"{game}-v0" not in gym.registry:
-            minatar_gym.register_envs()
-        return gym.vector.SyncVectorEnv(
-            [lambda: gym.make(f"{game}-v0", sticky_action_prob=sticky) for _ in range(num_envs)])
+    return gym.vector.SyncVectorEnv([lambda: make_minatar_gym(game, sticky_action_prob=sticky) for _ in range(num_envs)])
 
 
 def _frames(obs: np.ndarray, torch) -> object:

@@ -16,7 +16,7 @@ import gymnasium
 import jax
 import numpy as np
 
-from tapd_jax.envs import ACTION_MAPS, MINATAR_SPEC, derive_seed, import_minatar, is_atari, is_minatar
+from tapd_jax.envs import ACTION_MAPS, MINATAR_SPEC, derive_seed, is_atari, is_minatar, make_minatar_gym, minatar_frames
 
 
 def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int) -> list[Path]:
@@ -63,21 +63,9 @@ def rendering_env(cfg, game: str):
         env = gymnasium.wrappers.FrameStackObservation(env, 4)
         return env, np.asarray(ACTION_MAPS[game]), np.asarray
     if is_minatar(game):
-        import warnings
-
-        minatar = import_minatar()
-        with warnings.catch_warnings():  # register_envs registers every id again; v0 "is out of date"
-            warnings.simplefilter("ignore")
-            if f"{game}-v0" not in gymnasium.registry:
-                minatar.gym.register_envs()
-            env = gymnasium.make(f"{game}-v0", sticky_action_prob=cfg.sticky_action_prob, render_mode="rgb_array",
-                                 max_episode_steps=cfg.max_episode_frames)  # the training envs' cut
-
-        def frame(obs):  # [10, 10, C] -> [10, 10, 10] channels first, the game's channels where they were
-            out = np.zeros(MINATAR_SPEC.obs_shape, bool)
-            out[: obs.shape[-1]] = np.moveaxis(np.asarray(obs, bool), -1, 0)
-            return out
-
+        env = make_minatar_gym(game, sticky_action_prob=cfg.sticky_action_prob, render_mode="rgb_array",
+                               max_episode_steps=cfg.max_episode_frames)  # the training envs' cut
+        frame = lambda obs: minatar_frames(np.asarray(obs)[None])[0]  # noqa: E731
         return _MinAtarPixels(env), np.arange(MINATAR_SPEC.num_actions), frame
     env = gymnasium.make(game, render_mode="rgb_array")
     return env, np.arange(env.action_space.n), np.asarray
