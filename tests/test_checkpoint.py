@@ -48,6 +48,11 @@ def test_save_restore_identical_arrays_and_next_action(tmp_path):
     assert Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}) == cfg
 
 
+def _steps(run_dir) -> list[int]:
+    """The env steps of the checkpoints under their step names."""
+    return sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit())
+
+
 def test_pruning_keeps_permanent_ones_and_the_last_periodic(tmp_path):
     cfg = Config(num_processes=2)
     agent = new_agent(cfg, ATARI_SPEC)
@@ -55,15 +60,14 @@ def test_pruning_keeps_permanent_ones_and_the_last_periodic(tmp_path):
     for step, boundary in [(10, False), (20, True), (30, False), (40, False), (50, False)]:
         saver.save(step, agent, {"config": cfg.to_dict()}, permanent=boundary)
     saver.close()
-    kept = lambda: sorted(int(p.name) for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit())  # noqa: E731
-    assert kept() == [20, 40, 50]
+    assert _steps(tmp_path) == [20, 40, 50]
     assert ckpt.resolve(tmp_path).name == "50"
     # a resumed run's checkpointer learns which of the earlier ones are permanent from their meta
     saver = ckpt.Checkpointer(tmp_path, keep=2)
     saver.save(60, agent, {"config": cfg.to_dict()}, permanent=True)
     saver.save(70, agent, {"config": cfg.to_dict()}, permanent=False)
     saver.close()
-    assert kept() == [20, 50, 60, 70]
+    assert _steps(tmp_path) == [20, 50, 60, 70]
 
 
 def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
@@ -114,11 +118,10 @@ def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_
     with pytest.raises(_Killed):
         saver.save(20, agent, meta, permanent=False)  # prunes 10
     monkeypatch.undo()
-    steps = lambda: sorted(p.name for p in (tmp_path / "checkpoints").iterdir() if p.name.isdigit())  # noqa: E731
-    assert steps() == ["20"]
+    assert _steps(tmp_path) == [20]
     restored = ckpt.restore(tmp_path / "checkpoints" / "20", agent)
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(agent), strict=True))
     again = ckpt.Checkpointer(tmp_path, keep=1)  # the resumed run: clears what the kill left, prunes as before
     again.save(30, agent, meta, permanent=False)
     again.close()
-    assert steps() == ["30"] and not (tmp_path / "checkpoints" / ckpt.TRASH).exists()
+    assert _steps(tmp_path) == [30] and not (tmp_path / "checkpoints" / ckpt.TRASH).exists()

@@ -15,15 +15,16 @@ TINY = str(ROOT / "tests" / "minatar_tiny.yaml")  # every method end to end on M
 TASKS = ("MinAtar/Breakout", "MinAtar/SpaceInvaders")
 
 
+ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+
 def _run(args, **kw):
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800, **kw)
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=1800, **kw)
 
 
 def _run_together(*commands):
     """Several commands at once (each mostly process start-up on one core); their CompletedProcesses."""
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    procs = [subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    procs = [subprocess.Popen([sys.executable, *args], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for args in commands]
     done = []
     try:
