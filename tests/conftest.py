@@ -10,8 +10,8 @@ os.environ.setdefault("TAPD_JAX_COMPILATION_CACHE", tempfile.mkdtemp(prefix="tap
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from tapd_jax import xla_cache  # noqa: E402
-from tapd_jax.rollout import Rollout  # noqa: E402
+from tapd_jax.core import xla_cache  # noqa: E402
+from tapd_jax.core.batch import Rollout  # noqa: E402
 
 xla_cache.enable()
 

@@ -6,13 +6,13 @@ import numpy as np
 import optax
 import pytest
 
-from tapd_jax.config import Config
-from tapd_jax.envs import ATARI_SPEC, env_spec
-from tapd_jax.losses import ewc_penalty
-from tapd_jax.methods import schedule
-from tapd_jax.networks import Column, progressive_forward
-from tapd_jax.state import TrainState, new_progressive_column, param_count
-from tapd_jax.steps import a2c_step, make_a2c_steps, make_progressive_steps
+from tapd_jax.core.losses import ewc_penalty
+from tapd_jax.core.networks import Column, progressive_forward
+from tapd_jax.core.state import TrainState, new_progressive_column, param_count
+from tapd_jax.core.steps import a2c_step, make_a2c_steps, make_progressive_steps
+from tapd_jax.envs.games import ATARI_SPEC, env_spec
+from tapd_jax.experiment.config import Config
+from tapd_jax.experiment.methods import schedule
 
 CART = env_spec("CartPole-v1")
 

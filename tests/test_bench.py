@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from tapd_jax import bench
+from tapd_jax.commands import bench
 
 
 def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
@@ -44,7 +44,7 @@ def test_bench_rejects_bad_arguments(capsys):
 def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, capsys):
     """--torch adds the PyTorch loop's two measures to every repeat; each phase's ratio divides the
     medians (made-up timings here, so the ratios are known)."""
-    from tapd_jax import torch_baseline
+    from tapd_jax.tools import torch_baseline
 
     phases = iter([{"progress": 900.0, "progress_laterals": 600.0, "compress": 300.0},
                    {"progress": 1200.0, "progress_laterals": 500.0, "compress": 400.0},
@@ -53,7 +53,7 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
     monkeypatch.setattr(bench, "_timed_phases", lambda cfg, schedule: next(phases))
     monkeypatch.setattr(torch_baseline, "run", lambda cfg, game, steps, *, laterals: next(torch_sps))
     monkeypatch.setattr(bench, "_has_torch", lambda: True)
-    from tapd_jax import fused_reference  # --reference: the fused loop, against the loop without laterals
+    from tapd_jax.tools import fused_reference  # --reference: the fused loop, against the loop without laterals
 
     fused_sps = iter([700.0, 2000.0, 1500.0])
     monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda game, steps: next(fused_sps))
@@ -69,7 +69,7 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
 
 def test_torch_baseline_runs_a2c_on_minatar():
     pytest.importorskip("torch")
-    from tapd_jax import torch_baseline
+    from tapd_jax.tools import torch_baseline
 
     cfg = bench.bench_config("MinAtar/SpaceInvaders")
     assert torch_baseline.run(cfg, "MinAtar/SpaceInvaders", 640, laterals=True) > 0
@@ -97,9 +97,9 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     import jax
     import jax.numpy as jnp
 
-    from tapd_jax import fused_reference
-    from tapd_jax.envs import MINATAR_SPEC
-    from tapd_jax.state import make_column, new_column_state
+    from tapd_jax.core.state import make_column, new_column_state
+    from tapd_jax.envs.games import MINATAR_SPEC
+    from tapd_jax.tools import fused_reference
 
     cfg = bench.bench_config("MinAtar/Breakout")
     params = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(3), adaptors=False).params

@@ -5,11 +5,11 @@ import jax
 import numpy as np
 import pytest
 
-from tapd_jax import checkpoint as ckpt
-from tapd_jax.config import Config
-from tapd_jax.envs import ATARI_SPEC
-from tapd_jax.state import networks, new_agent
-from tapd_jax.steps import make_a2c_steps
+from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.steps import make_a2c_steps
+from tapd_jax.envs.games import ATARI_SPEC
+from tapd_jax.experiment.config import Config
+from tapd_jax.training import checkpoint as ckpt
 
 
 def _trained_agent(cfg, steps):
@@ -86,7 +86,7 @@ def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
         ckpt.restore(path, new_agent(cfg, ATARI_SPEC))
     meta_file.write_text(json.dumps(data))
     # a state that does not fit the target (CartPole networks) is refused, not mis-restored
-    from tapd_jax.envs import env_spec
+    from tapd_jax.envs.games import env_spec
 
     with pytest.raises(ckpt.CheckpointError, match="does not restore"):
         ckpt.restore(path, new_agent(Config(), env_spec("CartPole-v1")))

@@ -5,12 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.config import Config
-from tapd_jax.envs import ATARI_SPEC
-from tapd_jax.learners import ewc_switch
-from tapd_jax.methods import Phase, schedule
-from tapd_jax.state import networks, new_agent
-from tapd_jax.steps import make_distill_step
+from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.steps import make_distill_step
+from tapd_jax.envs.games import ATARI_SPEC
+from tapd_jax.experiment.config import Config
+from tapd_jax.experiment.methods import Phase, schedule
+from tapd_jax.training.learners import ewc_switch
 
 VALUE_COEF = jnp.float32(Config().distill_value_coef)
 

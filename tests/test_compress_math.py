@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.fisher import make_fisher_step, minmax_normalise, online_update, sample_objective
-from tapd_jax.losses import distill_kl, ewc_penalty
-from tapd_jax.networks import Column, init_column
+from tapd_jax.core.fisher import make_fisher_step, minmax_normalise, online_update, sample_objective
+from tapd_jax.core.losses import distill_kl, ewc_penalty
+from tapd_jax.core.networks import Column, init_column
 
 
 class KLTest(chex.TestCase):

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from tapd_jax import config as C
+from tapd_jax.experiment import config as C
 
 ROOT = Path(__file__).resolve().parent.parent
 

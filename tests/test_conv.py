@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.conv import Conv, conv2d, conv2d_matmul, conv2d_xla
+from tapd_jax.core.conv import Conv, conv2d, conv2d_matmul, conv2d_xla
 
 CASES = [  # (input NHWC, kernel, stride, padding, output features)
     ((3, 84, 84, 4), 8, 4, "VALID", 32),  # Nature-CNN conv1

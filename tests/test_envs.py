@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from tapd_jax.config import ATARI_GAMES
-from tapd_jax.envs import ACTION_MAPS, UNIFIED_ACTIONS, MetaEnv, TaskSampler, env_spec
+from tapd_jax.envs.games import ACTION_MAPS, ATARI_GAMES, UNIFIED_ACTIONS, env_spec
+from tapd_jax.envs.meta import MetaEnv, TaskSampler
 
 
 @pytest.mark.parametrize("game", ATARI_GAMES)

@@ -7,13 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.config import Config
-from tapd_jax.envs import ATARI_SPEC
-from tapd_jax.losses import intrinsic_reward
-from tapd_jax.methods import agnostic_draws, schedule
-from tapd_jax.networks import ForwardModel
-from tapd_jax.state import networks, new_agent
-from tapd_jax.steps import make_a2c_steps, make_explore_steps
+from tapd_jax.core.losses import intrinsic_reward
+from tapd_jax.core.networks import ForwardModel
+from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.steps import make_a2c_steps, make_explore_steps
+from tapd_jax.envs.games import ATARI_SPEC
+from tapd_jax.experiment.config import Config
+from tapd_jax.experiment.methods import agnostic_draws, schedule
 
 
 def _batch(T=3, N=2, seed=0, rewards=None):
@@ -67,7 +67,7 @@ def test_forward_step_lowers_the_forward_loss_on_a_fixed_batch():
 def _encoder_grads(target, through_target: bool):
     """The encoder's gradient of the production forward loss (forward_target=target), against the
     same loss written here with the target phi(s_{t+1}) fixed or trained through."""
-    from tapd_jax.losses import forward_loss
+    from tapd_jax.core.losses import forward_loss
 
     cfg, model, explore, agent = _steps(forward_target=target)
     batch = _batch()
@@ -146,7 +146,7 @@ def test_variation_schedules():
 
 
 def test_method_tapd_and_agnostic_phase_agree():
-    from tapd_jax.config import ConfigError, from_dict
+    from tapd_jax.experiment.config import ConfigError, from_dict
 
     assert from_dict({"method": "tapd"}).agnostic_phase is True
     assert from_dict({"agnostic_phase": True}).method == "tapd"

@@ -4,8 +4,8 @@ import csv
 
 import numpy as np
 
-from tapd_jax.config import Config
-from tapd_jax.runner import Runner
+from tapd_jax.experiment.config import Config
+from tapd_jax.training.runner import Runner
 
 BUDGET = 150_000  # env steps; 5 of 5 seeds first reach the bar between 77k and 97k
 

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.losses import a2c_loss, entropy, forward_loss, nstep_returns
+from tapd_jax.core.losses import a2c_loss, entropy, forward_loss, nstep_returns
 
 
 def _loop_returns(r, term, trunc, v_trunc, boot, gamma):

@@ -6,10 +6,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.config import MINATAR_GAMES, Config, ConfigError, from_dict
-from tapd_jax.envs import MINATAR_SPEC, MetaEnv, derive_seed, run_spec
-from tapd_jax.rollout import HostCollector
-from tapd_jax.state import networks, new_agent
+from tapd_jax.core.state import networks, new_agent
+from tapd_jax.envs.games import MINATAR_GAMES, MINATAR_SPEC, derive_seed, run_spec
+from tapd_jax.envs.meta import MetaEnv
+from tapd_jax.experiment.config import Config, ConfigError, from_dict
+from tapd_jax.training.rollout import HostCollector
 
 CHANNELS = {"MinAtar/Breakout": 4, "MinAtar/SpaceInvaders": 6, "MinAtar/Freeway": 7, "MinAtar/Asterix": 4,
             "MinAtar/Seaquest": 10}
@@ -102,8 +103,8 @@ def _fixed_policy(carry, obs):
 
 
 def test_device_rollouts_are_the_plain_loop_of_the_same_env_steps():
-    from tapd_jax.jax_envs import JaxMinAtar
-    from tapd_jax.rollout import DeviceCollector
+    from tapd_jax.envs.gymnax import JaxMinAtar
+    from tapd_jax.training.rollout import DeviceCollector
 
     env = JaxMinAtar("MinAtar/Breakout", 4, sticky_action_prob=0.1, max_episode_steps=15)
     collector = DeviceCollector(env, seed=3, num_steps=8, clip_rewards=True)
@@ -135,7 +136,7 @@ def test_the_jax_native_game_is_the_reference_game(task):
     (SpaceInvaders is deterministic; Breakout's random ball start is copied from the port's state)."""
     from minatar import Environment
 
-    from tapd_jax.jax_envs import JaxMinAtar
+    from tapd_jax.envs.gymnax import JaxMinAtar
 
     env = JaxMinAtar(task, 1, sticky_action_prob=0.0, max_episode_steps=10**6)
     state, obs = env.reset(0)
@@ -165,8 +166,8 @@ def test_the_jax_native_game_is_the_reference_game(task):
 def test_minatar_source_picks_the_collector():
     """auto: gymnax under lax.scan for the games it ports faithfully, the reference for the others;
     host: the reference for every game."""
-    from tapd_jax.config import Config
-    from tapd_jax.rollout import DeviceCollector, HostCollector, make_collector
+    from tapd_jax.experiment.config import Config
+    from tapd_jax.training.rollout import DeviceCollector, HostCollector, make_collector
 
     expect = {("auto", "MinAtar/Breakout"): DeviceCollector, ("auto", "MinAtar/SpaceInvaders"): DeviceCollector,
               ("auto", "MinAtar/Freeway"): DeviceCollector, ("auto", "MinAtar/Asterix"): HostCollector,
@@ -184,7 +185,7 @@ def test_reset_state_has_the_step_states_types(task):
     of 100k env steps/s over 40 rollouts)."""
     import jax.numpy as jnp
 
-    from tapd_jax.jax_envs import JaxMinAtar
+    from tapd_jax.envs.gymnax import JaxMinAtar
 
     env = JaxMinAtar(task, 3, 0.1, 100)
     state, _ = jax.jit(env.reset)(0)
@@ -206,8 +207,8 @@ def test_minatar_envs_start_without_their_rendering_imports_which_still_work_whe
     code = """
 import sys
 import jax.numpy as jnp
-from tapd_jax.envs import MetaEnv
-from tapd_jax.jax_envs import JaxMinAtar
+from tapd_jax.envs.meta import MetaEnv
+from tapd_jax.envs.gymnax import JaxMinAtar
 env = MetaEnv("MinAtar/SpaceInvaders", 2, seed=0, sticky_action_prob=0.1)
 env.reset(); env.step([0, 5])
 device = JaxMinAtar("MinAtar/Breakout", 2, sticky_action_prob=0.1, max_episode_steps=100)
@@ -229,8 +230,8 @@ def test_the_video_env_of_a_minatar_game_gives_the_networks_frames():
     """bin/evaluate --video builds a single rendering env (video.rendering_env); for MinAtar it was
     gymnasium.make("MinAtar/Breakout"), an id that does not exist. Its frames are MetaEnv's layout,
     and those of the reference game stepped by hand; it renders RGB."""
-    from tapd_jax.config import Config
-    from tapd_jax.video import rendering_env
+    from tapd_jax.commands.video import rendering_env
+    from tapd_jax.experiment.config import Config
 
     cfg = Config(sticky_action_prob=0.0, max_episode_frames=50)
     env, action_map, frame = rendering_env(cfg, "MinAtar/SpaceInvaders")

@@ -3,10 +3,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tapd_jax.config import Config
-from tapd_jax.envs import ATARI_SPEC, env_spec
-from tapd_jax.networks import FEATURES, Column, ForwardModel, column_forward, init_column
-from tapd_jax.state import new_agent, new_column_state
+from tapd_jax.core.networks import FEATURES, Column, ForwardModel, column_forward, init_column
+from tapd_jax.core.state import new_agent, new_column_state
+from tapd_jax.envs.games import ATARI_SPEC, env_spec
+from tapd_jax.experiment.config import Config
 
 
 def _obs(n=3, seed=0):

@@ -1,8 +1,8 @@
 import jax.numpy as jnp
 import numpy as np
 
-from tapd_jax.config import Config
-from tapd_jax.state import make_optimizer
+from tapd_jax.core.state import make_optimizer
+from tapd_jax.experiment.config import Config
 
 
 def _torch_rmsprop(params, grads_seq, lr, alpha, eps, max_norm):

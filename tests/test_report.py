@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tapd_jax.config import PAPER_LITERAL, Config
-from tapd_jax.report import build_report, main
+from tapd_jax.analysis.report import build_report, main
+from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
 RESULTS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
 

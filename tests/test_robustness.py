@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tapd_jax import cli
-from tapd_jax.config import Config, load
-from tapd_jax.methods import phase_env_steps, schedule
+from tapd_jax.commands import cli
+from tapd_jax.experiment.config import Config, load
+from tapd_jax.experiment.methods import phase_env_steps, schedule
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
@@ -127,8 +127,8 @@ def test_sigterm_exits_cleanly_and_resumes(tmp_path):
 def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, capsys):
     import jax.numpy as jnp
 
-    from tapd_jax import checkpoint as ckpt
-    from tapd_jax import learners
+    from tapd_jax.training import checkpoint as ckpt
+    from tapd_jax.training import learners
 
     real = learners.make_a2c_steps
 
@@ -157,8 +157,8 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
     assert good.name == "1000" and str(good) in line
     import jax
 
-    from tapd_jax.envs import env_spec
-    from tapd_jax.state import new_agent
+    from tapd_jax.core.state import new_agent
+    from tapd_jax.envs.games import env_spec
 
     restored = ckpt.restore(good, new_agent(Config(tasks=("CartPole-v1",)), env_spec("CartPole-v1")))
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(restored))
@@ -253,7 +253,7 @@ def test_overwrite_removes_only_a_run_directory(saved_run, tmp_path, capsys):
 
 
 def test_compilation_cache_dir_from_the_environment(monkeypatch, tmp_path):
-    from tapd_jax import xla_cache
+    from tapd_jax.core import xla_cache
 
     monkeypatch.setenv(xla_cache.ENV_VAR, "off")
     assert xla_cache.cache_dir() is None and xla_cache.enable() is None

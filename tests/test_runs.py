@@ -6,13 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax import reward_norm
-from tapd_jax.config import Config
-from tapd_jax.fisher import sample_objective
-from tapd_jax.losses import distill_kl
-from tapd_jax.networks import column_forward
-from tapd_jax.runner import Runner
-from tapd_jax.state import make_optimizer, networks
+from tapd_jax.core import reward_norm
+from tapd_jax.core.fisher import sample_objective
+from tapd_jax.core.losses import distill_kl
+from tapd_jax.core.networks import column_forward
+from tapd_jax.core.state import make_optimizer, networks
+from tapd_jax.experiment.config import Config
+from tapd_jax.training.runner import Runner
 
 TINY = dict(tasks=("CartPole-v1",), agnostic_tasks=("CartPole-v1",), num_visits=2, num_env_steps_progress=400,
             num_env_steps_compress=400, num_env_steps_agnostic=400, num_env_steps_agnostic_compress=400,

@@ -13,14 +13,21 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax import checkpoint as ckpt
-from tapd_jax import reward_norm, scale_checks
-from tapd_jax.config import PAPER_LITERAL, Config
-from tapd_jax.envs import EnvSpec
-from tapd_jax.fisher import sample_objective
-from tapd_jax.learners import CompressLearner, FisherLearner, ProgressLearner, RunSteps, ewc_switch
-from tapd_jax.methods import Phase
-from tapd_jax.state import RunPosition, make_column, new_agent
+from tapd_jax.core import reward_norm
+from tapd_jax.core.fisher import sample_objective
+from tapd_jax.core.state import RunPosition, make_column, new_agent
+from tapd_jax.envs.games import EnvSpec
+from tapd_jax.experiment.config import PAPER_LITERAL, Config
+from tapd_jax.experiment.methods import Phase
+from tapd_jax.tools import scale_checks
+from tapd_jax.training import checkpoint as ckpt
+from tapd_jax.training.learners import (
+    CompressLearner,
+    FisherLearner,
+    ProgressLearner,
+    RunSteps,
+    ewc_switch,
+)
 
 REWARDS = np.array([[-4.0, -6.0], [-5.0, -3.0], [-2.0, -8.0]], np.float32)  # [T=3, N=2]
 MORE = np.array([[-1.0, -9.0]], np.float32)
@@ -238,7 +245,7 @@ def test_ewc_penalty_gamma_of_eq_10():
 
 
 def test_run_labels_name_the_scale_settings():
-    from tapd_jax.report import run_label
+    from tapd_jax.analysis.report import run_label
 
     today = Config(method="tapd", agnostic_phase=True).to_dict()
     assert run_label(today) == "tapd-v1"

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import yaml
 
-from tapd_jax import checkpoint as ckpt
-from tapd_jax import scale_report
-from tapd_jax.config import PAPER_LITERAL, Config
-from tapd_jax.envs import MINATAR_SPEC
-from tapd_jax.report import load_run
-from tapd_jax.state import new_agent
+from tapd_jax.analysis.report import load_run
+from tapd_jax.core.state import new_agent
+from tapd_jax.envs.games import MINATAR_SPEC
+from tapd_jax.experiment.config import PAPER_LITERAL, Config
+from tapd_jax.tools import scale_report
+from tapd_jax.training import checkpoint as ckpt
 
 TASKS = ["MinAtar/Breakout", "MinAtar/SpaceInvaders"]
 CONFIG = dict(method="tapd", variation=1, agnostic_phase=True, tasks=TASKS, agnostic_tasks=TASKS, num_processes=4,

@@ -3,10 +3,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.config import Config
-from tapd_jax.envs import ATARI_SPEC
-from tapd_jax.state import networks, new_agent
-from tapd_jax.steps import make_a2c_steps
+from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.steps import make_a2c_steps
+from tapd_jax.envs.games import ATARI_SPEC
+from tapd_jax.experiment.config import Config
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_progress_update_moves_every_active_parameter_with_laterals(setup, make_
 
 def test_no_gradient_reaches_the_kb_through_laterals(setup, make_rollout):
     cfg, column, steps, agent = setup
-    from tapd_jax.networks import column_forward
+    from tapd_jax.core.networks import column_forward
 
     obs = jnp.asarray(make_rollout().obs[0])
 

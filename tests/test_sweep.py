@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tapd_jax import sweep
+from tapd_jax.commands import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
@@ -44,7 +44,7 @@ def test_grid_points_and_names():
 
 
 def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsys):
-    from tapd_jax import config as config_lib
+    from tapd_jax.experiment import config as config_lib
 
     (point,) = sweep.parse_grid(TINY, "tapd-v1", "0", ["intrinsic_reward_norm=return_std"], paper_literal=True)
     assert point.overrides == {**config_lib.PAPER_LITERAL, "method": "tapd", "variation": 1, "seed": 0,

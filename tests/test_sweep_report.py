@@ -7,9 +7,9 @@ import math
 import pytest
 import yaml
 
-from tapd_jax import sweep_report as sr
-from tapd_jax.config import PAPER_LITERAL, Config
-from tapd_jax.report import load_run
+from tapd_jax.analysis import sweep_report as sr
+from tapd_jax.analysis.report import load_run
+from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
 A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
 # progress 100 env steps (10 updates of 2 envs x 5 steps), compress 10, Fisher 4 samples (one 10-step rollout):
@@ -110,7 +110,7 @@ def test_sweep_report_tables(tmp_path):
 
 
 def test_results_table_of_a_run(tmp_path):
-    from tapd_jax.report import results_table
+    from tapd_jax.analysis.report import results_table
 
     run = pc_run(tmp_path, 0)
     lines = results_table(run).splitlines()
@@ -126,7 +126,7 @@ def test_calibration_window_means_and_bar(tmp_path):
     """The calibration table: per budget, the mean of the episodes ending in the window before it."""
     import numpy as np
 
-    from tapd_jax import calibration
+    from tapd_jax.tools import calibration
 
     steps, scores = np.array([10, 40, 60, 100]), np.array([1.0, 3.0, 5.0, 7.0])
     assert calibration.window_mean(steps, scores, 100, 50) == 6.0  # (50, 100]: 60 and 100

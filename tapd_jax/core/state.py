@@ -1,0 +1,204 @@
+"""What a run holds: the train states of the active column, the KB and the forward model
+(parameters plus optimiser state), and the run's position in its schedule.
+
+`AgentState` is a pytree of arrays only (networks and optimisers live in the jitted steps that
+close over them), so it goes through jit without retracing and through Orbax as one tree.
+`RunPosition` is plain Python, saved as JSON in the checkpoint metadata.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from tapd_jax.core.networks import Column, ForwardModel, init_column
+from tapd_jax.core.reward_norm import RewardStats, init_stats
+from tapd_jax.envs.games import EnvSpec
+
+
+def make_optimizer(cfg) -> optax.GradientTransformation:
+    """Global-norm clip, then RMSprop with PyTorch semantics.
+
+    PyTorch: v <- alpha v + (1 - alpha) g^2, v_0 = 0; theta <- theta - lr g / (sqrt(v) + eps).
+    optax's default puts eps inside the square root, which for small gradients differs by orders
+    of magnitude; eps_in_sqrt=False gives PyTorch's update.
+    """
+    return optax.chain(
+        optax.clip_by_global_norm(cfg.max_grad_norm),
+        optax.rmsprop(cfg.lr, decay=cfg.alpha, eps=cfg.eps, eps_in_sqrt=False, initial_scale=0.0),
+    )
+
+
+@struct.dataclass
+class TrainState:
+    """Parameters, optimiser state and update count of one network."""
+
+    params: Any
+    opt_state: Any
+    step: jax.Array
+
+    @classmethod
+    def create(cls, params: Any, tx: optax.GradientTransformation) -> TrainState:
+        return cls(params=params, opt_state=tx.init(params), step=jnp.zeros((), jnp.int32))
+
+    def apply_gradients(self, grads: Any, tx: optax.GradientTransformation) -> TrainState:
+        updates, opt_state = tx.update(grads, self.opt_state, self.params)
+        return self.replace(params=optax.apply_updates(self.params, updates), opt_state=opt_state, step=self.step + 1)
+
+
+@struct.dataclass
+class AgentState:
+    """Everything that learns: active column (with its adaptors), KB, forward model, and the RNG key."""
+
+    active: TrainState  # the active column with its lateral adaptors
+    kb: TrainState  # a column without adaptors: the KB (Online EWC: its one network, trained by A2C)
+    forward: TrainState
+    lateral_kb: Any  # the KB parameters the active column reads through its laterals (as in its progress phase)
+    fisher: Any  # running diagonal Fisher of the KB (zeros until the first Fisher phase)
+    anchor: Any  # theta*: the KB's parameters at the last Fisher phase (after its compress, or its task)
+    key: jax.Array
+    columns: tuple = ()  # Progressive Nets: one train state per task column, column k reading columns 0..k-1
+    intrinsic: RewardStats | None = None  # running statistics of the intrinsic reward (task-agnostic phase)
+
+
+@struct.dataclass
+class AgentStateV2:
+    """AgentState as checkpoint format 2 holds it (before the intrinsic statistics): a restore target."""
+
+    active: TrainState
+    kb: TrainState
+    forward: TrainState
+    lateral_kb: Any
+    fisher: Any
+    anchor: Any
+    key: jax.Array
+    columns: tuple = ()
+
+    @classmethod
+    def of(cls, agent: AgentState) -> AgentStateV2:
+        return cls(**{f.name: getattr(agent, f.name) for f in dataclasses.fields(cls)})
+
+    def upgraded(self, intrinsic: RewardStats | None) -> AgentState:
+        return AgentState(**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)}, intrinsic=intrinsic)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPosition:
+    """Where a run stands in its schedule, and the counters the phases read (checkpoint metadata)."""
+
+    phase_index: int = 0
+    phase_steps_done: int = 0  # env steps (or samples) of the current phase already done
+    phase_complete: bool = False
+    env_step: int = 0  # env steps over the whole run (the checkpoint step)
+    compresses_done: int = 0  # the KB holds something (laterals on) once this is > 0
+    fishers_done: int = 0  # a Fisher and an anchor exist (EWC possible) once this is > 0
+    laterals: bool = False  # whether the current active column was trained reading the KB
+
+    def replace(self, **changes: Any) -> RunPosition:
+        return dataclasses.replace(self, **changes)
+
+    def advanced(self, env_steps: int) -> RunPosition:
+        """After an update of `env_steps` env steps."""
+        return self.replace(env_step=self.env_step + env_steps, phase_steps_done=self.phase_steps_done + env_steps)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunPosition:
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
+
+
+def make_column(cfg, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
+    """The column of this config (active column, KB with lateral_columns=0, a Progressive column)."""
+    actions = spec_or_actions if isinstance(spec_or_actions, int) else spec_or_actions.num_actions
+    return Column(actions, tuple(cfg.mlp_hidden), lateral_columns=lateral_columns,
+                  value_adaptor_init=cfg.value_adaptor_init)
+
+
+def networks(cfg, spec: EnvSpec) -> tuple[Column, ForwardModel]:
+    return make_column(cfg, spec), ForwardModel(spec.num_actions, tuple(cfg.mlp_hidden))
+
+
+def _dummy_obs(spec: EnvSpec) -> jax.Array:
+    return jnp.zeros((1, *spec.obs_shape), spec.obs_dtype)
+
+
+@functools.cache
+def _jitted_init(module: Column | ForwardModel, spec: EnvSpec):
+    """key -> parameters of `module` (modules hash by their fields), one compiled program each.
+    Flax's init run eagerly dispatches every op on its own: a few seconds per run start and per
+    fresh active column on the CPU, where this is a single call (the compilation cache keeps it)."""
+    if isinstance(module, ForwardModel):
+        return jax.jit(lambda key: module.init(key, _dummy_obs(spec), jnp.zeros((1,), jnp.int32)))
+    return jax.jit(lambda key: init_column(module, key, _dummy_obs(spec)))
+
+
+def new_column_state(cfg, spec: EnvSpec, key: jax.Array, *, adaptors: bool = True) -> TrainState:
+    """A freshly initialised column with a fresh optimiser state: the active column with its
+    adaptors reading the KB, or (adaptors=False) a plain column, as the KB is."""
+    column, _ = networks(cfg, spec)
+    if not adaptors:
+        column = column.clone(lateral_columns=0)
+    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
+
+
+def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
+    _, model = networks(cfg, spec)
+    return TrainState.create(_jitted_init(model, spec)(key), make_optimizer(cfg))
+
+
+def new_progressive_column(cfg, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
+    """Column k of Progressive Nets: the column architecture with adaptors from k earlier columns."""
+    column = make_column(cfg, spec, lateral_columns=k)
+    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
+
+
+def param_count(tree: Any) -> int:
+    return int(sum(x.size for x in jax.tree.leaves(tree)))
+
+
+def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
+    """A fresh agent; `progressive_columns` > 0 builds that many columns (a restore target)."""
+    key = jax.random.PRNGKey(cfg.seed)
+    key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
+    kb = new_column_state(cfg, spec, k_kb, adaptors=False)
+    return AgentState(
+        active=new_column_state(cfg, spec, k_active),
+        kb=kb,
+        forward=new_forward_state(cfg, spec, k_fwd),
+        lateral_kb=kb.params,
+        fisher=jax.tree.map(jnp.zeros_like, kb.params),
+        anchor=kb.params,
+        key=key,
+        columns=tuple(
+            new_progressive_column(cfg, spec, k, jax.random.fold_in(key, 1000 + k)) for k in range(progressive_columns)
+        ),
+        intrinsic=init_stats(cfg.num_processes),
+    )
+
+
+def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
+    """The KB's critic re-initialised (kernel and bias as a fresh column's), its optimiser state
+    for it zeroed; the rest of the KB as it is (agnostic_kb_value: reset)."""
+    key, sub = jax.random.split(agent.key)
+    fresh = new_column_state(cfg, spec, sub, adaptors=False)
+
+    def take_critic(path, mine, new):
+        return new if "critic" in jax.tree_util.keystr(path) else mine
+
+    kb = agent.kb.replace(params=jax.tree_util.tree_map_with_path(take_critic, agent.kb.params, fresh.params),
+                          opt_state=jax.tree_util.tree_map_with_path(take_critic, agent.kb.opt_state, fresh.opt_state))
+    return agent.replace(kb=kb, key=key)
+
+
+def reinit_active(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
+    """New active column, adaptors and optimiser state (every task visit starts so)."""
+    key, sub = jax.random.split(agent.key)
+    return agent.replace(active=new_column_state(cfg, spec, sub), key=key)

@@ -1,0 +1,143 @@
+"""Rollouts: the `Rollout` type, and the collectors that step envs with a learner's act.
+
+Two collectors, one interface: `HostCollector` steps Python vector envs (ALE, the reference
+MinAtar, gymnasium) from the host; `DeviceCollector` runs a whole rollout of JAX-native envs
+(`jax_envs`) as one jitted `lax.scan`, the learner's act inside it. `make_collector` picks.
+
+The host owns the envs; the device acts. `collect(act, value, carry)` runs `num_steps` steps of
+`act(carry, obs) -> (actions, carry, extras)` (extras: the KB activations a learner keeps, or
+None) and returns the new carry, a `Rollout` and the real
+episodes that ended. Every rollout is built in new numpy arrays, so the caller may keep it (or
+hand it to an update that is still running) while the next one is collected. Observations go to
+`act` as the env gives them (uint8 frames for Atari); scaling happens inside the jitted network.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tapd_jax.core.batch import Rollout
+from tapd_jax.envs.gymnax import JaxMinAtar, is_jax_native
+from tapd_jax.envs.meta import make_env
+
+
+@dataclasses.dataclass
+class Episode:
+    score: float  # raw game score of a real episode (all lives)
+    length: int  # agent steps
+
+
+# act(carry, obs [N, ...]) -> (actions [N], carry, extras); value(carry, obs) -> values [N], or None
+Act = Callable[[Any, np.ndarray], tuple[jax.Array, Any, Any]]
+Value = Callable[[Any, np.ndarray], jax.Array] | None
+
+
+class HostCollector:
+    """Steps one vector env (`MetaEnv`) across rollouts, keeping its current observation between them."""
+
+    def __init__(self, env, num_steps: int, *, clip_rewards: bool = True):
+        self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
+        self._current = env.reset()
+
+    def close(self) -> None:
+        self.env.close()
+
+    def collect(self, act: Act, value: Value, carry: Any) -> tuple[Any, Rollout, list[Episode]]:
+        """One rollout. `value` gives V(final observation) of truncated episodes (None: zeros, for
+        learners that use no returns)."""
+        env, steps, n = self.env, self.num_steps, self.env.num_envs
+        obs = np.empty((steps + 1, n, *env.spec.obs_shape), env.spec.obs_dtype)
+        actions = np.empty((steps, n), np.int32)
+        rewards = np.empty((steps, n), np.float32)
+        terminals, truncations, resets = (np.zeros((steps, n), bool) for _ in range(3))
+        truncation_values = np.zeros((steps, n), np.float32)
+        episodes: list[Episode] = []
+        extras = []
+        for t in range(steps):
+            obs[t] = self._current
+            a, carry, extra = act(carry, self._current)
+            extras.append(extra)
+            actions[t] = np.asarray(a)
+            out = env.step(actions[t])
+            rewards[t] = np.sign(out.reward) if self.clip_rewards else out.reward
+            terminals[t], truncations[t] = out.terminal, out.truncated
+            resets[t, out.episode_envs] = True
+            if out.truncated.any() and value is not None:
+                idx = np.flatnonzero(out.truncated)
+                truncation_values[t, idx] = np.asarray(value(carry, out.final_obs))[idx]
+            episodes.extend(Episode(s, k) for s, k in zip(out.episode_scores, out.episode_lengths, strict=True))
+            self._current = out.obs
+        obs[-1] = self._current
+        stacked = None if extras[0] is None else jax.tree.map(lambda *xs: jnp.stack(xs), *extras)  # stays on the device
+        batch = Rollout(obs=obs, actions=actions, rewards=rewards, terminals=terminals, truncations=truncations,
+                        truncation_values=truncation_values, resets=resets, kb_activations=stacked)
+        return carry, batch, episodes
+
+
+class DeviceCollector:
+    """Rollouts of a JAX-native vector env, each one jitted `lax.scan` of `act` and the env step.
+    Gives what `HostCollector` gives for the same policy. The compiled rollout is shared by every
+    phase with the same env, rollout length and act (`_rollout_fn`), so a phase compiles nothing new."""
+
+    def __init__(self, env: JaxMinAtar, seed: int, num_steps: int, *, clip_rewards: bool = True):
+        self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
+        self.state, self.obs = _reset_fn(env)(seed)
+
+    def collect(self, act: Act, value: Value, carry: Any) -> tuple[Any, Rollout, list[Episode]]:
+        fn = _rollout_fn(self.env, self.num_steps, self.clip_rewards, act, value)
+        carry, self.state, self.obs, batch, (ended, scores, lengths) = fn(carry, self.state, self.obs)
+        ended, scores, lengths = np.asarray(ended), np.asarray(scores), np.asarray(lengths)
+        t, i = np.nonzero(ended)  # time-major, as the host collector lists them
+        return carry, batch, [Episode(float(scores[a, b]), int(lengths[a, b])) for a, b in zip(t, i, strict=True)]
+
+    def close(self) -> None:
+        pass
+
+
+@functools.cache
+def _reset_fn(env: JaxMinAtar):
+    return jax.jit(env.reset)
+
+
+@functools.cache
+def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, value: Value):
+    """The jitted rollout: `(carry, env state, obs) -> (carry, env state, obs, Rollout, (ended, scores, lengths))`."""
+
+    def rollout(carry, state, obs):
+        def step(c, _):
+            carry, state, obs = c
+            actions, carry, extras = act(carry, obs)
+            state, out = env.step(state, actions)
+            zeros = jnp.zeros(out.reward.shape, jnp.float32)
+            if value is None:
+                bootstrap = zeros
+            else:  # V of the final frame where an episode was cut, computed only when one was
+                bootstrap = jax.lax.cond(out.truncated.any(),
+                                         lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0), lambda: zeros)
+            reward = jnp.sign(out.reward) if clip_rewards else out.reward
+            ys = (obs, actions.astype(jnp.int32), reward, out.terminal, out.truncated, bootstrap, out.ended, extras,
+                  (out.ended, out.score, out.length))
+            return (carry, state, out.obs), ys
+
+        (carry, state, last), ys = jax.lax.scan(step, (carry, state, obs), None, length=num_steps)
+        frames, actions, rewards, terminals, truncations, bootstrap, resets, extras, episodes = ys
+        batch = Rollout(obs=jnp.concatenate([frames, last[None]]), actions=actions, rewards=rewards, terminals=terminals,
+                        truncations=truncations, truncation_values=bootstrap, resets=resets, kb_activations=extras)
+        return carry, state, last, batch, episodes
+
+    return jax.jit(rollout)
+
+
+def make_collector(cfg, task: str, seed: int) -> HostCollector | DeviceCollector:
+    """The device collector for JAX-native tasks when cfg.minatar_source allows, else the host one."""
+    if is_jax_native(task) and cfg.minatar_source == "auto":
+        env = JaxMinAtar(task, cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames)
+        return DeviceCollector(env, seed, cfg.num_steps, clip_rewards=cfg.clip_rewards)
+    return HostCollector(make_env(cfg, task, seed), cfg.num_steps, clip_rewards=cfg.clip_rewards)

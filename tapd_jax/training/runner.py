@@ -1,0 +1,179 @@
+"""The runner: walks a run's schedule, phase by phase, through the loop; owns the run's files.
+
+It holds the agent, the `RunPosition`, the logs and the checkpointer, and hands the loop its
+hooks (checkpoint, stop, results). Robustness: `Runner.resume` continues a run from its newest
+checkpoint at the exact schedule position (envs are re-created and reset with a seed derived
+from that position: emulator state cannot be saved); `request_stop` (from a signal) ends the run
+at the next update with a checkpoint; a non-finite number raises `NumericalError` (loop.py)
+before anything bad is saved.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tapd_jax.core.state import AgentState, RunPosition, new_agent, param_count
+from tapd_jax.envs.games import run_spec
+from tapd_jax.experiment import methods
+from tapd_jax.experiment.methods import Phase
+from tapd_jax.training import checkpoint as ckpt_lib
+from tapd_jax.training.checkpoint import Checkpointer, CheckpointError
+from tapd_jax.training.logger import CsvFile, RunLogger, truncate_logs
+from tapd_jax.training.loop import RESULTS_FIELDS, NumericalError, run_phase
+from tapd_jax.training.phases import build_learners
+
+__all__ = ["NumericalError", "Runner", "Stopped"]
+
+PHASE_FIELDS = ("phase_index", "env_step", "kind", "label", "task", "visit", "env_steps", "wall_s", "resumed")
+
+
+class Stopped(Exception):
+    """The run stopped on request (a signal); `checkpoint` is where `--resume` goes on from."""
+
+    def __init__(self, signum: int, checkpoint: Path | None):
+        super().__init__(f"stopped by signal {signum}")
+        self.signum, self.checkpoint = signum, checkpoint
+
+
+def _schedule_json(schedule: list[Phase]) -> list[dict]:
+    return json.loads(json.dumps([p.to_dict() for p in schedule]))
+
+
+class Runner:
+    """One run: `Runner(cfg, run_dir).run()`, or `Runner.resume(run_dir).run()`.
+
+    `schedule` replaces the method's own (bin/bench runs its measurement phases so);
+    `save_checkpoints=False` writes none.
+    """
+
+    def __init__(self, cfg, run_dir: str | Path, *, progress_bar: bool = True, tensorboard: bool = True,
+                 schedule: list[Phase] | None = None, save_checkpoints: bool = True):
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.spec = run_spec(methods.run_tasks(cfg))
+        self.schedule = schedule if schedule is not None else methods.schedule(cfg)
+        self.num_phases = len(self.schedule)
+        self.learners = build_learners(cfg, self.spec, {p.kind for p in self.schedule})
+        self.agent: AgentState = new_agent(cfg, self.spec)
+        self.position = RunPosition()
+        self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard)
+        self.checkpointer = Checkpointer(self.run_dir, keep=cfg.keep_checkpoints) if save_checkpoints else None
+        self.progress_bar = progress_bar
+        self.last_checkpoint: Path | None = None
+        self.stop_signal: int | None = None
+        self._results: CsvFile | None = None
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, **kw) -> Runner:
+        """A runner positioned at the newest complete checkpoint of run_dir, logs cut back to it."""
+        from tapd_jax.experiment import config as config_lib
+
+        path = ckpt_lib.resolve(run_dir)
+        meta = ckpt_lib.read_meta(path)
+        try:
+            cfg = config_lib.from_saved(meta["config"])
+        except config_lib.ConfigError as e:
+            raise CheckpointError(f"checkpoint {path}: its config no longer loads ({e})") from None
+        if _schedule_json(methods.schedule(cfg)) != meta.get("schedule"):
+            raise CheckpointError(f"checkpoint {path}: its schedule differs from what this code makes of its config")
+        position = RunPosition.from_dict(meta["position"])
+        index, complete = position.phase_index, position.phase_complete
+
+        def keep(row_index: int, row_step: int) -> bool:
+            if row_index != index:
+                return row_index < index
+            return complete or row_step <= position.env_step
+
+        truncate_logs(Path(run_dir), keep)  # before the logger opens the files for appending
+        runner = cls(cfg, run_dir, **kw)
+        runner.agent = ckpt_lib.restore(path, new_agent(cfg, runner.spec, meta["progressive_columns"]))
+        runner.position = position.replace(phase_index=index + 1, phase_steps_done=0, phase_complete=False) if complete else position
+        runner.last_checkpoint = path
+        if runner.position.phase_index >= runner.num_phases:
+            runner.close()
+            raise CheckpointError(f"run {run_dir} has finished: nothing left to run (final checkpoint {path})")
+        return runner
+
+    # ---- the run ----
+    def run(self) -> Path | None:
+        first, resumed = self.position.phase_index, self.position.phase_steps_done > 0
+        phase_log = CsvFile(self.run_dir / "phases.csv", PHASE_FIELDS)
+        try:
+            for index in range(first, self.num_phases):
+                phase = self.schedule[index]
+                if index > first:
+                    self.position = self.position.replace(phase_index=index, phase_steps_done=0, phase_complete=False)
+                if self.stop_requested():
+                    self.stop()
+                started, steps_before = time.perf_counter(), self.position.env_step
+                agent, position = run_phase(self.learners[phase.kind], phase, self.agent, self.position, self)
+                self.agent, self.position = agent, position.replace(phase_steps_done=phase.steps, phase_complete=True)
+                phase_log.write(dict(
+                    phase_index=index, env_step=self.position.env_step, kind=phase.kind, label=phase.label,
+                    task=phase.task, visit=phase.visit, env_steps=self.position.env_step - steps_before,
+                    wall_s=time.perf_counter() - started, resumed=int(index == first and resumed),
+                ))
+                self.checkpoint(self.agent, self.position, phase)
+        finally:
+            phase_log.close()
+            self.close()
+        return self.last_checkpoint
+
+    def close(self) -> None:
+        if self._results is not None:
+            self._results.close()
+        self.logger.close()
+        if self.checkpointer is not None:
+            self.checkpointer.close()
+
+    # ---- hooks the loop calls ----
+    def checkpoint(self, agent: AgentState, position: RunPosition, phase: Phase) -> None:
+        """Every phase boundary and every checkpoint_every env steps. Kept for good: the end of each
+        task visit (or draw), which holds the KB after it and the active column as it was at the end
+        of its progress phase; the others rotate (keep_checkpoints)."""
+        if self.checkpointer is None:
+            return
+        meta: dict[str, Any] = {
+            "config": self.cfg.to_dict(),
+            "position": position.to_dict(),
+            "phase": phase.to_dict(),
+            "progressive_columns": len(agent.columns),
+            "schedule": _schedule_json(self.schedule),
+        }
+        index = position.phase_index
+        following = self.schedule[index + 1] if index + 1 < self.num_phases else None
+        visit_ends = following is None or (following.task, following.visit, following.agnostic) != (
+            phase.task, phase.visit, phase.agnostic)
+        permanent = position.phase_complete and visit_ends
+        self.last_checkpoint = self.checkpointer.save(position.env_step, agent, meta, permanent=permanent)
+
+    def request_stop(self, signum: int) -> None:
+        """Finish the current update, checkpoint, and raise Stopped (called from a signal handler)."""
+        self.stop_signal = signum
+
+    def stop_requested(self) -> bool:
+        return self.stop_signal is not None
+
+    def stop(self) -> None:
+        raise Stopped(self.stop_signal or 0, self.last_checkpoint)
+
+    def write_result(self, row: dict[str, Any]) -> None:
+        if self._results is None:  # opened at the first evaluation: a run without any writes no results.csv
+            self._results = CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
+        self._results.write(row)
+
+    def phase_begun(self, agent: AgentState, phase: Phase) -> None:
+        """After a phase's begin: Progressive Nets' parameters added by each new column (the
+        scalability point of the paper) go to columns.csv."""
+        if len(agent.columns) <= len(self.agent.columns):
+            return
+        counts = [param_count(c.params) for c in agent.columns]
+        k = len(counts) - 1
+        log = CsvFile(self.run_dir / "columns.csv", ("column", "task", "params", "total_params"))
+        log.write({"column": k, "task": phase.task, "params": counts[k], "total_params": sum(counts)})
+        log.close()
+        print(f"progressive column {k} for {phase.task}: {counts[k]:,} parameters, {sum(counts):,} in all", file=sys.stderr)
