@@ -19,7 +19,7 @@ import dataclasses
 import gymnasium
 import numpy as np
 
-from tapd_jax.envs.games import ACTION_MAPS, derive_seed, env_spec, is_atari, is_minatar
+from tapd_jax.envs.games import ACTION_MAPS, MINATAR_SPEC, derive_seed, env_spec, is_atari, is_minatar
 from tapd_jax.envs.minatar import MinAtarVector
 
 

@@ -11,7 +11,7 @@ import types
 import gymnasium
 import numpy as np
 
-from tapd_jax.envs.games import derive_seed
+from tapd_jax.envs.games import MINATAR_SPEC, derive_seed
 
 
 class _ImportedOnFirstUse(types.ModuleType):
