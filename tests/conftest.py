@@ -16,7 +16,17 @@ from tapd_jax.core.batch import Rollout  # noqa: E402
 xla_cache.enable()
 
 
-def rollout(T=4, N=3, obs_shape=(4, 84, 84), *, seed=0, num_actions=4, rewards=None, terminals=None, resets=None) -> Rollout:
+def rollout(
+    T=4,
+    N=3,
+    obs_shape=(4, 84, 84),
+    *,
+    seed=0,
+    num_actions=4,
+    rewards=None,
+    terminals=None,
+    resets=None,
+) -> Rollout:
     """A made-up rollout: uint8 frames for image shapes, normal floats for vectors; sign rewards and
     20% terminals unless given; no truncations."""
     rng = np.random.default_rng(seed)
@@ -27,7 +37,9 @@ def rollout(T=4, N=3, obs_shape=(4, 84, 84), *, seed=0, num_actions=4, rewards=N
     return Rollout(
         obs=obs,
         actions=rng.integers(0, num_actions, (T, N)).astype(np.int32),
-        rewards=np.sign(rng.normal(size=(T, N))).astype(np.float32) if rewards is None else np.asarray(rewards, np.float32),
+        rewards=np.sign(rng.normal(size=(T, N))).astype(np.float32)
+        if rewards is None
+        else np.asarray(rewards, np.float32),
         terminals=(rng.random((T, N)) < 0.2) if terminals is None else np.asarray(terminals, bool),
         truncations=np.zeros((T, N), bool),
         truncation_values=np.zeros((T, N), np.float32),

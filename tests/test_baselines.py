@@ -35,7 +35,9 @@ def test_online_ewc_penalty_and_gradient_hand_numbers():
     penalty = lambda p: ewc_penalty(p, anchor, fisher, ewc_lambda=2.0)  # noqa: E731
     with_pen, m = a2c_step(forward, state, _batch(), optax.sgd(1.0), cfg, penalty)
     without, m0 = a2c_step(forward, state, _batch(), optax.sgd(1.0), cfg)
-    np.testing.assert_allclose(m["ewc"], 0.5 * 2.0 * 3.0 * 0.01 * n, rtol=1e-4)  # (lambda/2) sum F d^2
+    np.testing.assert_allclose(
+        m["ewc"], 0.5 * 2.0 * 3.0 * 0.01 * n, rtol=1e-4
+    )  # (lambda/2) sum F d^2
     np.testing.assert_allclose(m["loss"], m0["loss"] + m["ewc"], rtol=1e-5)
     # with SGD(1), the parameter difference is the penalty's gradient lambda F (theta - theta*) = 0.6
     diff = jax.tree.map(lambda a, b: np.asarray(b - a), with_pen.params, without.params)
@@ -84,14 +86,19 @@ def test_gradients_reach_only_the_current_column(three_columns):
     for k in (0, 1):
         assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree.leaves(grads[k]))
     adaptor = grads[2]["params"]["lat0_value"]["kernel"]
-    assert float(jnp.abs(adaptor).max()) > 0 and float(jnp.abs(grads[2]["params"]["conv1"]["kernel"]).max()) > 0
+    assert (
+        float(jnp.abs(adaptor).max()) > 0
+        and float(jnp.abs(grads[2]["params"]["conv1"]["kernel"]).max()) > 0
+    )
     # and the update step moves column 3 only
     steps = make_progressive_steps(4, cfg)
     from conftest import rollout
 
     batch = rollout(2, 2).replace(obs=np.stack([obs[:2]] * 3))
     new, _ = steps.update(cols[2], (cols[0].params, cols[1].params), batch)
-    assert not np.array_equal(new.params["params"]["conv1"]["kernel"], cols[2].params["params"]["conv1"]["kernel"])
+    assert not np.array_equal(
+        new.params["params"]["conv1"]["kernel"], cols[2].params["params"]["conv1"]["kernel"]
+    )
 
 
 def test_column_k_reads_exactly_its_predecessors_and_param_counts(three_columns):
@@ -100,31 +107,93 @@ def test_column_k_reads_exactly_its_predecessors_and_param_counts(three_columns)
         adaptor_sets = {name.split("_")[0] for name in c.params["params"] if name.startswith("lat")}
         assert adaptor_sets == {f"lat{j}" for j in range(k)}
     with pytest.raises(ValueError, match="reads 2 lateral columns, got 1"):
-        Column(4, lateral_columns=2).apply(cols[2].params, obs, [progressive_forward([Column(4, lateral_columns=0)], [cols[0].params], obs)[2][0]])
+        Column(4, lateral_columns=2).apply(
+            cols[2].params,
+            obs,
+            [progressive_forward([Column(4, lateral_columns=0)], [cols[0].params], obs)[2][0]],
+        )
     base, second = param_count(cols[0].params), param_count(cols[1].params)
     per_adaptor_set = second - base
     # 1x1 convs 32/64/32 channels, a 512-512-512 MLP, a scalar linear (weights + biases)
-    assert per_adaptor_set == (32 * 32 + 32) + (64 * 64 + 64) + (32 * 32 + 32) + 2 * (512 * 512 + 512) + 2
+    assert (
+        per_adaptor_set
+        == (32 * 32 + 32) + (64 * 64 + 64) + (32 * 32 + 32) + 2 * (512 * 512 + 512) + 2
+    )
     assert param_count(cols[2].params) == base + 2 * per_adaptor_set
     total = [sum(param_count(c.params) for c in cols[: k + 1]) for k in range(3)]
-    assert total == [base, 2 * base + per_adaptor_set, 3 * base + 3 * per_adaptor_set]  # quadratic in adaptors
+    assert total == [
+        base,
+        2 * base + per_adaptor_set,
+        3 * base + 3 * per_adaptor_set,
+    ]  # quadratic in adaptors
 
 
 def test_baseline_schedules():
-    cfg = Config(tasks=("Pong", "BeamRider"), num_visits=2, num_env_steps_progress=10, num_steps_fisher=1,
-                 batch_size_fisher=4, eval_steps=3)
-    ewc = [(p.kind, p.task, p.visit, p.steps) for p in schedule(Config(**{**cfg.to_dict(), "tasks": cfg.tasks,
-                                                                          "agnostic_tasks": cfg.agnostic_tasks,
-                                                                          "mlp_hidden": cfg.mlp_hidden, "method": "online-ewc"}))]
-    assert ewc == [(k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider")
-                   for k, s in (("progress_ewc", 10), ("fisher", 4), ("evaluate", 3))]
-    prog = [(p.kind, p.task, p.visit, p.steps) for p in schedule(Config(tasks=cfg.tasks, num_visits=2, num_env_steps_progress=10,
-                                                                        eval_steps=3, method="progressive-nets"))]
-    assert prog == [(k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider")
-                    for k, s in (("progress_column", 10), ("evaluate", 3))]
-    assert {p.networks for p in schedule(Config(tasks=cfg.tasks, method="online-ewc")) if p.kind == "evaluate"} == {"kb"}
+    cfg = Config(
+        tasks=("Pong", "BeamRider"),
+        num_visits=2,
+        num_env_steps_progress=10,
+        num_steps_fisher=1,
+        batch_size_fisher=4,
+        eval_steps=3,
+    )
+    ewc = [
+        (p.kind, p.task, p.visit, p.steps)
+        for p in schedule(
+            Config(
+                **{
+                    **cfg.to_dict(),
+                    "tasks": cfg.tasks,
+                    "agnostic_tasks": cfg.agnostic_tasks,
+                    "mlp_hidden": cfg.mlp_hidden,
+                    "method": "online-ewc",
+                }
+            )
+        )
+    ]
+    assert ewc == [
+        (k, t, v, s)
+        for v in (0, 1)
+        for t in ("Pong", "BeamRider")
+        for k, s in (("progress_ewc", 10), ("fisher", 4), ("evaluate", 3))
+    ]
+    prog = [
+        (p.kind, p.task, p.visit, p.steps)
+        for p in schedule(
+            Config(
+                tasks=cfg.tasks,
+                num_visits=2,
+                num_env_steps_progress=10,
+                eval_steps=3,
+                method="progressive-nets",
+            )
+        )
+    ]
+    assert prog == [
+        (k, t, v, s)
+        for v in (0, 1)
+        for t in ("Pong", "BeamRider")
+        for k, s in (("progress_column", 10), ("evaluate", 3))
+    ]
+    assert {
+        p.networks
+        for p in schedule(Config(tasks=cfg.tasks, method="online-ewc"))
+        if p.kind == "evaluate"
+    } == {"kb"}
     # finetune: Online EWC's one network with no Fisher phase, so its penalty never turns on
-    fine = schedule(Config(tasks=cfg.tasks, num_visits=2, num_env_steps_progress=10, eval_steps=3, method="finetune"))
+    fine = schedule(
+        Config(
+            tasks=cfg.tasks,
+            num_visits=2,
+            num_env_steps_progress=10,
+            eval_steps=3,
+            method="finetune",
+        )
+    )
     assert [(p.kind, p.task, p.visit, p.steps) for p in fine] == [
-        (k, t, v, s) for v in (0, 1) for t in ("Pong", "BeamRider") for k, s in (("progress_ewc", 10), ("evaluate", 3))]
+        (k, t, v, s)
+        for v in (0, 1)
+        for t in ("Pong", "BeamRider")
+        for k, s in (("progress_ewc", 10), ("evaluate", 3))
+    ]
     assert {p.networks for p in fine if p.kind == "evaluate"} == {"kb"}

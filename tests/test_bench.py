@@ -11,20 +11,46 @@ from tapd_jax.commands import bench
 def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
     out = tmp_path / "bench.json"
     # XLA's count is tested by hand below; here a made-up count, to check the rate made of it
-    monkeypatch.setattr(bench, "flops_per_env_step", lambda cfg, game, *, laterals: {"total": 4.0e6})
-    assert bench.main(["--game", "MinAtar/Breakout", "--steps", "640", "--only", "emulator,progress,fisher", "--repeats", "2",
-                       "--json", str(out)]) == 0
+    monkeypatch.setattr(
+        bench, "flops_per_env_step", lambda cfg, game, *, laterals: {"total": 4.0e6}
+    )
+    assert (
+        bench.main(
+            [
+                "--game",
+                "MinAtar/Breakout",
+                "--steps",
+                "640",
+                "--only",
+                "emulator,progress,fisher",
+                "--repeats",
+                "2",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     table = capsys.readouterr().out
     assert "median of 2 runs" in table and "peak memory" in table
     data = json.loads(out.read_text())
     res = data["results"]
     assert set(res) == {"emulator", "progress", "fisher"} and data["repeats"] == 2
-    for name, key in (("emulator", "env_steps_per_s"), ("progress", "env_steps_per_s"), ("fisher", "seconds")):
+    for name, key in (
+        ("emulator", "env_steps_per_s"),
+        ("progress", "env_steps_per_s"),
+        ("fisher", "seconds"),
+    ):
         assert len(res[name]["runs"]) == 2 and all(v > 0 for v in res[name]["runs"])
         assert res[name][key] == np.median(res[name]["runs"])
-    assert res["progress"]["ratio_to_emulator"] == res["progress"]["env_steps_per_s"] / res["emulator"]["env_steps_per_s"]
+    assert (
+        res["progress"]["ratio_to_emulator"]
+        == res["progress"]["env_steps_per_s"] / res["emulator"]["env_steps_per_s"]
+    )
     assert res["progress"]["mflop_per_env_step"] == 4.0
-    assert res["progress"]["gflop_per_s"] == pytest.approx(4.0e-3 * res["progress"]["env_steps_per_s"])
+    assert res["progress"]["gflop_per_s"] == pytest.approx(
+        4.0e-3 * res["progress"]["env_steps_per_s"]
+    )
     assert "gflop_per_s" not in res["emulator"]
     assert res["fisher"]["samples"] == 3200  # the paper's 100 batches of 32
     assert 0 < data["peak_rss_gib"] < 24
@@ -46,22 +72,46 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
     medians (made-up timings here, so the ratios are known)."""
     from tapd_jax.tools import torch_baseline
 
-    phases = iter([{"progress": 900.0, "progress_laterals": 600.0, "compress": 300.0},
-                   {"progress": 1200.0, "progress_laterals": 500.0, "compress": 400.0},
-                   {"progress": 1000.0, "progress_laterals": 700.0, "compress": 350.0}])
+    phases = iter(
+        [
+            {"progress": 900.0, "progress_laterals": 600.0, "compress": 300.0},
+            {"progress": 1200.0, "progress_laterals": 500.0, "compress": 400.0},
+            {"progress": 1000.0, "progress_laterals": 700.0, "compress": 350.0},
+        ]
+    )
     torch_sps = iter([100.0, 50.0, 300.0, 150.0, 200.0, 100.0])  # no laterals, laterals; per repeat
     monkeypatch.setattr(bench, "_timed_phases", lambda cfg, schedule: next(phases))
-    monkeypatch.setattr(torch_baseline, "run", lambda cfg, game, steps, *, laterals: next(torch_sps))
+    monkeypatch.setattr(
+        torch_baseline, "run", lambda cfg, game, steps, *, laterals: next(torch_sps)
+    )
     monkeypatch.setattr(bench, "_has_torch", lambda: True)
-    from tapd_jax.tools import fused_reference  # --reference: the fused loop, against the loop without laterals
+    from tapd_jax.tools import (
+        fused_reference,
+    )  # --reference: the fused loop, against the loop without laterals
 
     fused_sps = iter([700.0, 2000.0, 1500.0])
     monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda game, steps: next(fused_sps))
-    out = bench.run_bench("MinAtar/Breakout", 320, ("progress", "progress_laterals", "compress", *bench.TORCH_MEASURES,
-                                                    bench.REFERENCE_MEASURE),
-                          bench.bench_config("MinAtar/Breakout"), repeats=3)["results"]
-    assert out["fused_reference"]["env_steps_per_s"] == 1500.0 and out["fused_reference"]["ratio_to_torch"] == 1500.0 / 200.0
-    assert out["torch_progress"]["env_steps_per_s"] == 200.0 and out["torch_progress_laterals"]["env_steps_per_s"] == 100.0
+    out = bench.run_bench(
+        "MinAtar/Breakout",
+        320,
+        (
+            "progress",
+            "progress_laterals",
+            "compress",
+            *bench.TORCH_MEASURES,
+            bench.REFERENCE_MEASURE,
+        ),
+        bench.bench_config("MinAtar/Breakout"),
+        repeats=3,
+    )["results"]
+    assert (
+        out["fused_reference"]["env_steps_per_s"] == 1500.0
+        and out["fused_reference"]["ratio_to_torch"] == 1500.0 / 200.0
+    )
+    assert (
+        out["torch_progress"]["env_steps_per_s"] == 200.0
+        and out["torch_progress_laterals"]["env_steps_per_s"] == 100.0
+    )
     assert out["progress"]["ratio_to_torch"] == 1000.0 / 200.0
     assert out["progress_laterals"]["ratio_to_torch"] == 600.0 / 100.0
     assert out["compress"]["ratio_to_torch"] == 350.0 / 100.0  # against the loop with laterals
@@ -105,7 +155,9 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     params = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(3), adaptors=False).params
     frames = jax.random.bernoulli(jax.random.PRNGKey(4), 0.2, (16, *MINATAR_SPEC.obs_shape))
     logits, values = fused_reference.forward(params, frames)
-    want_logits, want_values, _ = make_column(cfg, MINATAR_SPEC, lateral_columns=0).apply(params, frames)
+    want_logits, want_values, _ = make_column(cfg, MINATAR_SPEC, lateral_columns=0).apply(
+        params, frames
+    )
     np.testing.assert_allclose(logits, want_logits, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(values, want_values, rtol=1e-5, atol=1e-6)
     init, run, per_cycle = fused_reference.make_cycles("MinAtar/Breakout", 2)
@@ -113,4 +165,6 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     after = run(start)
     assert per_cycle == 320
     moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), start[0], after[0])
-    assert all(jax.tree.leaves(moved)) and all(np.isfinite(x).all() for x in jax.tree.leaves(after[0]))
+    assert all(jax.tree.leaves(moved)) and all(
+        np.isfinite(x).all() for x in jax.tree.leaves(after[0])
+    )

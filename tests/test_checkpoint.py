@@ -29,7 +29,9 @@ def test_save_restore_identical_arrays_and_next_action(tmp_path):
     path = saver.save(1234, agent, {"config": cfg.to_dict(), "laterals": True}, permanent=True)
     saver.close()
 
-    restored = ckpt.restore(ckpt.resolve(tmp_path), new_agent(Config(num_processes=2, seed=99), ATARI_SPEC))
+    restored = ckpt.restore(
+        ckpt.resolve(tmp_path), new_agent(Config(num_processes=2, seed=99), ATARI_SPEC)
+    )
     flat_a, tree_a = jax.tree.flatten(agent)
     flat_b, tree_b = jax.tree.flatten(restored)
     assert tree_a == tree_b
@@ -45,7 +47,10 @@ def test_save_restore_identical_arrays_and_next_action(tmp_path):
 
     meta = ckpt.read_meta(path)
     assert meta["format_version"] == ckpt.FORMAT_VERSION and meta["env_step"] == 1234
-    assert Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}) == cfg
+    assert (
+        Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()})
+        == cfg
+    )
 
 
 def _steps(run_dir) -> list[int]:
@@ -96,7 +101,9 @@ class _Killed(BaseException):
     """The process dying at this point (BaseException: no `except Exception` on the way stops it)."""
 
 
-def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_name(tmp_path, monkeypatch):
+def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_name(
+    tmp_path, monkeypatch
+):
     """Pruning deletes checkpoints; a deletion is many file removals, and a kill among them once left
     a half-deleted checkpoint under its step name, which the resumed run then failed to read (the
     SIGKILL test, seen once). Here the removal dies after the files of `meta/` are gone."""
@@ -120,8 +127,13 @@ def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_
     monkeypatch.undo()
     assert _steps(tmp_path) == [20]
     restored = ckpt.restore(tmp_path / "checkpoints" / "20", agent)
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(agent), strict=True))
-    again = ckpt.Checkpointer(tmp_path, keep=1)  # the resumed run: clears what the kill left, prunes as before
+    assert all(
+        np.array_equal(a, b)
+        for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(agent), strict=True)
+    )
+    again = ckpt.Checkpointer(
+        tmp_path, keep=1
+    )  # the resumed run: clears what the kill left, prunes as before
     again.save(30, agent, meta, permanent=False)
     again.close()
     assert _steps(tmp_path) == [30] and not (tmp_path / "checkpoints" / ckpt.TRASH).exists()

@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = str(ROOT / "tests" / "minatar_tiny.yaml")  # every method end to end on MinAtar; Pong is the one Atari smoke run
+TINY = str(
+    ROOT / "tests" / "minatar_tiny.yaml"
+)  # every method end to end on MinAtar; Pong is the one Atari smoke run
 TASKS = ("MinAtar/Breakout", "MinAtar/SpaceInvaders")
 
 
@@ -19,13 +21,30 @@ ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
 
 
 def _run(args, **kw):
-    return subprocess.run([sys.executable, *args], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=1800, **kw)
+    return subprocess.run(
+        [sys.executable, *args],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        **kw,
+    )
 
 
 def _run_together(*commands):
     """Several commands at once (each mostly process start-up on one core); their CompletedProcesses."""
-    procs = [subprocess.Popen([sys.executable, *args], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for args in commands]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, *args],
+            cwd=ROOT,
+            env=ENV,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for args in commands
+    ]
     done = []
     try:
         for proc in procs:
@@ -40,11 +59,29 @@ def _run_together(*commands):
 
 @pytest.mark.slow
 def test_train_then_evaluate_quick(tmp_path):
-    train = _run([
-        "bin/train", "--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "q", "--method", "a2c",
-        "--tasks", "Pong,BeamRider", "--num-visits", "1", "--num-env-steps-progress", "1000",
-        "--checkpoint-every", "600", "--log-every", "1",
-    ])
+    train = _run(
+        [
+            "bin/train",
+            "--config",
+            "configs/quick.yaml",
+            "--runs-dir",
+            str(tmp_path),
+            "--name",
+            "q",
+            "--method",
+            "a2c",
+            "--tasks",
+            "Pong,BeamRider",
+            "--num-visits",
+            "1",
+            "--num-env-steps-progress",
+            "1000",
+            "--checkpoint-every",
+            "600",
+            "--log-every",
+            "1",
+        ]
+    )
     assert train.returncode == 0, train.stderr[-3000:]
     run = tmp_path / "q"
     assert (run / "config.yaml").exists() and any((run / "tb").iterdir())
@@ -52,12 +89,28 @@ def test_train_then_evaluate_quick(tmp_path):
     assert {r["task"] for r in rows} == {"Pong", "BeamRider"}
     assert int(rows[-1]["env_step"]) == 2000  # 5 rollouts of 10 x 20 per task
     steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
-    assert steps == [600, 1000, 1200, 1800, 2000]  # every 600 run env steps, and both phase boundaries
+    assert steps == [
+        600,
+        1000,
+        1200,
+        1800,
+        2000,
+    ]  # every 600 run env steps, and both phase boundaries
 
     ev, mid, kb = _run_together(
         ["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"],
-        ["bin/evaluate", "--checkpoint", str(run / "checkpoints" / "1000"), "--episodes", "1", "--games", "Pong",
-         "--network", "both", "--sample"],
+        [
+            "bin/evaluate",
+            "--checkpoint",
+            str(run / "checkpoints" / "1000"),
+            "--episodes",
+            "1",
+            "--games",
+            "Pong",
+            "--network",
+            "both",
+            "--sample",
+        ],
         ["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--network", "kb"],
     )
     assert ev.returncode == 0, ev.stderr[-3000:]
@@ -65,19 +118,36 @@ def test_train_then_evaluate_quick(tmp_path):
     score = float(line.split()[2])
     assert -21 <= score <= 21
     assert mid.returncode == 0, mid.stderr[-3000:]
-    assert sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 1  # plain A2C trains no KB
+    assert (
+        sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 1
+    )  # plain A2C trains no KB
     assert kb.returncode == 2 and "this run's evaluations score active" in kb.stderr
 
 
 @pytest.mark.slow
 def test_progress_compress_then_evaluate_a_boundary(tmp_path):
-    train = _run(["bin/train", "--config", TINY, "--runs-dir", str(tmp_path), "--name", "pc", "--method", "progress-compress",
-                  "--minatar-source", "auto"])  # Breakout and SpaceInvaders under lax.scan
+    train = _run(
+        [
+            "bin/train",
+            "--config",
+            TINY,
+            "--runs-dir",
+            str(tmp_path),
+            "--name",
+            "pc",
+            "--method",
+            "progress-compress",
+            "--minatar-source",
+            "auto",
+        ]
+    )  # Breakout and SpaceInvaders under lax.scan
     assert train.returncode == 0, train.stderr[-3000:]
     run = tmp_path / "pc"
     results = list(csv.DictReader((run / "results.csv").open()))
     seen = {(r["after_task"], r["visit"], r["eval_task"], r["network"]) for r in results}
-    assert seen == {(a, v, e, n) for a in TASKS for v in ("0", "1") for e in TASKS for n in ("active", "kb")}
+    assert seen == {
+        (a, v, e, n) for a in TASKS for v in ("0", "1") for e in TASKS for n in ("active", "kb")
+    }
     assert len(results) == 16
     for r in results:
         assert int(r["agent_steps"]) == 80
@@ -99,21 +169,44 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
     boundary = run / "checkpoints" / "680"
     out = tmp_path / "eval.json"
     ev, rep = _run_together(
-        ["bin/evaluate", "--checkpoint", str(boundary), "--steps", "80", "--games", ",".join(TASKS), "--network", "both",
-         "--json", str(out)],
+        [
+            "bin/evaluate",
+            "--checkpoint",
+            str(boundary),
+            "--steps",
+            "80",
+            "--games",
+            ",".join(TASKS),
+            "--network",
+            "both",
+            "--json",
+            str(out),
+        ],
         ["bin/report", str(run), "--out", str(tmp_path / "report")],
     )
     assert ev.returncode == 0, ev.stderr[-3000:]
-    got = {(r["game"], r["network"]): (r["episodes"], r["mean"]) for r in json.loads(out.read_text())["results"]}
-    want = {(r["eval_task"], r["network"]): (int(r["episodes"]), float(r["score"]))
-            for r in results if r["phase_index"] == "3"}
+    got = {
+        (r["game"], r["network"]): (r["episodes"], r["mean"])
+        for r in json.loads(out.read_text())["results"]
+    }
+    want = {
+        (r["eval_task"], r["network"]): (int(r["episodes"]), float(r["score"]))
+        for r in results
+        if r["phase_index"] == "3"
+    }
     assert got.keys() == want.keys()
     for k in want:
-        assert got[k][0] == want[k][0] and (got[k][1] == want[k][1] or math.isnan(want[k][1])), (k, got[k], want[k])
+        assert got[k][0] == want[k][0] and (got[k][1] == want[k][1] or math.isnan(want[k][1])), (
+            k,
+            got[k],
+            want[k],
+        )
 
     assert rep.returncode == 0, rep.stderr[-3000:]
     md = (tmp_path / "report" / "report.md").read_text()
-    assert "| *progress-compress* |" in md and "KB after each task visit" in md and "## Compute" in md
+    assert (
+        "| *progress-compress* |" in md and "KB after each task visit" in md and "## Compute" in md
+    )
     for fig in ("learning_curves.png", "forward_transfer.png"):
         assert (tmp_path / "report" / fig).stat().st_size > 10_000
 
@@ -133,7 +226,11 @@ def test_variation_flag_conflicts_with_another_method(tmp_path):
         ("lr: fast\n", [], "config key 'lr'"),
         ("colour: red\n", [], "config key 'colour': unknown key"),
         ("tasks: [Pong, Zork]\n", [], "unknown game 'Zork'"),
-        ("", ["--num-env-steps-progress", "-5"], "config key 'num_env_steps_progress': must be positive"),
+        (
+            "",
+            ["--num-env-steps-progress", "-5"],
+            "config key 'num_env_steps_progress': must be positive",
+        ),
         ("", ["--no-such-flag"], "unrecognized arguments"),
         ("", ["--tasks", "Pendulum-v1"], "config key 'tasks'"),
     ],

@@ -21,7 +21,9 @@ def setup():
     column, _ = networks(cfg, ATARI_SPEC)
     agent = new_agent(cfg, ATARI_SPEC)
     # a teacher far from the KB: a peaked policy (the init's actor gain 0.01 gives near-uniform ones)
-    params = jax.tree_util.tree_map_with_path(lambda path, x: x * 300 if "actor" in str(path) else x, agent.active.params)
+    params = jax.tree_util.tree_map_with_path(
+        lambda path, x: x * 300 if "actor" in str(path) else x, agent.active.params
+    )
     agent = agent.replace(active=agent.active.replace(params=params))
     obs = np.random.default_rng(0).integers(0, 256, (16, 4, 84, 84), dtype=np.uint8)
     return cfg, column, make_distill_step(column, cfg), agent, obs
@@ -32,12 +34,32 @@ def test_distill_step_lowers_the_kl_to_the_teacher_reading_its_kb(setup):
     kb = agent.kb
     kls = []
     for _ in range(30):
-        kb, m = distill(kb, agent.active.params, agent.lateral_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), VALUE_COEF, laterals=True)
+        kb, m = distill(
+            kb,
+            agent.active.params,
+            agent.lateral_kb,
+            obs,
+            agent.fisher,
+            agent.anchor,
+            jnp.float32(0.0),
+            VALUE_COEF,
+            laterals=True,
+        )
         kls.append(float(m["kl"]))
     assert kls[-1] < 0.5 * kls[0], kls
     # the teacher is the active column reading teacher_kb_params: another KB there is another teacher
     other_kb = jax.tree.map(lambda p: p * 3.0, agent.lateral_kb)
-    _, m_other = distill(kb, agent.active.params, other_kb, obs, agent.fisher, agent.anchor, jnp.float32(0.0), VALUE_COEF, laterals=True)
+    _, m_other = distill(
+        kb,
+        agent.active.params,
+        other_kb,
+        obs,
+        agent.fisher,
+        agent.anchor,
+        jnp.float32(0.0),
+        VALUE_COEF,
+        laterals=True,
+    )
     assert abs(float(m_other["kl"]) - kls[-1]) > 1e-3
     assert float(m["ewc"]) == 0.0
     assert distill._cache_size() == 1
@@ -48,7 +70,17 @@ def test_ewc_term_in_the_step_pulls_towards_the_anchor(setup):
     fisher = jax.tree.map(lambda p: jnp.full_like(p, 10.0), agent.kb.params)
     anchor = jax.tree.map(lambda p: p + 0.01, agent.kb.params)  # theta - theta* = -0.01 everywhere
     n = sum(p.size for p in jax.tree.leaves(anchor))
-    _, m = distill(agent.kb, agent.active.params, agent.lateral_kb, obs, fisher, anchor, jnp.float32(2.0), VALUE_COEF, laterals=False)
+    _, m = distill(
+        agent.kb,
+        agent.active.params,
+        agent.lateral_kb,
+        obs,
+        fisher,
+        anchor,
+        jnp.float32(2.0),
+        VALUE_COEF,
+        laterals=False,
+    )
     np.testing.assert_allclose(m["ewc"], 0.5 * 2.0 * 10.0 * 1e-4 * n, rtol=1e-3)
     assert distill._cache_size() == 2  # one per laterals setting; lambda is traced
 
@@ -67,13 +99,24 @@ def test_ewc_switch():
 
 
 def test_progress_compress_schedule_is_exact():
-    cfg = Config(tasks=("Pong", "BeamRider"), num_visits=2, num_env_steps_progress=100, num_env_steps_compress=30,
-                 num_steps_fisher=5, batch_size_fisher=4, eval_steps=7)
+    cfg = Config(
+        tasks=("Pong", "BeamRider"),
+        num_visits=2,
+        num_env_steps_progress=100,
+        num_env_steps_compress=30,
+        num_steps_fisher=5,
+        batch_size_fisher=4,
+        eval_steps=7,
+    )
     expected = []
     for visit in (0, 1):
         for task in ("Pong", "BeamRider"):
-            expected += [("progress", task, visit, 100), ("compress", task, visit, 30), ("fisher", task, visit, 20),
-                         ("evaluate", task, visit, 7)]
+            expected += [
+                ("progress", task, visit, 100),
+                ("compress", task, visit, 30),
+                ("fisher", task, visit, 20),
+                ("evaluate", task, visit, 7),
+            ]
     assert [(p.kind, p.task, p.visit, p.steps) for p in schedule(cfg)] == expected
     paper = schedule(Config())
     assert len(paper) == 5 * 3 * 4 and paper[0] == Phase("progress", "Pong", 0, 2_500_000)
@@ -84,5 +127,8 @@ def test_progress_compress_schedule_is_exact():
 def test_a2c_schedule_is_progress_only():
     cfg = Config(method="a2c", tasks=("Pong", "BeamRider"), num_visits=2, num_env_steps_progress=9)
     assert [(p.kind, p.task, p.visit, p.steps) for p in schedule(cfg)] == [
-        ("progress", "Pong", 0, 9), ("progress", "BeamRider", 0, 9), ("progress", "Pong", 1, 9), ("progress", "BeamRider", 1, 9)
+        ("progress", "Pong", 0, 9),
+        ("progress", "BeamRider", 0, 9),
+        ("progress", "Pong", 1, 9),
+        ("progress", "BeamRider", 1, 9),
     ]

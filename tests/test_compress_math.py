@@ -17,7 +17,9 @@ class KLTest(chex.TestCase):
         p = jnp.log(jnp.array([[0.9, 0.1]]))  # teacher (active column)
         q = jnp.log(jnp.array([[0.5, 0.5]]))  # student (KB)
         kl = self.variant(distill_kl)(p, q)
-        np.testing.assert_allclose(kl, 0.9 * np.log(0.9 / 0.5) + 0.1 * np.log(0.1 / 0.5), rtol=1e-6)  # 0.3681
+        np.testing.assert_allclose(
+            kl, 0.9 * np.log(0.9 / 0.5) + 0.1 * np.log(0.1 / 0.5), rtol=1e-6
+        )  # 0.3681
         reverse = 0.5 * np.log(0.5 / 0.9) + 0.5 * np.log(0.5 / 0.1)  # KL(q||p) = 0.5108
         assert abs(float(kl) - reverse) > 0.1
         np.testing.assert_allclose(self.variant(distill_kl)(q, p), reverse, rtol=1e-6)
@@ -30,7 +32,9 @@ class KLTest(chex.TestCase):
         both = self.variant(distill_kl)(jnp.concatenate([a, b]), jnp.concatenate([b, b]))
         np.testing.assert_allclose(both, distill_kl(a, b) / 2, rtol=1e-6)
         # temperature 2 on logits [2, 0] is logits [1, 0] at temperature 1
-        np.testing.assert_allclose(distill_kl(a, b, temperature=2.0), distill_kl(a / 2, b), rtol=1e-6)
+        np.testing.assert_allclose(
+            distill_kl(a, b, temperature=2.0), distill_kl(a / 2, b), rtol=1e-6
+        )
 
     def test_no_gradient_into_the_teacher(self):
         g = jax.grad(lambda t: distill_kl(t, jnp.zeros((1, 3))))(jnp.array([[1.0, 0.0, -1.0]]))
@@ -65,38 +69,72 @@ def small_column():
 
 @pytest.fixture(scope="module")
 def image_column():
-    column = Column(4, lateral_columns=0)  # the Nature column, as the KB is (convolutions, Dense hidden/actor/critic)
+    column = Column(
+        4, lateral_columns=0
+    )  # the Nature column, as the KB is (convolutions, Dense hidden/actor/critic)
     params = init_column(column, jax.random.PRNGKey(1), jnp.zeros((1, 4, 84, 84), jnp.uint8))
     rng = np.random.default_rng(1)
     obs = jnp.asarray(rng.integers(0, 256, (6, 4, 84, 84)), jnp.uint8)
-    return column, params, obs, jnp.asarray(rng.integers(0, 4, 6), jnp.int32), jnp.asarray(rng.normal(size=6), jnp.float32)
+    return (
+        column,
+        params,
+        obs,
+        jnp.asarray(rng.integers(0, 4, 6), jnp.int32),
+        jnp.asarray(rng.normal(size=6), jnp.float32),
+    )
 
 
 def fisher_in_batches(step, params, obs, actions, adv, *, batch_size, weights=None):
     """Mean of the weighted per-sample squared gradients, the step applied batch_size samples at a time."""
     n = len(actions)
     weights = jnp.ones(n, jnp.float32) if weights is None else jnp.asarray(weights, jnp.float32)
-    parts = [step(params, obs[i : i + batch_size], actions[i : i + batch_size], adv[i : i + batch_size],
-                  weights[i : i + batch_size]) for i in range(0, n, batch_size)]
+    parts = [
+        step(
+            params,
+            obs[i : i + batch_size],
+            actions[i : i + batch_size],
+            adv[i : i + batch_size],
+            weights[i : i + batch_size],
+        )
+        for i in range(0, n, batch_size)
+    ]
     return jax.tree.map(lambda *p: sum(p) / float(jnp.sum(weights)), *parts)
 
 
 def _loop_fisher(column, params, obs, actions, adv, target):
     """A plain loop of single-sample gradients, squared, averaged; and the gradients."""
-    grads = [jax.grad(sample_objective, argnums=1)(column, params, obs[i], actions[i], adv[i], target) for i in range(len(obs))]
-    return jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads), grads
+    grads = [
+        jax.grad(sample_objective, argnums=1)(column, params, obs[i], actions[i], adv[i], target)
+        for i in range(len(obs))
+    ]
+    return jax.tree.map(
+        lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads
+    ), grads
 
 
 @pytest.mark.parametrize("target", ["log_pi_advantage", "log_pi"])
 def test_fisher_of_image_column_matches_loop(image_column, target):
     column, params, obs, actions, adv = image_column
-    fisher = fisher_in_batches(make_fisher_step(column, target), params, obs, actions, adv, batch_size=3)
+    fisher = fisher_in_batches(
+        make_fisher_step(column, target), params, obs, actions, adv, batch_size=3
+    )
     loop, _ = _loop_fisher(column, params, obs, actions, adv, target)
     for path, a in jax.tree_util.tree_leaves_with_path(fisher):
         b = _leaf(loop, path)
-        np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-6 * float(np.max(b)) + 1e-30, err_msg=jax.tree_util.keystr(path))
-    assert float(np.max(fisher["params"]["hidden"]["kernel"])) > 0 and float(np.max(fisher["params"]["conv1"]["kernel"])) > 0
-    assert float(np.max(fisher["params"]["critic"]["kernel"])) == 0  # the value head is not in log pi
+        np.testing.assert_allclose(
+            a,
+            b,
+            rtol=2e-4,
+            atol=1e-6 * float(np.max(b)) + 1e-30,
+            err_msg=jax.tree_util.keystr(path),
+        )
+    assert (
+        float(np.max(fisher["params"]["hidden"]["kernel"])) > 0
+        and float(np.max(fisher["params"]["conv1"]["kernel"])) > 0
+    )
+    assert (
+        float(np.max(fisher["params"]["critic"]["kernel"])) == 0
+    )  # the value head is not in log pi
 
 
 def _leaf(tree, path):
@@ -113,10 +151,16 @@ def test_fisher_is_mean_of_per_sample_squared_gradients(small_column, target):
     loop, grads = _loop_fisher(column, params, obs, actions, adv, target)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10), fisher, loop)
     # and it is not the square of the batch-mean gradient (the reference code's estimate)
-    mean_grad = jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) for x in g]), axis=0), *grads)
+    mean_grad = jax.tree.map(
+        lambda *g: np.mean(np.stack([np.asarray(x) for x in g]), axis=0), *grads
+    )
     actor_f = np.asarray(fisher["params"]["actor"]["kernel"])
-    assert not np.allclose(actor_f, np.asarray(mean_grad["params"]["actor"]["kernel"]) ** 2, rtol=0.1)
-    assert np.all(actor_f >= np.asarray(mean_grad["params"]["actor"]["kernel"]) ** 2 - 1e-12)  # Jensen
+    assert not np.allclose(
+        actor_f, np.asarray(mean_grad["params"]["actor"]["kernel"]) ** 2, rtol=0.1
+    )
+    assert np.all(
+        actor_f >= np.asarray(mean_grad["params"]["actor"]["kernel"]) ** 2 - 1e-12
+    )  # Jensen
 
 
 def test_weights_leave_samples_out(small_column):
@@ -126,8 +170,12 @@ def test_weights_leave_samples_out(small_column):
     step = make_fisher_step(column)
     weights = np.array([1.0] * 10 + [0.0] * 6)
     masked = fisher_in_batches(step, params, obs, actions, adv, batch_size=8, weights=weights)
-    first_ten, _ = _loop_fisher(column, params, obs[:10], actions[:10], adv[:10], "log_pi_advantage")
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10), masked, first_ten)
+    first_ten, _ = _loop_fisher(
+        column, params, obs[:10], actions[:10], adv[:10], "log_pi_advantage"
+    )
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10), masked, first_ten
+    )
 
 
 def test_fisher_step_compiles_once_across_batches(small_column):
@@ -138,7 +186,9 @@ def test_fisher_step_compiles_once_across_batches(small_column):
     ones = jnp.ones(4, jnp.float32)
     for i in range(0, 16, 4):
         jitted(params, obs[i : i + 4], actions[i : i + 4], adv[i : i + 4], ones)
-    fisher_in_batches(step, params, obs, actions, adv, batch_size=4)  # the step itself: one compilation
+    fisher_in_batches(
+        step, params, obs, actions, adv, batch_size=4
+    )  # the step itself: one compilation
     assert step._cache_size() == 1
 
 

@@ -12,12 +12,28 @@ def test_paper_yaml_is_the_defaults_and_every_table_row_is_a_field():
     cfg = C.load(ROOT / "configs" / "paper.yaml")
     assert cfg == C.Config()
     table = {
-        "batch_size_fisher": 32, "eval_steps": 100_000, "ewc_lambda": 2.0, "ewc_gamma": 0.3, "gamma": 0.99,
-        "ewc_start": 150_000, "entropy_coef": 0.01, "lr": 7e-4, "eps": 1e-5, "alpha": 0.99,
-        "num_env_steps_agnostic": 300_000, "num_env_steps_compress": 300_000,
-        "num_env_steps_agnostic_compress": 300_000, "num_env_steps_progress": 2_500_000, "num_processes": 10,
-        "num_visits": 3, "value_loss_coef": 0.5, "max_grad_norm": 0.5, "num_steps_fisher": 100, "num_steps": 20,
-        "num_samples_drawn": 25, "agnostic_tasks": ("SpaceInvaders", "BeamRider"),
+        "batch_size_fisher": 32,
+        "eval_steps": 100_000,
+        "ewc_lambda": 2.0,
+        "ewc_gamma": 0.3,
+        "gamma": 0.99,
+        "ewc_start": 150_000,
+        "entropy_coef": 0.01,
+        "lr": 7e-4,
+        "eps": 1e-5,
+        "alpha": 0.99,
+        "num_env_steps_agnostic": 300_000,
+        "num_env_steps_compress": 300_000,
+        "num_env_steps_agnostic_compress": 300_000,
+        "num_env_steps_progress": 2_500_000,
+        "num_processes": 10,
+        "num_visits": 3,
+        "value_loss_coef": 0.5,
+        "max_grad_norm": 0.5,
+        "num_steps_fisher": 100,
+        "num_steps": 20,
+        "num_samples_drawn": 25,
+        "agnostic_tasks": ("SpaceInvaders", "BeamRider"),
         "tasks": ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid"),
     }
     for key, value in table.items():
@@ -62,7 +78,11 @@ def test_yaml_numbers_in_exponent_form_and_dashes(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text("eps: 1e-5\nnum-env-steps-progress: 2.5e6\ntasks: [CartPole-v1]\n")
     cfg = C.load(path)
-    assert cfg.eps == 1e-5 and cfg.num_env_steps_progress == 2_500_000 and cfg.tasks == ("CartPole-v1",)
+    assert (
+        cfg.eps == 1e-5
+        and cfg.num_env_steps_progress == 2_500_000
+        and cfg.tasks == ("CartPole-v1",)
+    )
 
 
 def test_cli_values_parse_as_the_field_type():

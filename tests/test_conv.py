@@ -14,7 +14,13 @@ CASES = [  # (input NHWC, kernel, stride, padding, output features)
     ((3, 20, 20, 32), 4, 2, "VALID", 64),  # conv2
     ((3, 9, 9, 64), 3, 1, "VALID", 32),  # conv3
     ((3, 7, 7, 32), 1, 1, "VALID", 32),  # lateral adaptor
-    ((2, 84, 84, 4), 3, 2, "SAME", 32),  # forward-model encoder, 84 -> 42 (im2col: 3*3*4 < 2*2*32) -> 21 -> 11 -> 6 -> 3
+    (
+        (2, 84, 84, 4),
+        3,
+        2,
+        "SAME",
+        32,
+    ),  # forward-model encoder, 84 -> 42 (im2col: 3*3*4 < 2*2*32) -> 21 -> 11 -> 6 -> 3
     ((2, 21, 21, 32), 3, 2, "SAME", 32),
     ((2, 11, 11, 32), 3, 2, "SAME", 32),
     ((2, 6, 6, 32), 3, 2, "SAME", 32),
@@ -37,8 +43,10 @@ def test_matmul_conv_matches_xla_values_and_gradients(shape, k, s, padding, feat
 
     # a loss whose cotangent differs at every output position, so a misplaced tap shows
     probe = jnp.asarray(rng.standard_normal(ref.shape), jnp.float32)
-    grads = [jax.grad(lambda x, w, f=f: jnp.sum(jnp.tanh(f(x, w, s, padding)) * probe), (0, 1))(x, w)
-             for f in (conv2d_xla, conv2d_matmul)]
+    grads = [
+        jax.grad(lambda x, w, f=f: jnp.sum(jnp.tanh(f(x, w, s, padding)) * probe), (0, 1))(x, w)
+        for f in (conv2d_xla, conv2d_matmul)
+    ]
     for g_ref, g in zip(*grads, strict=True):
         np.testing.assert_allclose(g, g_ref, rtol=1e-4, atol=1e-4 * float(jnp.max(jnp.abs(g_ref))))
 
@@ -48,8 +56,12 @@ def test_conv_module_has_flax_conv_parameters_and_output():
     ours = Conv(7, 4, 2, "VALID", bias_init=nn.initializers.normal(1.0))
     flax_conv = nn.Conv(7, (4, 4), (2, 2), padding="VALID", bias_init=nn.initializers.normal(1.0))
     params = ours.init(jax.random.PRNGKey(0), x)
-    assert jax.tree.map(jnp.shape, params) == jax.tree.map(jnp.shape, flax_conv.init(jax.random.PRNGKey(0), x))
-    np.testing.assert_allclose(ours.apply(params, x), flax_conv.apply(params, x), rtol=1e-5, atol=1e-5)
+    assert jax.tree.map(jnp.shape, params) == jax.tree.map(
+        jnp.shape, flax_conv.init(jax.random.PRNGKey(0), x)
+    )
+    np.testing.assert_allclose(
+        ours.apply(params, x), flax_conv.apply(params, x), rtol=1e-5, atol=1e-5
+    )
 
 
 def test_conv_rejects_bad_arguments():

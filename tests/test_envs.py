@@ -61,7 +61,9 @@ def test_lost_life_ends_training_episode_but_not_the_score():
             life_terminals += 1
     env.close()
     assert episode_scores, "no game over within the step budget"
-    assert life_terminals == 2  # lives 3 -> 2 -> 1 end training episodes; the game over ends the real one
+    assert (
+        life_terminals == 2
+    )  # lives 3 -> 2 -> 1 end training episodes; the game over ends the real one
     assert episode_scores[0] == pytest.approx(total) and total > 0
 
 

@@ -36,7 +36,9 @@ class NStepTest(chex.TestCase):
         assert term.any() and trunc.any()
         fn = self.variant(lambda *a: nstep_returns(*a, gamma=gamma))
         got = fn(r, term, trunc, v_trunc, boot)
-        np.testing.assert_allclose(got, _loop_returns(r, term, trunc, v_trunc, boot, gamma), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(
+            got, _loop_returns(r, term, trunc, v_trunc, boot, gamma), rtol=1e-5, atol=1e-5
+        )
 
     @chex.variants(with_jit=True, without_jit=True)
     def test_hand_numbers(self):
@@ -45,7 +47,9 @@ class NStepTest(chex.TestCase):
         term = np.array([[True], [False], [False]])
         trunc = np.array([[False], [True], [False]])
         v_trunc = np.array([[0.0], [4.0], [0.0]], np.float32)
-        got = self.variant(lambda *a: nstep_returns(*a, gamma=0.5))(r, term, trunc, v_trunc, np.array([8.0], np.float32))
+        got = self.variant(lambda *a: nstep_returns(*a, gamma=0.5))(
+            r, term, trunc, v_trunc, np.array([8.0], np.float32)
+        )
         np.testing.assert_allclose(np.asarray(got)[:, 0], [1.0, 2.0 + 0.5 * 4.0, 3.0 + 0.5 * 8.0])
 
 
@@ -56,7 +60,9 @@ class A2CLossTest(chex.TestCase):
         values = jnp.array([1.0, 2.0])
         actions = jnp.array([0, 1])
         returns = jnp.array([3.0, 1.0])  # advantages 2, -1
-        loss, m = self.variant(lambda *a: a2c_loss(*a, value_coef=0.5, entropy_coef=0.01))(logits, values, actions, returns)
+        loss, m = self.variant(lambda *a: a2c_loss(*a, value_coef=0.5, entropy_coef=0.01))(
+            logits, values, actions, returns
+        )
         pg = -(2.0 * np.log(0.5) + (-1.0) * np.log(0.25)) / 2
         vl = (4.0 + 1.0) / 2
         h = (np.log(2.0) + -(0.75 * np.log(0.75) + 0.25 * np.log(0.25))) / 2
@@ -68,9 +74,11 @@ class A2CLossTest(chex.TestCase):
     def test_advantage_is_a_constant_in_the_policy_term(self):
         # d loss / d values comes from the value term only: value_coef * mean(2 (V - R)) per sample.
         logits = jnp.array([[0.3, -0.2]])
-        g = jax.grad(lambda v: a2c_loss(logits, v, jnp.array([1]), jnp.array([2.0]), value_coef=0.5, entropy_coef=0.0)[0])(
-            jnp.array([0.5])
-        )
+        g = jax.grad(
+            lambda v: a2c_loss(
+                logits, v, jnp.array([1]), jnp.array([2.0]), value_coef=0.5, entropy_coef=0.0
+            )[0]
+        )(jnp.array([0.5]))
         np.testing.assert_allclose(g, [0.5 * 2 * (0.5 - 2.0)], rtol=1e-6)
 
 

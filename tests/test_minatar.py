@@ -12,8 +12,13 @@ from tapd_jax.envs.meta import MetaEnv
 from tapd_jax.experiment.config import Config, ConfigError, from_dict
 from tapd_jax.training.rollout import HostCollector
 
-CHANNELS = {"MinAtar/Breakout": 4, "MinAtar/SpaceInvaders": 6, "MinAtar/Freeway": 7, "MinAtar/Asterix": 4,
-            "MinAtar/Seaquest": 10}
+CHANNELS = {
+    "MinAtar/Breakout": 4,
+    "MinAtar/SpaceInvaders": 6,
+    "MinAtar/Freeway": 7,
+    "MinAtar/Asterix": 4,
+    "MinAtar/Seaquest": 10,
+}
 
 
 @pytest.mark.parametrize("task", MINATAR_GAMES)
@@ -47,7 +52,9 @@ def test_every_game_steps_with_one_shape_and_its_channels_where_they_were(task):
 def test_raw_rewards_reach_the_scores_and_the_learner_sees_them_as_configured(monkeypatch):
     env = MetaEnv("MinAtar/Seaquest", 2, seed=0)
     env.reset()
-    for e in env._env.envs:  # a game that pays 5 a step for 3 steps, then ends (like a surfacing bonus)
+    for (
+        e
+    ) in env._env.envs:  # a game that pays 5 a step for 3 steps, then ends (like a surfacing bonus)
         steps = iter([(5, False), (5, False), (5, True)] * 10)
         monkeypatch.setattr(e, "act", lambda a, steps=steps: next(steps))
 
@@ -57,7 +64,10 @@ def test_raw_rewards_reach_the_scores_and_the_learner_sees_them_as_configured(mo
     for clip, seen in ((True, 1.0), (False, 5.0)):
         _, batch, episodes = HostCollector(env, 3, clip_rewards=clip).collect(act, None, None)
         assert np.all(batch.rewards == seen)
-        assert [e.score for e in episodes] == [15.0, 15.0] and [e.length for e in episodes] == [3, 3]
+        assert [e.score for e in episodes] == [15.0, 15.0] and [e.length for e in episodes] == [
+            3,
+            3,
+        ]
 
 
 def test_time_limit_truncates_with_the_final_observation():
@@ -70,7 +80,10 @@ def test_time_limit_truncates_with_the_final_observation():
 
 
 def test_minatar_tasks_are_config_tasks_and_do_not_mix_with_atari():
-    assert from_dict({"tasks": ["MinAtar/Breakout", "MinAtar/Seaquest"]}).tasks == ("MinAtar/Breakout", "MinAtar/Seaquest")
+    assert from_dict({"tasks": ["MinAtar/Breakout", "MinAtar/Seaquest"]}).tasks == (
+        "MinAtar/Breakout",
+        "MinAtar/Seaquest",
+    )
     with pytest.raises(ConfigError, match="unknown game 'MinAtar/Pong'"):
         from_dict({"tasks": ["MinAtar/Pong"]})
     with pytest.raises(ValueError, match="unlike"):
@@ -82,18 +95,36 @@ def test_minatar_networks_sizes_and_laterals():
     column, model = networks(cfg, MINATAR_SPEC)
     agent = new_agent(cfg, MINATAR_SPEC)
     p = agent.active.params["params"]
-    assert p["conv1"]["kernel"].shape == (3, 3, 10, 16) and p["conv2"]["kernel"].shape == (3, 3, 16, 32)
-    assert p["hidden"]["kernel"].shape == (6 * 6 * 32, 128) and p["actor"]["kernel"].shape == (128, 6)
-    assert p["lat0_conv1"]["kernel"].shape == (1, 1, 16, 16) and "lat0_conv1" not in agent.kb.params["params"]
+    assert p["conv1"]["kernel"].shape == (3, 3, 10, 16) and p["conv2"]["kernel"].shape == (
+        3,
+        3,
+        16,
+        32,
+    )
+    assert p["hidden"]["kernel"].shape == (6 * 6 * 32, 128) and p["actor"]["kernel"].shape == (
+        128,
+        6,
+    )
+    assert (
+        p["lat0_conv1"]["kernel"].shape == (1, 1, 16, 16)
+        and "lat0_conv1" not in agent.kb.params["params"]
+    )
     obs = jnp.asarray(np.random.default_rng(0).random((5, 10, 10, 10)) < 0.1)
     logits, value, acts = column.apply(agent.kb.params, obs)
-    assert logits.shape == (5, 6) and value.shape == (5,) and set(acts) == {"conv1", "conv2", "hidden", "value"}
+    assert (
+        logits.shape == (5, 6)
+        and value.shape == (5,)
+        and set(acts) == {"conv1", "conv2", "hidden", "value"}
+    )
     with_laterals = column.apply(agent.active.params, obs, [acts])[0]
     assert not np.allclose(with_laterals, column.apply(agent.active.params, obs)[0])
     phi, pred = model.apply(agent.forward.params, obs, jnp.zeros(5, jnp.int32))
     assert phi.shape == (5, 288) and pred.shape == (5, 288)
     # bool frames enter as 0/1, not scaled as uint8 frames are
-    np.testing.assert_array_equal(column.apply(agent.kb.params, obs)[0], column.apply(agent.kb.params, obs.astype(jnp.float32))[0])
+    np.testing.assert_array_equal(
+        column.apply(agent.kb.params, obs)[0],
+        column.apply(agent.kb.params, obs.astype(jnp.float32))[0],
+    )
 
 
 def _fixed_policy(carry, obs):
@@ -122,7 +153,9 @@ def test_device_rollouts_are_the_plain_loop_of_the_same_env_steps():
             np.testing.assert_array_equal(batch.terminals[t], out.terminal)
             np.testing.assert_array_equal(batch.truncations[t], out.truncated)
             np.testing.assert_array_equal(batch.resets[t], out.ended)
-            loop_episodes += [(float(out.score[i]), int(out.length[i])) for i in np.flatnonzero(out.ended)]
+            loop_episodes += [
+                (float(out.score[i]), int(out.length[i])) for i in np.flatnonzero(out.ended)
+            ]
             obs = out.obs
         np.testing.assert_array_equal(batch.obs[-1], obs)
         assert int(carry_scan) == int(carry)
@@ -140,7 +173,9 @@ def test_the_jax_native_game_is_the_reference_game(task):
 
     env = JaxMinAtar(task, 1, sticky_action_prob=0.0, max_episode_steps=10**6)
     state, obs = env.reset(0)
-    ref = Environment("space_invaders" if task.endswith("SpaceInvaders") else "breakout", sticky_action_prob=0.0)
+    ref = Environment(
+        "space_invaders" if task.endswith("SpaceInvaders") else "breakout", sticky_action_prob=0.0
+    )
     ref.seed(0)
     ref.reset()
     c = CHANNELS[task]
@@ -148,10 +183,16 @@ def test_the_jax_native_game_is_the_reference_game(task):
     step = jax.jit(env.step)
     new_game = True
     for _ in range(300):
-        if new_game and task.endswith("Breakout"):  # the ball's start (one of two) is each side's own draw
+        if new_game and task.endswith(
+            "Breakout"
+        ):  # the ball's start (one of two) is each side's own draw
             inner = state.inner.env_state
             ref.env.ball_x, ref.env.ball_y = int(inner.ball_x[0]), int(inner.ball_y[0])
-            ref.env.ball_dir, ref.env.last_x, ref.env.last_y = int(inner.ball_dir[0]), int(inner.last_x[0]), int(inner.last_y[0])
+            ref.env.ball_dir, ref.env.last_x, ref.env.last_y = (
+                int(inner.ball_dir[0]),
+                int(inner.last_x[0]),
+                int(inner.last_y[0]),
+            )
         np.testing.assert_array_equal(np.asarray(obs[0, :c]), np.moveaxis(ref.state(), -1, 0))
         a = int(rng.integers(0, 6))
         state, out = step(state, jnp.array([a]))
@@ -169,11 +210,18 @@ def test_minatar_source_picks_the_collector():
     from tapd_jax.experiment.config import Config
     from tapd_jax.training.rollout import DeviceCollector, HostCollector, make_collector
 
-    expect = {("auto", "MinAtar/Breakout"): DeviceCollector, ("auto", "MinAtar/SpaceInvaders"): DeviceCollector,
-              ("auto", "MinAtar/Freeway"): DeviceCollector, ("auto", "MinAtar/Asterix"): HostCollector,
-              ("auto", "MinAtar/Seaquest"): HostCollector, ("host", "MinAtar/Breakout"): HostCollector}
+    expect = {
+        ("auto", "MinAtar/Breakout"): DeviceCollector,
+        ("auto", "MinAtar/SpaceInvaders"): DeviceCollector,
+        ("auto", "MinAtar/Freeway"): DeviceCollector,
+        ("auto", "MinAtar/Asterix"): HostCollector,
+        ("auto", "MinAtar/Seaquest"): HostCollector,
+        ("host", "MinAtar/Breakout"): HostCollector,
+    }
     for (source, task), kind in expect.items():
-        collector = make_collector(Config(tasks=(task,), num_processes=2, num_steps=2, minatar_source=source), task, seed=0)
+        collector = make_collector(
+            Config(tasks=(task,), num_processes=2, num_steps=2, minatar_source=source), task, seed=0
+        )
         assert type(collector) is kind, (source, task)
         collector.close()
 
@@ -237,9 +285,16 @@ def test_the_video_env_of_a_minatar_game_gives_the_networks_frames():
     env, action_map, frame = rendering_env(cfg, "MinAtar/SpaceInvaders")
     assert list(action_map) == list(range(6))
     obs = frame(env.reset(seed=3)[0])
-    assert obs.shape == MINATAR_SPEC.obs_shape and obs.dtype == bool and obs[:6].any() and not obs[6:].any()
+    assert (
+        obs.shape == MINATAR_SPEC.obs_shape
+        and obs.dtype == bool
+        and obs[:6].any()
+        and not obs[6:].any()
+    )
     pixels = env.render()
-    assert pixels.shape == (160, 160, 3) and pixels.dtype == np.uint8 and pixels.max() > 100  # 16x16 a cell
+    assert (
+        pixels.shape == (160, 160, 3) and pixels.dtype == np.uint8 and pixels.max() > 100
+    )  # 16x16 a cell
     steps, done = 0, False
     while not done:
         raw, _, terminated, truncated, _ = env.step(5)

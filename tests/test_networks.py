@@ -18,10 +18,18 @@ def _plain_column(params, obs):
     p = params["params"]
     x = jnp.transpose(obs, (0, 2, 3, 1)).astype(jnp.float32) / 255.0
     for name, stride in (("conv1", 4), ("conv2", 2), ("conv3", 1)):
-        x = jax.lax.conv_general_dilated(x, p[name]["kernel"], (stride, stride), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        x = jax.lax.conv_general_dilated(
+            x,
+            p[name]["kernel"],
+            (stride, stride),
+            "VALID",
+            dimension_numbers=("NHWC", "HWIO", "NHWC"),
+        )
         x = jax.nn.relu(x + p[name]["bias"])
     x = jax.nn.relu(x.reshape(x.shape[0], -1) @ p["hidden"]["kernel"] + p["hidden"]["bias"])
-    return x @ p["actor"]["kernel"] + p["actor"]["bias"], (x @ p["critic"]["kernel"] + p["critic"]["bias"])[:, 0]
+    return x @ p["actor"]["kernel"] + p["actor"]["bias"], (
+        x @ p["critic"]["kernel"] + p["critic"]["bias"]
+    )[:, 0]
 
 
 def test_column_shapes_and_init():
@@ -30,12 +38,18 @@ def test_column_shapes_and_init():
     logits, value, acts = column.apply(params, _obs())
     chex.assert_shape([logits, value], [(3, 4), (3,)])
     assert {k: v.shape[1:] for k, v in acts.items()} == {
-        "conv1": (20, 20, 32), "conv2": (9, 9, 64), "conv3": (7, 7, 32), "hidden": (512,), "value": (1,)
+        "conv1": (20, 20, 32),
+        "conv2": (9, 9, 64),
+        "conv3": (7, 7, 32),
+        "hidden": (512,),
+        "value": (1,),
     }
     p = params["params"]
     assert set(p) >= {"lat0_conv1", "lat0_conv2", "lat0_conv3", "lat0_hidden", "lat0_value"}
     assert p["lat0_conv1"]["kernel"].shape == (1, 1, 32, 32)
-    assert all(np.all(np.asarray(p[n]["bias"]) == 0) for n in ("conv1", "hidden", "actor", "critic"))
+    assert all(
+        np.all(np.asarray(p[n]["bias"]) == 0) for n in ("conv1", "hidden", "actor", "critic")
+    )
     assert np.abs(np.asarray(p["actor"]["kernel"])).max() < 0.05  # orthogonal, gain 0.01
 
 
@@ -61,9 +75,13 @@ def test_lateral_value_adaptor_is_a_scalar_linear_of_the_kb_value():
     kb_value = column.apply(kb, _obs())[1]
     lat = params["params"]["lat0_value"]
     # switching only the value adaptor's weight to zero removes exactly w * v_kb
-    params0 = jax.tree_util.tree_map_with_path(lambda path, x: x * 0 if "lat0_value" in str(path) else x, params)
+    params0 = jax.tree_util.tree_map_with_path(
+        lambda path, x: x * 0 if "lat0_value" in str(path) else x, params
+    )
     _, v0, _ = column_forward(column, params0, kb, _obs(), laterals=True)
-    np.testing.assert_allclose(v_off - v0, lat["kernel"][0, 0] * kb_value + lat["bias"][0], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        v_off - v0, lat["kernel"][0, 0] * kb_value + lat["bias"][0], rtol=1e-4, atol=1e-5
+    )
 
 
 def test_mlp_column_for_vector_obs():
@@ -87,5 +105,8 @@ def test_forward_model_gives_288_features():
 
 def test_agent_networks_are_independent():
     agent = new_agent(Config(), ATARI_SPEC)
-    a, k = agent.active.params["params"]["conv1"]["kernel"], agent.kb.params["params"]["conv1"]["kernel"]
+    a, k = (
+        agent.active.params["params"]["conv1"]["kernel"],
+        agent.kb.params["params"]["conv1"]["kernel"],
+    )
     assert a.shape == k.shape and not np.allclose(a, k)

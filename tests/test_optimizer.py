@@ -31,7 +31,10 @@ def _run(cfg, params, grads_seq):
 
 def test_one_step_matches_pytorch_arithmetic():
     cfg = Config()
-    params, g = [0.5, -1.0, 2.0], [[1e-4, -2e-4, 3e-6]]  # small gradients: where eps placement matters
+    params, g = (
+        [0.5, -1.0, 2.0],
+        [[1e-4, -2e-4, 3e-6]],
+    )  # small gradients: where eps placement matters
     got = _run(cfg, params, g)
     # by hand: sq = 0.01 g^2, step = lr g / (0.1 |g| + 1e-5)
     gg = np.array(g[0])
@@ -45,4 +48,6 @@ def test_clipping_and_several_steps_match_pytorch():
     rng = np.random.default_rng(0)
     params = rng.normal(size=5)
     grads = [rng.normal(size=5) * s for s in (10.0, 0.01, 1.0, 3.0)]  # clipped and unclipped steps
-    np.testing.assert_allclose(_run(cfg, params, grads), _torch_rmsprop(params, grads, 7e-4, 0.99, 1e-5, 0.5), rtol=1e-4)
+    np.testing.assert_allclose(
+        _run(cfg, params, grads), _torch_rmsprop(params, grads, 7e-4, 0.99, 1e-5, 0.5), rtol=1e-4
+    )

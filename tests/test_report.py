@@ -10,46 +10,126 @@ import yaml
 from tapd_jax.analysis.report import build_report, main
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
-RESULTS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
+RESULTS = (
+    "env_step",
+    "phase_index",
+    "after_task",
+    "visit",
+    "eval_task",
+    "network",
+    "score",
+    "episodes",
+    "agent_steps",
+)
 
 
 # a run of today's code records every key; without these it reads as one from before they existed (paper-literal)
 TODAYS_SCALE_OPTIONS = {k: getattr(Config(), k) for k in PAPER_LITERAL}
 
 
-def _run(root: Path, name: str, method: str, seed: int, active: dict, kb: dict | None = None, random=None) -> Path:
+def _run(
+    root: Path, name: str, method: str, seed: int, active: dict, kb: dict | None = None, random=None
+) -> Path:
     """A run directory: tasks Pong, BeamRider, 2 visits; active[(visit, task)] = score."""
     d = root / name
     d.mkdir(parents=True)
-    cfg = {"method": method, "seed": seed, "tasks": ["Pong", "BeamRider"], "num_visits": 2,
-           "num_env_steps_progress": 1000, "num_env_steps_compress": 200, "num_steps_fisher": 1, "batch_size_fisher": 32,
-           **TODAYS_SCALE_OPTIONS}
+    cfg = {
+        "method": method,
+        "seed": seed,
+        "tasks": ["Pong", "BeamRider"],
+        "num_visits": 2,
+        "num_env_steps_progress": 1000,
+        "num_env_steps_compress": 200,
+        "num_steps_fisher": 1,
+        "batch_size_fisher": 32,
+        **TODAYS_SCALE_OPTIONS,
+    }
     (d / "config.yaml").write_text(yaml.safe_dump(cfg))
     with (d / "results.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=RESULTS)
         w.writeheader()
         for (visit, task), score in active.items():
             for net, value in (("active", score), ("kb", (kb or {}).get((visit, task), score / 2))):
-                w.writerow(dict(env_step=0, phase_index=0, after_task=task, visit=visit, eval_task=task, network=net,
-                                score=value, episodes=3, agent_steps=100))
+                w.writerow(
+                    dict(
+                        env_step=0,
+                        phase_index=0,
+                        after_task=task,
+                        visit=visit,
+                        eval_task=task,
+                        network=net,
+                        score=value,
+                        episodes=3,
+                        agent_steps=100,
+                    )
+                )
     with (d / "episodes.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=("phase_index", "env_step", "phase", "task", "visit", "score", "length"))
+        w = csv.DictWriter(
+            f, fieldnames=("phase_index", "env_step", "phase", "task", "visit", "score", "length")
+        )
         w.writeheader()
         for k in range(1, 6):
-            w.writerow(dict(phase_index=0, env_step=200 * k, phase="progress", task="Pong", visit=0, score=k, length=10))
+            w.writerow(
+                dict(
+                    phase_index=0,
+                    env_step=200 * k,
+                    phase="progress",
+                    task="Pong",
+                    visit=0,
+                    score=k,
+                    length=10,
+                )
+            )
     with (d / "train_progress.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=("phase_index", "env_step", "phase", "task", "visit", "entropy"))
+        w = csv.DictWriter(
+            f, fieldnames=("phase_index", "env_step", "phase", "task", "visit", "entropy")
+        )
         w.writeheader()
         for k in range(1, 6):
-            w.writerow(dict(phase_index=0, env_step=200 * k, phase="progress", task="Pong", visit=0, entropy=1.3 - 0.1 * k))
+            w.writerow(
+                dict(
+                    phase_index=0,
+                    env_step=200 * k,
+                    phase="progress",
+                    task="Pong",
+                    visit=0,
+                    entropy=1.3 - 0.1 * k,
+                )
+            )
     with (d / "phases.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=("phase_index", "env_step", "kind", "label", "task", "visit", "env_steps", "wall_s", "resumed"))
+        w = csv.DictWriter(
+            f,
+            fieldnames=(
+                "phase_index",
+                "env_step",
+                "kind",
+                "label",
+                "task",
+                "visit",
+                "env_steps",
+                "wall_s",
+                "resumed",
+            ),
+        )
         w.writeheader()
-        w.writerow(dict(phase_index=0, env_step=1000, kind="progress", label="progress", task="Pong", visit=0,
-                        env_steps=1000, wall_s=10.0, resumed=0))
+        w.writerow(
+            dict(
+                phase_index=0,
+                env_step=1000,
+                kind="progress",
+                label="progress",
+                task="Pong",
+                visit=0,
+                env_steps=1000,
+                wall_s=10.0,
+                resumed=0,
+            )
+        )
     if random:
         (d / "evaluations").mkdir()
-        (d / "evaluations" / "random-1.json").write_text(json.dumps({"results": [{"game": g, "mean": s} for g, s in random.items()]}))
+        (d / "evaluations" / "random-1.json").write_text(
+            json.dumps({"results": [{"game": g, "mean": s} for g, s in random.items()]})
+        )
     return d
 
 
@@ -58,11 +138,21 @@ def _rows(md: str, method: str) -> list[str]:
 
 
 def test_table_arrows_bold_and_normalised(tmp_path):
-    a = _run(tmp_path, "pc", "progress-compress", 0, {(0, "Pong"): -5.0, (0, "BeamRider"): 700.0,
-                                                       (1, "Pong"): 10.0, (1, "BeamRider"): 600.0},
-             random={"Pong": -20.0, "BeamRider": 300.0})
-    b = _run(tmp_path, "tapd", "tapd", 0, {(0, "Pong"): 15.0, (0, "BeamRider"): 500.0,
-                                           (1, "Pong"): 12.0, (1, "BeamRider"): 1000.0})
+    a = _run(
+        tmp_path,
+        "pc",
+        "progress-compress",
+        0,
+        {(0, "Pong"): -5.0, (0, "BeamRider"): 700.0, (1, "Pong"): 10.0, (1, "BeamRider"): 600.0},
+        random={"Pong": -20.0, "BeamRider": 300.0},
+    )
+    b = _run(
+        tmp_path,
+        "tapd",
+        "tapd",
+        0,
+        {(0, "Pong"): 15.0, (0, "BeamRider"): 500.0, (1, "Pong"): 12.0, (1, "BeamRider"): 1000.0},
+    )
     md = build_report([a, b], tmp_path / "out").read_text()
     pc, tapd = _rows(md, "progress-compress"), _rows(md, "tapd-v1")
     assert pc[0] == "| *progress-compress* | -5.00 | **700.00** |"
@@ -87,7 +177,10 @@ def test_two_methods_two_seeds_give_mean_and_spread(tmp_path):
         _run(tmp_path, "t1", "tapd", 1, {(0, "Pong"): 4.0, (0, "BeamRider"): 600.0}),
     ]
     md = build_report(runs, tmp_path / "out").read_text()
-    assert _rows(md, "progress-compress")[0] == "| *progress-compress* | **15.00 ± 5.00** | 200.00 ± 100.00 |"
+    assert (
+        _rows(md, "progress-compress")[0]
+        == "| *progress-compress* | **15.00 ± 5.00** | 200.00 ± 100.00 |"
+    )
     assert _rows(md, "tapd-v1")[0] == "| *tapd-v1* | 2.00 ± 2.00 | **500.00 ± 100.00** |"
     assert "(2 seeds)" not in md  # seeds show in the figure legend, not the text
 
@@ -99,7 +192,7 @@ def test_missing_and_truncated_files_are_reported(tmp_path):
     text = (broken / "episodes.csv").read_text()
     (broken / "episodes.csv").write_text(text + "0,1200,progress")  # a row cut by a kill
     md = build_report([good, broken, tmp_path / "nowhere", tmp_path], tmp_path / "out").read_text()
-    section = md[md.index("## Missing or damaged inputs"):]
+    section = md[md.index("## Missing or damaged inputs") :]
     assert f"`{broken}`: missing phases.csv" in section
     assert f"`{broken / 'episodes.csv'}`: 1 truncated or malformed row(s) skipped" in section
     assert f"`{tmp_path / 'nowhere'}`: no such directory" in section

@@ -24,15 +24,41 @@ ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
 # Two MinAtar tasks, one visit: progress 2000, compress 800, Fisher 64 samples (2 rollouts), evaluate;
 # a checkpoint every 400 env steps (10 rollouts of 8 x 5).
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
-RUN_ARGS = ["--config", TINY, "--method", "progress-compress", "--num-visits", "1", "--num-env-steps-progress", "2000",
-            "--num-env-steps-compress", "800", "--checkpoint-every", "400"]
-CFG = load(TINY, {"method": "progress-compress", "num_visits": 1, "num_env_steps_progress": 2000,
-                  "num_env_steps_compress": 800, "checkpoint_every": 400})
+RUN_ARGS = [
+    "--config",
+    TINY,
+    "--method",
+    "progress-compress",
+    "--num-visits",
+    "1",
+    "--num-env-steps-progress",
+    "2000",
+    "--num-env-steps-compress",
+    "800",
+    "--checkpoint-every",
+    "400",
+]
+CFG = load(
+    TINY,
+    {
+        "method": "progress-compress",
+        "num_visits": 1,
+        "num_env_steps_progress": 2000,
+        "num_env_steps_compress": 800,
+        "checkpoint_every": 400,
+    },
+)
 
 
 def _start(args):
-    return subprocess.Popen([sys.executable, "bin/train", "--no-progress", *args], cwd=ROOT, env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "bin/train", "--no-progress", *args],
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def assert_ran_exactly_once(run: Path, cfg: Config) -> None:
@@ -48,7 +74,10 @@ def assert_ran_exactly_once(run: Path, cfg: Config) -> None:
     for i, p in enumerate(phases):
         if p.kind == "evaluate":
             mine = [(r["eval_task"], r["network"]) for r in results if int(r["phase_index"]) == i]
-            assert sorted(mine) == sorted((t, n) for t in cfg.tasks for n in ("active", "kb")), (i, mine)
+            assert sorted(mine) == sorted((t, n) for t in cfg.tasks for n in ("active", "kb")), (
+                i,
+                mine,
+            )
             continue
         n = -(-p.steps // per_update)
         logged = rows[(f"train_{p.label}.csv", i)]
@@ -95,15 +124,32 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
         proc.wait()
         kills += 1
         if _newest_checkpoint(run) < 0:
-            proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k", "--overwrite"])  # killed before any checkpoint
+            proc = _start(
+                [*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k", "--overwrite"]
+            )  # killed before any checkpoint
         else:
             proc = _start(["--resume", str(run)])
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err[-3000:]
     assert kills == 4
     assert_ran_exactly_once(run, CFG)
-    ev = subprocess.run([sys.executable, "bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "MinAtar/Breakout"],
-                        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    ev = subprocess.run(
+        [
+            sys.executable,
+            "bin/evaluate",
+            "--checkpoint",
+            str(run),
+            "--episodes",
+            "1",
+            "--games",
+            "MinAtar/Breakout",
+        ],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert ev.returncode == 0, ev.stderr
 
 
@@ -112,7 +158,9 @@ def test_sigterm_exits_cleanly_and_resumes(tmp_path):
     run = tmp_path / "t"
     proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "t"])
     deadline = time.time() + 120
-    while not (run / "train_progress.csv").exists() and time.time() < deadline:  # wait for the first update
+    while (
+        not (run / "train_progress.csv").exists() and time.time() < deadline
+    ):  # wait for the first update
         time.sleep(0.1)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
@@ -146,9 +194,26 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
         return dataclasses.replace(steps, update=update)
 
     monkeypatch.setattr(learners, "make_a2c_steps", poisoned)
-    code = cli.train_main(["--runs-dir", str(tmp_path), "--name", "n", "--no-progress", "--no-tensorboard", "--method", "a2c",
-                           "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "4000",
-                           "--checkpoint-every", "1000"])
+    code = cli.train_main(
+        [
+            "--runs-dir",
+            str(tmp_path),
+            "--name",
+            "n",
+            "--no-progress",
+            "--no-tensorboard",
+            "--method",
+            "a2c",
+            "--tasks",
+            "CartPole-v1",
+            "--num-visits",
+            "1",
+            "--num-env-steps-progress",
+            "4000",
+            "--checkpoint-every",
+            "1000",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 3
     line = next(ln for ln in err.splitlines() if "numerical fault" in ln)
@@ -160,15 +225,33 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
     from tapd_jax.core.state import new_agent
     from tapd_jax.envs.games import env_spec
 
-    restored = ckpt.restore(good, new_agent(Config(tasks=("CartPole-v1",)), env_spec("CartPole-v1")))
+    restored = ckpt.restore(
+        good, new_agent(Config(tasks=("CartPole-v1",)), env_spec("CartPole-v1"))
+    )
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(restored))
 
 
 @pytest.fixture(scope="module")
 def saved_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("saved")
-    code = cli.train_main(["--runs-dir", str(root), "--name", "r", "--no-progress", "--no-tensorboard", "--method", "a2c",
-                           "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "400"])
+    code = cli.train_main(
+        [
+            "--runs-dir",
+            str(root),
+            "--name",
+            "r",
+            "--no-progress",
+            "--no-tensorboard",
+            "--method",
+            "a2c",
+            "--tasks",
+            "CartPole-v1",
+            "--num-visits",
+            "1",
+            "--num-env-steps-progress",
+            "400",
+        ]
+    )
     assert code == 0
     return root / "r"
 
@@ -189,12 +272,15 @@ def _one_line_exit_2(args, capsys, match):
 
 
 @pytest.mark.parametrize("command", ["evaluate", "resume"])
-@pytest.mark.parametrize("damage, match", [
-    ("truncate_state", "state does not restore"),
-    ("corrupt_meta", "unreadable metadata"),
-    ("wrong_version", "format version 1, this code reads 2"),
-    ("remove_meta", "no checkpoint found"),
-])
+@pytest.mark.parametrize(
+    "damage, match",
+    [
+        ("truncate_state", "state does not restore"),
+        ("corrupt_meta", "unreadable metadata"),
+        ("wrong_version", "format version 1, this code reads 2"),
+        ("remove_meta", "no checkpoint found"),
+    ],
+)
 def test_bad_checkpoints(saved_run, tmp_path, capsys, command, damage, match):
     run = _copy(saved_run, tmp_path / "copy")
     ck = run / "checkpoints" / "400"
@@ -206,32 +292,56 @@ def test_bad_checkpoints(saved_run, tmp_path, capsys, command, damage, match):
         (ck / "meta" / "metadata").write_text("{not json")
     elif damage == "wrong_version":
         meta = json.loads((ck / "meta" / "metadata").read_text())
-        (ck / "meta" / "metadata").write_text(json.dumps({**meta, "format_version": 1}))  # an old checkpoint
+        (ck / "meta" / "metadata").write_text(
+            json.dumps({**meta, "format_version": 1})
+        )  # an old checkpoint
     else:
         import shutil
 
         shutil.rmtree(ck / "meta")
     if command == "evaluate":
-        _one_line_exit_2(["evaluate", "--checkpoint", str(ck if damage != "remove_meta" else run)], capsys, match)
+        _one_line_exit_2(
+            ["evaluate", "--checkpoint", str(ck if damage != "remove_meta" else run)], capsys, match
+        )
     else:
         _one_line_exit_2(["train", "--resume", str(run), "--no-progress"], capsys, match)
 
 
 def test_resume_refuses_overrides_and_missing_dirs(saved_run, tmp_path, capsys):
-    _one_line_exit_2(["train", "--resume", str(saved_run), "--lr", "0.1"], capsys, "--resume takes the run's own config")
+    _one_line_exit_2(
+        ["train", "--resume", str(saved_run), "--lr", "0.1"],
+        capsys,
+        "--resume takes the run's own config",
+    )
     _one_line_exit_2(["train", "--resume", str(tmp_path / "nope")], capsys, "no run directory")
-    _one_line_exit_2(["train", "--resume", str(_copy(saved_run, tmp_path / "done")), "--no-progress"], capsys, "has finished: nothing left to run")
+    _one_line_exit_2(
+        ["train", "--resume", str(_copy(saved_run, tmp_path / "done")), "--no-progress"],
+        capsys,
+        "has finished: nothing left to run",
+    )
 
 
 def test_existing_run_dir_needs_resume_or_overwrite(saved_run, capsys):
-    _one_line_exit_2(["train", "--runs-dir", str(saved_run.parent), "--name", "r"], capsys, "exists (use --resume")
+    _one_line_exit_2(
+        ["train", "--runs-dir", str(saved_run.parent), "--name", "r"],
+        capsys,
+        "exists (use --resume",
+    )
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
 def test_a_non_finite_float_is_a_one_line_error_before_anything_is_written(tmp_path, capsys, value):
     runs = tmp_path / "runs"
-    _one_line_exit_2(["train", "--runs-dir", str(runs), f"--lr={value}"], capsys, "config key 'lr': must be a finite number")
-    _one_line_exit_2(["train", "--runs-dir", str(runs), f"--ewc-lambda={value}"], capsys, "config key 'ewc_lambda'")
+    _one_line_exit_2(
+        ["train", "--runs-dir", str(runs), f"--lr={value}"],
+        capsys,
+        "config key 'lr': must be a finite number",
+    )
+    _one_line_exit_2(
+        ["train", "--runs-dir", str(runs), f"--ewc-lambda={value}"],
+        capsys,
+        "config key 'ewc_lambda'",
+    )
     assert not runs.exists()
 
 
@@ -239,17 +349,44 @@ def test_overwrite_removes_only_a_run_directory(saved_run, tmp_path, capsys):
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "thesis.tex").write_text("years of work")
-    _one_line_exit_2(["train", "--runs-dir", str(tmp_path), "--name", "mine", "--overwrite"], capsys, "not a run directory")
+    _one_line_exit_2(
+        ["train", "--runs-dir", str(tmp_path), "--name", "mine", "--overwrite"],
+        capsys,
+        "not a run directory",
+    )
     assert (mine / "thesis.tex").read_text() == "years of work"
     run = _copy(saved_run, tmp_path / "run")
-    (run / "notes.txt").write_text("mine too")  # a user's file inside a run directory: refused, nothing removed
-    _one_line_exit_2(["train", "--runs-dir", str(tmp_path), "--name", "run", "--overwrite"], capsys, "notes.txt")
+    (run / "notes.txt").write_text(
+        "mine too"
+    )  # a user's file inside a run directory: refused, nothing removed
+    _one_line_exit_2(
+        ["train", "--runs-dir", str(tmp_path), "--name", "run", "--overwrite"], capsys, "notes.txt"
+    )
     assert (run / "notes.txt").exists() and (run / "checkpoints").is_dir()
     (run / "notes.txt").unlink()
-    code = cli.train_main(["--runs-dir", str(tmp_path), "--name", "run", "--overwrite", "--no-progress", "--no-tensorboard",
-                           "--method", "a2c", "--tasks", "CartPole-v1", "--num-visits", "1", "--num-env-steps-progress", "200"])
+    code = cli.train_main(
+        [
+            "--runs-dir",
+            str(tmp_path),
+            "--name",
+            "run",
+            "--overwrite",
+            "--no-progress",
+            "--no-tensorboard",
+            "--method",
+            "a2c",
+            "--tasks",
+            "CartPole-v1",
+            "--num-visits",
+            "1",
+            "--num-env-steps-progress",
+            "200",
+        ]
+    )
     assert code == 0
-    assert [int(p.name) for p in (run / "checkpoints").iterdir()] == [200]  # the old run's checkpoints are gone
+    assert [int(p.name) for p in (run / "checkpoints").iterdir()] == [
+        200
+    ]  # the old run's checkpoints are gone
 
 
 def test_compilation_cache_dir_from_the_environment(monkeypatch, tmp_path):

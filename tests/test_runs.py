@@ -14,10 +14,22 @@ from tapd_jax.core.state import make_optimizer, networks
 from tapd_jax.experiment.config import Config
 from tapd_jax.training.runner import Runner
 
-TINY = dict(tasks=("CartPole-v1",), agnostic_tasks=("CartPole-v1",), num_visits=2, num_env_steps_progress=400,
-            num_env_steps_compress=400, num_env_steps_agnostic=400, num_env_steps_agnostic_compress=400,
-            num_samples_drawn=2, num_steps_fisher=2, eval_steps=100, eval_envs=1, ewc_start=200, log_every=1,
-            checkpoint_every=10**9)
+TINY = dict(
+    tasks=("CartPole-v1",),
+    agnostic_tasks=("CartPole-v1",),
+    num_visits=2,
+    num_env_steps_progress=400,
+    num_env_steps_compress=400,
+    num_env_steps_agnostic=400,
+    num_env_steps_agnostic_compress=400,
+    num_samples_drawn=2,
+    num_steps_fisher=2,
+    eval_steps=100,
+    eval_envs=1,
+    ewc_start=200,
+    log_every=1,
+    checkpoint_every=10**9,
+)
 
 
 class Spy:
@@ -61,7 +73,9 @@ def spied_run(tmp_path, **overrides):
 
 
 def _equal(a, b) -> bool:
-    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+    return all(
+        np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -76,19 +90,26 @@ def tapd(tmp_path_factory):
 
 def test_laterals_off_until_the_first_compress_has_finished_then_on(pc, tapd):
     _, _, spies = pc
-    seen = [(phase.visit, carry.laterals, carry.kb_params is None) for phase, _, _, carry in spies["progress"].inits]
+    seen = [
+        (phase.visit, carry.laterals, carry.kb_params is None)
+        for phase, _, _, carry in spies["progress"].inits
+    ]
     assert seen == [(0, False, True), (1, True, False)]
     _, _, spies = tapd  # two task-agnostic draws, then the task: laterals from the second draw on
     assert [carry.laterals for *_, carry in spies["explore"].inits] == [False, True]
     assert [carry.laterals for *_, carry in spies["progress"].inits] == [True, True]
-    for carry, batch, *_ in spies["progress"].updates:  # the KB activations kept while acting reach the update
+    for carry, batch, *_ in spies[
+        "progress"
+    ].updates:  # the KB activations kept while acting reach the update
         assert (batch.kb_activations is not None) == carry.laterals
 
 
 def test_compress_teacher_reads_the_kb_of_the_progress_phase(pc):
     cfg, runner, spies = pc
     column = networks(cfg, runner.spec)[0]
-    kb_in_progress = spies["progress"].inits[1][3].kb_params  # the second visit's progress, laterals on
+    kb_in_progress = (
+        spies["progress"].inits[1][3].kb_params
+    )  # the second visit's progress, laterals on
     updates = [u for u in spies["compress"].updates if u[0].laterals]
     assert len(updates) == 2
     distinguished = False
@@ -98,7 +119,9 @@ def test_compress_teacher_reads_the_kb_of_the_progress_phase(pc):
         teacher = column_forward(column, carry.teacher, kb_in_progress, obs, True)[0]
         np.testing.assert_allclose(metrics["kl"], distill_kl(teacher, student), rtol=1e-5)
         moving_teacher = column_forward(column, carry.teacher, carry.kb.params, obs, True)[0]
-        distinguished |= abs(float(distill_kl(moving_teacher, student)) - float(metrics["kl"])) > 1e-6
+        distinguished |= (
+            abs(float(distill_kl(moving_teacher, student)) - float(metrics["kl"])) > 1e-6
+        )
     assert distinguished  # the KB being trained would have been another teacher
 
 
@@ -112,18 +135,33 @@ def _loop_fisher(cfg, runner, spy):
         batches = [b for _, b, *_ in spy.phase_updates(k)]
         obs = np.concatenate([b.obs[:-1].reshape(-1, 4) for b in batches])[: phase.steps]
         actions = np.concatenate([b.actions.reshape(-1) for b in batches])[: phase.steps]
-        per_rollout = [np.asarray(a2c.advantages(carry.params, None, b, laterals=False)).reshape(-1) for b in batches]
+        per_rollout = [
+            np.asarray(a2c.advantages(carry.params, None, b, laterals=False)).reshape(-1)
+            for b in batches
+        ]
         if cfg.fisher_advantage_norm:
             per_rollout = [a / np.sqrt(np.mean(a**2) + 1e-12) for a in per_rollout]
         adv = np.concatenate(per_rollout)[: phase.steps]
-        grads = [jax.grad(sample_objective, argnums=1)(column, carry.params, obs[i], actions[i], adv[i], cfg.fisher_target)
-                 for i in range(phase.steps)]
-        out.append(jax.tree.map(lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads))
+        grads = [
+            jax.grad(sample_objective, argnums=1)(
+                column, carry.params, obs[i], actions[i], adv[i], cfg.fisher_target
+            )
+            for i in range(phase.steps)
+        ]
+        out.append(
+            jax.tree.map(
+                lambda *g: np.mean(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads
+            )
+        )
     return out
 
 
-@pytest.mark.parametrize("method, trained_by", [("progress-compress", "compress"), ("online-ewc", "progress_ewc")])
-def test_the_fisher_is_the_kbs_and_the_anchor_is_the_kb_after_its_training(tmp_path, pc, method, trained_by):
+@pytest.mark.parametrize(
+    "method, trained_by", [("progress-compress", "compress"), ("online-ewc", "progress_ewc")]
+)
+def test_the_fisher_is_the_kbs_and_the_anchor_is_the_kb_after_its_training(
+    tmp_path, pc, method, trained_by
+):
     cfg, runner, spies = pc if method == "progress-compress" else spied_run(tmp_path, method=method)
     fisher = spies["fisher"]
     assert len(fisher.inits) == 2
@@ -134,8 +172,14 @@ def test_the_fisher_is_the_kbs_and_the_anchor_is_the_kb_after_its_training(tmp_p
         assert _equal(carry.params, trained.params)
     f1, f2 = _loop_fisher(cfg, runner, fisher)
     expected = jax.tree.map(lambda a, b: cfg.ewc_gamma * a + b, f1, f2)  # F <- gamma F_old + F_new
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-9), runner.agent.fisher, expected)
-    assert _equal(runner.agent.anchor, fisher.inits[1][3].params)  # theta* <- the KB at the last Fisher
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-9),
+        runner.agent.fisher,
+        expected,
+    )
+    assert _equal(
+        runner.agent.anchor, fisher.inits[1][3].params
+    )  # theta* <- the KB at the last Fisher
     assert not _equal(runner.agent.anchor, fisher.inits[0][3].params)
 
 
@@ -151,44 +195,75 @@ def test_every_task_visit_starts_a_fresh_active_column_adaptors_and_optimiser(pc
             if k:
                 # every weight matrix new, the adaptors' too (biases start at zero in every column, and
                 # the scalar value adaptor's orthogonal init is +1 or -1)
-                kernels = [(jax.tree_util.keystr(p), a, b) for (p, a), b in zip(
-                    jax.tree_util.tree_leaves_with_path(carry.active.params), jax.tree.leaves(ends[k - 1].params),
-                    strict=True) if "kernel" in jax.tree_util.keystr(p) and a.size > 1]
+                kernels = [
+                    (jax.tree_util.keystr(p), a, b)
+                    for (p, a), b in zip(
+                        jax.tree_util.tree_leaves_with_path(carry.active.params),
+                        jax.tree.leaves(ends[k - 1].params),
+                        strict=True,
+                    )
+                    if "kernel" in jax.tree_util.keystr(p) and a.size > 1
+                ]
                 assert any("lat0_" in name for name, _, _ in kernels)
                 assert all(not np.array_equal(a, b) for _, a, b in kernels)
 
 
 @pytest.mark.parametrize("episodic", [False, True])
 def test_the_explore_return_is_not_cut_at_terminals_unless_episodic(tmp_path, tapd, episodic):
-    cfg, runner, spies = tapd if not episodic else spied_run(tmp_path, method="tapd", intrinsic_episodic=True,
-                                                             num_samples_drawn=1, num_visits=1)
+    cfg, runner, spies = (
+        tapd
+        if not episodic
+        else spied_run(
+            tmp_path, method="tapd", intrinsic_episodic=True, num_samples_drawn=1, num_visits=1
+        )
+    )
     steps = runner.learners["explore"].steps
     carry, batch, after, _ = spies["explore"].updates[0]
     assert batch.terminals.any()  # CartPole episodes end inside a rollout
     rewards, _ = steps.explore.rewards(carry.forward.params, batch)
     # normalised as the run's config says (reward_norm: its own tests), returns cut only where episodic
     cuts = (batch.terminals | batch.truncations) if episodic else np.zeros_like(batch.terminals)
-    stats = reward_norm.update(carry.intrinsic, rewards, cuts, norm=cfg.intrinsic_reward_norm, gamma=cfg.gamma)
+    stats = reward_norm.update(
+        carry.intrinsic, rewards, cuts, norm=cfg.intrinsic_reward_norm, gamma=cfg.gamma
+    )
     rewards = reward_norm.normalise(stats, rewards, norm=cfg.intrinsic_reward_norm)
     cleared = np.zeros_like(batch.terminals)
-    a2c_batch = batch.replace(rewards=rewards) if episodic else batch.replace(rewards=rewards, terminals=cleared,
-                                                                              truncations=cleared)
-    expected, _ = steps.a2c.update(carry.active, carry.kb_params, a2c_batch, laterals=carry.laterals)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7), after.active.params, expected.params)
-    other = batch.replace(rewards=rewards, terminals=cleared, truncations=cleared) if episodic else batch.replace(rewards=rewards)
+    a2c_batch = (
+        batch.replace(rewards=rewards)
+        if episodic
+        else batch.replace(rewards=rewards, terminals=cleared, truncations=cleared)
+    )
+    expected, _ = steps.a2c.update(
+        carry.active, carry.kb_params, a2c_batch, laterals=carry.laterals
+    )
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7),
+        after.active.params,
+        expected.params,
+    )
+    other = (
+        batch.replace(rewards=rewards, terminals=cleared, truncations=cleared)
+        if episodic
+        else batch.replace(rewards=rewards)
+    )
     wrong, _ = steps.a2c.update(carry.active, carry.kb_params, other, laterals=carry.laterals)
     assert not _equal(wrong.params, expected.params)
 
 
 @pytest.mark.parametrize("actor", ["kb", "active"])
 def test_the_kb_acts_in_compress_by_default(tmp_path, pc, actor):
-    cfg, runner, spies = pc if actor == "kb" else spied_run(tmp_path, method="progress-compress", compress_actor="active",
-                                                            num_visits=1)
+    cfg, runner, spies = (
+        pc
+        if actor == "kb"
+        else spied_run(tmp_path, method="progress-compress", compress_actor="active", num_visits=1)
+    )
     a2c = runner.learners["compress"].steps.a2c
     differs = False
     for carry, obs, actions in spies["compress"].acts:
         by_kb = np.asarray(a2c.act(carry.kb.params, None, obs, carry.key, laterals=False)[0])
-        by_teacher = np.asarray(a2c.act(carry.teacher, carry.teacher_kb, obs, carry.key, laterals=carry.laterals)[0])
+        by_teacher = np.asarray(
+            a2c.act(carry.teacher, carry.teacher_kb, obs, carry.key, laterals=carry.laterals)[0]
+        )
         np.testing.assert_array_equal(actions, by_kb if actor == "kb" else by_teacher)
         differs |= not np.array_equal(by_kb, by_teacher)
     assert differs  # the two policies are told apart on these frames

@@ -36,24 +36,37 @@ NO_CUTS = np.zeros((3, 2), bool)
 
 def test_standardise_hand_numbers():
     """Mean and population variance of every reward seen, the rewards standardised with them."""
-    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="standardise", gamma=0.99)
+    stats = reward_norm.update(
+        reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="standardise", gamma=0.99
+    )
     # the six rewards: mean -28/6, var = mean(r^2) - mean^2 = 154/6 - (28/6)^2
-    np.testing.assert_allclose([stats.count, stats.mean, stats.var], [6, -28 / 6, 154 / 6 - (28 / 6) ** 2], rtol=1e-6)
+    np.testing.assert_allclose(
+        [stats.count, stats.mean, stats.var], [6, -28 / 6, 154 / 6 - (28 / 6) ** 2], rtol=1e-6
+    )
     out = reward_norm.normalise(stats, REWARDS, norm="standardise")
-    np.testing.assert_allclose(out, (REWARDS + 28 / 6) / np.sqrt(154 / 6 - (28 / 6) ** 2 + 1e-8), rtol=1e-5)
+    np.testing.assert_allclose(
+        out, (REWARDS + 28 / 6) / np.sqrt(154 / 6 - (28 / 6) ** 2 + 1e-8), rtol=1e-5
+    )
     # a second rollout merges: the statistics of all eight rewards
     stats = reward_norm.update(stats, MORE, np.zeros((1, 2), bool), norm="standardise", gamma=0.99)
     every = np.concatenate([REWARDS.ravel(), MORE.ravel()])
-    np.testing.assert_allclose([stats.count, stats.mean, stats.var], [8, every.mean(), every.var()], rtol=1e-5)
+    np.testing.assert_allclose(
+        [stats.count, stats.mean, stats.var], [8, every.mean(), every.var()], rtol=1e-5
+    )
 
 
 def test_batch_centre_hand_numbers():
     """Each rollout centred on its own mean, over the running std of every centred reward so far."""
-    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="batch_centre", gamma=0.99)
+    stats = reward_norm.update(
+        reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="batch_centre", gamma=0.99
+    )
     centred = REWARDS - REWARDS.mean()  # the mean is -28/6
     np.testing.assert_allclose([stats.mean, stats.var], [0.0, centred.var()], atol=1e-6, rtol=1e-6)
-    np.testing.assert_allclose(reward_norm.normalise(stats, REWARDS, norm="batch_centre"),
-                               centred / np.sqrt(centred.var() + 1e-8), rtol=1e-5)
+    np.testing.assert_allclose(
+        reward_norm.normalise(stats, REWARDS, norm="batch_centre"),
+        centred / np.sqrt(centred.var() + 1e-8),
+        rtol=1e-5,
+    )
     # a drifting stream: the second rollout 100 lower is centred on its own mean, not on a lagging one
     later = REWARDS - 100.0
     stats = reward_norm.update(stats, later, NO_CUTS, norm="batch_centre", gamma=0.99)
@@ -65,14 +78,19 @@ def test_batch_centre_hand_numbers():
 def test_return_std_hand_numbers():
     """G_t = r_t + gamma G_{t-1} per env, continued across rollouts; rewards / std(every G)."""
     g = 0.5
-    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="return_std", gamma=g)
+    stats = reward_norm.update(
+        reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="return_std", gamma=g
+    )
     env0 = [-4.0, -4.0 * g - 5.0, (-4.0 * g - 5.0) * g - 2.0]  # -4, -7, -5.5
     env1 = [-6.0, -6.0 * g - 3.0, (-6.0 * g - 3.0) * g - 8.0]  # -6, -6, -11
     returns = np.array(env0 + env1)
     np.testing.assert_allclose(stats.discounted, [env0[-1], env1[-1]], rtol=1e-6)
     np.testing.assert_allclose([stats.mean, stats.var], [returns.mean(), returns.var()], rtol=1e-5)
-    np.testing.assert_allclose(reward_norm.normalise(stats, REWARDS, norm="return_std"),
-                               REWARDS / np.sqrt(returns.var() + 1e-8), rtol=1e-5)
+    np.testing.assert_allclose(
+        reward_norm.normalise(stats, REWARDS, norm="return_std"),
+        REWARDS / np.sqrt(returns.var() + 1e-8),
+        rtol=1e-5,
+    )
     stats = reward_norm.update(stats, MORE, np.zeros((1, 2), bool), norm="return_std", gamma=g)
     every = np.concatenate([returns, [env0[-1] * g - 1.0, env1[-1] * g - 9.0]])
     np.testing.assert_allclose(stats.discounted, every[-2:], rtol=1e-6)
@@ -87,17 +105,24 @@ def test_return_std_hand_numbers():
 def test_centred_return_std_hand_numbers():
     """Rollout-centred rewards over the std of their running discounted return (per env)."""
     g = 0.5
-    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="centred_return_std", gamma=g)
+    stats = reward_norm.update(
+        reward_norm.init_stats(2), REWARDS, NO_CUTS, norm="centred_return_std", gamma=g
+    )
     c = REWARDS - REWARDS.mean()  # mean -28/6
     env0 = [c[0, 0], c[0, 0] * g + c[1, 0], (c[0, 0] * g + c[1, 0]) * g + c[2, 0]]
     env1 = [c[0, 1], c[0, 1] * g + c[1, 1], (c[0, 1] * g + c[1, 1]) * g + c[2, 1]]
     returns = np.array(env0 + env1)
     np.testing.assert_allclose(stats.discounted, [env0[-1], env1[-1]], rtol=1e-5)
     np.testing.assert_allclose(stats.var, returns.var(), rtol=1e-5)
-    np.testing.assert_allclose(reward_norm.normalise(stats, REWARDS, norm="centred_return_std"),
-                               c / np.sqrt(returns.var() + 1e-8), rtol=1e-5)
+    np.testing.assert_allclose(
+        reward_norm.normalise(stats, REWARDS, norm="centred_return_std"),
+        c / np.sqrt(returns.var() + 1e-8),
+        rtol=1e-5,
+    )
     # an offset of the whole stream changes nothing
-    shifted = reward_norm.update(reward_norm.init_stats(2), REWARDS - 50.0, NO_CUTS, norm="centred_return_std", gamma=g)
+    shifted = reward_norm.update(
+        reward_norm.init_stats(2), REWARDS - 50.0, NO_CUTS, norm="centred_return_std", gamma=g
+    )
     np.testing.assert_allclose(shifted.var, stats.var, rtol=1e-5)
 
 
@@ -112,7 +137,9 @@ def test_none_leaves_rewards_and_statistics_alone():
 def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path):
     spec = EnvSpec((4,), np.dtype(np.float32), 2)
     cfg = Config(num_processes=2, tasks=("CartPole-v1",))
-    stats = reward_norm.update(reward_norm.init_stats(2), REWARDS / 3.0, NO_CUTS, norm="return_std", gamma=0.99)
+    stats = reward_norm.update(
+        reward_norm.init_stats(2), REWARDS / 3.0, NO_CUTS, norm="return_std", gamma=0.99
+    )
     agent = new_agent(cfg, spec).replace(intrinsic=stats)
     saver = ckpt.Checkpointer(tmp_path)
     path = saver.save(7, agent, {"config": cfg.to_dict()}, permanent=True)
@@ -127,8 +154,12 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
     old_cfg = Config(num_processes=2, tasks=("CartPole-v1",), mlp_hidden=(4,))
     back = ckpt.restore(old, new_agent(old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)))
     assert float(back.intrinsic.count) == 0.0 and back.intrinsic.discounted.shape == (2,)
-    made = new_agent(old_cfg, EnvSpec((4,), np.dtype(np.float32), 2))  # what that code saved (same seed, same init)
-    np.testing.assert_array_equal(back.kb.params["params"]["actor"]["kernel"], made.kb.params["params"]["actor"]["kernel"])
+    made = new_agent(
+        old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)
+    )  # what that code saved (same seed, same init)
+    np.testing.assert_array_equal(
+        back.kb.params["params"]["actor"]["kernel"], made.kb.params["params"]["actor"]["kernel"]
+    )
 
 
 def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
@@ -138,7 +169,9 @@ def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
     raw ones drive it to one action. The centred normalisations keep it near 1.79 for every seed."""
     kept = scale_checks.offset_experiment(Config())
     assert min(kept["entropy"]) > 1.0, kept["entropy"]
-    centred = scale_checks.offset_experiment(Config(intrinsic_reward_norm="centred_return_std"), seed=1)
+    centred = scale_checks.offset_experiment(
+        Config(intrinsic_reward_norm="centred_return_std"), seed=1
+    )
     assert min(centred["entropy"]) > 1.5, centred["entropy"]
     collapsed = scale_checks.offset_experiment(Config(**PAPER_LITERAL))
     assert collapsed["entropy"][-1] < 0.1, collapsed["entropy"]
@@ -161,7 +194,9 @@ SPEC = EnvSpec((5,), np.dtype(np.float32), 3)
 
 
 def _steps(**overrides):
-    cfg = Config(tasks=("CartPole-v1",), mlp_hidden=(8, 8), num_processes=4, num_steps=4, **overrides)
+    cfg = Config(
+        tasks=("CartPole-v1",), mlp_hidden=(8, 8), num_processes=4, num_steps=4, **overrides
+    )
     return cfg, RunSteps.build(cfg, SPEC)
 
 
@@ -179,11 +214,27 @@ def test_fisher_advantage_norm_against_a_plain_loop(make_rollout, normalised):
     scale = np.sqrt(np.mean(adv**2)) if normalised else 1.0
     obs = batch.obs[:-1].reshape(16, 5)
     column = make_column(cfg, SPEC, lateral_columns=0)  # the KB's
-    grads = [jax.grad(sample_objective, argnums=1)(column, agent.kb.params, obs[i], batch.actions.reshape(-1)[i],
-                                                   adv[i] / scale, "log_pi_advantage") for i in range(16)]
-    loop = jax.tree.map(lambda *g: np.sum(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-9 * float(np.max(b)) + 1e-30),
-                 carry.sums, loop)
+    grads = [
+        jax.grad(sample_objective, argnums=1)(
+            column,
+            agent.kb.params,
+            obs[i],
+            batch.actions.reshape(-1)[i],
+            adv[i] / scale,
+            "log_pi_advantage",
+        )
+        for i in range(16)
+    ]
+    loop = jax.tree.map(
+        lambda *g: np.sum(np.stack([np.asarray(x) ** 2 for x in g]), axis=0), *grads
+    )
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(
+            a, b, rtol=2e-4, atol=1e-9 * float(np.max(b)) + 1e-30
+        ),
+        carry.sums,
+        loop,
+    )
     if normalised:  # free of the reward scale: about the same Fisher from rewards 10x larger (A = R - V, V fixed)
         louder = batch.replace(rewards=batch.rewards * 10.0)
         big, _ = learner.update(learner.init(agent, RunPosition(), phase), louder)
@@ -198,7 +249,9 @@ def test_agnostic_compress_value_regression_per_option(option, coef):
     cfg, steps = _steps(agnostic_kb_value=option, method="tapd")
     agent = new_agent(cfg, SPEC)
     learner = CompressLearner(steps)
-    agnostic = learner.init(agent, RunPosition(), Phase("compress", "CartPole-v1", 0, 16, agnostic=True))
+    agnostic = learner.init(
+        agent, RunPosition(), Phase("compress", "CartPole-v1", 0, 16, agnostic=True)
+    )
     task = learner.init(agent, RunPosition(), Phase("compress", "CartPole-v1", 0, 16))
     assert float(agnostic.value_coef) == coef and float(task.value_coef) == 0.5
 
@@ -208,22 +261,54 @@ def test_distill_without_value_regression_leaves_the_kb_critic(make_rollout):
     agent = new_agent(cfg, SPEC)
     obs = make_rollout(4, 4, (5,), seed=1, num_actions=3).obs[:-1].reshape(16, 5)
     zero = jnp.float32(0.0)
-    kb, m = steps.distill(agent.kb, agent.active.params, None, obs, agent.fisher, agent.anchor, zero, zero, laterals=False)
-    np.testing.assert_array_equal(kb.params["params"]["critic"]["kernel"], agent.kb.params["params"]["critic"]["kernel"])
-    assert not np.array_equal(kb.params["params"]["actor"]["kernel"], agent.kb.params["params"]["actor"]["kernel"])
-    kb, _ = steps.distill(agent.kb, agent.active.params, None, obs, agent.fisher, agent.anchor, zero, jnp.float32(0.5),
-                          laterals=False)
-    assert not np.array_equal(kb.params["params"]["critic"]["kernel"], agent.kb.params["params"]["critic"]["kernel"])
+    kb, m = steps.distill(
+        agent.kb,
+        agent.active.params,
+        None,
+        obs,
+        agent.fisher,
+        agent.anchor,
+        zero,
+        zero,
+        laterals=False,
+    )
+    np.testing.assert_array_equal(
+        kb.params["params"]["critic"]["kernel"], agent.kb.params["params"]["critic"]["kernel"]
+    )
+    assert not np.array_equal(
+        kb.params["params"]["actor"]["kernel"], agent.kb.params["params"]["actor"]["kernel"]
+    )
+    kb, _ = steps.distill(
+        agent.kb,
+        agent.active.params,
+        None,
+        obs,
+        agent.fisher,
+        agent.anchor,
+        zero,
+        jnp.float32(0.5),
+        laterals=False,
+    )
+    assert not np.array_equal(
+        kb.params["params"]["critic"]["kernel"], agent.kb.params["params"]["critic"]["kernel"]
+    )
 
 
 @pytest.mark.parametrize("option", ["reset", "regress"])
 def test_kb_value_head_reset_when_the_agnostic_phase_ends(option):
     """reset: the first downstream progress re-initialises the KB's critic (only it); not before, not after."""
-    cfg, steps = _steps(agnostic_kb_value=option, method="tapd", variation=2, num_samples_drawn=2,
-                        agnostic_tasks=("CartPole-v1",))
+    cfg, steps = _steps(
+        agnostic_kb_value=option,
+        method="tapd",
+        variation=2,
+        num_samples_drawn=2,
+        agnostic_tasks=("CartPole-v1",),
+    )
     agent = new_agent(cfg, SPEC)
     critic = jax.tree.map(lambda x: x + 3.0, agent.kb.params["params"]["critic"])
-    agent = agent.replace(kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}}))
+    agent = agent.replace(
+        kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}})
+    )
     learner = ProgressLearner(steps)
     task = Phase("progress", "CartPole-v1", 0, 16)
     for done, expect_reset in ((2, option == "reset"), (1, False), (3, False)):
@@ -234,12 +319,16 @@ def test_kb_value_head_reset_when_the_agnostic_phase_ends(option):
         np.testing.assert_array_equal(kb["hidden"]["kernel"], before["hidden"]["kernel"])
         if reset:
             assert float(np.max(np.abs(kb["critic"]["bias"]))) == 0.0
-            np.testing.assert_array_equal(after.lateral_kb["params"]["critic"]["kernel"], kb["critic"]["kernel"])
+            np.testing.assert_array_equal(
+                after.lateral_kb["params"]["critic"]["kernel"], kb["critic"]["kernel"]
+            )
 
 
 def test_ewc_penalty_gamma_of_eq_10():
     for on, factor in ((False, 2.0), (True, 2.0 * 0.3)):
-        cfg = dataclasses.replace(Config(), ewc_lambda=2.0, ewc_gamma=0.3, ewc_penalty_gamma=on, ewc_start=0)
+        cfg = dataclasses.replace(
+            Config(), ewc_lambda=2.0, ewc_gamma=0.3, ewc_penalty_gamma=on, ewc_start=0
+        )
         _, lam = ewc_switch(cfg, jnp.bool_(True), jnp.int32(5))
         np.testing.assert_allclose(float(lam), factor, rtol=1e-6)
 
@@ -250,10 +339,17 @@ def test_run_labels_name_the_scale_settings():
     today = Config(method="tapd", agnostic_phase=True).to_dict()
     assert run_label(today) == "tapd-v1"
     assert run_label({**today, **PAPER_LITERAL}) == "tapd-v1 (paper-literal)"
-    old = {k: v for k, v in today.items() if k not in PAPER_LITERAL}  # a run from before the options existed
+    old = {
+        k: v for k, v in today.items() if k not in PAPER_LITERAL
+    }  # a run from before the options existed
     assert run_label(old) == "tapd-v1 (paper-literal)"
-    assert run_label({**today, "intrinsic_reward_norm": "none"}) == "tapd-v1 (intrinsic_reward_norm=none)"
+    assert (
+        run_label({**today, "intrinsic_reward_norm": "none"})
+        == "tapd-v1 (intrinsic_reward_norm=none)"
+    )
     pc = Config(method="progress-compress").to_dict()
-    assert run_label({**pc, "intrinsic_reward_norm": "none"}) == "progress-compress"  # no intrinsic reward there
+    assert (
+        run_label({**pc, "intrinsic_reward_norm": "none"}) == "progress-compress"
+    )  # no intrinsic reward there
     assert run_label({**pc, **PAPER_LITERAL}) == "progress-compress (paper-literal)"
     assert run_label(Config(method="a2c").to_dict()) == "a2c"

@@ -16,10 +16,26 @@ from tapd_jax.tools import scale_report
 from tapd_jax.training import checkpoint as ckpt
 
 TASKS = ["MinAtar/Breakout", "MinAtar/SpaceInvaders"]
-CONFIG = dict(method="tapd", variation=1, agnostic_phase=True, tasks=TASKS, agnostic_tasks=TASKS, num_processes=4,
-              num_steps=5, num_visits=1, num_env_steps_progress=100, num_env_steps_compress=20, num_samples_drawn=2,
-              num_env_steps_agnostic=20, num_env_steps_agnostic_compress=20, num_steps_fisher=1, batch_size_fisher=4,
-              eval_steps=20, minatar_source="host", sticky_action_prob=0.1)
+CONFIG = dict(
+    method="tapd",
+    variation=1,
+    agnostic_phase=True,
+    tasks=TASKS,
+    agnostic_tasks=TASKS,
+    num_processes=4,
+    num_steps=5,
+    num_visits=1,
+    num_env_steps_progress=100,
+    num_env_steps_compress=20,
+    num_samples_drawn=2,
+    num_env_steps_agnostic=20,
+    num_env_steps_agnostic_compress=20,
+    num_steps_fisher=1,
+    batch_size_fisher=4,
+    eval_steps=20,
+    minatar_source="host",
+    sticky_action_prob=0.1,
+)
 
 
 def _write(path, name, rows):
@@ -34,27 +50,64 @@ def _run(root, name, config, explore, progress):
     path = root / name
     path.mkdir()
     (path / "config.yaml").write_text(yaml.safe_dump(config))
-    _write(path, "train_agnostic_explore", [dict(phase_index=3 * d, env_step=20 * k, task=TASKS[0], visit=d, entropy=e)
-                                            for d, es in explore.items() for k, e in enumerate(es)])
-    _write(path, "train_progress", [dict(phase_index=10 + i, env_step=1000 + 20 * k, task=t, visit=0, entropy=e)
-                                    for i, (t, es) in enumerate(progress.items()) for k, e in enumerate(es)])
-    _write(path, "phases", [dict(phase_index=0, env_step=40, kind="explore", label="agnostic_explore", task=TASKS[0], visit=0,
-                                 env_steps=40, wall_s=1.0, resumed=0)])
+    _write(
+        path,
+        "train_agnostic_explore",
+        [
+            dict(phase_index=3 * d, env_step=20 * k, task=TASKS[0], visit=d, entropy=e)
+            for d, es in explore.items()
+            for k, e in enumerate(es)
+        ],
+    )
+    _write(
+        path,
+        "train_progress",
+        [
+            dict(phase_index=10 + i, env_step=1000 + 20 * k, task=t, visit=0, entropy=e)
+            for i, (t, es) in enumerate(progress.items())
+            for k, e in enumerate(es)
+        ],
+    )
+    _write(
+        path,
+        "phases",
+        [
+            dict(
+                phase_index=0,
+                env_step=40,
+                kind="explore",
+                label="agnostic_explore",
+                task=TASKS[0],
+                visit=0,
+                env_steps=40,
+                wall_s=1.0,
+                resumed=0,
+            )
+        ],
+    )
     for name in ("results", "episodes"):
         _write(path, name, [])
     return path
 
 
 def test_entropy_measures_by_hand(tmp_path):
-    path = _run(tmp_path, "a", {**CONFIG, **{k: getattr(Config(), k) for k in PAPER_LITERAL}},
-                explore={0: [1.8, 1.6, 1.0, 0.5], 1: [1.7, 1.1, 0.9]},
-                progress={TASKS[0]: [1.5] + [0.0] * 19, TASKS[1]: [1.0, 1.2, 1.4]})
+    path = _run(
+        tmp_path,
+        "a",
+        {**CONFIG, **{k: getattr(Config(), k) for k in PAPER_LITERAL}},
+        explore={0: [1.8, 1.6, 1.0, 0.5], 1: [1.7, 1.1, 0.9]},
+        progress={TASKS[0]: [1.5] + [0.0] * 19, TASKS[1]: [1.0, 1.2, 1.4]},
+    )
     run = load_run(path, [])
     final, low = scale_report.explore_entropy(run)
     # draw 0: mean of its last half [1.0, 0.5] = 0.75; draw 1 (3 rows): rows from index 1, [1.1, 0.9] = 1.0
     assert final == pytest.approx((0.75 + 1.0) / 2) and low == pytest.approx(0.5)
-    assert scale_report.start_entropy(run, TASKS[0]) == pytest.approx(0.75)  # first tenth of 20 rows: 2 rows
-    assert scale_report.start_entropy(run, TASKS[1]) == pytest.approx(1.0)  # fewer than 10 rows: the first
+    assert scale_report.start_entropy(run, TASKS[0]) == pytest.approx(
+        0.75
+    )  # first tenth of 20 rows: 2 rows
+    assert scale_report.start_entropy(run, TASKS[1]) == pytest.approx(
+        1.0
+    )  # fewer than 10 rows: the first
     assert scale_report.kb_value_at_agnostic_end(run) == {}  # no checkpoint kept there
 
 
@@ -62,7 +115,9 @@ def test_kb_value_probe_reads_the_checkpoint_at_the_end_of_the_agnostic_phase(tm
     cfg = Config(**CONFIG)
     agent = new_agent(cfg, MINATAR_SPEC)
     critic = {**agent.kb.params["params"]["critic"], "bias": jnp.full((1,), -50.0)}
-    agent = agent.replace(kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}}))
+    agent = agent.replace(
+        kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}})
+    )
     path = _run(tmp_path, "b", cfg.to_dict(), explore={0: [1.0]}, progress={})
     saver = ckpt.Checkpointer(path)
     saver.save(40, agent, {"config": cfg.to_dict(), "progressive_columns": 0}, permanent=True)
@@ -82,10 +137,21 @@ def test_table_groups_by_setting(tmp_path):
     today = {**CONFIG, **{k: getattr(Config(), k) for k in PAPER_LITERAL}}
     _run(tmp_path, "t0", {**today, "seed": 0}, {0: [1.0, 1.0]}, {TASKS[0]: [1.2]})
     _run(tmp_path, "t1", {**today, "seed": 1}, {0: [1.4, 1.4]}, {TASKS[0]: [1.6]})
-    _run(tmp_path, "old", CONFIG, {0: [0.0, 0.0]}, {TASKS[0]: [0.0]})  # no scale keys: paper-literal
-    md = scale_report.build([tmp_path / n for n in ("t0", "t1", "old")], tmp_path / "out").read_text()
-    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in md.splitlines() if line.startswith("| tapd")}
+    _run(
+        tmp_path, "old", CONFIG, {0: [0.0, 0.0]}, {TASKS[0]: [0.0]}
+    )  # no scale keys: paper-literal
+    md = scale_report.build(
+        [tmp_path / n for n in ("t0", "t1", "old")], tmp_path / "out"
+    ).read_text()
+    rows = {
+        line.split(" | ")[0].lstrip("| "): line.split(" | ")
+        for line in md.splitlines()
+        if line.startswith("| tapd")
+    }
     assert set(rows) == {"tapd-v1 (2)", "tapd-v1 (paper-literal) (1)"}
-    assert rows["tapd-v1 (2)"][1].startswith("1.20 ± ") and rows["tapd-v1 (paper-literal) (1)"][1] == "0.00"
+    assert (
+        rows["tapd-v1 (2)"][1].startswith("1.20 ± ")
+        and rows["tapd-v1 (paper-literal) (1)"][1] == "0.00"
+    )
     assert np.isfinite(float(rows["tapd-v1 (2)"][5].split(" ")[0]))  # start entropy, Breakout: 1.40
     assert (tmp_path / "out" / "scale.png").exists()

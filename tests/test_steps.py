@@ -21,7 +21,9 @@ def test_progress_update_moves_every_active_parameter_with_laterals(setup, make_
     new_active, metrics = steps.update(agent.active, agent.kb.params, make_rollout(), laterals=True)
     assert set(metrics) >= {"loss", "policy_loss", "value_loss", "entropy", "grad_norm"}
     assert int(new_active.step) == 1
-    moved = jax.tree.leaves(jax.tree.map(lambda a, b: not np.array_equal(a, b), agent.active.params, new_active.params))
+    moved = jax.tree.leaves(
+        jax.tree.map(lambda a, b: not np.array_equal(a, b), agent.active.params, new_active.params)
+    )
     assert all(moved)  # with laterals on, every parameter (adaptors included) gets a gradient
 
 
@@ -32,7 +34,9 @@ def test_no_gradient_reaches_the_kb_through_laterals(setup, make_rollout):
     obs = jnp.asarray(make_rollout().obs[0])
 
     def out(kb_params):
-        logits, value, _ = column_forward(column, agent.active.params, kb_params, obs, laterals=True)
+        logits, value, _ = column_forward(
+            column, agent.active.params, kb_params, obs, laterals=True
+        )
         return jnp.sum(logits) + jnp.sum(value)
 
     grads = jax.grad(out)(agent.kb.params)
@@ -67,7 +71,9 @@ def test_switching_laterals_compiles_once_per_setting():
 def test_greedy_act_is_the_argmax(setup, make_rollout):
     cfg, column, steps, agent = setup
     obs = make_rollout().obs[0]
-    actions, values, _ = steps.act(agent.active.params, agent.kb.params, obs, agent.key, laterals=False, greedy=True)
+    actions, values, _ = steps.act(
+        agent.active.params, agent.kb.params, obs, agent.key, laterals=False, greedy=True
+    )
     logits, v, _ = column.apply(agent.active.params, obs)
     np.testing.assert_array_equal(actions, np.argmax(logits, -1))
     np.testing.assert_allclose(values, v, rtol=1e-6)
@@ -81,16 +87,26 @@ def test_kb_activations_kept_while_acting_give_the_same_update(setup, make_rollo
     kb = jax.tree.map(lambda p: p * 1.5 + 0.01, agent.kb.params)
     key, kept = jax.random.PRNGKey(0), []
     for t in range(batch.actions.shape[0]):
-        ref_actions, ref_values, _ = steps.act(agent.active.params, kb, batch.obs[t], key, laterals=True)
-        actions, values, key, kb_acts = steps.act_keeping_kb(agent.active.params, kb, batch.obs[t], key)
+        ref_actions, ref_values, _ = steps.act(
+            agent.active.params, kb, batch.obs[t], key, laterals=True
+        )
+        actions, values, key, kb_acts = steps.act_keeping_kb(
+            agent.active.params, kb, batch.obs[t], key
+        )
         np.testing.assert_array_equal(actions, ref_actions)  # the same policy, the same key
         np.testing.assert_allclose(values, ref_values, rtol=1e-5, atol=1e-6)
         kept.append(kb_acts)
     stacked = jax.tree.map(lambda *a: jnp.stack(a), *kept)
-    with_kept, m_kept = steps.update(agent.active, kb, batch.replace(kb_activations=stacked), laterals=True)
+    with_kept, m_kept = steps.update(
+        agent.active, kb, batch.replace(kb_activations=stacked), laterals=True
+    )
     recomputed, m = steps.update(agent.active, kb, batch, laterals=True)
     np.testing.assert_allclose(m_kept["loss"], m["loss"], rtol=1e-5)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), with_kept.params, recomputed.params)
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6),
+        with_kept.params,
+        recomputed.params,
+    )
     # and they are really used: wrong activations give a different update
     wrong = jax.tree.map(lambda a: a[::-1], stacked)  # time reversed
     _, m_wrong = steps.update(agent.active, kb, batch.replace(kb_activations=wrong), laterals=True)

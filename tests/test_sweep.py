@@ -19,15 +19,18 @@ ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--methods", "tapd-v1,zork"], "unknown method 'zork'"),
-    (["--set", "learning_rate=0.1"], "'learning_rate' is not a config key"),
-    (["--set", "seed=3"], "'seed' is an axis of the grid"),
-    (["--methods", ""], "empty grid"),
-    (["--seeds", ","], "empty grid"),
-    (["--seeds", "a,b"], "expected comma-separated integers"),
-    (["--set", "lr=-1"], "must be positive"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--methods", "tapd-v1,zork"], "unknown method 'zork'"),
+        (["--set", "learning_rate=0.1"], "'learning_rate' is not a config key"),
+        (["--set", "seed=3"], "'seed' is an axis of the grid"),
+        (["--methods", ""], "empty grid"),
+        (["--seeds", ","], "empty grid"),
+        (["--seeds", "a,b"], "expected comma-separated integers"),
+        (["--set", "lr=-1"], "must be positive"),
+    ],
+)
 def test_bad_grids_one_line_exit_2_nothing_written(tmp_path, capsys, args, message):
     out = tmp_path / "sweep"
     assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *args]) == 2
@@ -37,27 +40,65 @@ def test_bad_grids_one_line_exit_2_nothing_written(tmp_path, capsys, args, messa
 
 
 def test_grid_points_and_names():
-    points = sweep.parse_grid(TINY, "tapd-v2,online-ewc", "0,1", ["lr=1e-3", "lr=2e-3", "num_visits=1"])
-    assert [p.name for p in points] == [f"{m}_s{s}_lr={lr}" for s in (0, 1) for m in ("tapd-v2", "online-ewc")
-                                        for lr in ("0.001", "0.002")]  # seed-major: whole comparisons first
-    assert points[0].overrides == {"method": "tapd", "variation": 2, "seed": 0, "lr": 1e-3, "num_visits": 1}
+    points = sweep.parse_grid(
+        TINY, "tapd-v2,online-ewc", "0,1", ["lr=1e-3", "lr=2e-3", "num_visits=1"]
+    )
+    assert [p.name for p in points] == [
+        f"{m}_s{s}_lr={lr}"
+        for s in (0, 1)
+        for m in ("tapd-v2", "online-ewc")
+        for lr in ("0.001", "0.002")
+    ]  # seed-major: whole comparisons first
+    assert points[0].overrides == {
+        "method": "tapd",
+        "variation": 2,
+        "seed": 0,
+        "lr": 1e-3,
+        "num_visits": 1,
+    }
 
 
 def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsys):
     from tapd_jax.experiment import config as config_lib
 
-    (point,) = sweep.parse_grid(TINY, "tapd-v1", "0", ["intrinsic_reward_norm=return_std"], paper_literal=True)
-    assert point.overrides == {**config_lib.PAPER_LITERAL, "method": "tapd", "variation": 1, "seed": 0,
-                               "intrinsic_reward_norm": "return_std"}  # --set over --paper-literal
+    (point,) = sweep.parse_grid(
+        TINY, "tapd-v1", "0", ["intrinsic_reward_norm=return_std"], paper_literal=True
+    )
+    assert point.overrides == {
+        **config_lib.PAPER_LITERAL,
+        "method": "tapd",
+        "variation": 1,
+        "seed": 0,
+        "intrinsic_reward_norm": "return_std",
+    }  # --set over --paper-literal
     # a sweep directory whose recorded configs differ from what today's defaults make of its grid
     out = tmp_path / "sweep"
-    grid = {"config": Path(TINY).read_text(), "points": [point.to_dict()],
-            "configs": {point.name: {**config_lib.load(TINY, point.overrides).to_dict(), "value_adaptor_init": "x"}}}
+    grid = {
+        "config": Path(TINY).read_text(),
+        "points": [point.to_dict()],
+        "configs": {
+            point.name: {
+                **config_lib.load(TINY, point.overrides).to_dict(),
+                "value_adaptor_init": "x",
+            }
+        },
+    }
     out.mkdir()
     (out / "sweep.json").write_text(json.dumps(grid))
-    args = ["--methods", "tapd-v1", "--seeds", "0", "--paper-literal", "--set", "intrinsic_reward_norm=return_std"]
+    args = [
+        "--methods",
+        "tapd-v1",
+        "--seeds",
+        "0",
+        "--paper-literal",
+        "--set",
+        "intrinsic_reward_norm=return_std",
+    ]
     assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *args]) == 2
-    assert "defaults changed since the sweep began (tapd-v1_s0: value_adaptor_init)" in capsys.readouterr().err
+    assert (
+        "defaults changed since the sweep began (tapd-v1_s0: value_adaptor_init)"
+        in capsys.readouterr().err
+    )
     # one from before configs were recorded, with a run not yet started: refused too
     (out / "sweep.json").write_text(json.dumps({k: v for k, v in grid.items() if k != "configs"}))
     assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *args]) == 2
@@ -78,9 +119,21 @@ def _no_sweep_left_running():
 
 
 def _sweep(out, *extra, **kw):
-    cmd = [sys.executable, str(ROOT / "bin" / "sweep"), "--config", TINY, "--sweep-dir", str(out), "--no-progress",
-           "--num-cpus", "2", *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, **kw)
+    cmd = [
+        sys.executable,
+        str(ROOT / "bin" / "sweep"),
+        "--config",
+        TINY,
+        "--sweep-dir",
+        str(out),
+        "--no-progress",
+        "--num-cpus",
+        "2",
+        *extra,
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, **kw
+    )
     _STARTED.append(proc)
     return proc
 
@@ -127,8 +180,21 @@ def _csv(path):
 
 
 def _evaluate_started(run, *args):
-    proc = subprocess.Popen([sys.executable, str(ROOT / "bin" / "evaluate"), "--checkpoint", str(run), "--episodes", "1", *args],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(ROOT / "bin" / "evaluate"),
+            "--checkpoint",
+            str(run),
+            "--episodes",
+            "1",
+            *args,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     _STARTED.append(proc)
     return proc
 
@@ -138,18 +204,28 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
     """Every method end to end on the tiny MinAtar config, as one sweep through a real local Ray
     instance (two runs at a time); the worker of the P&C run is SIGKILLed after its first phase."""
     out = tmp_path / "sweep"
-    grid = ("--methods", "tapd-v1,tapd-v2,tapd-v3,progress-compress,online-ewc,progressive-nets,finetune,a2c",
-            "--seeds", "0", "--set", "num_visits=1")
+    grid = (
+        "--methods",
+        "tapd-v1,tapd-v2,tapd-v3,progress-compress,online-ewc,progressive-nets,finetune,a2c",
+        "--seeds",
+        "0",
+        "--set",
+        "num_visits=1",
+    )
     proc = _sweep(out, *grid)
     victim = out / "runs" / "progress-compress_s0"
-    assert _wait_for(lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 600)
+    assert _wait_for(
+        lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 600
+    )
     pid = int(sweep.read_attempts(out, victim.name)[0]["pid"])
     os.kill(pid, signal.SIGKILL)  # the Ray worker training the run
     before = _phase_rows(victim)
     text, _ = proc.communicate(timeout=1200)
     assert proc.returncode == 0, text[-3000:]
     attempts = sweep.read_attempts(out, victim.name)
-    assert [a["from_state"] for a in attempts] == ["new", "partial"] and int(attempts[1]["from_env_step"]) > 0
+    assert [a["from_state"] for a in attempts] == ["new", "partial"] and int(
+        attempts[1]["from_env_step"]
+    ) > 0
     _kept_from_before_the_kill(victim, before, int(attempts[1]["from_env_step"]))
     assert "resumed from its checkpoint" in text and "report:" in text
     runs = {p.name.split("_s")[0]: p for p in (out / "runs").iterdir()}
@@ -157,32 +233,62 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
     for run in runs.values():
         assert sweep.run_state(run)[0] == "finished", run
         rows = _phase_rows(run)
-        assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))  # every phase exactly once
+        assert [int(r["phase_index"]) for r in rows] == list(
+            range(len(rows))
+        )  # every phase exactly once
         _no_row_twice(run)
 
     # the task-agnostic phase of each variation (tiny: agnostic games Breakout and Asterix, 2 draws)
     explore = _csv(runs["tapd-v1"] / "train_agnostic_explore.csv")
     assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
     assert len({(r["task"], r["visit"]) for r in explore}) == 2
-    assert all(math.isfinite(float(r["intrinsic_reward"])) and float(r["feature_std"]) >= 0 for r in explore)
+    assert all(
+        math.isfinite(float(r["intrinsic_reward"])) and float(r["feature_std"]) >= 0
+        for r in explore
+    )
     assert len({r["visit"] for r in _csv(runs["tapd-v1"] / "train_agnostic_compress.csv")}) == 2
     for variation, draws in (("tapd-v2", 2), ("tapd-v3", 1)):
         explore = _csv(runs[variation] / "train_agnostic_explore.csv")
-        assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len({r["visit"] for r in explore}) == draws
-    assert len(_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2  # each task visit x each task x (active, KB)
+        assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len(
+            {r["visit"] for r in explore}
+        ) == draws
+    assert (
+        len(_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2
+    )  # each task visit x each task x (active, KB)
     assert len(_csv(runs["progressive-nets"] / "columns.csv")) == 2
     fine = _csv(runs["finetune"] / "train_progress.csv")
-    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"} and {r["ewc_on"] for r in fine} == {"0.0"}
+    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"} and {
+        r["ewc_on"] for r in fine
+    } == {"0.0"}
 
     md = (out / "report" / "report.md").read_text()
-    for label in ("tapd-v1", "tapd-v2", "tapd-v3", "progress-compress", "online-ewc", "progressive-nets", "finetune"):
+    for label in (
+        "tapd-v1",
+        "tapd-v2",
+        "tapd-v3",
+        "progress-compress",
+        "online-ewc",
+        "progressive-nets",
+        "finetune",
+    ):
         assert f"| *{label}* |" in md and f"| {label} | progress |" in md
-    for fig in ("learning_curves.png", "forward_transfer.png", "agnostic_phase.png", "first_visit_curves.png"):
+    for fig in (
+        "learning_curves.png",
+        "forward_transfer.png",
+        "agnostic_phase.png",
+        "first_visit_curves.png",
+    ):
         assert (out / "report" / fig).stat().st_size > 10_000
     sweep_md = (out / "report" / "sweep.md").read_text()
-    assert "## Retention" in sweep_md and "**finetune**" in sweep_md and "## Forward transfer" in sweep_md
+    assert (
+        "## Retention" in sweep_md
+        and "**finetune**" in sweep_md
+        and "## Forward transfer" in sweep_md
+    )
     # their evaluations score their own networks (the four commands at once: each is mostly start-up)
-    evaluations = {m: _evaluate_started(runs[m]) for m in ("online-ewc", "progressive-nets", "finetune")}
+    evaluations = {
+        m: _evaluate_started(runs[m]) for m in ("online-ewc", "progressive-nets", "finetune")
+    }
     evaluations["tapd-v3"] = _evaluate_started(runs["tapd-v3"], "--games", "MinAtar/SpaceInvaders")
     for method, started in evaluations.items():
         stdout, stderr = started.communicate(timeout=600)
@@ -206,7 +312,9 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     proc = _sweep(out, *args, start_new_session=True)
     run = out / "runs" / "finetune_s0"
     assert _wait_for(lambda: _past_first_phase(run), 240)
-    os.killpg(proc.pid, signal.SIGKILL)  # the driver and what it started (its local Ray instance, the worker)
+    os.killpg(
+        proc.pid, signal.SIGKILL
+    )  # the driver and what it started (its local Ray instance, the worker)
     before = _phase_rows(run)
     proc.communicate()
     assert sweep.run_state(run)[0] == "partial"

@@ -14,9 +14,18 @@ from tapd_jax.experiment.config import PAPER_LITERAL, Config
 A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
 # progress 100 env steps (10 updates of 2 envs x 5 steps), compress 10, Fisher 4 samples (one 10-step rollout):
 # P&C phases 0 progress A, 1 compress, 2 fisher, 3 evaluate, 4 progress B (starts at env step 120), ..., 7 evaluate
-CONFIG = dict(tasks=[A, B], num_visits=1, num_env_steps_progress=100, num_env_steps_compress=10, num_processes=2,
-              num_steps=5, num_steps_fisher=1, batch_size_fisher=4, eval_steps=10,
-              **{k: getattr(Config(), k) for k in PAPER_LITERAL})  # as today's runs record them
+CONFIG = dict(
+    tasks=[A, B],
+    num_visits=1,
+    num_env_steps_progress=100,
+    num_env_steps_compress=10,
+    num_processes=2,
+    num_steps=5,
+    num_steps_fisher=1,
+    batch_size_fisher=4,
+    eval_steps=10,
+    **{k: getattr(Config(), k) for k in PAPER_LITERAL},
+)  # as today's runs record them
 RANDOM = {A: 1.0, B: 0.0}
 
 
@@ -33,24 +42,93 @@ def make_run(root, name, method, seed, results, episodes, wall=(60.0,)):
     path = root / name
     path.mkdir()
     (path / "config.yaml").write_text(yaml.safe_dump({**CONFIG, "method": method, "seed": seed}))
-    _write(path, "results", ["env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes",
-                             "agent_steps"],
-           [dict(env_step=0, phase_index=i, after_task=t, visit=0, eval_task=e, network=n, score=s, episodes=1, agent_steps=10)
-            for (i, t), cells in results.items() for (n, e), s in cells.items()])
-    _write(path, "episodes", ["phase_index", "env_step", "phase", "task", "visit", "score", "length"],
-           [dict(phase_index=i, env_step=k, phase="progress", task=t, visit=0, score=s, length=5) for i, k, t, s in episodes])
-    _write(path, "phases", ["phase_index", "env_step", "kind", "label", "task", "visit", "env_steps", "wall_s", "resumed"],
-           [dict(phase_index=i, env_step=0, kind="progress", label="progress", task=A, visit=0, env_steps=0, wall_s=w, resumed=0)
-            for i, w in enumerate(wall)])
-    _write(path, "train_progress", ["phase_index", "env_step", "phase", "task", "visit", "entropy"], [])
+    _write(
+        path,
+        "results",
+        [
+            "env_step",
+            "phase_index",
+            "after_task",
+            "visit",
+            "eval_task",
+            "network",
+            "score",
+            "episodes",
+            "agent_steps",
+        ],
+        [
+            dict(
+                env_step=0,
+                phase_index=i,
+                after_task=t,
+                visit=0,
+                eval_task=e,
+                network=n,
+                score=s,
+                episodes=1,
+                agent_steps=10,
+            )
+            for (i, t), cells in results.items()
+            for (n, e), s in cells.items()
+        ],
+    )
+    _write(
+        path,
+        "episodes",
+        ["phase_index", "env_step", "phase", "task", "visit", "score", "length"],
+        [
+            dict(phase_index=i, env_step=k, phase="progress", task=t, visit=0, score=s, length=5)
+            for i, k, t, s in episodes
+        ],
+    )
+    _write(
+        path,
+        "phases",
+        [
+            "phase_index",
+            "env_step",
+            "kind",
+            "label",
+            "task",
+            "visit",
+            "env_steps",
+            "wall_s",
+            "resumed",
+        ],
+        [
+            dict(
+                phase_index=i,
+                env_step=0,
+                kind="progress",
+                label="progress",
+                task=A,
+                visit=0,
+                env_steps=0,
+                wall_s=w,
+                resumed=0,
+            )
+            for i, w in enumerate(wall)
+        ],
+    )
+    _write(
+        path, "train_progress", ["phase_index", "env_step", "phase", "task", "visit", "entropy"], []
+    )
     return path
 
 
 def pc_run(root, seed, first_a=4.0):
-    return make_run(root, f"pc_s{seed}", "progress-compress", seed, {
-        (3, A): {("active", A): first_a, ("active", B): 1.0, ("kb", A): 3.0, ("kb", B): 0.5},
-        (7, B): {("active", A): 2.0, ("active", B): 6.0, ("kb", A): 2.0, ("kb", B): 5.0},
-    }, [(0, 10, A, 0.0), (0, 50, A, 2.0), (0, 100, A, 4.0), (4, 130, B, 3.0)], wall=(30.0, 30.0, 0, 0, 30.0, 30.0, 0, 0))
+    return make_run(
+        root,
+        f"pc_s{seed}",
+        "progress-compress",
+        seed,
+        {
+            (3, A): {("active", A): first_a, ("active", B): 1.0, ("kb", A): 3.0, ("kb", B): 0.5},
+            (7, B): {("active", A): 2.0, ("active", B): 6.0, ("kb", A): 2.0, ("kb", B): 5.0},
+        },
+        [(0, 10, A, 0.0), (0, 50, A, 2.0), (0, 100, A, 4.0), (4, 130, B, 3.0)],
+        wall=(30.0, 30.0, 0, 0, 30.0, 30.0, 0, 0),
+    )
 
 
 def test_ci95_is_the_t_interval_of_the_mean():
@@ -63,7 +141,10 @@ def test_ci95_is_the_t_interval_of_the_mean():
 
 def test_first_visit_retention_and_forgetting_by_hand(tmp_path):
     run = load_run(pc_run(tmp_path, 0), [])
-    assert sr.first_visit_scores(run) == {A: 4.0, B: 6.0}  # the active column on the task it just learned
+    assert sr.first_visit_scores(run) == {
+        A: 4.0,
+        B: 6.0,
+    }  # the active column on the task it just learned
     labels, m = sr.retention_matrix(run, [A, B], RANDOM)
     assert labels == ["Breakout v1", "SpaceInvaders v1"]
     # the KB: (score - random) / (first visit - random)
@@ -88,16 +169,35 @@ def test_sweep_report_tables(tmp_path):
     (sweep / "sweep.json").write_text("{}")
     pc_run(sweep / "runs", 0, first_a=4.0)
     pc_run(sweep / "runs", 1, first_a=6.0)
-    make_run(sweep / "runs", "a2c_s0", "a2c", 0, {}, [(0, 10, A, 2.0), (1, 110, B, 3.0)], wall=(30.0, 30.0))
-    unfinished = make_run(sweep / "runs", "pc_s2", "progress-compress", 2, {  # stopped after A: first visit only
-        (3, A): {("active", A): 5.0, ("active", B): 1.0, ("kb", A): 0.0, ("kb", B): 0.5}}, [], wall=(30.0, 30.0, 0, 0))
+    make_run(
+        sweep / "runs",
+        "a2c_s0",
+        "a2c",
+        0,
+        {},
+        [(0, 10, A, 2.0), (1, 110, B, 3.0)],
+        wall=(30.0, 30.0),
+    )
+    unfinished = make_run(
+        sweep / "runs",
+        "pc_s2",
+        "progress-compress",
+        2,
+        {  # stopped after A: first visit only
+            (3, A): {("active", A): 5.0, ("active", B): 1.0, ("kb", A): 0.0, ("kb", B): 0.5}
+        },
+        [],
+        wall=(30.0, 30.0, 0, 0),
+    )
     random = tmp_path / "random.json"
     random.write_text(json.dumps({"results": [{"game": A, "mean": 1.0}, {"game": B, "mean": 0.0}]}))
     md = sr.build_sweep_report(sweep, random).read_text()
     assert "4 runs (3 finished)" in md and "progress-compress (3 seeds, 2 finished)" in md
     # first visit: A over seeds 4, 6 and the unfinished run's 5; B 6 and 6 (the unfinished run has none)
     assert "| progress-compress | 5.00 ± 2.48 | 6.00 ± 0.00 |" in md
-    assert unfinished.exists()  # and it is in no other table: the rest equals the two finished seeds
+    assert (
+        unfinished.exists()
+    )  # and it is in no other table: the rest equals the two finished seeds
     # retention of A after A: seed 0 (3 - 1) / (4 - 1), seed 1 (3 - 1) / (6 - 1): mean 0.53
     assert "| MinAtar/Breakout | 0.53 | 0.27 |" in md
     # forgetting of A: seed 0 3 - 2 = 1, seed 1 the same (the KB's scores do not depend on first_a)
@@ -105,7 +205,9 @@ def test_sweep_report_tables(tmp_path):
     # transfer of A over 20 bins of 5 steps: bin 0 before any episode (left out), 0 in bins 1-8, 2 in 9-18,
     # 4 in 19: AUC 24/19, against a2c's constant 2.0, random 1: (24/19 - 1) / (2 - 1) - 1 = -0.74
     assert "| progress-compress | -0.74 ± 0.00 |" in md
-    assert (sweep / "report" / "first_visit_curves.png").exists() and (sweep / "report" / "report.md").exists()
+    assert (sweep / "report" / "first_visit_curves.png").exists() and (
+        sweep / "report" / "report.md"
+    ).exists()
     assert "| progress-compress | 2.0 ± 0.0 | 2 |" in md  # wall time: 120 s per run
 
 
@@ -116,8 +218,11 @@ def test_results_table_of_a_run(tmp_path):
     lines = results_table(run).splitlines()
     assert lines[0].split() == ["after", "task", "visit", "network", A, B]
     assert [ln.split() for ln in lines[1:]] == [  # in the run's order: the visit to A, then to B
-        [A, "v1", "active", "4.00", "1.00"], [A, "v1", "kb", "3.00", "0.50"],
-        [B, "v1", "active", "2.00", "6.00"], [B, "v1", "kb", "2.00", "5.00"]]
+        [A, "v1", "active", "4.00", "1.00"],
+        [A, "v1", "kb", "3.00", "0.50"],
+        [B, "v1", "active", "2.00", "6.00"],
+        [B, "v1", "kb", "2.00", "5.00"],
+    ]
     (tmp_path / "empty").mkdir()
     assert results_table(tmp_path / "empty") is None  # no evaluations (plain A2C): no table
 

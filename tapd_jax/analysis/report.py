@@ -54,9 +54,11 @@ def _read_csv(path: Path, problems: list[str]) -> list[dict[str, str]] | None:
         return None
     rows, bad = [], 0
     try:
-        with (path.open(newline="") if path.exists() else gzip.open(zipped, "rt", newline="")) as f:
+        with path.open(newline="") if path.exists() else gzip.open(zipped, "rt", newline="") as f:
             reader = csv.DictReader(f)
-            for r in reader:  # a row cut by a kill has missing trailing fields (None), extra ones a None key
+            for r in (
+                reader
+            ):  # a row cut by a kill has missing trailing fields (None), extra ones a None key
                 if None in r or any(v is None for v in r.values()):
                     bad += 1
                     continue
@@ -87,9 +89,18 @@ def run_label(config: dict) -> str:
     keys = LABELLED_KEYS.get(method, ())
     saved = {**config_lib.PAPER_LITERAL, **config}  # keys a run lacks: it ran before they existed
     defaults = config_lib.Config()
-    off = {k: saved.get(k, getattr(defaults, k)) for k in keys if saved.get(k, getattr(defaults, k)) != getattr(defaults, k)}
+    off = {
+        k: saved.get(k, getattr(defaults, k))
+        for k in keys
+        if saved.get(k, getattr(defaults, k)) != getattr(defaults, k)
+    }
     literal = [k for k in keys if k in config_lib.PAPER_LITERAL]
-    if literal and off and all(saved[k] == config_lib.PAPER_LITERAL[k] for k in literal) and set(off) <= set(literal):
+    if (
+        literal
+        and off
+        and all(saved[k] == config_lib.PAPER_LITERAL[k] for k in literal)
+        and set(off) <= set(literal)
+    ):
         return f"{label} (paper-literal)"
     if off:
         return f"{label} ({', '.join(f'{k}={str(v).lower()}' for k, v in off.items())})"
@@ -125,7 +136,11 @@ def load_run(path: Path, problems: list[str]) -> Run | None:
         except json.JSONDecodeError:
             problems.append(f"`{path}/machine.json`: unreadable")
     random: dict[str, float] = {}
-    for f in sorted((path / "evaluations").glob("random-*.json")) if (path / "evaluations").is_dir() else []:
+    for f in (
+        sorted((path / "evaluations").glob("random-*.json"))
+        if (path / "evaluations").is_dir()
+        else []
+    ):
         try:
             for r in json.loads(f.read_text())["results"]:
                 random[r["game"]] = r["mean"]
@@ -159,15 +174,22 @@ def _mean(xs: list[float]) -> float:
     return float(np.mean(xs)) if xs else float("nan")
 
 
-def transfer_table(scores: dict[str, dict[tuple[int, str], list[float]]], tasks: list[str], visits: int) -> str:
+def transfer_table(
+    scores: dict[str, dict[tuple[int, str], list[float]]], tasks: list[str], visits: int
+) -> str:
     """The paper's Table "Performance of the active column": rows per visit and method."""
     methods = sorted(scores)
-    lines = ["| | " + " | ".join(f"Task {i + 1}: {t}" for i, t in enumerate(tasks)) + " |",
-             "|---|" + "---|" * len(tasks)]
+    lines = [
+        "| | " + " | ".join(f"Task {i + 1}: {t}" for i, t in enumerate(tasks)) + " |",
+        "|---|" + "---|" * len(tasks),
+    ]
     for v in range(visits):
         lines.append(f"| **Visit {v + 1}** |" + " |" * len(tasks))
         means = {m: [_mean(scores[m].get((v, t), [])) for t in tasks] for m in methods}
-        best = [max((means[m][i] for m in methods if not math.isnan(means[m][i])), default=float("nan")) for i in range(len(tasks))]
+        best = [
+            max((means[m][i] for m in methods if not math.isnan(means[m][i])), default=float("nan"))
+            for i in range(len(tasks))
+        ]
         for m in methods:
             cells = []
             for i, t in enumerate(tasks):
@@ -188,9 +210,14 @@ def transfer_table(scores: dict[str, dict[tuple[int, str], list[float]]], tasks:
     return "\n".join(lines)
 
 
-def normalised(scores, tasks: list[str], visits: int, random: dict[str, float]) -> dict[str, np.ndarray]:
+def normalised(
+    scores, tasks: list[str], visits: int, random: dict[str, float]
+) -> dict[str, np.ndarray]:
     """method -> [visits, tasks] of (score - random) / (best compared score - random)."""
-    means = {m: np.array([[_mean(scores[m].get((v, t), [])) for t in tasks] for v in range(visits)]) for m in scores}
+    means = {
+        m: np.array([[_mean(scores[m].get((v, t), [])) for t in tasks] for v in range(visits)])
+        for m in scores
+    }
     out = {}
     for m, a in means.items():
         norm = np.full_like(a, np.nan)
@@ -226,7 +253,9 @@ def _curve(xs: np.ndarray, ys: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def learning_curves(runs: list[Run], tasks: list[str], out: Path, problems: list[str]) -> Path | None:
+def learning_curves(
+    runs: list[Run], tasks: list[str], out: Path, problems: list[str]
+) -> Path | None:
     plt = _pyplot()
 
     have = [r for r in runs if r.tables["episodes"] or r.tables["train_progress"]]
@@ -236,7 +265,9 @@ def learning_curves(runs: list[Run], tasks: list[str], out: Path, problems: list
     fig, axes = plt.subplots(len(tasks), 2, figsize=(12, 2.6 * len(tasks)), squeeze=False)
     colours = _colours(sorted({r.method for r in runs}))
     for row, task in enumerate(tasks):
-        for col, (table, key, label) in enumerate((("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))):
+        for col, (table, key, label) in enumerate(
+            (("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))
+        ):
             ax = axes[row][col]
             by_method: dict[str, list[np.ndarray]] = defaultdict(list)
             length = None
@@ -246,22 +277,42 @@ def learning_curves(runs: list[Run], tasks: list[str], out: Path, problems: list
                 length = progress * visits
                 grid = np.linspace(0, length, CURVE_POINTS + 1)
                 starts = _phase_starts(run)
-                rows = [r for r in run.tables[table] if r.get("task") == task and r.get("phase", "progress") == "progress"]
+                rows = [
+                    r
+                    for r in run.tables[table]
+                    if r.get("task") == task and r.get("phase", "progress") == "progress"
+                ]
                 if not rows:
                     continue
                 if "phase_index" not in rows[0]:
-                    problems.append(f"`{run.path}/{table}.csv`: no phase_index column (an older run): no {label} curve")
+                    problems.append(
+                        f"`{run.path}/{table}.csv`: no phase_index column (an older run): no {label} curve"
+                    )
                     continue
-                xs = np.array([int(r["visit"]) * progress + int(r["env_step"]) - starts.get(int(r["phase_index"]), 0) for r in rows])
+                xs = np.array(
+                    [
+                        int(r["visit"]) * progress
+                        + int(r["env_step"])
+                        - starts.get(int(r["phase_index"]), 0)
+                        for r in rows
+                    ]
+                )
                 ys = np.array([_f(r[key]) for r in rows])
                 by_method[run.method].append(_curve(xs, ys, grid))
             for method, curves in sorted(by_method.items()):
                 a = np.array(curves)
-                centre = (np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2) / 1e6
+                centre = (
+                    np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2
+                ) / 1e6
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)
                     mean, sd = np.nanmean(a, axis=0), np.nanstd(a, axis=0)
-                ax.plot(centre, mean, color=colours[method], label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+                ax.plot(
+                    centre,
+                    mean,
+                    color=colours[method],
+                    label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})",
+                )
                 if len(curves) > 1:
                     ax.fill_between(centre, mean - sd, mean + sd, color=colours[method], alpha=0.2)
             if length:
@@ -291,13 +342,21 @@ def transfer_figure(norm: dict[str, np.ndarray], tasks: list[str], out: Path) ->
         with warnings.catch_warnings():  # tasks or visits without scores are gaps, not warnings
             warnings.simplefilter("ignore", RuntimeWarning)
             axes[0].bar(x + k * width, np.nanvar(a, axis=0), width, color=colours[m], label=m)
-            axes[1].bar(np.arange(a.shape[0]) + k * width, np.nanvar(a, axis=1), width, color=colours[m], label=m)
+            axes[1].bar(
+                np.arange(a.shape[0]) + k * width,
+                np.nanvar(a, axis=1),
+                width,
+                color=colours[m],
+                label=m,
+            )
             axes[2].plot(x, np.nanmean(a, axis=0), "o-", color=colours[m], label=m)
     axes[0].set_title("variance across visits (normalised score), per task")
     axes[0].set_xticks(x + 0.4 - width / 2, tasks)
     axes[1].set_title("variance across tasks (normalised score), per visit")
-    axes[1].set_xticks(np.arange(next(iter(norm.values())).shape[0]) + 0.4 - width / 2,
-                       [f"visit {v + 1}" for v in range(next(iter(norm.values())).shape[0])])
+    axes[1].set_xticks(
+        np.arange(next(iter(norm.values())).shape[0]) + 0.4 - width / 2,
+        [f"visit {v + 1}" for v in range(next(iter(norm.values())).shape[0])],
+    )
     axes[2].set_title("average normalised score per task (over visits)")
     axes[2].set_xticks(x, tasks)
     for ax in axes:
@@ -316,8 +375,12 @@ def agnostic_figure(runs: list[Run], out: Path) -> Path | None:
     colours = _colours([str(r.path.name) for r in tapd])
     for run in tapd:
         rows = run.tables["train_agnostic_explore"]
-        ax.plot([int(r["env_step"]) / 1e6 for r in rows], [_f(r["intrinsic_reward"]) for r in rows],
-                color=colours[run.path.name], label=f"{run.path.name} ({run.method})")
+        ax.plot(
+            [int(r["env_step"]) / 1e6 for r in rows],
+            [_f(r["intrinsic_reward"]) for r in rows],
+            color=colours[run.path.name],
+            label=f"{run.path.name} ({run.method})",
+        )
         for p in run.tables["phases"]:
             if p["label"] == "agnostic_compress":
                 start = (int(p["env_step"]) - int(p["env_steps"])) / 1e6
@@ -366,14 +429,26 @@ def kb_table(run: Run, tasks: list[str]) -> str | None:
         if key not in cells:
             order.append(key)
         cells[key][r["eval_task"]] = _f(r["score"])
-        active = [x for x in run.tables["results"] if x["network"] == "active" and (int(x["visit"]), x["after_task"]) == key
-                  and x["eval_task"] == x["after_task"]]
+        active = [
+            x
+            for x in run.tables["results"]
+            if x["network"] == "active"
+            and (int(x["visit"]), x["after_task"]) == key
+            and x["eval_task"] == x["after_task"]
+        ]
         if active:
             cells[key]["_active"] = _f(active[0]["score"])
-    lines = ["| after | active on it | " + " | ".join(f"KB on {t}" for t in tasks) + " |", "|---|---|" + "---|" * len(tasks)]
+    lines = [
+        "| after | active on it | " + " | ".join(f"KB on {t}" for t in tasks) + " |",
+        "|---|---|" + "---|" * len(tasks),
+    ]
     for key in order:
         c = cells[key]
-        lines.append(f"| {key[1]} visit {key[0] + 1} | {_cell(c.get('_active'))} | " + " | ".join(_cell(c.get(t)) for t in tasks) + " |")
+        lines.append(
+            f"| {key[1]} visit {key[0] + 1} | {_cell(c.get('_active'))} | "
+            + " | ".join(_cell(c.get(t)) for t in tasks)
+            + " |"
+        )
     return "\n".join(lines)
 
 
@@ -392,8 +467,10 @@ def compute_table(runs: list[Run]) -> str:
             per[key][1] += _f(p["env_steps"])
             totals[run.method][0] += _f(p["wall_s"])
         if run.machine:
-            hardware.add(f"{run.machine.get('cpu', '?')} ({run.machine.get('cores', '?')} cores), "
-                         f"jax on {', '.join(run.machine.get('jax_devices', []))}")
+            hardware.add(
+                f"{run.machine.get('cpu', '?')} ({run.machine.get('cores', '?')} cores), "
+                f"jax on {', '.join(run.machine.get('jax_devices', []))}"
+            )
     if not per:
         return "(no phases.csv in any run)"
     lines = ["| method | phase | wall time | env steps | env steps/s |", "|---|---|---|---|---|"]
@@ -402,7 +479,9 @@ def compute_table(runs: list[Run]) -> str:
         lines.append(f"| {m} | {label} | {wall / 60:.1f} min | {int(steps)} | {rate} |")
     for m, (wall, _) in sorted(totals.items()):
         n = len({r.path for r in runs if r.method == m})
-        lines.append(f"| **{m}** | **total** ({n} run{'s' if n > 1 else ''}) | **{wall / 60:.1f} min** | | |")
+        lines.append(
+            f"| **{m}** | **total** ({n} run{'s' if n > 1 else ''}) | **{wall / 60:.1f} min** | | |"
+        )
     lines.append("")
     lines.append("Hardware: " + ("; ".join(sorted(hardware)) if hardware else "not recorded"))
     return "\n".join(lines)
@@ -419,12 +498,19 @@ def results_table(run_dir: Path) -> str | None:
     tasks = list(dict.fromkeys(r["eval_task"] for r in rows))
     keyed: dict[tuple[int, str, int, str], dict[str, float]] = defaultdict(dict)
     for r in rows:
-        keyed[(int(r["phase_index"]), r["after_task"], int(r["visit"]), r["network"])][r["eval_task"]] = _f(r["score"])
+        keyed[(int(r["phase_index"]), r["after_task"], int(r["visit"]), r["network"])][
+            r["eval_task"]
+        ] = _f(r["score"])
     first = max(len("after task visit"), *(len(f"{t} v{v + 1}") for _, t, v, _ in keyed))
     widths = [max(9, len(t) + 2) for t in tasks]
-    lines = [f"{'after task visit':<{first}}  {'network':<8}" + "".join(f"{t:>{w}}" for t, w in zip(tasks, widths, strict=True))]
+    lines = [
+        f"{'after task visit':<{first}}  {'network':<8}"
+        + "".join(f"{t:>{w}}" for t, w in zip(tasks, widths, strict=True))
+    ]
     for (_, task, visit, network), scores in sorted(keyed.items()):
-        cells = "".join(f"{_cell(scores.get(t, float('nan'))):>{w}}" for t, w in zip(tasks, widths, strict=True))
+        cells = "".join(
+            f"{_cell(scores.get(t, float('nan'))):>{w}}" for t, w in zip(tasks, widths, strict=True)
+        )
         lines.append(f"{f'{task} v{visit + 1}':<{first}}  {network:<8}" + cells)
     return "\n".join(lines)
 
@@ -439,73 +525,124 @@ def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = Non
         random.update(run.random)
     if random_json is not None:
         try:
-            random.update({r["game"]: r["mean"] for r in json.loads(Path(random_json).read_text())["results"]})
+            random.update(
+                {r["game"]: r["mean"] for r in json.loads(Path(random_json).read_text())["results"]}
+            )
         except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
-            problems.append(f"`{random_json}`: unreadable random-policy scores ({type(e).__name__})")
+            problems.append(
+                f"`{random_json}`: unreadable random-policy scores ({type(e).__name__})"
+            )
     tasks = list(dict.fromkeys(t for r in runs for t in r.config.get("tasks", [])))
     visits = max((int(r.config.get("num_visits", 1)) for r in runs), default=1)
     scores = active_scores(runs)
     missing_random = [t for t in tasks if t not in random]
     if missing_random and scores:
-        problems.append("no random-policy score for " + ", ".join(missing_random)
-                        + " (`bin/evaluate --checkpoint RUN --random`): normalised with random = 0 there")
+        problems.append(
+            "no random-policy score for "
+            + ", ".join(missing_random)
+            + " (`bin/evaluate --checkpoint RUN --random`): normalised with random = 0 there"
+        )
     norm = normalised(scores, tasks, visits, random) if scores else {}
 
     md = ["# tapd_jax report", "", "Runs:", ""]
     for r in runs:
-        md.append(f"- `{r.path}`: {r.method}, seed {r.config.get('seed')}, tasks {', '.join(r.config.get('tasks', []))}, "
-                  f"{r.config.get('num_visits')} visits")
+        md.append(
+            f"- `{r.path}`: {r.method}, seed {r.config.get('seed')}, tasks {', '.join(r.config.get('tasks', []))}, "
+            f"{r.config.get('num_visits')} visits"
+        )
     md += ["", "## Active column on each task after each visit (forward transfer)", ""]
     if scores:
-        md += ["Raw score of the active column on the task it has just learned, at the end of the visit (greedy, "
-               "eval_steps agent steps); mean over seeds (± std where several); ↑/↓ against the previous visit; "
-               "best per task in bold; - where no episode completed or the run has no such visit.", "",
-               transfer_table(scores, tasks, visits), ""]
+        md += [
+            "Raw score of the active column on the task it has just learned, at the end of the visit (greedy, "
+            "eval_steps agent steps); mean over seeds (± std where several); ↑/↓ against the previous visit; "
+            "best per task in bold; - where no episode completed or the run has no such visit.",
+            "",
+            transfer_table(scores, tasks, visits),
+            "",
+        ]
     else:
         md += ["(no results.csv rows in any run)", ""]
-    for name, path in (("Learning curves", learning_curves(runs, tasks, out, problems)),
-                       ("Forward transfer", transfer_figure(norm, tasks, out)),
-                       ("Task-agnostic phase", agnostic_figure(runs, out))):
+    for name, path in (
+        ("Learning curves", learning_curves(runs, tasks, out, problems)),
+        ("Forward transfer", transfer_figure(norm, tasks, out)),
+        ("Task-agnostic phase", agnostic_figure(runs, out)),
+    ):
         if path is not None:
             md += [f"## {name}", "", f"![{name}]({path.name})", ""]
     if norm:
-        md += ["## Normalised scores", "", "(score - random) / (best compared score - random), mean over visits:", "",
-               "| method | " + " | ".join(tasks) + " | mean |", "|---|" + "---|" * (len(tasks) + 1)]
+        md += [
+            "## Normalised scores",
+            "",
+            "(score - random) / (best compared score - random), mean over visits:",
+            "",
+            "| method | " + " | ".join(tasks) + " | mean |",
+            "|---|" + "---|" * (len(tasks) + 1),
+        ]
         for m, a in sorted(norm.items()):
             with np.errstate(all="ignore"):
-                per_task = np.array([np.nanmean(c) if not np.all(np.isnan(c)) else np.nan for c in a.T])
-            overall = float(np.nanmean(per_task)) if not np.all(np.isnan(per_task)) else float("nan")
-            md.append(f"| {m} | " + " | ".join(_cell(x) for x in per_task) + f" | {_cell(overall)} |")
+                per_task = np.array(
+                    [np.nanmean(c) if not np.all(np.isnan(c)) else np.nan for c in a.T]
+                )
+            overall = (
+                float(np.nanmean(per_task)) if not np.all(np.isnan(per_task)) else float("nan")
+            )
+            md.append(
+                f"| {m} | " + " | ".join(_cell(x) for x in per_task) + f" | {_cell(overall)} |"
+            )
         md.append("")
     for run in runs:
         table = kb_table(run, tasks)
         if table:
-            md += [f"## KB after each task visit: `{run.path.name}` ({run.method})", "",
-                   "The KB's raw score on every task (forgetting shows as a drop on earlier tasks).", "", table, ""]
+            md += [
+                f"## KB after each task visit: `{run.path.name}` ({run.method})",
+                "",
+                "The KB's raw score on every task (forgetting shows as a drop on earlier tasks).",
+                "",
+                table,
+                "",
+            ]
     md += ["## Compute", "", compute_table(runs), ""]
     if problems:
-        md += ["## Missing or damaged inputs", ""] + [f"- {p}" for p in dict.fromkeys(problems)] + [""]
+        md += (
+            ["## Missing or damaged inputs", ""]
+            + [f"- {p}" for p in dict.fromkeys(problems)]
+            + [""]
+        )
     path = out / "report.md"
     path.write_text("\n".join(md))
     return path
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="bin/report", description="Tables and figures of the paper from run directories.")
-    p.add_argument("runs", nargs="+", help="run directories (several seeds of a method are averaged), or one "
-                                           "bin/sweep directory (its report over seeds: <sweep>/report/sweep.md)")
+    p = argparse.ArgumentParser(
+        prog="bin/report", description="Tables and figures of the paper from run directories."
+    )
+    p.add_argument(
+        "runs",
+        nargs="+",
+        help="run directories (several seeds of a method are averaged), or one "
+        "bin/sweep directory (its report over seeds: <sweep>/report/sweep.md)",
+    )
     p.add_argument("--out", default="report", help="output directory (default: report/)")
-    p.add_argument("--random", help="JSON of `bin/evaluate --random` (random-policy scores for normalisation)")
+    p.add_argument(
+        "--random", help="JSON of `bin/evaluate --random` (random-policy scores for normalisation)"
+    )
     args = p.parse_args(argv)
-    if len(args.runs) == 1 and (Path(args.runs[0]) / "sweep.json").is_file():  # a bin/sweep directory
+    if (
+        len(args.runs) == 1 and (Path(args.runs[0]) / "sweep.json").is_file()
+    ):  # a bin/sweep directory
         from tapd_jax.analysis.sweep_report import build_sweep_report
 
-        print(f"wrote {build_sweep_report(Path(args.runs[0]), Path(args.random) if args.random else None)}")
+        print(
+            f"wrote {build_sweep_report(Path(args.runs[0]), Path(args.random) if args.random else None)}"
+        )
         return 0
     missing = [r for r in args.runs if not Path(r).is_dir()]
     if len(missing) == len(args.runs):
         print(f"bin/report: error: no such run directory: {', '.join(missing)}", file=sys.stderr)
         return 2
-    path = build_report([Path(r) for r in args.runs], Path(args.out), Path(args.random) if args.random else None)
+    path = build_report(
+        [Path(r) for r in args.runs], Path(args.out), Path(args.random) if args.random else None
+    )
     print(f"wrote {path}")
     return 0

@@ -35,8 +35,12 @@ TORCH_MEASURES = {"torch_progress": False, "torch_progress_laterals": True}
 # restructuring the learner could reach on this machine
 REFERENCE_MEASURE = "fused_reference"
 # what each measure is compared with in the "x torch" column (compress: the laterals loop, as issue 13 asks)
-TORCH_REFERENCE = {"progress": "torch_progress", "progress_laterals": "torch_progress_laterals",
-                   "compress": "torch_progress_laterals", REFERENCE_MEASURE: "torch_progress"}
+TORCH_REFERENCE = {
+    "progress": "torch_progress",
+    "progress_laterals": "torch_progress_laterals",
+    "compress": "torch_progress_laterals",
+    REFERENCE_MEASURE: "torch_progress",
+}
 
 
 def _emulator(cfg: Config, game: str, steps: int) -> float:
@@ -104,13 +108,22 @@ def flops_per_env_step(cfg: Config, game: str, *, laterals: bool) -> dict[str, f
     if laterals:
         act = flops(a2c.act_keeping_kb, active, kb, frames, agent.key)
         kb_acts = a2c.act_keeping_kb(active, kb, frames, agent.key)[3]
-        kept = jax.tree.map(lambda x: np.broadcast_to(x, (T, *x.shape)), kb_acts)  # the KB activations acting keeps
+        kept = jax.tree.map(
+            lambda x: np.broadcast_to(x, (T, *x.shape)), kb_acts
+        )  # the KB activations acting keeps
     else:
         act, kept = flops(a2c.act, active, None, frames, agent.key, laterals=False), None
     zeros = np.zeros((T, N), np.float32)
-    batch = Rollout(obs=np.zeros((T + 1, *frames.shape), frames.dtype), actions=zeros.astype(np.int32), rewards=zeros,
-                    terminals=zeros.astype(bool), truncations=zeros.astype(bool), truncation_values=zeros,
-                    resets=zeros.astype(bool), kb_activations=kept)
+    batch = Rollout(
+        obs=np.zeros((T + 1, *frames.shape), frames.dtype),
+        actions=zeros.astype(np.int32),
+        rewards=zeros,
+        terminals=zeros.astype(bool),
+        truncations=zeros.astype(bool),
+        truncation_values=zeros,
+        resets=zeros.astype(bool),
+        kb_activations=kept,
+    )
     update = flops(a2c.update, agent.active, kb, batch, laterals=laterals)
     return {"act": act / N, "update": update / (T * N), "total": act / N + update / (T * N)}
 
@@ -120,10 +133,14 @@ def bench_config(game: str) -> Config:
     steps, sticky actions 0.1 (the rest the paper's)."""
     if game in ATARI_GAMES:
         return Config()
-    return Config(tasks=(game,), agnostic_tasks=(game,), num_processes=64, num_steps=5, sticky_action_prob=0.1)
+    return Config(
+        tasks=(game,), agnostic_tasks=(game,), num_processes=64, num_steps=5, sticky_action_prob=0.1
+    )
 
 
-def bench_schedule(game: str, steps: int, only: tuple[str, ...], cfg: Config) -> list[tuple[Phase, str | None]]:
+def bench_schedule(
+    game: str, steps: int, only: tuple[str, ...], cfg: Config
+) -> list[tuple[Phase, str | None]]:
     """The phases one repeat runs, each with the measure it times (None: a warm-up that compiles, or
     a phase that brings the run where the measure needs it: laterals read the KB once it holds a
     compress, and a compress distils a teacher that read it)."""
@@ -156,8 +173,14 @@ def _timed_phases(cfg: Config, schedule: list[tuple[Phase, str | None]]) -> dict
     from tapd_jax.training.runner import Runner
 
     with tempfile.TemporaryDirectory() as tmp:
-        Runner(cfg, Path(tmp), progress_bar=False, tensorboard=False, schedule=[p for p, _ in schedule],
-               save_checkpoints=False).run()
+        Runner(
+            cfg,
+            Path(tmp),
+            progress_bar=False,
+            tensorboard=False,
+            schedule=[p for p, _ in schedule],
+            save_checkpoints=False,
+        ).run()
         with (Path(tmp) / "phases.csv").open() as f:
             rows = list(csv.DictReader(f))
     out = {}
@@ -205,8 +228,12 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
             results[name]["mflop_per_env_step"] = per_step / 1e6
             results[name]["gflop_per_s"] = per_step * results[name]["env_steps_per_s"] / 1e9
     for name, reference in TORCH_REFERENCE.items():
-        if name in results and reference in results:  # medians of the same repeats, so one host state
-            results[name]["ratio_to_torch"] = results[name]["env_steps_per_s"] / results[reference]["env_steps_per_s"]
+        if (
+            name in results and reference in results
+        ):  # medians of the same repeats, so one host state
+            results[name]["ratio_to_torch"] = (
+                results[name]["env_steps_per_s"] / results[reference]["env_steps_per_s"]
+            )
     return {
         "game": game,
         "steps": steps,
@@ -246,28 +273,61 @@ def _devices() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bin/bench", description=__doc__)
-    p.add_argument("--game", default="Pong", choices=ATARI_GAMES + MINATAR_GAMES,
-                   help="an Atari game (the paper's config) or a MinAtar one (64 envs x 5 steps); default Pong")
-    p.add_argument("--steps", type=int, default=20_000, help="env steps per measurement (default 20000)")
-    p.add_argument("--only", default=",".join(MEASURES), help=f"comma-separated subset of {','.join(MEASURES)}")
-    p.add_argument("--repeats", type=int, default=1, help="runs of every measurement; the median is reported (default 1)")
-    p.add_argument("--torch", action="store_true",
-                   help="MinAtar games: also time the PyTorch reference loop (tapd_jax/torch_baseline.py, needs torch) "
-                        "without and with laterals, in each repeat, and give each phase's ratio to it")
-    p.add_argument("--reference", action="store_true",
-                   help="JAX-native MinAtar games: also time the same A2C fused into one jitted scan of many cycles "
-                        "(tapd_jax/fused_reference.py, no laterals), in each repeat: the bound of restructuring the learner")
+    p.add_argument(
+        "--game",
+        default="Pong",
+        choices=ATARI_GAMES + MINATAR_GAMES,
+        help="an Atari game (the paper's config) or a MinAtar one (64 envs x 5 steps); default Pong",
+    )
+    p.add_argument(
+        "--steps", type=int, default=20_000, help="env steps per measurement (default 20000)"
+    )
+    p.add_argument(
+        "--only", default=",".join(MEASURES), help=f"comma-separated subset of {','.join(MEASURES)}"
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="runs of every measurement; the median is reported (default 1)",
+    )
+    p.add_argument(
+        "--torch",
+        action="store_true",
+        help="MinAtar games: also time the PyTorch reference loop (tapd_jax/torch_baseline.py, needs torch) "
+        "without and with laterals, in each repeat, and give each phase's ratio to it",
+    )
+    p.add_argument(
+        "--reference",
+        action="store_true",
+        help="JAX-native MinAtar games: also time the same A2C fused into one jitted scan of many cycles "
+        "(tapd_jax/fused_reference.py, no laterals), in each repeat: the bound of restructuring the learner",
+    )
     p.add_argument("--json", help="also write the results here")
     args = p.parse_args(argv)
-    only = (tuple(s.strip() for s in args.only.split(",") if s.strip()) + (tuple(TORCH_MEASURES) if args.torch else ())
-            + ((REFERENCE_MEASURE,) if args.reference else ()))
+    only = (
+        tuple(s.strip() for s in args.only.split(",") if s.strip())
+        + (tuple(TORCH_MEASURES) if args.torch else ())
+        + ((REFERENCE_MEASURE,) if args.reference else ())
+    )
     unknown = set(only) - set(MEASURES) - set(TORCH_MEASURES) - {REFERENCE_MEASURE}
-    error = (f"unknown measures {sorted(unknown)}" if unknown else "--steps must be positive" if args.steps <= 0
-             else "--repeats must be positive" if args.repeats <= 0 else "no measures given" if not only
-             else "--torch: the PyTorch loop runs MinAtar games only" if args.torch and args.game not in MINATAR_GAMES
-             else "--torch needs torch: pip install -e '.[torch]'" if args.torch and not _has_torch()
-             else "--reference: the fused reference runs JAX-native MinAtar games only"
-             if REFERENCE_MEASURE in only and not _jax_native(args.game) else None)
+    error = (
+        f"unknown measures {sorted(unknown)}"
+        if unknown
+        else "--steps must be positive"
+        if args.steps <= 0
+        else "--repeats must be positive"
+        if args.repeats <= 0
+        else "no measures given"
+        if not only
+        else "--torch: the PyTorch loop runs MinAtar games only"
+        if args.torch and args.game not in MINATAR_GAMES
+        else "--torch needs torch: pip install -e '.[torch]'"
+        if args.torch and not _has_torch()
+        else "--reference: the fused reference runs JAX-native MinAtar games only"
+        if REFERENCE_MEASURE in only and not _jax_native(args.game)
+        else None
+    )
     if error:
         print(f"bin/bench: error: {error}", file=sys.stderr)
         return 2
@@ -275,9 +335,13 @@ def main(argv: list[str] | None = None) -> int:
 
     xla_cache.enable()  # the warm-up phases compile; the timed phases never did
     out = run_bench(args.game, args.steps, only, bench_config(args.game), args.repeats)
-    print(f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
-          + (f", median of {args.repeats} runs" if args.repeats > 1 else ""))
-    print(f"{'measure':<24}{'env steps/s':>14}{'x emulator':>12}{'x torch':>10}{'seconds':>10}{'MFLOP/step':>12}{'GFLOP/s':>10}")
+    print(
+        f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
+        + (f", median of {args.repeats} runs" if args.repeats > 1 else "")
+    )
+    print(
+        f"{'measure':<24}{'env steps/s':>14}{'x emulator':>12}{'x torch':>10}{'seconds':>10}{'MFLOP/step':>12}{'GFLOP/s':>10}"
+    )
     for name, r in out["results"].items():
         sps = f"{r['env_steps_per_s']:.0f}" if "env_steps_per_s" in r else "-"
         ratio = f"{r['ratio_to_emulator']:.2f}" if "ratio_to_emulator" in r else "-"

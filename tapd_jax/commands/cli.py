@@ -27,19 +27,33 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _train_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="bin/train", description="Train a continual-RL method on the Meta-Environment.")
+    p = _Parser(
+        prog="bin/train", description="Train a continual-RL method on the Meta-Environment."
+    )
     p.add_argument("--config", help="YAML config (default: the paper's table, configs/paper.yaml)")
     p.add_argument("--name", help="run name: the run directory is <runs-dir>/<name>")
     p.add_argument("--runs-dir", default="runs", help="parent of run directories (default: runs)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
-    p.add_argument("--resume", metavar="RUN_DIR", help="go on with a run from its newest checkpoint (its own config)")
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="go on with a run from its newest checkpoint (its own config)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-tensorboard", action="store_true", help="CSV logs only")
-    p.add_argument("--paper-literal", action="store_true",
-                   help="the paper's settings of the scale options (config.PAPER_LITERAL) under the other overrides")
+    p.add_argument(
+        "--paper-literal",
+        action="store_true",
+        help="the paper's settings of the scale options (config.PAPER_LITERAL) under the other overrides",
+    )
     group = p.add_argument_group("config overrides (one per config key; lists comma-separated)")
     for name in config_lib.FIELDS:
-        group.add_argument(f"--{name.replace('_', '-')}", dest=f"cfg_{name}", metavar="V", help=config_lib.field_doc(name))
+        group.add_argument(
+            f"--{name.replace('_', '-')}",
+            dest=f"cfg_{name}",
+            metavar="V",
+            help=config_lib.field_doc(name),
+        )
     return p
 
 
@@ -77,14 +91,19 @@ def _train(argv: list[str] | None) -> int:
     kw = dict(progress_bar=not args.no_progress, tensorboard=not args.no_tensorboard)
     if args.resume:
         if args.config or _overrides(args) or args.name or args.overwrite:
-            raise UsageError("--resume takes the run's own config: give no --config, --name, --overwrite or overrides")
+            raise UsageError(
+                "--resume takes the run's own config: give no --config, --name, --overwrite or overrides"
+            )
         run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise UsageError(f"--resume: no run directory {run_dir}")
         runner = Runner.resume(run_dir, **kw)
         pos = runner.position
-        print(f"resuming {run_dir} at phase {pos.phase_index + 1}/{runner.num_phases}, {pos.phase_steps_done} env steps "
-              f"into it (run env step {pos.env_step}); envs restart from fresh seeded resets", file=sys.stderr)
+        print(
+            f"resuming {run_dir} at phase {pos.phase_index + 1}/{runner.num_phases}, {pos.phase_steps_done} env steps "
+            f"into it (run env step {pos.env_step}); envs restart from fresh seeded resets",
+            file=sys.stderr,
+        )
     else:
         cfg = config_lib.load(args.config, _overrides(args))
         from tapd_jax.envs.games import run_spec
@@ -98,7 +117,9 @@ def _train(argv: list[str] | None) -> int:
         run_dir = Path(args.runs_dir) / name
         if run_dir.exists():
             if not args.overwrite:
-                raise UsageError(f"run directory {run_dir} exists (use --resume {run_dir} or --overwrite)")
+                raise UsageError(
+                    f"run directory {run_dir} exists (use --resume {run_dir} or --overwrite)"
+                )
             _remove_run_dir(run_dir)
         runner = Runner(cfg, run_dir, **kw)
         print(f"run directory: {run_dir}", file=sys.stderr)
@@ -108,7 +129,10 @@ def _train(argv: list[str] | None) -> int:
             final = runner.run()
         except Stopped as e:
             where = f"checkpoint {e.checkpoint}" if e.checkpoint else "no checkpoint yet"
-            print(f"bin/train: stopped by signal {e.signum}; {where}; resume with: bin/train --resume {run_dir}", file=sys.stderr)
+            print(
+                f"bin/train: stopped by signal {e.signum}; {where}; resume with: bin/train --resume {run_dir}",
+                file=sys.stderr,
+            )
             return 128 + e.signum
         except NumericalError as e:
             print(f"bin/train: numerical fault: {e}", file=sys.stderr)
@@ -133,10 +157,14 @@ def _remove_run_dir(run_dir: Path) -> None:
         raise UsageError(f"--overwrite: {run_dir} is not a directory; not removed")
     entries = sorted(run_dir.iterdir())
     if entries and not (run_dir / "config.yaml").is_file():
-        raise UsageError(f"--overwrite: {run_dir} has no config.yaml, so it is not a run directory; not removed")
+        raise UsageError(
+            f"--overwrite: {run_dir} has no config.yaml, so it is not a run directory; not removed"
+        )
     for entry in entries:
         if entry.name not in RUN_DIR_ENTRIES and not (entry.suffix == ".csv" and entry.is_file()):
-            raise UsageError(f"--overwrite: {entry} is not something a run writes; {run_dir} not removed")
+            raise UsageError(
+                f"--overwrite: {entry} is not something a run writes; {run_dir} not removed"
+            )
     shutil.rmtree(run_dir)
 
 
@@ -148,7 +176,10 @@ def _stop_on_signals(runner):
         if runner.stop_signal is not None:
             os._exit(128 + signum)
         runner.request_stop(signum)
-        print(f"\nbin/train: signal {signum}: stopping after this update (again to quit at once)", file=sys.stderr)
+        print(
+            f"\nbin/train: signal {signum}: stopping after this update (again to quit at once)",
+            file=sys.stderr,
+        )
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -159,22 +190,53 @@ def _stop_on_signals(runner):
 
 
 def _evaluate_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="bin/evaluate", description="Evaluate a checkpoint (or a uniform random policy): raw game scores.")
+    p = _Parser(
+        prog="bin/evaluate",
+        description="Evaluate a checkpoint (or a uniform random policy): raw game scores.",
+    )
     p.add_argument("--checkpoint", help="a checkpoint directory, or a run directory (its newest)")
-    p.add_argument("--episodes", type=int, help="episodes per game (default: the run's eval_episodes)")
-    p.add_argument("--steps", type=int, help="instead of episodes: agent steps per game, mean of the episodes completed")
+    p.add_argument(
+        "--episodes", type=int, help="episodes per game (default: the run's eval_episodes)"
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        help="instead of episodes: agent steps per game, mean of the episodes completed",
+    )
     p.add_argument("--envs", type=int, help="parallel envs (default: the run's eval_envs)")
     p.add_argument("--games", help="comma-separated games (default: every task of the run)")
-    p.add_argument("--network", choices=("active", "kb", "column", "both"),
-                   help="which network acts (default and both: every network the run's own evaluations score: "
-                        "active and kb for P&C and TAPD, kb for Online EWC's one network, column for Progressive Nets)")
-    p.add_argument("--random", action="store_true", help="evaluate a uniform random policy instead (for normalisation)")
-    p.add_argument("--config", help="--random without --checkpoint: the YAML config whose env settings to use "
-                                    "(sticky actions, time limits; default: the paper's)")
-    p.add_argument("--sample", action="store_true", help="sample actions instead of the greedy argmax")
-    p.add_argument("--seed", type=int, help="seed of the evaluation envs and sampling (default: the run's seed)")
-    p.add_argument("--json", help="write the results here (default: <run>/evaluations/<what>-<time>.json)")
-    p.add_argument("--video", metavar="DIR", help="record episodes of the first game to MP4 files in DIR instead")
+    p.add_argument(
+        "--network",
+        choices=("active", "kb", "column", "both"),
+        help="which network acts (default and both: every network the run's own evaluations score: "
+        "active and kb for P&C and TAPD, kb for Online EWC's one network, column for Progressive Nets)",
+    )
+    p.add_argument(
+        "--random",
+        action="store_true",
+        help="evaluate a uniform random policy instead (for normalisation)",
+    )
+    p.add_argument(
+        "--config",
+        help="--random without --checkpoint: the YAML config whose env settings to use "
+        "(sticky actions, time limits; default: the paper's)",
+    )
+    p.add_argument(
+        "--sample", action="store_true", help="sample actions instead of the greedy argmax"
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        help="seed of the evaluation envs and sampling (default: the run's seed)",
+    )
+    p.add_argument(
+        "--json", help="write the results here (default: <run>/evaluations/<what>-<time>.json)"
+    )
+    p.add_argument(
+        "--video",
+        metavar="DIR",
+        help="record episodes of the first game to MP4 files in DIR instead",
+    )
     return p
 
 
@@ -200,29 +262,70 @@ def _evaluate(argv: list[str] | None) -> int:
         from tapd_jax.commands.video import record
 
         for net in nets:
-            files = record(cfg, act_for(games[0], net), games[0], Path(args.video), name=net,
-                           episodes=args.episodes or 1, seed=seed)
+            files = record(
+                cfg,
+                act_for(games[0], net),
+                games[0],
+                Path(args.video),
+                name=net,
+                episodes=args.episodes or 1,
+                seed=seed,
+            )
             print("\n".join(str(f) for f in files))
         return 0
     from tapd_jax.training.evaluation import evaluate
 
-    budget = {"agent_steps": args.steps} if args.steps else {"episodes": args.episodes or cfg.eval_episodes}
-    what = f"{budget.get('episodes', '')} episodes" if "episodes" in budget else f"{args.steps} agent steps"
+    budget = (
+        {"agent_steps": args.steps}
+        if args.steps
+        else {"episodes": args.episodes or cfg.eval_episodes}
+    )
+    what = (
+        f"{budget.get('episodes', '')} episodes"
+        if "episodes" in budget
+        else f"{args.steps} agent steps"
+    )
     source = "random policy" if args.random else f"checkpoint {path} (env step {meta['env_step']})"
     policy = "" if args.random else f", {'sampled' if args.sample else 'greedy'}"
     print(f"{source}, {what} per game{policy}, seed {seed}")
     width = max(16, *(len(g) + 2 for g in games))
-    print(f"{'game':<{width}}{'network':<9}{'episodes':>9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}")
+    print(
+        f"{'game':<{width}}{'network':<9}{'episodes':>9}{'mean':>10}{'std':>10}{'min':>10}{'max':>10}"
+    )
     rows = []
     for game in games:
         for net in nets:
-            result = evaluate(cfg, act_for(game, net), game, **budget, num_envs=args.envs or cfg.eval_envs, seed=seed)
+            result = evaluate(
+                cfg,
+                act_for(game, net),
+                game,
+                **budget,
+                num_envs=args.envs or cfg.eval_envs,
+                seed=seed,
+            )
             s = _stats(result.scores)
-            rows.append({"game": game, "network": net, "episodes": len(result.scores), "scores": result.scores,
-                         "agent_steps": result.agent_steps, **s})
-            print(f"{game:<{width}}{net:<9}{len(result.scores):>9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}")
-    out = {"checkpoint": str(path) if path else None, "env_step": meta["env_step"], "greedy": None if args.random else not args.sample, "random": args.random,
-           "seed": seed, **budget, "results": rows}
+            rows.append(
+                {
+                    "game": game,
+                    "network": net,
+                    "episodes": len(result.scores),
+                    "scores": result.scores,
+                    "agent_steps": result.agent_steps,
+                    **s,
+                }
+            )
+            print(
+                f"{game:<{width}}{net:<9}{len(result.scores):>9}{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}"
+            )
+    out = {
+        "checkpoint": str(path) if path else None,
+        "env_step": meta["env_step"],
+        "greedy": None if args.random else not args.sample,
+        "random": args.random,
+        "seed": seed,
+        **budget,
+        "results": rows,
+    }
     _write_evaluation(args, path, out)
     return 0
 
@@ -239,7 +342,9 @@ def _evaluation_target(args):
     meta, path = {"env_step": None, "position": {"laterals": False}}, None
     if args.checkpoint is not None:
         if args.config:
-            raise UsageError("--config is for --random without --checkpoint (a checkpoint has its own config)")
+            raise UsageError(
+                "--config is for --random without --checkpoint (a checkpoint has its own config)"
+            )
         path = ckpt.resolve(args.checkpoint)
         meta = ckpt.read_meta(path)
         cfg = config_lib.from_saved(meta["config"])
@@ -247,7 +352,11 @@ def _evaluation_target(args):
         if not args.games:
             raise UsageError("--random without --checkpoint needs --games")
         cfg = config_lib.load(args.config)
-    games = tuple(g.strip() for g in args.games.split(",") if g.strip()) if args.games else tuple(cfg.tasks)
+    games = (
+        tuple(g.strip() for g in args.games.split(",") if g.strip())
+        if args.games
+        else tuple(cfg.tasks)
+    )
     try:
         spec = run_spec(run_tasks(cfg) if path else games)
         for game in games:
@@ -267,8 +376,15 @@ def _evaluation_target(args):
             index = cfg.tasks.index(game) if game in cfg.tasks else len(agent.columns)
             if index >= len(agent.columns):
                 raise UsageError(f"{game}: no progressive column yet at this checkpoint")
-        return make_act(steps, agent, net, laterals=meta["position"]["laterals"], greedy=not args.sample,
-                        progressive=progressive, task_index=index)
+        return make_act(
+            steps,
+            agent,
+            net,
+            laterals=meta["position"]["laterals"],
+            greedy=not args.sample,
+            progressive=progressive,
+            task_index=index,
+        )
 
     return cfg, games, path, meta, act_for
 
@@ -281,7 +397,11 @@ def _write_evaluation(args, path: Path | None, out: dict) -> None:
         target = Path(args.json)
     elif path is not None:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-        target = path.parent.parent / "evaluations" / f"{'random' if args.random else 'step' + path.name}-{stamp}.json"
+        target = (
+            path.parent.parent
+            / "evaluations"
+            / f"{'random' if args.random else 'step' + path.name}-{stamp}.json"
+        )
     else:
         return
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -297,7 +417,9 @@ def _networks(asked: str | None, evaluated: tuple[str, ...]) -> tuple[str, ...]:
     if asked == "active" and evaluated == ("column",):
         return evaluated
     if asked not in evaluated:
-        raise UsageError(f"--network {asked}: this run's evaluations score {', '.join(evaluated)} (give one of them, or none)")
+        raise UsageError(
+            f"--network {asked}: this run's evaluations score {', '.join(evaluated)} (give one of them, or none)"
+        )
     return (asked,)
 
 
@@ -307,4 +429,9 @@ def _stats(scores: list[float]) -> dict[str, float]:
     a = np.asarray(scores, np.float64)
     if a.size == 0:  # no episode completed within the step budget
         return {"mean": float("nan"), "std": float("nan"), "min": float("nan"), "max": float("nan")}
-    return {"mean": float(a.mean()), "std": float(a.std()), "min": float(a.min()), "max": float(a.max())}
+    return {
+        "mean": float(a.mean()),
+        "std": float(a.std()),
+        "min": float(a.min()),
+        "max": float(a.max()),
+    }

@@ -20,7 +20,9 @@ from tapd_jax.envs.games import ACTION_MAPS, MINATAR_SPEC, derive_seed, is_atari
 from tapd_jax.envs.minatar import make_minatar_gym, minatar_frames
 
 
-def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int) -> list[Path]:
+def record(
+    cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int
+) -> list[Path]:
     """Play `episodes` episodes of `game` with `act` (evaluation.make_act; None: random); returns the MP4 files."""
     try:
         import moviepy  # noqa: F401
@@ -29,8 +31,9 @@ def record(cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed
     out_dir.mkdir(parents=True, exist_ok=True)
     prefix = f"{game}-{name}"
     env, action_map, frame = rendering_env(cfg, game)
-    env = gymnasium.wrappers.RecordVideo(env, str(out_dir), name_prefix=prefix, episode_trigger=lambda _: True,
-                                         disable_logger=True)
+    env = gymnasium.wrappers.RecordVideo(
+        env, str(out_dir), name_prefix=prefix, episode_trigger=lambda _: True, disable_logger=True
+    )
     key = jax.random.PRNGKey(derive_seed(seed, 0x71D))
     rng = np.random.default_rng(derive_seed(seed, 0x71E))
     try:
@@ -58,14 +61,25 @@ def rendering_env(cfg, game: str):
         import ale_py
 
         gymnasium.register_envs(ale_py)
-        env = gymnasium.make(f"ALE/{game}-v5", frameskip=1, repeat_action_probability=cfg.sticky_action_prob,
-                             render_mode="rgb_array", max_num_frames_per_episode=cfg.max_episode_frames)
-        env = gymnasium.wrappers.AtariPreprocessing(env, noop_max=cfg.noop_max, frame_skip=4, screen_size=84)
+        env = gymnasium.make(
+            f"ALE/{game}-v5",
+            frameskip=1,
+            repeat_action_probability=cfg.sticky_action_prob,
+            render_mode="rgb_array",
+            max_num_frames_per_episode=cfg.max_episode_frames,
+        )
+        env = gymnasium.wrappers.AtariPreprocessing(
+            env, noop_max=cfg.noop_max, frame_skip=4, screen_size=84
+        )
         env = gymnasium.wrappers.FrameStackObservation(env, 4)
         return env, np.asarray(ACTION_MAPS[game]), np.asarray
     if is_minatar(game):
-        env = make_minatar_gym(game, sticky_action_prob=cfg.sticky_action_prob, render_mode="rgb_array",
-                               max_episode_steps=cfg.max_episode_frames)  # the training envs' cut
+        env = make_minatar_gym(
+            game,
+            sticky_action_prob=cfg.sticky_action_prob,
+            render_mode="rgb_array",
+            max_episode_steps=cfg.max_episode_frames,
+        )  # the training envs' cut
         frame = lambda obs: minatar_frames(np.asarray(obs)[None])[0]  # noqa: E731
         return _MinAtarPixels(env), np.arange(MINATAR_SPEC.num_actions), frame
     env = gymnasium.make(game, render_mode="rgb_array")

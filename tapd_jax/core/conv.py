@@ -37,7 +37,9 @@ def _output_and_padding(size: int, k: int, s: int, padding: str) -> tuple[int, i
     """Output length and low-side padding of one spatial dimension (XLA's SAME: extra pad goes high)."""
     if padding == "VALID":
         if size < k:
-            raise ValueError(f"input of {size} is smaller than the kernel ({k}) of a VALID convolution")
+            raise ValueError(
+                f"input of {size} is smaller than the kernel ({k}) of a VALID convolution"
+            )
         return (size - k) // s + 1, 0
     if padding == "SAME":
         out = -(-size // s)
@@ -50,21 +52,36 @@ def conv2d_matmul(x: jax.Array, kernel: jax.Array, stride: int, padding: str) ->
     n, h, w, c = x.shape
     k, k2, c_in, f = kernel.shape
     if k != k2 or c_in != c:
-        raise ValueError(f"kernel {kernel.shape} does not fit a square convolution of input {x.shape}")
+        raise ValueError(
+            f"kernel {kernel.shape} does not fit a square convolution of input {x.shape}"
+        )
     s = stride
-    (oh, top), (ow, left) = _output_and_padding(h, k, s, padding), _output_and_padding(w, k, s, padding)
+    (oh, top), (ow, left) = (
+        _output_and_padding(h, k, s, padding),
+        _output_and_padding(w, k, s, padding),
+    )
     kp = -(-k // s) * s  # kernel size padded up to a multiple of the stride
     q = kp // s  # taps a side after space-to-depth
 
-    def fit(x, need_h, need_w):  # pad (SAME, and zeros under added taps) or crop (rows no output reads)
-        x = jnp.pad(x, ((0, 0), (top, max(need_h - h - top, 0)), (left, max(need_w - w - left, 0)), (0, 0)))
+    def fit(
+        x, need_h, need_w
+    ):  # pad (SAME, and zeros under added taps) or crop (rows no output reads)
+        x = jnp.pad(
+            x, ((0, 0), (top, max(need_h - h - top, 0)), (left, max(need_w - w - left, 0)), (0, 0))
+        )
         return x[:, :need_h, :need_w]
 
-    if k * k * c < q * q * f:  # im2col: the k*k strided slices, concatenated, are the smaller tensor
+    if (
+        k * k * c < q * q * f
+    ):  # im2col: the k*k strided slices, concatenated, are the smaller tensor
         x = fit(x, (oh - 1) * s + k, (ow - 1) * s + k)
         rows, cols = (oh - 1) * s + 1, (ow - 1) * s + 1
-        patches = jnp.concatenate([x[:, i : i + rows : s, j : j + cols : s] for i in range(k) for j in range(k)], axis=-1)
-        return (patches.reshape(n * oh * ow, k * k * c) @ kernel.reshape(k * k * c, f)).reshape(n, oh, ow, f)
+        patches = jnp.concatenate(
+            [x[:, i : i + rows : s, j : j + cols : s] for i in range(k) for j in range(k)], axis=-1
+        )
+        return (patches.reshape(n * oh * ow, k * k * c) @ kernel.reshape(k * k * c, f)).reshape(
+            n, oh, ow, f
+        )
 
     need_h, need_w = (oh - 1) * s + kp, (ow - 1) * s + kp  # a multiple of s
     x = fit(x, need_h, need_w)
@@ -81,10 +98,14 @@ def conv2d_matmul(x: jax.Array, kernel: jax.Array, stride: int, padding: str) ->
 
 
 def conv2d_xla(x: jax.Array, kernel: jax.Array, stride: int, padding: str) -> jax.Array:
-    return jax.lax.conv_general_dilated(x, kernel, (stride, stride), padding, dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return jax.lax.conv_general_dilated(
+        x, kernel, (stride, stride), padding, dimension_numbers=("NHWC", "HWIO", "NHWC")
+    )
 
 
-def conv2d(x: jax.Array, kernel: jax.Array, stride: int, padding: str, impl: str = "auto") -> jax.Array:
+def conv2d(
+    x: jax.Array, kernel: jax.Array, stride: int, padding: str, impl: str = "auto"
+) -> jax.Array:
     """The convolution the networks use: "auto" is "matmul" on the CPU and "xla" elsewhere (cuDNN
     is faster than any rewrite on a GPU). Decided when the function is traced."""
     if impl not in IMPLEMENTATIONS:
@@ -112,4 +133,3 @@ class Conv(nn.Module):
         kernel = self.param("kernel", self.kernel_init, (k, k, x.shape[-1], self.features))
         bias = self.param("bias", self.bias_init, (self.features,))
         return conv2d(x, kernel, self.stride, self.padding, self.impl) + bias
-

@@ -20,7 +20,14 @@ from tapd_jax.core.networks import Column
 FISHER_TARGETS = ("log_pi_advantage", "log_pi")
 
 
-def sample_objective(column: Column, params: Any, obs: jax.Array, action: jax.Array, advantage: jax.Array, target: str) -> jax.Array:
+def sample_objective(
+    column: Column,
+    params: Any,
+    obs: jax.Array,
+    action: jax.Array,
+    advantage: jax.Array,
+    target: str,
+) -> jax.Array:
     """log pi(a|s) * A for one sample (target "log_pi_advantage", the paper's), or log pi(a|s)."""
     logits, _, _ = column.apply(params, obs[None])
     logp = jax.nn.log_softmax(logits[0])[action]
@@ -43,7 +50,9 @@ def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
     """
     if target not in FISHER_TARGETS:
         raise ValueError(f"Fisher target must be one of {FISHER_TARGETS}, got {target!r}")
-    per_sample_grad = jax.vmap(jax.grad(partial(sample_objective, column), argnums=0), in_axes=(None, 0, 0, 0, None))
+    per_sample_grad = jax.vmap(
+        jax.grad(partial(sample_objective, column), argnums=0), in_axes=(None, 0, 0, 0, None)
+    )
 
     def batch_objective(params: Any, outputs_shift: dict | None, obs, actions, advantages):
         """sum_i obj_i, each Dense output shifted by `outputs_shift[path]` (zeros: the gradient
@@ -55,7 +64,9 @@ def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
             if isinstance(context.module, nn.Dense) and context.method_name == "__call__":
                 path = context.module.path
                 if args[0].ndim != 2 or path in inputs:
-                    raise ValueError(f"Dense {'/'.join(path)} must be applied once per sample to [B, features]")
+                    raise ValueError(
+                        f"Dense {'/'.join(path)} must be applied once per sample to [B, features]"
+                    )
                 inputs[path] = args[0]
                 if outputs_shift is not None:
                     out = out + outputs_shift[path]
@@ -64,17 +75,25 @@ def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
         with nn.intercept_methods(record_dense):
             logits, _, _ = column.apply(params, obs)
         logp = jnp.take_along_axis(jax.nn.log_softmax(logits), actions[:, None], axis=1)[:, 0]
-        objective = logp * jax.lax.stop_gradient(advantages) if target == "log_pi_advantage" else logp
+        objective = (
+            logp * jax.lax.stop_gradient(advantages) if target == "log_pi_advantage" else logp
+        )
         return jnp.sum(objective), inputs
 
     @jax.jit
-    def step(params: Any, obs: jax.Array, actions: jax.Array, advantages: jax.Array, weights: jax.Array) -> Any:
+    def step(
+        params: Any, obs: jax.Array, actions: jax.Array, advantages: jax.Array, weights: jax.Array
+    ) -> Any:
         chex.assert_rank([actions, advantages, weights], 1)
         # Dense layers: inputs x and output gradients delta from one batched backward pass
         shapes = jax.eval_shape(lambda: batch_objective(params, None, obs, actions, advantages)[1])
-        zeros = {path: jnp.zeros((x.shape[0], _dense_params(params, path)["kernel"].shape[1]), x.dtype)
-                 for path, x in shapes.items()}
-        deltas, inputs = jax.grad(batch_objective, argnums=1, has_aux=True)(params, zeros, obs, actions, advantages)
+        zeros = {
+            path: jnp.zeros((x.shape[0], _dense_params(params, path)["kernel"].shape[1]), x.dtype)
+            for path, x in shapes.items()
+        }
+        deltas, inputs = jax.grad(batch_objective, argnums=1, has_aux=True)(
+            params, zeros, obs, actions, advantages
+        )
         # the rest per sample; XLA drops the per-sample Dense gradients computed here, never used
         grads = per_sample_grad(params, obs, actions, advantages, target)
         sums = jax.tree.map(lambda g: jnp.tensordot(weights, g**2, axes=1), grads)

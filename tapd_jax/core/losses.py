@@ -24,7 +24,9 @@ def nstep_returns(
     R_t = r_t + gamma * (1 - terminal_t) * (truncated_t ? V(final obs_t) : R_{t+1}),
     R_T = bootstrap_value (the value of the observation after the rollout).
     """
-    chex.assert_rank([rewards, terminals, truncations, truncation_values, bootstrap_value], [2, 2, 2, 2, 1])
+    chex.assert_rank(
+        [rewards, terminals, truncations, truncation_values, bootstrap_value], [2, 2, 2, 2, 1]
+    )
     chex.assert_equal_shape([rewards, terminals, truncations, truncation_values])
 
     def back(next_return, xs):
@@ -36,7 +38,12 @@ def nstep_returns(
     _, returns = jax.lax.scan(
         back,
         bootstrap_value.astype(jnp.float32),
-        (rewards.astype(jnp.float32), terminals, truncations, truncation_values.astype(jnp.float32)),
+        (
+            rewards.astype(jnp.float32),
+            terminals,
+            truncations,
+            truncation_values.astype(jnp.float32),
+        ),
         reverse=True,
     )
     return returns
@@ -64,7 +71,9 @@ def a2c_loss(
     chex.assert_rank([logits, values, actions, returns], [2, 1, 1, 1])
     returns = jax.lax.stop_gradient(returns)
     advantages = returns - values
-    logp = jnp.take_along_axis(jax.nn.log_softmax(logits), actions[:, None].astype(jnp.int32), axis=-1)[:, 0]
+    logp = jnp.take_along_axis(
+        jax.nn.log_softmax(logits), actions[:, None].astype(jnp.int32), axis=-1
+    )[:, 0]
     policy_loss = -jnp.mean(jax.lax.stop_gradient(advantages) * logp)
     value_loss = jnp.mean(advantages**2)
     ent = jnp.mean(entropy(logits))
@@ -85,7 +94,9 @@ def forward_loss(phi_next: jax.Array, phi_next_pred: jax.Array) -> jax.Array:
     return jnp.sum((phi_next - phi_next_pred) ** 2, axis=-1)
 
 
-def distill_kl(teacher_logits: jax.Array, student_logits: jax.Array, *, temperature: float = 1.0) -> jax.Array:
+def distill_kl(
+    teacher_logits: jax.Array, student_logits: jax.Array, *, temperature: float = 1.0
+) -> jax.Array:
     """mean over the batch of KL(pi_teacher || pi_student), both softmax(logits / temperature).
 
     teacher = the active column, student = the KB (paper eq. Distill: D_KL(pi_active || pi_kb)).
@@ -99,7 +110,9 @@ def distill_kl(teacher_logits: jax.Array, student_logits: jax.Array, *, temperat
 
 def ewc_penalty(params, anchor, fisher, *, ewc_lambda: float | jax.Array) -> jax.Array:
     """(lambda / 2) * sum_i F_i (theta_i - theta*_i)^2 over every parameter of the tree."""
-    terms = jax.tree.map(lambda p, a, f: jnp.sum(f * (p - jax.lax.stop_gradient(a)) ** 2), params, anchor, fisher)
+    terms = jax.tree.map(
+        lambda p, a, f: jnp.sum(f * (p - jax.lax.stop_gradient(a)) ** 2), params, anchor, fisher
+    )
     return 0.5 * ewc_lambda * sum(jax.tree.leaves(terms))
 
 

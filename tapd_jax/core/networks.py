@@ -43,7 +43,9 @@ def _preprocess(obs: jax.Array) -> jax.Array:
 
 def _torso(x: jax.Array) -> tuple[tuple, int]:
     if x.shape[1] not in TORSOS:
-        raise ValueError(f"no column torso for {x.shape[1]}x{x.shape[2]} frames (known sizes: {sorted(TORSOS)})")
+        raise ValueError(
+            f"no column torso for {x.shape[1]}x{x.shape[2]} frames (known sizes: {sorted(TORSOS)})"
+        )
     return TORSOS[x.shape[1]]
 
 
@@ -72,7 +74,9 @@ class Column(nn.Module):
     ) -> tuple[jax.Array, jax.Array, Activations]:
         if lateral is not None:
             if len(lateral) != self.lateral_columns:
-                raise ValueError(f"column reads {self.lateral_columns} lateral columns, got {len(lateral)}")
+                raise ValueError(
+                    f"column reads {self.lateral_columns} lateral columns, got {len(lateral)}"
+                )
             lateral = jax.tree.map(jax.lax.stop_gradient, list(lateral))
         acts: Activations = {}
         x = _preprocess(obs)
@@ -81,13 +85,21 @@ class Column(nn.Module):
             acts[name] = x
             if not lateral:
                 return x
-            return x + sum(make_adaptor(name=f"lat{j}_{name}")(lat[name]) for j, lat in enumerate(lateral))
+            return x + sum(
+                make_adaptor(name=f"lat{j}_{name}")(lat[name]) for j, lat in enumerate(lateral)
+            )
 
         if x.ndim == 4:
             convs, hidden = _torso(x)
             for name, feats, k, s in convs:
-                x = nn.relu(Conv(feats, k, s, "VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(x))
-                x = add_lateral(name, x, partial(Conv, feats, 1, kernel_init=_relu_init, bias_init=_zeros))
+                x = nn.relu(
+                    Conv(feats, k, s, "VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(
+                        x
+                    )
+                )
+                x = add_lateral(
+                    name, x, partial(Conv, feats, 1, kernel_init=_relu_init, bias_init=_zeros)
+                )
             x = x.reshape(x.shape[0], -1)
             hidden_sizes = (hidden,)
         else:
@@ -100,12 +112,23 @@ class Column(nn.Module):
             else:
                 adaptor = partial(nn.Dense, size, kernel_init=_relu_init, bias_init=_zeros)
             x = add_lateral(name, x, adaptor)
-        value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="critic")(x)
+        value = nn.Dense(
+            1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="critic"
+        )(x)
         # the value adaptor reads the other column's value: at init +-1 (orthogonal) it hands a fresh
         # column that value's scale; zeros (the default) starts it at the column's own value
-        value_init = _zeros if self.value_adaptor_init == "zeros" else nn.initializers.orthogonal(1.0)
-        value = add_lateral("value", value, partial(nn.Dense, 1, kernel_init=value_init, bias_init=_zeros))
-        logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), bias_init=_zeros, name="actor")(x)
+        value_init = (
+            _zeros if self.value_adaptor_init == "zeros" else nn.initializers.orthogonal(1.0)
+        )
+        value = add_lateral(
+            "value", value, partial(nn.Dense, 1, kernel_init=value_init, bias_init=_zeros)
+        )
+        logits = nn.Dense(
+            self.num_actions,
+            kernel_init=nn.initializers.orthogonal(0.01),
+            bias_init=_zeros,
+            name="actor",
+        )(x)
         acts["value"] = value
         return logits, value[:, 0], acts
 
@@ -129,13 +152,17 @@ def init_column(column: Column, key: jax.Array, obs: jax.Array) -> Any:
     return column.init(k_init, obs, [acts] * column.lateral_columns)
 
 
-def column_forward(column: Column, params: Any, kb_params: Any, obs: jax.Array, laterals: bool) -> tuple[jax.Array, jax.Array, Activations]:
+def column_forward(
+    column: Column, params: Any, kb_params: Any, obs: jax.Array, laterals: bool
+) -> tuple[jax.Array, jax.Array, Activations]:
     """The active column on obs, reading the KB's activations when `laterals` (a Python bool)."""
     lateral = [column.apply(kb_params, obs)[2]] if laterals else None
     return column.apply(params, obs, lateral)
 
 
-def progressive_forward(columns: Sequence[Column], params: Sequence[Any], obs: jax.Array) -> tuple[jax.Array, jax.Array, list[Activations]]:
+def progressive_forward(
+    columns: Sequence[Column], params: Sequence[Any], obs: jax.Array
+) -> tuple[jax.Array, jax.Array, list[Activations]]:
     """Progressive Nets: column k reads the activations of columns 0..k-1; returns the last one's
     logits and value, and every column's activations. Earlier columns enter under stop_gradient."""
     acts: list[Activations] = []
@@ -145,7 +172,9 @@ def progressive_forward(columns: Sequence[Column], params: Sequence[Any], obs: j
     return logits, value, acts
 
 
-FEATURES = 288  # 3 x 3 x 32 after five stride-2 SAME convs of an 84 x 84 frame, or two of a 10 x 10 one
+FEATURES = (
+    288  # 3 x 3 x 32 after five stride-2 SAME convs of an 84 x 84 frame, or two of a 10 x 10 one
+)
 ENCODER_CONVS = {84: 5, 10: 2}  # frame size -> stride-2 SAME convs of 32 3x3 down to 3 x 3
 
 
@@ -162,7 +191,9 @@ class ForwardModel(nn.Module):
     def setup(self) -> None:
         self.encoder = _Encoder(self.mlp_hidden)
         self.pred_hidden = nn.Dense(256, kernel_init=_relu_init, bias_init=_zeros)
-        self.pred_out = nn.Dense(FEATURES, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros)
+        self.pred_out = nn.Dense(
+            FEATURES, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros
+        )
 
     def encode(self, obs: jax.Array) -> jax.Array:
         return self.encoder(obs)

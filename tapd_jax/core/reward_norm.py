@@ -43,8 +43,12 @@ class RewardStats:
 
 
 def init_stats(num_envs: int) -> RewardStats:
-    return RewardStats(count=jnp.float32(0.0), mean=jnp.float32(0.0), var=jnp.float32(1.0),
-                       discounted=jnp.zeros((num_envs,), jnp.float32))
+    return RewardStats(
+        count=jnp.float32(0.0),
+        mean=jnp.float32(0.0),
+        var=jnp.float32(1.0),
+        discounted=jnp.zeros((num_envs,), jnp.float32),
+    )
 
 
 def merge(stats: RewardStats, values: jax.Array) -> RewardStats:
@@ -60,7 +64,9 @@ def merge(stats: RewardStats, values: jax.Array) -> RewardStats:
     return stats.replace(count=total, mean=mean, var=m2 / total)
 
 
-def discounted_returns(start: jax.Array, rewards: jax.Array, dones: jax.Array, gamma: float) -> jax.Array:
+def discounted_returns(
+    start: jax.Array, rewards: jax.Array, dones: jax.Array, gamma: float
+) -> jax.Array:
     """G_t = r_t + gamma (1 - done_{t-1}) G_{t-1} per env, from G_{-1} = start; rewards [T, N] -> [T, N]."""
 
     def step(g, xs):
@@ -73,7 +79,9 @@ def discounted_returns(start: jax.Array, rewards: jax.Array, dones: jax.Array, g
     return out
 
 
-def update(stats: RewardStats, rewards: jax.Array, dones: jax.Array, *, norm: str, gamma: float) -> RewardStats:
+def update(
+    stats: RewardStats, rewards: jax.Array, dones: jax.Array, *, norm: str, gamma: float
+) -> RewardStats:
     """The statistics after a rollout's rewards [T, N] (dones [T, N]: where a return is cut; all
     False for a non-episodic return). `none` tracks nothing."""
     if norm == "standardise":

@@ -49,7 +49,11 @@ class TrainState:
 
     def apply_gradients(self, grads: Any, tx: optax.GradientTransformation) -> TrainState:
         updates, opt_state = tx.update(grads, self.opt_state, self.params)
-        return self.replace(params=optax.apply_updates(self.params, updates), opt_state=opt_state, step=self.step + 1)
+        return self.replace(
+            params=optax.apply_updates(self.params, updates),
+            opt_state=opt_state,
+            step=self.step + 1,
+        )
 
 
 @struct.dataclass
@@ -64,7 +68,9 @@ class AgentState:
     anchor: Any  # theta*: the KB's parameters at the last Fisher phase (after its compress, or its task)
     key: jax.Array
     columns: tuple = ()  # Progressive Nets: one train state per task column, column k reading columns 0..k-1
-    intrinsic: RewardStats | None = None  # running statistics of the intrinsic reward (task-agnostic phase)
+    intrinsic: RewardStats | None = (
+        None  # running statistics of the intrinsic reward (task-agnostic phase)
+    )
 
 
 @struct.dataclass
@@ -85,7 +91,9 @@ class AgentStateV2:
         return cls(**{f.name: getattr(agent, f.name) for f in dataclasses.fields(cls)})
 
     def upgraded(self, intrinsic: RewardStats | None) -> AgentState:
-        return AgentState(**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)}, intrinsic=intrinsic)
+        return AgentState(
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(self)}, intrinsic=intrinsic
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +113,9 @@ class RunPosition:
 
     def advanced(self, env_steps: int) -> RunPosition:
         """After an update of `env_steps` env steps."""
-        return self.replace(env_step=self.env_step + env_steps, phase_steps_done=self.phase_steps_done + env_steps)
+        return self.replace(
+            env_step=self.env_step + env_steps, phase_steps_done=self.phase_steps_done + env_steps
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -118,8 +128,12 @@ class RunPosition:
 def make_column(cfg, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
     """The column of this config (active column, KB with lateral_columns=0, a Progressive column)."""
     actions = spec_or_actions if isinstance(spec_or_actions, int) else spec_or_actions.num_actions
-    return Column(actions, tuple(cfg.mlp_hidden), lateral_columns=lateral_columns,
-                  value_adaptor_init=cfg.value_adaptor_init)
+    return Column(
+        actions,
+        tuple(cfg.mlp_hidden),
+        lateral_columns=lateral_columns,
+        value_adaptor_init=cfg.value_adaptor_init,
+    )
 
 
 def networks(cfg, spec: EnvSpec) -> tuple[Column, ForwardModel]:
@@ -178,7 +192,8 @@ def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
         anchor=kb.params,
         key=key,
         columns=tuple(
-            new_progressive_column(cfg, spec, k, jax.random.fold_in(key, 1000 + k)) for k in range(progressive_columns)
+            new_progressive_column(cfg, spec, k, jax.random.fold_in(key, 1000 + k))
+            for k in range(progressive_columns)
         ),
         intrinsic=init_stats(cfg.num_processes),
     )
@@ -193,8 +208,12 @@ def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
     def take_critic(path, mine, new):
         return new if "critic" in jax.tree_util.keystr(path) else mine
 
-    kb = agent.kb.replace(params=jax.tree_util.tree_map_with_path(take_critic, agent.kb.params, fresh.params),
-                          opt_state=jax.tree_util.tree_map_with_path(take_critic, agent.kb.opt_state, fresh.opt_state))
+    kb = agent.kb.replace(
+        params=jax.tree_util.tree_map_with_path(take_critic, agent.kb.params, fresh.params),
+        opt_state=jax.tree_util.tree_map_with_path(
+            take_critic, agent.kb.opt_state, fresh.opt_state
+        ),
+    )
     return agent.replace(kb=kb, key=key)
 
 

@@ -36,14 +36,20 @@ class A2CSteps:
     """The jitted functions of the active column for one network architecture and config."""
 
     act: Callable[..., tuple[jax.Array, jax.Array, jax.Array]]
-    act_keeping_kb: Callable[..., tuple[jax.Array, jax.Array, jax.Array, Any]]  # act with laterals, + KB activations
+    act_keeping_kb: Callable[
+        ..., tuple[jax.Array, jax.Array, jax.Array, Any]
+    ]  # act with laterals, + KB activations
     value: Callable[..., jax.Array]
     advantages: Callable[..., jax.Array]
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
-    update_ewc: Callable[..., tuple[TrainState, dict[str, jax.Array]]]  # the Online EWC baseline's step
+    update_ewc: Callable[
+        ..., tuple[TrainState, dict[str, jax.Array]]
+    ]  # the Online EWC baseline's step
 
 
-def a2c_step(forward: Callable, state: TrainState, batch: Rollout, tx, cfg, penalty: Callable | None = None):
+def a2c_step(
+    forward: Callable, state: TrainState, batch: Rollout, tx, cfg, penalty: Callable | None = None
+):
     """One A2C step (un-jitted, to compose): `forward(params, obs) -> (logits, values)` is the
     network being trained; `penalty(params)` an extra loss term (online EWC). -> (state, metrics)."""
     steps, envs = batch.actions.shape
@@ -53,8 +59,12 @@ def a2c_step(forward: Callable, state: TrainState, batch: Rollout, tx, cfg, pena
         logits, values = forward(params, obs)
         values = values.reshape(steps + 1, envs)
         returns = nstep_returns(
-            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values,
-            jax.lax.stop_gradient(values[-1]), gamma=cfg.gamma,
+            batch.rewards,
+            batch.terminals,
+            batch.truncations,
+            batch.truncation_values,
+            jax.lax.stop_gradient(values[-1]),
+            gamma=cfg.gamma,
         )
         loss, metrics = a2c_loss(
             logits[: steps * envs],
@@ -82,7 +92,15 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
     tx = make_optimizer(cfg)
 
     @partial(jax.jit, static_argnames=("laterals", "greedy"))
-    def act(params: Any, kb_params: Any, obs: jax.Array, key: jax.Array, *, laterals: bool, greedy: bool = False):
+    def act(
+        params: Any,
+        kb_params: Any,
+        obs: jax.Array,
+        key: jax.Array,
+        *,
+        laterals: bool,
+        greedy: bool = False,
+    ):
         """Actions [N] (sampled, or argmax when greedy) and values [N]; returns the next key."""
         logits, values, _ = column_forward(column, params, kb_params, obs, laterals)
         actions, key = _choose(logits, key, greedy)
@@ -105,35 +123,61 @@ def make_a2c_steps(column: Column, cfg) -> A2CSteps:
         """n-step advantages R_t - V(s_t) [T, N] of a rollout under these parameters."""
         steps, envs = batch.actions.shape
         obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-        values = column_forward(column, params, kb_params, obs, laterals)[1].reshape(steps + 1, envs)
+        values = column_forward(column, params, kb_params, obs, laterals)[1].reshape(
+            steps + 1, envs
+        )
         returns = nstep_returns(
-            batch.rewards, batch.terminals, batch.truncations, batch.truncation_values, values[-1], gamma=gamma
+            batch.rewards,
+            batch.terminals,
+            batch.truncations,
+            batch.truncation_values,
+            values[-1],
+            gamma=gamma,
         )
         return returns - values[:-1]
 
-    def forward_reading_kb(params: Any, kb_params: Any, obs: jax.Array, batch: Rollout, laterals: bool):
+    def forward_reading_kb(
+        params: Any, kb_params: Any, obs: jax.Array, batch: Rollout, laterals: bool
+    ):
         if not laterals or batch.kb_activations is None:
             return column_forward(column, params, kb_params, obs, laterals)[:2]
         # the KB activations kept while acting cover obs[:T]; only the bootstrap obs[T] is new
         last = column.apply(kb_params, batch.obs[-1])[2]
-        kb_acts = jax.tree.map(lambda kept, new: jnp.concatenate([kept.reshape(-1, *new.shape[1:]), new]),
-                               batch.kb_activations, last)
+        kb_acts = jax.tree.map(
+            lambda kept, new: jnp.concatenate([kept.reshape(-1, *new.shape[1:]), new]),
+            batch.kb_activations,
+            last,
+        )
         return column.apply(params, obs, [kb_acts])[:2]
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool):
         """One A2C step on a rollout; the KB is read (under stop_gradient) but never moved."""
-        return a2c_step(lambda params, obs: forward_reading_kb(params, kb_params, obs, batch, laterals), state, batch, tx, cfg)
+        return a2c_step(
+            lambda params, obs: forward_reading_kb(params, kb_params, obs, batch, laterals),
+            state,
+            batch,
+            tx,
+            cfg,
+        )
 
     @jax.jit
-    def update_ewc(state: TrainState, batch: Rollout, fisher: Any, anchor: Any, ewc_lambda: jax.Array):
+    def update_ewc(
+        state: TrainState, batch: Rollout, fisher: Any, anchor: Any, ewc_lambda: jax.Array
+    ):
         """Online EWC (the baseline): A2C of one plain column (no laterals) plus (lambda/2) sum F (theta - theta*)^2."""
         forward = lambda params, obs: column.apply(params, obs)[:2]  # noqa: E731
         penalty = lambda params: ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)  # noqa: E731
         return a2c_step(forward, state, batch, tx, cfg, penalty)
 
-    return A2CSteps(act=act, act_keeping_kb=act_keeping_kb, value=value, advantages=advantages, update=update,
-                    update_ewc=update_ewc)
+    return A2CSteps(
+        act=act,
+        act_keeping_kb=act_keeping_kb,
+        value=value,
+        advantages=advantages,
+        update=update,
+        update_ewc=update_ewc,
+    )
 
 
 def _choose(logits: jax.Array, key: jax.Array, greedy: bool) -> tuple[jax.Array, jax.Array]:
@@ -188,9 +232,21 @@ def make_distill_step(column: Column, cfg):
     tx = make_optimizer(cfg)
 
     @partial(jax.jit, static_argnames=("laterals",))
-    def update(kb: TrainState, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, value_coef, *,
-               laterals: bool):
-        teacher_logits, teacher_values, _ = column_forward(column, active_params, teacher_kb_params, obs, laterals)
+    def update(
+        kb: TrainState,
+        active_params,
+        teacher_kb_params,
+        obs,
+        fisher,
+        anchor,
+        ewc_lambda,
+        value_coef,
+        *,
+        laterals: bool,
+    ):
+        teacher_logits, teacher_values, _ = column_forward(
+            column, active_params, teacher_kb_params, obs, laterals
+        )
 
         def loss_fn(params):
             logits, values, _ = column.apply(params, obs)
@@ -198,9 +254,14 @@ def make_distill_step(column: Column, cfg):
             value_loss = jnp.mean((values - jax.lax.stop_gradient(teacher_values)) ** 2)
             ewc = ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)
             loss = kl + value_coef * value_loss + ewc
-            return loss, {"loss": loss, "kl": kl, "value_loss": value_loss, "ewc": ewc,
-                          "kb_value_abs_mean": jnp.mean(jnp.abs(values)),
-                          "teacher_value_abs_mean": jnp.mean(jnp.abs(teacher_values))}
+            return loss, {
+                "loss": loss,
+                "kl": kl,
+                "value_loss": value_loss,
+                "ewc": ewc,
+                "kb_value_abs_mean": jnp.mean(jnp.abs(values)),
+                "teacher_value_abs_mean": jnp.mean(jnp.abs(teacher_values)),
+            }
 
         grads, metrics = jax.grad(loss_fn, has_aux=True)(kb.params)
         metrics["grad_norm"] = optax.global_norm(grads)
@@ -218,13 +279,21 @@ FORWARD_TARGETS = ("stop_gradient", "gradient", "frozen")
 class ExploreSteps:
     """Jitted steps of the task-agnostic phase: intrinsic rewards and the joint explore update."""
 
-    forward_loss: Callable[..., tuple[jax.Array, Any]]  # (forward params, batch) -> (L_forward, per-sample parts)
-    rewards: Callable[..., tuple[jax.Array, dict[str, jax.Array]]]  # raw r_i = log(L_forward + eps), [T, N]
-    intrinsic_batch: Callable[..., tuple[Rollout, dict[str, jax.Array]]]  # the rollout as the explore A2C sees it
+    forward_loss: Callable[
+        ..., tuple[jax.Array, Any]
+    ]  # (forward params, batch) -> (L_forward, per-sample parts)
+    rewards: Callable[
+        ..., tuple[jax.Array, dict[str, jax.Array]]
+    ]  # raw r_i = log(L_forward + eps), [T, N]
+    intrinsic_batch: Callable[
+        ..., tuple[Rollout, dict[str, jax.Array]]
+    ]  # the rollout as the explore A2C sees it
     update: Callable[..., tuple[TrainState, TrainState, RewardStats, dict[str, jax.Array]]]
 
 
-def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2CSteps) -> ExploreSteps:
+def make_explore_steps(
+    column: Column, forward_model: ForwardModel, cfg, a2c: A2CSteps
+) -> ExploreSteps:
     """A2C of the active column on r_i = log(L_forward + eps) alone, and the forward model's step.
 
     L_forward = ||phi(s_{t+1}) - F(phi(s_t), a_t)||^2 per transition. Target features are under
@@ -237,7 +306,9 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
     returns at terminals would pay the agent to die. The rollout's extrinsic rewards are never read.
     """
     if cfg.forward_target not in FORWARD_TARGETS:
-        raise ValueError(f"forward_target must be one of {FORWARD_TARGETS}, got {cfg.forward_target!r}")
+        raise ValueError(
+            f"forward_target must be one of {FORWARD_TARGETS}, got {cfg.forward_target!r}"
+        )
     eps, target, episodic = cfg.intrinsic_eps, cfg.forward_target, cfg.intrinsic_episodic
     norm, gamma = cfg.intrinsic_reward_norm, cfg.gamma
     tx = make_optimizer(cfg)
@@ -245,11 +316,15 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
     def forward_loss_fn(params: Any, batch: Rollout):
         steps, envs = batch.actions.shape
         obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-        phi = forward_model.apply(params, obs, method=ForwardModel.encode).reshape(steps + 1, envs, -1)
+        phi = forward_model.apply(params, obs, method=ForwardModel.encode).reshape(
+            steps + 1, envs, -1
+        )
         phi_t, phi_next = phi[:-1].reshape(steps * envs, -1), phi[1:].reshape(steps * envs, -1)
         if target != "gradient":
             phi_next = jax.lax.stop_gradient(phi_next)
-        pred = forward_model.apply(params, phi_t, batch.actions.reshape(-1), method=ForwardModel.predict)
+        pred = forward_model.apply(
+            params, phi_t, batch.actions.reshape(-1), method=ForwardModel.predict
+        )
         per_sample = forward_loss(phi_next, pred)
         valid = ~batch.resets.reshape(-1)
         loss = jnp.sum(jnp.where(valid, per_sample, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
@@ -278,11 +353,17 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
         none = jnp.zeros_like(batch.terminals)
         return batch.replace(rewards=r, terminals=none, truncations=none)
 
-    def return_cuts(batch: Rollout) -> jax.Array:  # where the intrinsic return is cut (never, unless episodic)
-        return (batch.terminals | batch.truncations) if episodic else jnp.zeros_like(batch.terminals)
+    def return_cuts(
+        batch: Rollout,
+    ) -> jax.Array:  # where the intrinsic return is cut (never, unless episodic)
+        return (
+            (batch.terminals | batch.truncations) if episodic else jnp.zeros_like(batch.terminals)
+        )
 
     @jax.jit
-    def intrinsic_batch(forward_params: Any, stats: RewardStats, batch: Rollout) -> tuple[Rollout, dict[str, jax.Array]]:
+    def intrinsic_batch(
+        forward_params: Any, stats: RewardStats, batch: Rollout
+    ) -> tuple[Rollout, dict[str, jax.Array]]:
         """The rollout with intrinsic rewards under the current forward model, normalised with
         `stats` as they are (not updated), terminals and truncations cleared unless
         intrinsic_episodic (what the task-agnostic Fisher learns from)."""
@@ -290,24 +371,47 @@ def make_explore_steps(column: Column, forward_model: ForwardModel, cfg, a2c: A2
         return with_intrinsic_rewards(batch, reward_norm.normalise(stats, r, norm=norm)), metrics
 
     @partial(jax.jit, static_argnames=("laterals",))
-    def update(active: TrainState, forward: TrainState, stats: RewardStats, kb_params: Any, batch: Rollout, *, laterals: bool):
+    def update(
+        active: TrainState,
+        forward: TrainState,
+        stats: RewardStats,
+        kb_params: Any,
+        batch: Rollout,
+        *,
+        laterals: bool,
+    ):
         """Rewards from the forward model before its step, the statistics updated with them and the
         rewards normalised, then one A2C step and one forward step -> (active, forward, stats, metrics)."""
-        (loss, (per_sample, valid, phi_t)), grads = jax.value_and_grad(forward_loss_fn, has_aux=True)(forward.params, batch)
+        (loss, (per_sample, valid, phi_t)), grads = jax.value_and_grad(
+            forward_loss_fn, has_aux=True
+        )(forward.params, batch)
         if target == "frozen":
             grads = jax.tree_util.tree_map_with_path(
-                lambda path, g: jnp.zeros_like(g) if "encoder" in jax.tree_util.keystr(path) else g, grads
+                lambda path, g: jnp.zeros_like(g) if "encoder" in jax.tree_util.keystr(path) else g,
+                grads,
             )
         r, metrics = rewards_and_metrics(per_sample, valid, phi_t, batch.actions.shape)
         stats = reward_norm.update(stats, r, return_cuts(batch), norm=norm, gamma=gamma)
         r_learned = reward_norm.normalise(stats, r, norm=norm)
-        active, a2c_metrics = a2c.update(active, kb_params, with_intrinsic_rewards(batch, r_learned), laterals=laterals)
+        active, a2c_metrics = a2c.update(
+            active, kb_params, with_intrinsic_rewards(batch, r_learned), laterals=laterals
+        )
         forward = forward.apply_gradients(grads, tx)
         metrics = {
-            **a2c_metrics, **metrics, "forward_loss": loss, "forward_grad_norm": optax.global_norm(grads),
-            "forward_param_norm": optax.global_norm(forward.params), "intrinsic_reward_learned": jnp.mean(r_learned),
-            "intrinsic_norm_mean": stats.mean, "intrinsic_norm_std": jnp.sqrt(stats.var),
+            **a2c_metrics,
+            **metrics,
+            "forward_loss": loss,
+            "forward_grad_norm": optax.global_norm(grads),
+            "forward_param_norm": optax.global_norm(forward.params),
+            "intrinsic_reward_learned": jnp.mean(r_learned),
+            "intrinsic_norm_mean": stats.mean,
+            "intrinsic_norm_std": jnp.sqrt(stats.var),
         }
         return active, forward, stats, metrics
 
-    return ExploreSteps(forward_loss=forward_loss_fn, rewards=rewards, intrinsic_batch=intrinsic_batch, update=update)
+    return ExploreSteps(
+        forward_loss=forward_loss_fn,
+        rewards=rewards,
+        intrinsic_batch=intrinsic_batch,
+        update=update,
+    )

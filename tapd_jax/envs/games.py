@@ -11,7 +11,9 @@ import numpy as np
 
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
 # MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace without a version
-MINATAR_GAMES = tuple(f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Freeway", "Asterix", "Seaquest"))
+MINATAR_GAMES = tuple(
+    f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Freeway", "Asterix", "Seaquest")
+)
 
 # random-policy raw scores of the five MinAtar games (100 episodes each, sticky actions 0.1)
 RANDOM_SCORES = Path(__file__).with_name("random_scores.json")
@@ -78,7 +80,9 @@ def run_spec(tasks: tuple[str, ...]) -> EnvSpec:
     first = specs[tasks[0]]
     for t, s in specs.items():
         if s != first:
-            raise ValueError(f"task {t!r} has observations/actions {s}, unlike {tasks[0]!r} ({first})")
+            raise ValueError(
+                f"task {t!r} has observations/actions {s}, unlike {tasks[0]!r} ({first})"
+            )
     return first
 
 

@@ -67,7 +67,9 @@ class JaxMinAtar:
 
     def __post_init__(self):
         if not is_jax_native(self.task):
-            raise ValueError(f"{self.task} has no JAX-native source here (those are {', '.join(GYMNAX_IDS)})")
+            raise ValueError(
+                f"{self.task} has no JAX-native source here (those are {', '.join(GYMNAX_IDS)})"
+            )
 
     @property
     def spec(self):
@@ -79,8 +81,14 @@ class JaxMinAtar:
             from gymnax.wrappers.purerl import StickyActionWrapper
 
         env, params = gymnax.make(GYMNAX_IDS[self.task], use_minimal_action_set=False)
-        steps = min(self.max_episode_steps, FREEWAY_STEPS) if self.task == "MinAtar/Freeway" else self.max_episode_steps
-        return StickyActionWrapper(env, self.sticky_action_prob), params.replace(max_steps_in_episode=steps)
+        steps = (
+            min(self.max_episode_steps, FREEWAY_STEPS)
+            if self.task == "MinAtar/Freeway"
+            else self.max_episode_steps
+        )
+        return StickyActionWrapper(env, self.sticky_action_prob), params.replace(
+            max_steps_in_episode=steps
+        )
 
     @staticmethod
     def _frames(obs: jax.Array) -> jax.Array:
@@ -91,25 +99,41 @@ class JaxMinAtar:
     def reset(self, seed: int) -> tuple[EnvState, jax.Array]:
         env, params = self._env()
         key, sub = jax.random.split(jax.random.PRNGKey(seed))
-        obs, inner = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(sub, self.num_envs), params)
+        obs, inner = jax.vmap(env.reset, in_axes=(0, None))(
+            jax.random.split(sub, self.num_envs), params
+        )
         # strongly typed, as step returns them: a weakly typed leaf (gymnax's resets make one) would
         # give the rollout a second signature, so its second call would compile it again
-        inner = jax.tree.map(lambda x: jax.lax.convert_element_type(x, x.dtype) if hasattr(x, "dtype") else x, inner)
+        inner = jax.tree.map(
+            lambda x: jax.lax.convert_element_type(x, x.dtype) if hasattr(x, "dtype") else x, inner
+        )
         zeros = jnp.zeros(self.num_envs)
         return EnvState(inner, key, zeros, zeros.astype(jnp.int32)), self._frames(obs)
 
     def step(self, state: EnvState, actions: jax.Array) -> tuple[EnvState, StepOut]:
         env, params = self._env()
         key, sub = jax.random.split(state.key)
-        obs, inner, reward, terminated, truncated, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-            jax.random.split(sub, self.num_envs), state.inner, actions, params)
+        obs, inner, reward, terminated, truncated, info = jax.vmap(
+            env.step, in_axes=(0, 0, 0, None)
+        )(jax.random.split(sub, self.num_envs), state.inner, actions, params)
         if self.task == "MinAtar/Freeway" and self.max_episode_steps >= FREEWAY_STEPS:
-            terminated, truncated = terminated | truncated, jnp.zeros_like(truncated)  # the game's own end
+            terminated, truncated = (
+                terminated | truncated,
+                jnp.zeros_like(truncated),
+            )  # the game's own end
         truncated = truncated & ~terminated
         ended = terminated | truncated
         reward = reward.astype(jnp.float32)
         score, length = state.score + reward, state.length + 1
-        out = StepOut(self._frames(obs), reward, terminated, truncated, self._frames(info["final_observation"]),
-                      ended, score, length)
+        out = StepOut(
+            self._frames(obs),
+            reward,
+            terminated,
+            truncated,
+            self._frames(info["final_observation"]),
+            ended,
+            score,
+            length,
+        )
         keep = ~ended
         return EnvState(inner, key, jnp.where(keep, score, 0.0), jnp.where(keep, length, 0)), out

@@ -19,7 +19,14 @@ import dataclasses
 import gymnasium
 import numpy as np
 
-from tapd_jax.envs.games import ACTION_MAPS, MINATAR_SPEC, derive_seed, env_spec, is_atari, is_minatar
+from tapd_jax.envs.games import (
+    ACTION_MAPS,
+    MINATAR_SPEC,
+    derive_seed,
+    env_spec,
+    is_atari,
+    is_minatar,
+)
 from tapd_jax.envs.minatar import MinAtarVector
 
 
@@ -74,8 +81,12 @@ class MetaEnv:
             )
             self._action_map = np.asarray(ACTION_MAPS[task], dtype=np.int64)
         elif is_minatar(task):
-            self._env = MinAtarVector(task, num_envs, sticky_action_prob=sticky_action_prob,
-                                      max_episode_steps=max_episode_frames)
+            self._env = MinAtarVector(
+                task,
+                num_envs,
+                sticky_action_prob=sticky_action_prob,
+                max_episode_steps=max_episode_frames,
+            )
             self._action_map = np.arange(MINATAR_SPEC.num_actions, dtype=np.int64)
         else:
             self._env = gymnasium.make_vec(
@@ -131,7 +142,9 @@ class MetaEnv:
                 final_obs[i] = info["final_obs"][i]
         truncated = trunc & ~term
         envs = np.flatnonzero(ended).tolist()
-        return StepOut(self._cast(obs), reward, terminal, truncated, final_obs, envs, scores, lengths)
+        return StepOut(
+            self._cast(obs), reward, terminal, truncated, final_obs, envs, scores, lengths
+        )
 
     def _cast(self, obs: np.ndarray) -> np.ndarray:
         return np.asarray(obs, dtype=self.spec.obs_dtype)
@@ -140,7 +153,9 @@ class MetaEnv:
         self._env.close()
 
 
-def make_env(cfg, task: str, seed: int, *, training: bool = True, num_envs: int | None = None) -> MetaEnv:
+def make_env(
+    cfg, task: str, seed: int, *, training: bool = True, num_envs: int | None = None
+) -> MetaEnv:
     return MetaEnv(
         task,
         num_envs or cfg.num_processes,

@@ -74,17 +74,25 @@ class MinAtarVector:
     (minatar's one RandomState serves sticky actions and game randomness); resets continue it.
     """
 
-    def __init__(self, task: str, num_envs: int, *, sticky_action_prob: float, max_episode_steps: int):
+    def __init__(
+        self, task: str, num_envs: int, *, sticky_action_prob: float, max_episode_steps: int
+    ):
         Environment = import_minatar().Environment
 
-        module = {"SpaceInvaders": "space_invaders"}.get(task.split("/")[1], task.split("/")[1].lower())
+        module = {"SpaceInvaders": "space_invaders"}.get(
+            task.split("/")[1], task.split("/")[1].lower()
+        )
         self.num_envs, self.max_episode_steps = num_envs, max_episode_steps
-        self.envs = [Environment(module, sticky_action_prob=sticky_action_prob) for _ in range(num_envs)]
+        self.envs = [
+            Environment(module, sticky_action_prob=sticky_action_prob) for _ in range(num_envs)
+        ]
         self.channels = self.envs[0].n_channels
         self._steps = np.zeros(num_envs, np.int64)
 
     def _obs(self) -> np.ndarray:
-        return minatar_frames(np.stack([env.state() for env in self.envs]))  # one copy for all envs, not one each
+        return minatar_frames(
+            np.stack([env.state() for env in self.envs])
+        )  # one copy for all envs, not one each
 
     def reset(self, seed: int | None = None):
         for i, env in enumerate(self.envs):

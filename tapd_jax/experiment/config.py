@@ -55,84 +55,153 @@ def _field(default: Any, doc: str, **kw: Any) -> Any:
 class Config:
     # ---- the paper's hyperparameter table ----
     agnostic_phase: bool = _field(
-        False, "Run the task-agnostic phase before the tasks: true means method tapd (and method tapd sets it)."
+        False,
+        "Run the task-agnostic phase before the tasks: true means method tapd (and method tapd sets it).",
     )
     batch_size_fisher: int = _field(32, "Samples per batch of the Fisher estimate.", positive=True)
     eval_steps: int = _field(100_000, "Agent steps per task of an evaluation.", positive=True)
     ewc_lambda: float = _field(2.0, "Importance lambda of the online-EWC penalty.")
-    ewc_gamma: float = _field(0.3, "Forgetting factor of the online Fisher: F <- gamma F_old + F_new.")
+    ewc_gamma: float = _field(
+        0.3, "Forgetting factor of the online Fisher: F <- gamma F_old + F_new."
+    )
     gamma: float = _field(0.99, "Discount factor for rewards.")
     ewc_start: int = _field(150_000, "Env steps of a compress phase before the EWC penalty is on.")
     entropy_coef: float = _field(0.01, "Entropy term coefficient of the A2C loss.")
     lr: float = _field(7e-4, "RMSprop learning rate.", positive=True)
-    eps: float = _field(1e-5, "RMSprop epsilon (outside the square root, as PyTorch).", positive=True)
+    eps: float = _field(
+        1e-5, "RMSprop epsilon (outside the square root, as PyTorch).", positive=True
+    )
     alpha: float = _field(0.99, "RMSprop smoothing constant (PyTorch's alpha, optax's decay).")
-    num_env_steps_agnostic: int = _field(300_000, "Env steps of each task-agnostic explore phase.", positive=True)
-    num_env_steps_compress: int = _field(300_000, "Env steps of each compress phase (T_kb).", positive=True)
+    num_env_steps_agnostic: int = _field(
+        300_000, "Env steps of each task-agnostic explore phase.", positive=True
+    )
+    num_env_steps_compress: int = _field(
+        300_000, "Env steps of each compress phase (T_kb).", positive=True
+    )
     num_env_steps_agnostic_compress: int = _field(
         300_000, "Env steps of each compress phase of the task-agnostic phase.", positive=True
     )
-    num_env_steps_progress: int = _field(2_500_000, "Env steps of each progress phase (T_active).", positive=True)
+    num_env_steps_progress: int = _field(
+        2_500_000, "Env steps of each progress phase (T_active).", positive=True
+    )
     num_processes: int = _field(10, "Parallel environments.", positive=True)
     num_visits: int = _field(3, "Visits to every task.", positive=True)
     value_loss_coef: float = _field(0.5, "Value loss coefficient of the A2C loss.")
     max_grad_norm: float = _field(0.5, "Global-norm gradient clip.", positive=True)
     num_steps_fisher: int = _field(100, "Batches of the Fisher estimate (T_Fisher).", positive=True)
-    num_steps: int = _field(20, "Rollout length per environment (n of the n-step return).", positive=True)
+    num_steps: int = _field(
+        20, "Rollout length per environment (n of the n-step return).", positive=True
+    )
     num_samples_drawn: int = _field(25, "Games drawn in the task-agnostic phase.", positive=True)
-    agnostic_tasks: tuple[str, ...] = _field(("SpaceInvaders", "BeamRider"), "Games of the task-agnostic phase.")
-    tasks: tuple[str, ...] = _field(ATARI_GAMES, "Tasks of the progress and compress phases, in order.")
+    agnostic_tasks: tuple[str, ...] = _field(
+        ("SpaceInvaders", "BeamRider"), "Games of the task-agnostic phase."
+    )
+    tasks: tuple[str, ...] = _field(
+        ATARI_GAMES, "Tasks of the progress and compress phases, in order."
+    )
     # ---- choices the paper leaves open ----
-    distill_temperature: float = _field(1.0, "Temperature of both policies in the distillation KL.", positive=True)
-    distill_value_coef: float = _field(0.5, "Weight of regressing the KB value onto the active column's (paper silent).")
-    compress_actor: str = _field("kb", "Who acts in a compress phase: kb (paper Algorithm 2) or active (reference code).")
-    fisher_target: str = _field("log_pi_advantage", "Per-sample Fisher of log pi * A (paper) or log_pi (classical EWC).")
-    fisher_minmax: bool = _field(False, "Per-tensor min-max normalise each new Fisher (the authors' code).")
+    distill_temperature: float = _field(
+        1.0, "Temperature of both policies in the distillation KL.", positive=True
+    )
+    distill_value_coef: float = _field(
+        0.5, "Weight of regressing the KB value onto the active column's (paper silent)."
+    )
+    compress_actor: str = _field(
+        "kb", "Who acts in a compress phase: kb (paper Algorithm 2) or active (reference code)."
+    )
+    fisher_target: str = _field(
+        "log_pi_advantage", "Per-sample Fisher of log pi * A (paper) or log_pi (classical EWC)."
+    )
+    fisher_minmax: bool = _field(
+        False, "Per-tensor min-max normalise each new Fisher (the authors' code)."
+    )
     fisher_advantage_norm: bool = _field(
-        True, "Divide each Fisher rollout's advantages by their root mean square, so the Fisher is free of the "
-        "reward scale (false: the paper's log pi * A).")
+        True,
+        "Divide each Fisher rollout's advantages by their root mean square, so the Fisher is free of the "
+        "reward scale (false: the paper's log pi * A).",
+    )
     ewc_penalty_gamma: bool = _field(
-        False, "EWC penalty (lambda/2) ewc_gamma F ||theta - theta*||^2 as the paper's eq. 10 writes it (false: "
-        "without ewc_gamma, as its Algorithm 1).")
-    variation: int = _field(1, "TAPD variation (paper Section 4.2): 1 draws games, 2 one game, 3 one explore.")
-    intrinsic_eps: float = _field(1e-6, "eps of the intrinsic reward log(L_forward + eps).", positive=True)
+        False,
+        "EWC penalty (lambda/2) ewc_gamma F ||theta - theta*||^2 as the paper's eq. 10 writes it (false: "
+        "without ewc_gamma, as its Algorithm 1).",
+    )
+    variation: int = _field(
+        1, "TAPD variation (paper Section 4.2): 1 draws games, 2 one game, 3 one explore."
+    )
+    intrinsic_eps: float = _field(
+        1e-6, "eps of the intrinsic reward log(L_forward + eps).", positive=True
+    )
     forward_target: str = _field(
-        "stop_gradient", "Forward-model target features: stop_gradient, gradient (reference code) or frozen (random encoder)."
+        "stop_gradient",
+        "Forward-model target features: stop_gradient, gradient (reference code) or frozen (random encoder).",
     )
     intrinsic_reward_norm: str = _field(
-        "return_std", "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of the "
+        "return_std",
+        "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of the "
         "discounted intrinsic return, Burda et al. 2018), standardise (running mean and std of the reward), "
         "batch_centre (minus the rollout's mean, over a running std of the centred rewards) or centred_return_std "
         "(minus the rollout's mean, over a running std of the centred rewards' discounted return); "
-        "tapd_jax/reward_norm.py.")
+        "tapd_jax/reward_norm.py.",
+    )
     agnostic_kb_value: str = _field(
-        "none", "The KB's value in task-agnostic compresses: regress (onto the explorer's intrinsic value, as every "
+        "none",
+        "The KB's value in task-agnostic compresses: regress (onto the explorer's intrinsic value, as every "
         "compress), none (no value regression there) or reset (regress, then re-initialise the KB's value head when "
-        "the task-agnostic phase ends).")
+        "the task-agnostic phase ends).",
+    )
     value_adaptor_init: str = _field(
-        "zeros", "Initial weight of the value lateral adaptor (a fresh column reading the KB's value): zeros, or "
-        "orthogonal (+-1, the other adaptors' init).")
-    intrinsic_episodic: bool = _field(False, "Cut intrinsic returns at terminals (default: non-episodic, Burda et al.).")
-    agnostic_new_column: bool = _field(True, "Each task-agnostic draw starts a new active column (paper); false keeps it.")
+        "zeros",
+        "Initial weight of the value lateral adaptor (a fresh column reading the KB's value): zeros, or "
+        "orthogonal (+-1, the other adaptors' init).",
+    )
+    intrinsic_episodic: bool = _field(
+        False, "Cut intrinsic returns at terminals (default: non-episodic, Burda et al.)."
+    )
+    agnostic_new_column: bool = _field(
+        True, "Each task-agnostic draw starts a new active column (paper); false keeps it."
+    )
     method: str = _field("progress-compress", f"Training method, one of {', '.join(METHODS)}.")
     seed: int = _field(0, "Seed of parameters, action sampling, environments and task draws.")
-    clip_rewards: bool = _field(True, "Give the learner sign(reward); raw scores are logged regardless.")
-    sticky_action_prob: float = _field(0.0, "Sticky actions: ALE repeat_action_probability (v5 registers 0.25); MinAtar's (0.1 in its paper).")
+    clip_rewards: bool = _field(
+        True, "Give the learner sign(reward); raw scores are logged regardless."
+    )
+    sticky_action_prob: float = _field(
+        0.0,
+        "Sticky actions: ALE repeat_action_probability (v5 registers 0.25); MinAtar's (0.1 in its paper).",
+    )
     minatar_source: str = _field(
-        "auto", "MinAtar games: auto (gymnax under lax.scan for Breakout, SpaceInvaders, Freeway, faster in the training "
-        "loop here; the reference on the host for the others) or host (the reference minatar for every game)."
+        "auto",
+        "MinAtar games: auto (gymnax under lax.scan for Breakout, SpaceInvaders, Freeway, faster in the training "
+        "loop here; the reference on the host for the others) or host (the reference minatar for every game).",
     )
     noop_max: int = _field(30, "Up to this many no-ops at an ALE reset.")
-    max_episode_frames: int = _field(108_000, "ALE frames (MinAtar: agent steps) before an episode is truncated.", positive=True)
-    mlp_hidden: tuple[int, ...] = _field((64, 64), "Hidden sizes of the MLP torso for vector observations.")
-    checkpoint_every: int = _field(250_000, "Env steps between checkpoints inside a phase.", positive=True)
-    keep_checkpoints: int = _field(3, "Rotating checkpoints kept (the end of every task visit or draw is always kept).", positive=True)
+    max_episode_frames: int = _field(
+        108_000, "ALE frames (MinAtar: agent steps) before an episode is truncated.", positive=True
+    )
+    mlp_hidden: tuple[int, ...] = _field(
+        (64, 64), "Hidden sizes of the MLP torso for vector observations."
+    )
+    checkpoint_every: int = _field(
+        250_000, "Env steps between checkpoints inside a phase.", positive=True
+    )
+    keep_checkpoints: int = _field(
+        3,
+        "Rotating checkpoints kept (the end of every task visit or draw is always kept).",
+        positive=True,
+    )
     log_every: int = _field(10, "Updates between rows of the training log.", positive=True)
-    eval_envs: int = _field(10, "Parallel envs of an evaluation (eval_steps are shared among them).", positive=True)
-    eval_episodes: int = _field(10, "Episodes of bin/evaluate when no count is given.", positive=True)
+    eval_envs: int = _field(
+        10, "Parallel envs of an evaluation (eval_steps are shared among them).", positive=True
+    )
+    eval_episodes: int = _field(
+        10, "Episodes of bin/evaluate when no count is given.", positive=True
+    )
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+        return {
+            f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+            for f in dataclasses.fields(self)
+        }
 
 
 FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -194,14 +263,20 @@ def validate(cfg: Config) -> Config:
                     f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
                 )
     if cfg.method not in METHODS:
-        raise ConfigError(f"config key 'method': unknown method {cfg.method!r} (one of {', '.join(METHODS)})")
+        raise ConfigError(
+            f"config key 'method': unknown method {cfg.method!r} (one of {', '.join(METHODS)})"
+        )
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     for key, allowed in CHOICES.items():
         if getattr(cfg, key) not in allowed:
-            raise ConfigError(f"config key '{key}': must be {', '.join(allowed[:-1])} or {allowed[-1]}, got {getattr(cfg, key)!r}")
+            raise ConfigError(
+                f"config key '{key}': must be {', '.join(allowed[:-1])} or {allowed[-1]}, got {getattr(cfg, key)!r}"
+            )
     if not 0.0 <= cfg.sticky_action_prob <= 1.0:
-        raise ConfigError(f"config key 'sticky_action_prob': must be in [0, 1], got {cfg.sticky_action_prob}")
+        raise ConfigError(
+            f"config key 'sticky_action_prob': must be in [0, 1], got {cfg.sticky_action_prob}"
+        )
     if cfg.noop_max < 0:
         raise ConfigError(f"config key 'noop_max': must be >= 0, got {cfg.noop_max}")
     if not 0.0 <= cfg.gamma <= 1.0:
@@ -212,7 +287,9 @@ def validate(cfg: Config) -> Config:
 def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
     """Config from a mapping of field names to values, every key and type checked."""
     if not isinstance(values, dict):
-        raise ConfigError(f"config: expected a mapping of keys to values, got {type(values).__name__}")
+        raise ConfigError(
+            f"config: expected a mapping of keys to values, got {type(values).__name__}"
+        )
     checked = {}
     for key, value in values.items():
         if key not in FIELDS:
@@ -220,10 +297,14 @@ def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
         checked[key] = _check_value(key, value)
     cfg = dataclasses.replace(base or Config(), **checked)
     # agnostic_phase (the paper's row) and method tapd say the same thing: keep them in step.
-    if cfg.method == "tapd" or (cfg.agnostic_phase and cfg.method == "progress-compress" and "method" not in checked):
+    if cfg.method == "tapd" or (
+        cfg.agnostic_phase and cfg.method == "progress-compress" and "method" not in checked
+    ):
         cfg = dataclasses.replace(cfg, method="tapd", agnostic_phase=True)
     elif cfg.agnostic_phase:
-        raise ConfigError(f"config key 'agnostic_phase': true needs method tapd, not {cfg.method!r}")
+        raise ConfigError(
+            f"config key 'agnostic_phase': true needs method tapd, not {cfg.method!r}"
+        )
     return validate(cfg)
 
 
@@ -232,7 +313,9 @@ def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Conf
     code had when it was written, not today's defaults (a run from before PAPER_LITERAL's keys ran so).
     `known_keys_only` drops keys this code no longer has (reports) instead of raising (resuming)."""
     if not isinstance(values, dict):
-        raise ConfigError(f"config: expected a mapping of keys to values, got {type(values).__name__}")
+        raise ConfigError(
+            f"config: expected a mapping of keys to values, got {type(values).__name__}"
+        )
     if known_keys_only:
         values = {k: v for k, v in values.items() if k in FIELDS}
     return from_dict({**PAPER_LITERAL, **values})
@@ -249,7 +332,9 @@ def load(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Co
         try:
             values = yaml.safe_load(text) or {}
         except yaml.YAMLError as e:
-            raise ConfigError(f"config file '{path}': not valid YAML ({str(e).splitlines()[0]})") from None
+            raise ConfigError(
+                f"config file '{path}': not valid YAML ({str(e).splitlines()[0]})"
+            ) from None
         if not isinstance(values, dict):
             raise ConfigError(f"config file '{path}': expected a mapping of keys to values")
         values = {str(k).replace("-", "_"): v for k, v in values.items()}

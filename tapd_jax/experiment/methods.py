@@ -30,7 +30,9 @@ class Phase:
     visit: int  # 0-based visit of the task
     steps: int  # env steps (rounded up to whole rollouts); samples (fisher); agent steps per task (evaluate)
     agnostic: bool = False  # part of the task-agnostic phase
-    networks: str = ""  # evaluate: which networks, "+"-separated: active (with its laterals), kb, column
+    networks: str = (
+        ""  # evaluate: which networks, "+"-separated: active (with its laterals), kb, column
+    )
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -45,7 +47,11 @@ class Phase:
 
 def a2c_schedule(cfg) -> list[Phase]:
     """Plain A2C: a fresh active column learns each task in turn, on every visit; no KB, no laterals."""
-    return [Phase("progress", task, visit, cfg.num_env_steps_progress) for visit in range(cfg.num_visits) for task in cfg.tasks]
+    return [
+        Phase("progress", task, visit, cfg.num_env_steps_progress)
+        for visit in range(cfg.num_visits)
+        for task in cfg.tasks
+    ]
 
 
 def fisher_samples(cfg) -> int:
@@ -68,7 +74,12 @@ def task_visit(cfg, task: str, visit: int) -> list[Phase]:
 
 def progress_compress_schedule(cfg) -> list[Phase]:
     """Progress & Compress (Schwarz et al. 2018): every task in order, num_visits times."""
-    return [p for visit in range(cfg.num_visits) for task in cfg.tasks for p in task_visit(cfg, task, visit)]
+    return [
+        p
+        for visit in range(cfg.num_visits)
+        for task in cfg.tasks
+        for p in task_visit(cfg, task, visit)
+    ]
 
 
 def agnostic_draws(cfg) -> list[str]:
@@ -78,7 +89,9 @@ def agnostic_draws(cfg) -> list[str]:
     agnostic task; 3: the first agnostic task once.
     """
     if cfg.variation == 1:
-        return TaskSampler(tuple(cfg.agnostic_tasks), uniform=True, seed=cfg.seed).draw(cfg.num_samples_drawn)
+        return TaskSampler(tuple(cfg.agnostic_tasks), uniform=True, seed=cfg.seed).draw(
+            cfg.num_samples_drawn
+        )
     if cfg.variation == 2:
         return [cfg.agnostic_tasks[0]] * cfg.num_samples_drawn
     return [cfg.agnostic_tasks[0]]
@@ -121,7 +134,10 @@ def finetune_schedule(cfg) -> list[Phase]:
         p
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
-        for p in (Phase("progress_ewc", task, visit, cfg.num_env_steps_progress), evaluation(cfg, task, visit, "kb"))
+        for p in (
+            Phase("progress_ewc", task, visit, cfg.num_env_steps_progress),
+            evaluation(cfg, task, visit, "kb"),
+        )
     ]
 
 
@@ -132,7 +148,10 @@ def progressive_nets_schedule(cfg) -> list[Phase]:
         p
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
-        for p in (Phase("progress_column", task, visit, cfg.num_env_steps_progress), evaluation(cfg, task, visit, "column"))
+        for p in (
+            Phase("progress_column", task, visit, cfg.num_env_steps_progress),
+            evaluation(cfg, task, visit, "column"),
+        )
     ]
 
 
@@ -148,7 +167,9 @@ SCHEDULES = {
 
 def run_tasks(cfg) -> tuple[str, ...]:
     """Every game a run's networks meet: the tasks, and the agnostic games for TAPD."""
-    extra = tuple(g for g in cfg.agnostic_tasks if g not in cfg.tasks) if cfg.method == "tapd" else ()
+    extra = (
+        tuple(g for g in cfg.agnostic_tasks if g not in cfg.tasks) if cfg.method == "tapd" else ()
+    )
     return tuple(cfg.tasks) + extra
 
 
@@ -160,7 +181,9 @@ def phase_env_steps(cfg) -> list[int]:
     """The env steps each phase of the schedule takes: rollout phases (Fisher samples too) rounded
     up to whole rollouts of num_steps x num_processes, evaluations none (their envs are their own)."""
     per_update = cfg.num_steps * cfg.num_processes
-    return [0 if p.kind == "evaluate" else -(-p.steps // per_update) * per_update for p in schedule(cfg)]
+    return [
+        0 if p.kind == "evaluate" else -(-p.steps // per_update) * per_update for p in schedule(cfg)
+    ]
 
 
 def evaluated_networks(cfg) -> tuple[str, ...]:

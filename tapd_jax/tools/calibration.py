@@ -43,31 +43,60 @@ def _reached(run_dir: Path) -> int:
     return int(rows[-1]["env_step"]) if rows else 0
 
 
-def table(run_dirs: list[Path], budgets=BUDGETS, window: int = 50_000, random_path: Path = RANDOM_SCORES) -> str:
-    random = {r["game"]: (r["mean"], r["std"]) for r in json.loads(random_path.read_text())["results"]}
+def table(
+    run_dirs: list[Path], budgets=BUDGETS, window: int = 50_000, random_path: Path = RANDOM_SCORES
+) -> str:
+    random = {
+        r["game"]: (r["mean"], r["std"]) for r in json.loads(random_path.read_text())["results"]
+    }
     by_game: dict[str, list[tuple[int, np.ndarray, np.ndarray]]] = defaultdict(list)
     for d in run_dirs:
         cfg = yaml.safe_load((d / "config.yaml").read_text())
         with (d / "episodes.csv").open() as f:
             eps = list(csv.DictReader(f))
-        by_game[cfg["tasks"][0]].append((_reached(d), np.array([int(e["env_step"]) for e in eps]), np.array([float(e["score"]) for e in eps])))
-    lines = ["| game | random (mean ± std) | bar | " + " | ".join(f"{b // 1000}k" for b in budgets) + " |",
-             "|---|---|---|" + "---|" * len(budgets)]
+        by_game[cfg["tasks"][0]].append(
+            (
+                _reached(d),
+                np.array([int(e["env_step"]) for e in eps]),
+                np.array([float(e["score"]) for e in eps]),
+            )
+        )
+    lines = [
+        "| game | random (mean ± std) | bar | "
+        + " | ".join(f"{b // 1000}k" for b in budgets)
+        + " |",
+        "|---|---|---|" + "---|" * len(budgets),
+    ]
     for game, runs in by_game.items():
         m, s = random.get(game, (0.0, 0.0))
         cells = []
         for b in budgets:
             vals = [window_mean(st, sc, b, window) for reached, st, sc in runs if reached >= b]
-            cells.append(" / ".join("-" if np.isnan(v) else f"**{v:.1f}**" if v > bar(m, s) else f"{v:.1f}" for v in vals))
-        lines.append(f"| {game} | {m:.2f} ± {s:.2f} | {bar(m, s):.2f} | " + " | ".join(cells) + " |")
+            cells.append(
+                " / ".join(
+                    "-" if np.isnan(v) else f"**{v:.1f}**" if v > bar(m, s) else f"{v:.1f}"
+                    for v in vals
+                )
+            )
+        lines.append(
+            f"| {game} | {m:.2f} ± {s:.2f} | {bar(m, s):.2f} | " + " | ".join(cells) + " |"
+        )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tapd_jax.tools.calibration", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m tapd_jax.tools.calibration",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("runs", nargs="+", type=Path, help="single-task a2c run directories")
-    p.add_argument("--window", type=int, default=50_000, help="env steps before each budget whose episodes count")
+    p.add_argument(
+        "--window",
+        type=int,
+        default=50_000,
+        help="env steps before each budget whose episodes count",
+    )
     args = p.parse_args(argv)
     print(table(args.runs, window=args.window))
     return 0

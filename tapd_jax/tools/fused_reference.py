@@ -58,7 +58,12 @@ def make_cycles(game: str, cycles: int):
     """-> (init(seed) -> carry, run(carry) -> carry): `run` is `cycles` rollouts and updates in one jit."""
     cfg = bench_config(game)
     envs, steps = cfg.num_processes, cfg.num_steps
-    env = JaxMinAtar(game, envs, sticky_action_prob=cfg.sticky_action_prob, max_episode_steps=cfg.max_episode_frames)
+    env = JaxMinAtar(
+        game,
+        envs,
+        sticky_action_prob=cfg.sticky_action_prob,
+        max_episode_steps=cfg.max_episode_frames,
+    )
     tx = make_optimizer(cfg)
 
     def cycle(carry, _):
@@ -70,20 +75,45 @@ def make_cycles(game: str, cycles: int):
             actions = jax.random.categorical(act_key, forward(params, obs)[0]).astype(jnp.int32)
             env_state, out = env.step(env_state, actions)
             zeros = jnp.zeros(out.reward.shape, jnp.float32)
-            cut_value = jax.lax.cond(out.truncated.any(),  # as the learner's rollout: only when an episode was cut
-                                     lambda: jnp.where(out.truncated, forward(params, out.final_obs)[1], 0.0), lambda: zeros)
-            return (env_state, out.obs, key), (obs, actions, out.reward, out.terminal, out.truncated, cut_value)
+            cut_value = jax.lax.cond(
+                out.truncated.any(),  # as the learner's rollout: only when an episode was cut
+                lambda: jnp.where(out.truncated, forward(params, out.final_obs)[1], 0.0),
+                lambda: zeros,
+            )
+            return (env_state, out.obs, key), (
+                obs,
+                actions,
+                out.reward,
+                out.terminal,
+                out.truncated,
+                cut_value,
+            )
 
-        (env_state, last, key), (frames, actions, rewards, terminals, truncated, cut_values) = jax.lax.scan(
-            step, (env_state, obs, key), None, steps)
+        (env_state, last, key), (frames, actions, rewards, terminals, truncated, cut_values) = (
+            jax.lax.scan(step, (env_state, obs, key), None, steps)
+        )
 
         def loss(params):
-            logits, values = forward(params, jnp.concatenate([frames.reshape(-1, *frames.shape[2:]), last]))
+            logits, values = forward(
+                params, jnp.concatenate([frames.reshape(-1, *frames.shape[2:]), last])
+            )
             values = values.reshape(steps + 1, envs)
-            returns = nstep_returns(rewards, terminals, truncated, cut_values,
-                                    jax.lax.stop_gradient(values[-1]), gamma=cfg.gamma)
-            return a2c_loss(logits[: steps * envs], values[:-1].reshape(-1), actions.reshape(-1), returns.reshape(-1),
-                            value_coef=cfg.value_loss_coef, entropy_coef=cfg.entropy_coef)[0]
+            returns = nstep_returns(
+                rewards,
+                terminals,
+                truncated,
+                cut_values,
+                jax.lax.stop_gradient(values[-1]),
+                gamma=cfg.gamma,
+            )
+            return a2c_loss(
+                logits[: steps * envs],
+                values[:-1].reshape(-1),
+                actions.reshape(-1),
+                returns.reshape(-1),
+                value_coef=cfg.value_loss_coef,
+                entropy_coef=cfg.entropy_coef,
+            )[0]
 
         updates, opt_state = tx.update(jax.grad(loss)(params), opt_state, params)
         params = jax.tree.map(jnp.add, params, updates)
@@ -113,9 +143,13 @@ def env_steps_per_s(game: str = "MinAtar/Breakout", steps: int = 64_000) -> floa
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tapd_jax.tools.fused_reference", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m tapd_jax.tools.fused_reference", description=__doc__.split("\n")[0]
+    )
     p.add_argument("--game", default="MinAtar/Breakout", choices=sorted(GYMNAX_IDS))
-    p.add_argument("--steps", type=int, default=64_000, help="env steps a measurement, in one jitted call")
+    p.add_argument(
+        "--steps", type=int, default=64_000, help="env steps a measurement, in one jitted call"
+    )
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args(argv)
     from tapd_jax.core import xla_cache
@@ -123,8 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     xla_cache.enable()
     speeds = [env_steps_per_s(args.game, args.steps) for _ in range(args.repeats)]
     cfg = bench_config(args.game)
-    print(f"{args.game}, fused A2C reference, {cfg.num_processes} envs x {cfg.num_steps} steps, {args.steps} env steps a call: "
-          f"{np.median(speeds):,.0f} env steps/s (median of {args.repeats}: {', '.join(f'{s:,.0f}' for s in speeds)})")
+    print(
+        f"{args.game}, fused A2C reference, {cfg.num_processes} envs x {cfg.num_steps} steps, {args.steps} env steps a call: "
+        f"{np.median(speeds):,.0f} env steps/s (median of {args.repeats}: {', '.join(f'{s:,.0f}' for s in speeds)})"
+    )
     return 0
 
 

@@ -67,7 +67,7 @@ def explore_entropy(run: Run) -> tuple[float, float]:
         by_draw[int(r["visit"])].append(_f(r["entropy"]))
     if not by_draw:
         return float("nan"), float("nan")
-    finals = [float(np.mean(v[len(v) // 2:])) for v in by_draw.values()]
+    finals = [float(np.mean(v[len(v) // 2 :])) for v in by_draw.values()]
     return float(np.mean(finals)), float(min(min(v) for v in by_draw.values()))
 
 
@@ -80,7 +80,11 @@ def first_progress_rows(run: Run, task: str) -> list[dict[str, str]]:
 def start_entropy(run: Run, task: str) -> float:
     """Mean entropy over the first tenth of the log rows of the task's first progress phase."""
     rows = first_progress_rows(run, task)
-    return float(np.mean([_f(r["entropy"]) for r in rows[: max(1, len(rows) // 10)]])) if rows else float("nan")
+    return (
+        float(np.mean([_f(r["entropy"]) for r in rows[: max(1, len(rows) // 10)]]))
+        if rows
+        else float("nan")
+    )
 
 
 KB_VALUE_FILE = "evaluations/kb_value_agnostic_end.json"  # the probe's result, kept with the run
@@ -94,7 +98,9 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     if not agnostic:
         return {}
     kept = run.path / KB_VALUE_FILE
-    if kept.exists():  # measured before (the checkpoint at the phase's end is kept for good: it does not change)
+    if (
+        kept.exists()
+    ):  # measured before (the checkpoint at the phase's end is kept for good: it does not change)
         return json.loads(kept.read_text())
     path = run.path / "checkpoints" / str(max(int(r["env_step"]) for r in agnostic))
     if not (path / "meta").is_dir():
@@ -123,7 +129,9 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
             values.append(v)
             return actions, key
 
-        evaluate(cfg, act, task, agent_steps=PROBE_ENVS * PROBE_STEPS, num_envs=PROBE_ENVS, seed=cfg.seed)
+        evaluate(
+            cfg, act, task, agent_steps=PROBE_ENVS * PROBE_STEPS, num_envs=PROBE_ENVS, seed=cfg.seed
+        )
         out[task] = float(np.mean(np.abs(np.concatenate([np.asarray(v) for v in values]))))
     kept.parent.mkdir(exist_ok=True)
     kept.write_text(json.dumps(out))
@@ -154,14 +162,29 @@ def build(paths: list[Path], out: Path) -> Path:
         groups[run.method].append(run)
     rows = {label: [measure(r, tasks, random) for r in rs] for label, rs in sorted(groups.items())}
     short = [t.split("/")[-1] for t in tasks]
-    cols = (["explore entropy (final)", "explore entropy (min)"] + [f"KB abs value, {s}" for s in short]
-            + [f"start entropy, {s}" for s in short] + [f"first visit, {s}" for s in short]
-            + [f"KB retention, {s}" for s in short])
-    keys = (["explore_entropy", "explore_entropy_min"] + [f"kb_value {t}" for t in tasks] + [f"start_entropy {t}" for t in tasks]
-            + [f"first_visit {t}" for t in tasks] + [f"retention {t}" for t in tasks])
-    md = ["# The task-agnostic phase's scale", "", "Mean ± 95% t interval over seeds (seeds per group in brackets); "
-          "`-`: not measured for that method. Entropy of a uniform policy over MinAtar's 6 actions: 1.79.", "",
-          "| group | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+    cols = (
+        ["explore entropy (final)", "explore entropy (min)"]
+        + [f"KB abs value, {s}" for s in short]
+        + [f"start entropy, {s}" for s in short]
+        + [f"first visit, {s}" for s in short]
+        + [f"KB retention, {s}" for s in short]
+    )
+    keys = (
+        ["explore_entropy", "explore_entropy_min"]
+        + [f"kb_value {t}" for t in tasks]
+        + [f"start_entropy {t}" for t in tasks]
+        + [f"first_visit {t}" for t in tasks]
+        + [f"retention {t}" for t in tasks]
+    )
+    md = [
+        "# The task-agnostic phase's scale",
+        "",
+        "Mean ± 95% t interval over seeds (seeds per group in brackets); "
+        "`-`: not measured for that method. Entropy of a uniform policy over MinAtar's 6 actions: 1.79.",
+        "",
+        "| group | " + " | ".join(cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
     for label, measured in rows.items():
         cells = [_cell(*ci95([m[k] for m in measured])) for k in keys]
         md.append(f"| {label} ({len(measured)}) | " + " | ".join(cells) + " |")
@@ -174,8 +197,12 @@ def build(paths: list[Path], out: Path) -> Path:
         md += ["", f"![entropy]({figure.name})"]
     curves = first_visit_figure(groups, tasks, out)
     if curves:
-        md += ["", "First-visit learning curves (mean raw score of the episodes ending in each bin; 95% bands):", "",
-               f"![first visits]({curves.name})"]
+        md += [
+            "",
+            "First-visit learning curves (mean raw score of the episodes ending in each bin; 95% bands):",
+            "",
+            f"![first visits]({curves.name})",
+        ]
     (out / "scale.md").write_text("\n".join(md) + "\n")
     return out / "scale.md"
 
@@ -187,12 +214,20 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
     fig, (ax_explore, ax_progress) = plt.subplots(1, 2, figsize=(12, 4))
     colours = _colours(sorted(groups))
     for label, runs in sorted(groups.items()):
-        explore = [r.tables["train_agnostic_explore"] for r in runs if r.tables["train_agnostic_explore"]]
+        explore = [
+            r.tables["train_agnostic_explore"] for r in runs if r.tables["train_agnostic_explore"]
+        ]
         if explore:
             length = max(int(rows[-1]["env_step"]) for rows in explore)
             grid = np.linspace(0, length, 100)
-            curves = [_curve(np.array([int(r["env_step"]) for r in rows]), np.array([_f(r["entropy"]) for r in rows]), grid)
-                      for rows in explore]
+            curves = [
+                _curve(
+                    np.array([int(r["env_step"]) for r in rows]),
+                    np.array([_f(r["entropy"]) for r in rows]),
+                    grid,
+                )
+                for rows in explore
+            ]
             ax_explore.plot(grid[1:], np.nanmean(curves, axis=0), color=colours[label], label=label)
         progress = [(r, first_progress_rows(r, task)) for r in runs]
         progress = [(r, rows) for r, rows in progress if rows]
@@ -201,11 +236,22 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
             curves = []
             for r, rows in progress:
                 start = _phase_starts(r)[int(rows[0]["phase_index"])]
-                curves.append(_curve(np.array([int(x["env_step"]) - start for x in rows]),
-                                     np.array([_f(x["entropy"]) for x in rows]), grid))
-            ax_progress.plot(grid[1:], np.nanmean(curves, axis=0), color=colours[label], label=label)
-    ax_explore.set(title="explore policy entropy, task-agnostic phase", xlabel="env steps", ylabel="entropy")
-    ax_progress.set(title=f"policy entropy, first progress phase of {task}", xlabel="env steps of the phase")
+                curves.append(
+                    _curve(
+                        np.array([int(x["env_step"]) - start for x in rows]),
+                        np.array([_f(x["entropy"]) for x in rows]),
+                        grid,
+                    )
+                )
+            ax_progress.plot(
+                grid[1:], np.nanmean(curves, axis=0), color=colours[label], label=label
+            )
+    ax_explore.set(
+        title="explore policy entropy, task-agnostic phase", xlabel="env steps", ylabel="entropy"
+    )
+    ax_progress.set(
+        title=f"policy entropy, first progress phase of {task}", xlabel="env steps of the phase"
+    )
     for ax in (ax_explore, ax_progress):
         ax.axhline(math.log(6), color="grey", lw=0.5, ls=":")
     ax_progress.legend(fontsize=7)
@@ -213,7 +259,9 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tapd_jax.tools.scale_report", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m tapd_jax.tools.scale_report", description=__doc__.splitlines()[0]
+    )
     p.add_argument("dirs", nargs="+", type=Path, help="run or sweep directories")
     p.add_argument("--out", type=Path, required=True, help="where scale.md and scale.png go")
     args = p.parse_args(argv)

@@ -25,7 +25,11 @@ def _modules():
         def __init__(self, channels: int, actions: int, laterals: bool):
             super().__init__()
             self.conv1, self.conv2 = nn.Conv2d(channels, 16, 3), nn.Conv2d(16, 32, 3)
-            self.hidden, self.actor, self.critic = nn.Linear(32 * 6 * 6, 128), nn.Linear(128, actions), nn.Linear(128, 1)
+            self.hidden, self.actor, self.critic = (
+                nn.Linear(32 * 6 * 6, 128),
+                nn.Linear(128, actions),
+                nn.Linear(128, 1),
+            )
             self.laterals = laterals
             if laterals:
                 self.lat_conv1, self.lat_conv2 = nn.Conv2d(16, 16, 1), nn.Conv2d(32, 32, 1)
@@ -52,7 +56,9 @@ def _vector_env(game: str, num_envs: int, sticky: float, seed: int):
 
     from tapd_jax.envs.minatar import make_minatar_gym
 
-    return gym.vector.SyncVectorEnv([lambda: make_minatar_gym(game, sticky_action_prob=sticky) for _ in range(num_envs)])
+    return gym.vector.SyncVectorEnv(
+        [lambda: make_minatar_gym(game, sticky_action_prob=sticky) for _ in range(num_envs)]
+    )
 
 
 def _frames(obs: np.ndarray, torch) -> object:
@@ -102,8 +108,11 @@ def run(cfg, game: str, steps: int, *, laterals: bool, seed: int = 0) -> float:
         adv = returns - values[:-1]
         dist = torch.distributions.Categorical(logits=logits.view(t_len + 1, n, -1)[:-1])
         log_pi = dist.log_prob(torch.stack(acts))
-        loss = (-(log_pi * adv.detach()).mean() + cfg.value_loss_coef * adv.pow(2).mean()
-                - cfg.entropy_coef * dist.entropy().mean())
+        loss = (
+            -(log_pi * adv.detach()).mean()
+            + cfg.value_loss_coef * adv.pow(2).mean()
+            - cfg.entropy_coef * dist.entropy().mean()
+        )
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(active.parameters(), cfg.max_grad_norm)

@@ -19,7 +19,10 @@ import orbax.checkpoint as ocp
 
 FORMAT_VERSION = 3  # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic
 TRASH = "deleted"  # where a deleted checkpoint goes in one rename before it is removed
-READS = (2, 3)  # a version-2 checkpoint restores with fresh intrinsic-reward statistics (it ran before they existed)
+READS = (
+    2,
+    3,
+)  # a version-2 checkpoint restores with fresh intrinsic-reward statistics (it ran before they existed)
 
 
 class CheckpointError(RuntimeError):
@@ -36,7 +39,10 @@ class Checkpointer:
         self._manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(
-                max_to_keep=None, enable_async_checkpointing=False, create=True, cleanup_tmp_directories=True,
+                max_to_keep=None,
+                enable_async_checkpointing=False,
+                create=True,
+                cleanup_tmp_directories=True,
                 todelete_subdir=TRASH,
             ),
             item_names=("state", "meta"),
@@ -44,15 +50,24 @@ class Checkpointer:
         self._empty_trash()  # what a crash left there
 
     def save(self, env_step: int, state: Any, meta: dict[str, Any], *, permanent: bool) -> Path:
-        meta = {**meta, "format_version": FORMAT_VERSION, "env_step": env_step, "permanent": permanent}
-        if env_step in self._manager.all_steps():  # a later position at the same env step (e.g. after an evaluation)
+        meta = {
+            **meta,
+            "format_version": FORMAT_VERSION,
+            "env_step": env_step,
+            "permanent": permanent,
+        }
+        if (
+            env_step in self._manager.all_steps()
+        ):  # a later position at the same env step (e.g. after an evaluation)
             self._manager.delete(env_step)
         # one transfer of the whole tree to numpy first: Orbax's path for jax.Arrays (a host copy per
         # array, replica slices) took 0.35 s for the MinAtar agent's 114 arrays, numpy 0.14 s; the
         # checkpoint restores to the same jax.Arrays bit for bit
         self._manager.save(
             env_step,
-            args=ocp.args.Composite(state=ocp.args.StandardSave(jax.device_get(state)), meta=ocp.args.JsonSave(meta)),
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(jax.device_get(state)), meta=ocp.args.JsonSave(meta)
+            ),
             force=True,
         )
         self._manager.wait_until_finished()
@@ -69,8 +84,12 @@ class Checkpointer:
         for step in steps:
             if step not in self._permanent:  # one saved before this process (a resumed run)
                 try:
-                    self._permanent[step] = bool(read_meta(self.directory / str(step)).get("permanent"))
-                except CheckpointError:  # half-deleted by a crash of a version before the trash: prunable
+                    self._permanent[step] = bool(
+                        read_meta(self.directory / str(step)).get("permanent")
+                    )
+                except (
+                    CheckpointError
+                ):  # half-deleted by a crash of a version before the trash: prunable
                     self._permanent[step] = False
         periodic = [s for s in steps if not self._permanent[s]]
         for step in sorted(periodic)[: -self.keep]:
@@ -88,7 +107,11 @@ def resolve(path: str | Path) -> Path:
         return path
     for parent in (path / "checkpoints", path):
         if parent.is_dir():
-            steps = sorted((int(p.name), p) for p in parent.iterdir() if p.name.isdigit() and (p / "meta").is_dir())
+            steps = sorted(
+                (int(p.name), p)
+                for p in parent.iterdir()
+                if p.name.isdigit() and (p / "meta").is_dir()
+            )
             if steps:
                 return steps[-1][1]
     raise CheckpointError(f"no checkpoint found at {path}")
@@ -99,10 +122,14 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     try:
         meta = ocp.Checkpointer(ocp.JsonCheckpointHandler()).restore(path / "meta")
     except Exception as e:  # Orbax raises many kinds for unreadable files
-        raise CheckpointError(f"checkpoint {path}: unreadable metadata ({type(e).__name__})") from None
+        raise CheckpointError(
+            f"checkpoint {path}: unreadable metadata ({type(e).__name__})"
+        ) from None
     if not isinstance(meta, dict) or meta.get("format_version") not in READS:
         version = meta.get("format_version") if isinstance(meta, dict) else None
-        raise CheckpointError(f"checkpoint {path}: format version {version!r}, this code reads {', '.join(map(str, READS))}")
+        raise CheckpointError(
+            f"checkpoint {path}: format version {version!r}, this code reads {', '.join(map(str, READS))}"
+        )
     return meta
 
 
@@ -122,4 +149,6 @@ def _restore(path: Path, target: Any) -> Any:
     try:
         return ocp.StandardCheckpointer().restore(path / "state", abstract)
     except Exception as e:
-        raise CheckpointError(f"checkpoint {path}: state does not restore ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
+        raise CheckpointError(
+            f"checkpoint {path}: state does not restore ({type(e).__name__}: {str(e).splitlines()[0][:200]})"
+        ) from None

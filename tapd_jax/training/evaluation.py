@@ -36,8 +36,16 @@ class EvalResult:
 Act = Callable[[np.ndarray, jax.Array], tuple[jax.Array, jax.Array]]  # (obs, key) -> (actions, key)
 
 
-def make_act(a2c: A2CSteps, agent: AgentState, network: str, *, laterals: bool, greedy: bool = True,
-             progressive: ProgressiveSteps | None = None, task_index: int | None = None) -> Act | None:
+def make_act(
+    a2c: A2CSteps,
+    agent: AgentState,
+    network: str,
+    *,
+    laterals: bool,
+    greedy: bool = True,
+    progressive: ProgressiveSteps | None = None,
+    task_index: int | None = None,
+) -> Act | None:
     """The acting function of one network: active (with its laterals), kb, column (Progressive
     Nets: the task's own column, reading the earlier ones), or random (None)."""
     if network == "random":
@@ -96,7 +104,9 @@ def evaluate(
     obs = env.reset()
     t = 0
     try:
-        while any(len(s) < q for s, q in zip(scores, quota, strict=True)) and (max_steps is None or t < max_steps):
+        while any(len(s) < q for s, q in zip(scores, quota, strict=True)) and (
+            max_steps is None or t < max_steps
+        ):
             if act is None:  # the uniform random policy that normalised scores are measured against
                 actions = rng.integers(0, env.spec.num_actions, num_envs)
             else:

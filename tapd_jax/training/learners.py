@@ -68,8 +68,15 @@ class RunSteps:
     def build(cls, cfg, spec: EnvSpec) -> RunSteps:
         column, forward_model = networks(cfg, spec)
         a2c = make_a2c_steps(column, cfg)
-        return cls(cfg, spec, a2c, make_distill_step(column, cfg), make_fisher_step(column, cfg.fisher_target),
-                   make_explore_steps(column, forward_model, cfg, a2c), make_progressive_steps(spec.num_actions, cfg))
+        return cls(
+            cfg,
+            spec,
+            a2c,
+            make_distill_step(column, cfg),
+            make_fisher_step(column, cfg.fisher_target),
+            make_explore_steps(column, forward_model, cfg, a2c),
+            make_progressive_steps(spec.num_actions, cfg),
+        )
 
 
 def advantage_normalised(advantages: jax.Array) -> jax.Array:
@@ -100,7 +107,9 @@ class Learner:
         if hasattr(self, "_update"):
             self.update = jax.jit(self._update)
 
-    def begin(self, agent: AgentState, position: RunPosition, phase: Phase) -> tuple[AgentState, RunPosition]:
+    def begin(
+        self, agent: AgentState, position: RunPosition, phase: Phase
+    ) -> tuple[AgentState, RunPosition]:
         return agent, position
 
     value = None  # value(carry, obs) -> V for truncation bootstraps; None: the phase learns from no returns
@@ -128,31 +137,49 @@ class ProgressLearner(Learner):
         return True
 
     def begin(self, agent, position, phase):
-        if (self.cfg.agnostic_kb_value == "reset" and not phase.agnostic and self.cfg.method == "tapd"
-                and position.compresses_done == len(agnostic_draws(self.cfg))):  # the task-agnostic phase just ended
+        if (
+            self.cfg.agnostic_kb_value == "reset"
+            and not phase.agnostic
+            and self.cfg.method == "tapd"
+            and position.compresses_done == len(agnostic_draws(self.cfg))
+        ):  # the task-agnostic phase just ended
             agent = reset_kb_value_head(self.cfg, self.steps.spec, agent)
         if self.fresh_column():  # a new active column, adaptors and optimiser state
             agent = reinit_active(self.cfg, self.steps.spec, agent)
-        agent = agent.replace(lateral_kb=agent.kb.params)  # the KB as it is now, frozen for the phase
+        agent = agent.replace(
+            lateral_kb=agent.kb.params
+        )  # the KB as it is now, frozen for the phase
         return agent, position.replace(laterals=position.compresses_done > 0)
 
     def init(self, agent, position, phase) -> ActiveCarry:
-        return ActiveCarry(active=agent.active, kb_params=agent.lateral_kb if position.laterals else None,
-                           forward=None, intrinsic=None, key=agent.key, laterals=position.laterals)
+        return ActiveCarry(
+            active=agent.active,
+            kb_params=agent.lateral_kb if position.laterals else None,
+            forward=None,
+            intrinsic=None,
+            key=agent.key,
+            laterals=position.laterals,
+        )
 
     def act(self, carry: ActiveCarry, obs):
         a2c = self.steps.a2c
         if carry.laterals:
-            actions, _, key, kb_acts = a2c.act_keeping_kb(carry.active.params, carry.kb_params, obs, carry.key)
+            actions, _, key, kb_acts = a2c.act_keeping_kb(
+                carry.active.params, carry.kb_params, obs, carry.key
+            )
             return actions, carry.replace(key=key), kb_acts
         actions, _, key = a2c.act(carry.active.params, None, obs, carry.key, laterals=False)
         return actions, carry.replace(key=key), None
 
     def value(self, carry: ActiveCarry, obs):
-        return self.steps.a2c.value(carry.active.params, carry.kb_params, obs, laterals=carry.laterals)
+        return self.steps.a2c.value(
+            carry.active.params, carry.kb_params, obs, laterals=carry.laterals
+        )
 
     def update(self, carry: ActiveCarry, batch: Rollout):
-        active, metrics = self.steps.a2c.update(carry.active, carry.kb_params, batch, laterals=carry.laterals)
+        active, metrics = self.steps.a2c.update(
+            carry.active, carry.kb_params, batch, laterals=carry.laterals
+        )
         return carry.replace(active=active), metrics
 
     def write(self, carry: ActiveCarry, agent):
@@ -168,15 +195,27 @@ class ExploreLearner(ProgressLearner):
         return self.cfg.agnostic_new_column
 
     def init(self, agent, position, phase) -> ActiveCarry:
-        return super().init(agent, position, phase).replace(forward=agent.forward, intrinsic=agent.intrinsic)
+        return (
+            super()
+            .init(agent, position, phase)
+            .replace(forward=agent.forward, intrinsic=agent.intrinsic)
+        )
 
     def update(self, carry: ActiveCarry, batch: Rollout):
         active, forward, intrinsic, metrics = self.steps.explore.update(
-            carry.active, carry.forward, carry.intrinsic, carry.kb_params, batch, laterals=carry.laterals)
+            carry.active,
+            carry.forward,
+            carry.intrinsic,
+            carry.kb_params,
+            batch,
+            laterals=carry.laterals,
+        )
         return carry.replace(active=active, forward=forward, intrinsic=intrinsic), metrics
 
     def write(self, carry: ActiveCarry, agent):
-        return agent.replace(active=carry.active, forward=carry.forward, intrinsic=carry.intrinsic, key=carry.key)
+        return agent.replace(
+            active=carry.active, forward=carry.forward, intrinsic=carry.intrinsic, key=carry.key
+        )
 
 
 # ---------------------------------------------------------------- the KB
@@ -203,40 +242,72 @@ class CompressLearner(Learner):
 
     def init(self, agent, position, phase) -> CompressCarry:
         return CompressCarry(
-            kb=agent.kb, teacher=agent.active.params, teacher_kb=agent.lateral_kb if position.laterals else None,
-            fisher=agent.fisher, anchor=agent.anchor, key=agent.key,
-            steps_done=jnp.int32(position.phase_steps_done), ewc_possible=jnp.bool_(position.fishers_done > 0),
-            value_coef=jnp.float32(0.0 if phase.agnostic and self.cfg.agnostic_kb_value == "none"
-                                   else self.cfg.distill_value_coef),
+            kb=agent.kb,
+            teacher=agent.active.params,
+            teacher_kb=agent.lateral_kb if position.laterals else None,
+            fisher=agent.fisher,
+            anchor=agent.anchor,
+            key=agent.key,
+            steps_done=jnp.int32(position.phase_steps_done),
+            ewc_possible=jnp.bool_(position.fishers_done > 0),
+            value_coef=jnp.float32(
+                0.0
+                if phase.agnostic and self.cfg.agnostic_kb_value == "none"
+                else self.cfg.distill_value_coef
+            ),
             laterals=position.laterals,
         )
 
     def act(self, carry: CompressCarry, obs):
         if self.cfg.compress_actor == "kb":
-            actions, _, key = self.steps.a2c.act(carry.kb.params, None, obs, carry.key, laterals=False)
+            actions, _, key = self.steps.a2c.act(
+                carry.kb.params, None, obs, carry.key, laterals=False
+            )
         else:
-            actions, _, key = self.steps.a2c.act(carry.teacher, carry.teacher_kb, obs, carry.key, laterals=carry.laterals)
+            actions, _, key = self.steps.a2c.act(
+                carry.teacher, carry.teacher_kb, obs, carry.key, laterals=carry.laterals
+            )
         return actions, carry.replace(key=key), None
 
     def _update(self, carry: CompressCarry, batch: Rollout):
         on, ewc_lambda = ewc_switch(self.cfg, carry.ewc_possible, carry.steps_done)
         obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
-        kb, metrics = self.steps.distill(carry.kb, carry.teacher, carry.teacher_kb, obs, carry.fisher, carry.anchor,
-                                         ewc_lambda, carry.value_coef, laterals=carry.laterals)
-        return carry.replace(kb=kb, steps_done=_count(carry.steps_done, batch)), {**metrics, "ewc_on": on.astype(jnp.float32)}
+        kb, metrics = self.steps.distill(
+            carry.kb,
+            carry.teacher,
+            carry.teacher_kb,
+            obs,
+            carry.fisher,
+            carry.anchor,
+            ewc_lambda,
+            carry.value_coef,
+            laterals=carry.laterals,
+        )
+        return carry.replace(kb=kb, steps_done=_count(carry.steps_done, batch)), {
+            **metrics,
+            "ewc_on": on.astype(jnp.float32),
+        }
 
     def write(self, carry: CompressCarry, agent):
         return agent.replace(kb=carry.kb, key=carry.key)
 
     def finish(self, carry, agent, position, phase):
-        return self.write(carry, agent), position.replace(compresses_done=position.compresses_done + 1), None
+        return (
+            self.write(carry, agent),
+            position.replace(compresses_done=position.compresses_done + 1),
+            None,
+        )
 
 
 @struct.dataclass
 class FisherCarry:
     params: Any  # the KB, acting
-    forward_params: Any  # the forward model giving the intrinsic rewards (task-agnostic phase), else None
-    intrinsic: RewardStats | None  # their normalisation's statistics (task-agnostic phase), else None
+    forward_params: (
+        Any  # the forward model giving the intrinsic rewards (task-agnostic phase), else None
+    )
+    intrinsic: (
+        RewardStats | None
+    )  # their normalisation's statistics (task-agnostic phase), else None
     key: jax.Array
     sums: Any  # sum over the samples so far of the per-sample squared gradients
     steps_done: jax.Array  # samples collected so far
@@ -257,10 +328,16 @@ class FisherLearner(Learner):
 
     def init(self, agent, position, phase) -> FisherCarry:
         kb = agent.kb.params
-        return FisherCarry(params=kb, forward_params=agent.forward.params if phase.agnostic else None,
-                           intrinsic=agent.intrinsic if phase.agnostic else None, key=agent.key,
-                           sums=jax.tree.map(jnp.zeros_like, kb), steps_done=jnp.int32(0), samples=jnp.int32(phase.steps),
-                           agnostic=phase.agnostic)
+        return FisherCarry(
+            params=kb,
+            forward_params=agent.forward.params if phase.agnostic else None,
+            intrinsic=agent.intrinsic if phase.agnostic else None,
+            key=agent.key,
+            sums=jax.tree.map(jnp.zeros_like, kb),
+            steps_done=jnp.int32(0),
+            samples=jnp.int32(phase.steps),
+            agnostic=phase.agnostic,
+        )
 
     def act(self, carry: FisherCarry, obs):
         actions, _, key = self.steps.a2c.act(carry.params, None, obs, carry.key, laterals=False)
@@ -271,8 +348,12 @@ class FisherLearner(Learner):
 
     def _update(self, carry: FisherCarry, batch: Rollout):
         if carry.agnostic:
-            batch, _ = self.steps.explore.intrinsic_batch(carry.forward_params, carry.intrinsic, batch)
-        advantages = self.steps.a2c.advantages(carry.params, None, batch, laterals=False).reshape(-1)
+            batch, _ = self.steps.explore.intrinsic_batch(
+                carry.forward_params, carry.intrinsic, batch
+            )
+        advantages = self.steps.a2c.advantages(carry.params, None, batch, laterals=False).reshape(
+            -1
+        )
         raw_abs_mean = jnp.mean(jnp.abs(advantages))
         if self.cfg.fisher_advantage_norm:
             advantages = advantage_normalised(advantages)
@@ -280,7 +361,9 @@ class FisherLearner(Learner):
         weights = (index < carry.samples).astype(jnp.float32)
         obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
         sums = self.steps.fisher(carry.params, obs, batch.actions.reshape(-1), advantages, weights)
-        carry = carry.replace(sums=jax.tree.map(jnp.add, carry.sums, sums), steps_done=_count(carry.steps_done, batch))
+        carry = carry.replace(
+            sums=jax.tree.map(jnp.add, carry.sums, sums), steps_done=_count(carry.steps_done, batch)
+        )
         return carry, {"advantage_abs_mean": raw_abs_mean}
 
     def write(self, carry: FisherCarry, agent):
@@ -297,8 +380,9 @@ class FisherLearner(Learner):
             "fisher_new_max": float(max(jnp.max(f) for f in leaves)),
         }
         # the running Fisher starts at zeros, so the first update is F_new itself
-        agent = self.write(carry, agent).replace(fisher=online_update(agent.fisher, new, gamma=self.cfg.ewc_gamma),
-                                                 anchor=carry.params)
+        agent = self.write(carry, agent).replace(
+            fisher=online_update(agent.fisher, new, gamma=self.cfg.ewc_gamma), anchor=carry.params
+        )
         return agent, position.replace(fishers_done=position.fishers_done + 1), summary
 
 
@@ -321,11 +405,19 @@ class OnlineEWCLearner(Learner):
         return agent, position.replace(laterals=False)
 
     def init(self, agent, position, phase) -> EWCCarry:
-        return EWCCarry(network=agent.kb, fisher=agent.fisher, anchor=agent.anchor, key=agent.key,
-                        steps_done=jnp.int32(position.phase_steps_done), ewc_possible=jnp.bool_(position.fishers_done > 0))
+        return EWCCarry(
+            network=agent.kb,
+            fisher=agent.fisher,
+            anchor=agent.anchor,
+            key=agent.key,
+            steps_done=jnp.int32(position.phase_steps_done),
+            ewc_possible=jnp.bool_(position.fishers_done > 0),
+        )
 
     def act(self, carry: EWCCarry, obs):
-        actions, _, key = self.steps.a2c.act(carry.network.params, None, obs, carry.key, laterals=False)
+        actions, _, key = self.steps.a2c.act(
+            carry.network.params, None, obs, carry.key, laterals=False
+        )
         return actions, carry.replace(key=key), None
 
     def value(self, carry: EWCCarry, obs):
@@ -333,8 +425,13 @@ class OnlineEWCLearner(Learner):
 
     def _update(self, carry: EWCCarry, batch: Rollout):
         on, ewc_lambda = ewc_switch(self.cfg, carry.ewc_possible, carry.steps_done)
-        network, metrics = self.steps.a2c.update_ewc(carry.network, batch, carry.fisher, carry.anchor, ewc_lambda)
-        return carry.replace(network=network, steps_done=_count(carry.steps_done, batch)), {**metrics, "ewc_on": on.astype(jnp.float32)}
+        network, metrics = self.steps.a2c.update_ewc(
+            carry.network, batch, carry.fisher, carry.anchor, ewc_lambda
+        )
+        return carry.replace(network=network, steps_done=_count(carry.steps_done, batch)), {
+            **metrics,
+            "ewc_on": on.astype(jnp.float32),
+        }
 
     def write(self, carry: EWCCarry, agent):
         return agent.replace(kb=carry.network, key=carry.key)
@@ -358,15 +455,24 @@ class ColumnLearner(Learner):
         k = self._index(phase)
         if k == len(agent.columns):
             key, sub = jax.random.split(agent.key)
-            agent = agent.replace(columns=(*agent.columns, new_progressive_column(self.cfg, self.steps.spec, k, sub)), key=key)
+            agent = agent.replace(
+                columns=(*agent.columns, new_progressive_column(self.cfg, self.steps.spec, k, sub)),
+                key=key,
+            )
         return agent, position.replace(laterals=False)
 
     def init(self, agent, position, phase) -> ColumnCarry:
         k = self._index(phase)
-        return ColumnCarry(column=agent.columns[k], frozen=tuple(c.params for c in agent.columns[:k]), key=agent.key)
+        return ColumnCarry(
+            column=agent.columns[k],
+            frozen=tuple(c.params for c in agent.columns[:k]),
+            key=agent.key,
+        )
 
     def act(self, carry: ColumnCarry, obs):
-        actions, _, key = self.steps.progressive.act((*carry.frozen, carry.column.params), obs, carry.key)
+        actions, _, key = self.steps.progressive.act(
+            (*carry.frozen, carry.column.params), obs, carry.key
+        )
         return actions, carry.replace(key=key), None
 
     def value(self, carry: ColumnCarry, obs):
@@ -378,7 +484,9 @@ class ColumnLearner(Learner):
 
     def write(self, carry: ColumnCarry, agent):
         k = len(carry.frozen)
-        return agent.replace(columns=(*agent.columns[:k], carry.column, *agent.columns[k + 1:]), key=carry.key)
+        return agent.replace(
+            columns=(*agent.columns[:k], carry.column, *agent.columns[k + 1 :]), key=carry.key
+        )
 
 
 # ---------------------------------------------------------------- evaluation
@@ -389,14 +497,22 @@ class Evaluator:
     def __init__(self, steps: RunSteps):
         self.steps, self.cfg = steps, steps.cfg
 
-    def acts(self, agent: AgentState, position: RunPosition, phase: Phase) -> list[tuple[str, str, Act]]:
+    def acts(
+        self, agent: AgentState, position: RunPosition, phase: Phase
+    ) -> list[tuple[str, str, Act]]:
         """(task, network, act) in order; a Progressive column exists once its task was visited."""
         out = []
         for j, task in enumerate(self.cfg.tasks):
             for network in phase.networks.split("+"):
                 if network == "column" and j >= len(agent.columns):
                     continue
-                act = make_act(self.steps.a2c, agent, network, laterals=position.laterals,
-                               progressive=self.steps.progressive, task_index=j)
+                act = make_act(
+                    self.steps.a2c,
+                    agent,
+                    network,
+                    laterals=position.laterals,
+                    progressive=self.steps.progressive,
+                    task_index=j,
+                )
                 out.append((task, network, act))
         return out

@@ -40,17 +40,50 @@ class RunLogger:
             from tensorboardX import SummaryWriter
 
             self._tb = SummaryWriter(str(self.run_dir / "tb"))
-            self._tb.add_text("hyperparameters", "\n".join(f"    {k}: {v}" for k, v in config.items()))
+            self._tb.add_text(
+                "hyperparameters", "\n".join(f"    {k}: {v}" for k, v in config.items())
+            )
 
-    def episode(self, index: int, env_step: int, phase: str, task: str, visit: int, score: float, length: int) -> None:
-        self._episodes.write(dict(phase_index=index, env_step=env_step, phase=phase, task=task, visit=visit, score=score, length=length))
+    def episode(
+        self,
+        index: int,
+        env_step: int,
+        phase: str,
+        task: str,
+        visit: int,
+        score: float,
+        length: int,
+    ) -> None:
+        self._episodes.write(
+            dict(
+                phase_index=index,
+                env_step=env_step,
+                phase=phase,
+                task=task,
+                visit=visit,
+                score=score,
+                length=length,
+            )
+        )
         if self._tb is not None:
             self._tb.add_scalar(f"charts/{phase}/{task}/episode_score", score, env_step)
             self._tb.add_scalar(f"charts/{phase}/{task}/episode_length", length, env_step)
 
-    def train(self, index: int, env_step: int, phase: str, task: str, visit: int, metrics: dict[str, float]) -> None:
-        row = dict(phase_index=index, env_step=env_step, phase=phase, task=task, visit=visit, **metrics)
-        if phase not in self._train:  # columns fixed by the phase's first row (or the existing file)
+    def train(
+        self,
+        index: int,
+        env_step: int,
+        phase: str,
+        task: str,
+        visit: int,
+        metrics: dict[str, float],
+    ) -> None:
+        row = dict(
+            phase_index=index, env_step=env_step, phase=phase, task=task, visit=visit, **metrics
+        )
+        if (
+            phase not in self._train
+        ):  # columns fixed by the phase's first row (or the existing file)
             self._train[phase] = CsvFile(self.run_dir / f"train_{phase}.csv", tuple(row))
         self._train[phase].write(row)
         self._episodes.flush()
@@ -83,7 +116,9 @@ class CsvFile:
             self._writer.writeheader()
 
     def write(self, row: dict[str, Any]) -> None:
-        self._writer.writerow(row)  # a key outside the header is a programming error: DictWriter raises
+        self._writer.writerow(
+            row
+        )  # a key outside the header is a programming error: DictWriter raises
         self._file.flush()
 
     def flush(self) -> None:
@@ -101,7 +136,11 @@ def truncate_logs(run_dir: Path, keep: Callable[[int, int], bool]) -> None:
             fields = reader.fieldnames
             if not fields or "phase_index" not in fields:
                 continue
-            rows = [r for r in reader if _complete(r, fields) and keep(int(r["phase_index"]), int(float(r["env_step"])))]
+            rows = [
+                r
+                for r in reader
+                if _complete(r, fields) and keep(int(r["phase_index"]), int(float(r["env_step"])))
+            ]
         tmp = path.with_suffix(".csv.tmp")
         with tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields)
@@ -129,7 +168,9 @@ def machine_info() -> dict[str, Any]:
         pass
     return {
         "cpu": cpu,
-        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "cores": len(os.sched_getaffinity(0))
+        if hasattr(os, "sched_getaffinity")
+        else os.cpu_count(),
         "jax_devices": [str(d) for d in jax.devices()],
         "python": platform.python_version(),
         "jax": jax.__version__,

@@ -28,7 +28,17 @@ from tapd_jax.training.learners import Evaluator, Learner
 from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.rollout import make_collector
 
-RESULTS_FIELDS = ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes", "agent_steps")
+RESULTS_FIELDS = (
+    "env_step",
+    "phase_index",
+    "after_task",
+    "visit",
+    "eval_task",
+    "network",
+    "score",
+    "episodes",
+    "agent_steps",
+)
 
 
 class NumericalError(Exception):
@@ -51,7 +61,9 @@ class Hooks(Protocol):
     def phase_begun(self, agent: AgentState, phase: Phase) -> None: ...
 
 
-def check_finite(metrics: dict[str, float], phase: Phase, position: RunPosition, hooks: Hooks) -> None:
+def check_finite(
+    metrics: dict[str, float], phase: Phase, position: RunPosition, hooks: Hooks
+) -> None:
     bad = [k for k, v in metrics.items() if not math.isfinite(v)]
     if bad:
         raise NumericalError(
@@ -60,31 +72,54 @@ def check_finite(metrics: dict[str, float], phase: Phase, position: RunPosition,
         )
 
 
-def run_phase(learner: Learner | Evaluator, phase: Phase, agent: AgentState, position: RunPosition,
-              hooks: Hooks) -> tuple[AgentState, RunPosition]:
+def run_phase(
+    learner: Learner | Evaluator,
+    phase: Phase,
+    agent: AgentState,
+    position: RunPosition,
+    hooks: Hooks,
+) -> tuple[AgentState, RunPosition]:
     if isinstance(learner, Evaluator):
         return run_evaluation(learner, phase, agent, position, hooks), position
     if position.phase_steps_done == 0:
         agent, position = learner.begin(agent, position, phase)
         hooks.phase_begun(agent, phase)
     started = time.perf_counter()
-    carry, position = run_rollouts(learner, phase, learner.init(agent, position, phase), agent, position, hooks)
+    carry, position = run_rollouts(
+        learner, phase, learner.init(agent, position, phase), agent, position, hooks
+    )
     agent, position, summary = learner.finish(carry, agent, position, phase)
     if summary is not None:
-        check_finite(summary, phase, position, hooks)  # e.g. a non-finite Fisher would poison every later compress
-        hooks.logger.train(position.phase_index, position.env_step, f"{phase.label}_estimate", phase.task, phase.visit,
-                           {**summary, "wall_s": time.perf_counter() - started})
+        check_finite(
+            summary, phase, position, hooks
+        )  # e.g. a non-finite Fisher would poison every later compress
+        hooks.logger.train(
+            position.phase_index,
+            position.env_step,
+            f"{phase.label}_estimate",
+            phase.task,
+            phase.visit,
+            {**summary, "wall_s": time.perf_counter() - started},
+        )
     return agent, position
 
 
-def run_rollouts(learner: Learner, phase: Phase, carry: Any, agent: AgentState, position: RunPosition,
-                 hooks: Hooks) -> tuple[Any, RunPosition]:
+def run_rollouts(
+    learner: Learner,
+    phase: Phase,
+    carry: Any,
+    agent: AgentState,
+    position: RunPosition,
+    hooks: Hooks,
+) -> tuple[Any, RunPosition]:
     """Rollouts from position.phase_steps_done to phase.steps env steps -> (carry, position)."""
     cfg = hooks.cfg
     per_update = cfg.num_steps * cfg.num_processes
     num_updates = math.ceil(phase.steps / per_update)
     first = position.phase_steps_done // per_update
-    collector = make_collector(cfg, phase.task, derive_seed(cfg.seed, position.phase_index, position.phase_steps_done))
+    collector = make_collector(
+        cfg, phase.task, derive_seed(cfg.seed, position.phase_index, position.phase_steps_done)
+    )
     log = _TrainLog(phase, position, hooks, first * per_update, num_updates * per_update)
     try:
         for u in range(first + 1, num_updates + 1):
@@ -96,7 +131,10 @@ def run_rollouts(learner: Learner, phase: Phase, carry: Any, agent: AgentState, 
             log.update(position, metrics, episodes, last=u % cfg.log_every == 0 or u == num_updates)
             if u == num_updates:
                 break
-            crossed = position.env_step // cfg.checkpoint_every > (position.env_step - per_update) // cfg.checkpoint_every
+            crossed = (
+                position.env_step // cfg.checkpoint_every
+                > (position.env_step - per_update) // cfg.checkpoint_every
+            )
             if hooks.stop_requested() and not learner.checkpoints_mid_phase:
                 hooks.stop()
             if (crossed or hooks.stop_requested()) and learner.checkpoints_mid_phase:
@@ -115,24 +153,42 @@ class _TrainLog:
     def __init__(self, phase: Phase, position: RunPosition, hooks: Hooks, done: int, total: int):
         self.phase, self.hooks = phase, hooks
         self.recent: collections.deque[float] = collections.deque(maxlen=10)
-        self.bar = tqdm(total=total, initial=done, unit=" steps", unit_scale=True, dynamic_ncols=True,
-                        disable=not hooks.progress_bar,
-                        desc=f"[{position.phase_index + 1}/{hooks.num_phases}] {phase.label} {phase.task} "
-                             f"{'draw' if phase.agnostic else 'visit'} {phase.visit + 1}")
+        self.bar = tqdm(
+            total=total,
+            initial=done,
+            unit=" steps",
+            unit_scale=True,
+            dynamic_ncols=True,
+            disable=not hooks.progress_bar,
+            desc=f"[{position.phase_index + 1}/{hooks.num_phases}] {phase.label} {phase.task} "
+            f"{'draw' if phase.agnostic else 'visit'} {phase.visit + 1}",
+        )
         self.start = self.last_time = time.perf_counter()
         self.last_done = done
 
-    def update(self, position: RunPosition, metrics: dict[str, float], episodes, *, last: bool) -> None:
+    def update(
+        self, position: RunPosition, metrics: dict[str, float], episodes, *, last: bool
+    ) -> None:
         p, logger = self.phase, self.hooks.logger
         for ep in episodes:
             self.recent.append(ep.score)
-            logger.episode(position.phase_index, position.env_step, p.label, p.task, p.visit, ep.score, ep.length)
+            logger.episode(
+                position.phase_index,
+                position.env_step,
+                p.label,
+                p.task,
+                p.visit,
+                ep.score,
+                ep.length,
+            )
         self.bar.update(position.phase_steps_done - self.bar.n)
         if not last:
             return
         now = time.perf_counter()
         row = dict(metrics)
-        row["steps_per_s"] = (position.phase_steps_done - self.last_done) / max(now - self.last_time, 1e-9)
+        row["steps_per_s"] = (position.phase_steps_done - self.last_done) / max(
+            now - self.last_time, 1e-9
+        )
         row["recent_score"] = float(np.mean(self.recent)) if self.recent else float("nan")
         row["wall_s"] = now - self.start
         logger.train(position.phase_index, position.env_step, p.label, p.task, p.visit, row)
@@ -146,7 +202,9 @@ class _TrainLog:
 EVAL_THREADS = 2  # evaluations at once: one steps its Python envs while the other's act runs in XLA
 
 
-def run_evaluation(evaluator: Evaluator, phase: Phase, agent: AgentState, position: RunPosition, hooks: Hooks) -> AgentState:
+def run_evaluation(
+    evaluator: Evaluator, phase: Phase, agent: AgentState, position: RunPosition, hooks: Hooks
+) -> AgentState:
     """Every (task, network) of the phase, eval_steps agent steps each, into results.csv. Every
     evaluation uses the same env seeds (cfg.seed), so visits compare like with like and
     `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers. Two run at once
@@ -155,25 +213,50 @@ def run_evaluation(evaluator: Evaluator, phase: Phase, agent: AgentState, positi
     rows are written in the phase's order."""
     cfg = hooks.cfg
     acts = list(evaluator.acts(agent, position, phase))
-    bar = tqdm(total=len(acts), desc=f"[{position.phase_index + 1}/{hooks.num_phases}] evaluate after {phase.task} visit {phase.visit + 1}",
-               disable=not hooks.progress_bar, dynamic_ncols=True, unit=" evals")
+    bar = tqdm(
+        total=len(acts),
+        desc=f"[{position.phase_index + 1}/{hooks.num_phases}] evaluate after {phase.task} visit {phase.visit + 1}",
+        disable=not hooks.progress_bar,
+        dynamic_ncols=True,
+        unit=" evals",
+    )
     pool = concurrent.futures.ThreadPoolExecutor(EVAL_THREADS, thread_name_prefix="evaluate")
     try:
-        futures = [pool.submit(evaluate, cfg, act, task, agent_steps=phase.steps, num_envs=cfg.eval_envs, seed=cfg.seed)
-                   for task, _, act in acts]
+        futures = [
+            pool.submit(
+                evaluate,
+                cfg,
+                act,
+                task,
+                agent_steps=phase.steps,
+                num_envs=cfg.eval_envs,
+                seed=cfg.seed,
+            )
+            for task, _, act in acts
+        ]
         for (task, network, _), future in zip(acts, futures, strict=True):
             while not future.done():  # a stop abandons the evaluation; resume redoes it whole
                 if hooks.stop_requested():
                     hooks.stop()
                 concurrent.futures.wait([future], timeout=0.2)
             result = future.result()
-            hooks.write_result(dict(
-                env_step=position.env_step, phase_index=position.phase_index, after_task=phase.task, visit=phase.visit,
-                eval_task=task, network="active" if network == "column" else network, score=result.mean,
-                episodes=len(result.scores), agent_steps=result.agent_steps,
-            ))
+            hooks.write_result(
+                dict(
+                    env_step=position.env_step,
+                    phase_index=position.phase_index,
+                    after_task=phase.task,
+                    visit=phase.visit,
+                    eval_task=task,
+                    network="active" if network == "column" else network,
+                    score=result.mean,
+                    episodes=len(result.scores),
+                    agent_steps=result.agent_steps,
+                )
+            )
             bar.update()
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)  # a stop waits for the (at most two) running ones
+        pool.shutdown(
+            wait=True, cancel_futures=True
+        )  # a stop waits for the (at most two) running ones
         bar.close()
     return agent

@@ -72,12 +72,24 @@ class HostCollector:
             if out.truncated.any() and value is not None:
                 idx = np.flatnonzero(out.truncated)
                 truncation_values[t, idx] = np.asarray(value(carry, out.final_obs))[idx]
-            episodes.extend(Episode(s, k) for s, k in zip(out.episode_scores, out.episode_lengths, strict=True))
+            episodes.extend(
+                Episode(s, k) for s, k in zip(out.episode_scores, out.episode_lengths, strict=True)
+            )
             self._current = out.obs
         obs[-1] = self._current
-        stacked = None if extras[0] is None else jax.tree.map(lambda *xs: jnp.stack(xs), *extras)  # stays on the device
-        batch = Rollout(obs=obs, actions=actions, rewards=rewards, terminals=terminals, truncations=truncations,
-                        truncation_values=truncation_values, resets=resets, kb_activations=stacked)
+        stacked = (
+            None if extras[0] is None else jax.tree.map(lambda *xs: jnp.stack(xs), *extras)
+        )  # stays on the device
+        batch = Rollout(
+            obs=obs,
+            actions=actions,
+            rewards=rewards,
+            terminals=terminals,
+            truncations=truncations,
+            truncation_values=truncation_values,
+            resets=resets,
+            kb_activations=stacked,
+        )
         return carry, batch, episodes
 
 
@@ -92,10 +104,16 @@ class DeviceCollector:
 
     def collect(self, act: Act, value: Value, carry: Any) -> tuple[Any, Rollout, list[Episode]]:
         fn = _rollout_fn(self.env, self.num_steps, self.clip_rewards, act, value)
-        carry, self.state, self.obs, batch, (ended, scores, lengths) = fn(carry, self.state, self.obs)
+        carry, self.state, self.obs, batch, (ended, scores, lengths) = fn(
+            carry, self.state, self.obs
+        )
         ended, scores, lengths = np.asarray(ended), np.asarray(scores), np.asarray(lengths)
         t, i = np.nonzero(ended)  # time-major, as the host collector lists them
-        return carry, batch, [Episode(float(scores[a, b]), int(lengths[a, b])) for a, b in zip(t, i, strict=True)]
+        return (
+            carry,
+            batch,
+            [Episode(float(scores[a, b]), int(lengths[a, b])) for a, b in zip(t, i, strict=True)],
+        )
 
     def close(self) -> None:
         pass
@@ -119,17 +137,37 @@ def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, v
             if value is None:
                 bootstrap = zeros
             else:  # V of the final frame where an episode was cut, computed only when one was
-                bootstrap = jax.lax.cond(out.truncated.any(),
-                                         lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0), lambda: zeros)
+                bootstrap = jax.lax.cond(
+                    out.truncated.any(),
+                    lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0),
+                    lambda: zeros,
+                )
             reward = jnp.sign(out.reward) if clip_rewards else out.reward
-            ys = (obs, actions.astype(jnp.int32), reward, out.terminal, out.truncated, bootstrap, out.ended, extras,
-                  (out.ended, out.score, out.length))
+            ys = (
+                obs,
+                actions.astype(jnp.int32),
+                reward,
+                out.terminal,
+                out.truncated,
+                bootstrap,
+                out.ended,
+                extras,
+                (out.ended, out.score, out.length),
+            )
             return (carry, state, out.obs), ys
 
         (carry, state, last), ys = jax.lax.scan(step, (carry, state, obs), None, length=num_steps)
         frames, actions, rewards, terminals, truncations, bootstrap, resets, extras, episodes = ys
-        batch = Rollout(obs=jnp.concatenate([frames, last[None]]), actions=actions, rewards=rewards, terminals=terminals,
-                        truncations=truncations, truncation_values=bootstrap, resets=resets, kb_activations=extras)
+        batch = Rollout(
+            obs=jnp.concatenate([frames, last[None]]),
+            actions=actions,
+            rewards=rewards,
+            terminals=terminals,
+            truncations=truncations,
+            truncation_values=bootstrap,
+            resets=resets,
+            kb_activations=extras,
+        )
         return carry, state, last, batch, episodes
 
     return jax.jit(rollout)

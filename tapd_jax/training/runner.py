@@ -28,7 +28,17 @@ from tapd_jax.training.phases import build_learners
 
 __all__ = ["NumericalError", "Runner", "Stopped"]
 
-PHASE_FIELDS = ("phase_index", "env_step", "kind", "label", "task", "visit", "env_steps", "wall_s", "resumed")
+PHASE_FIELDS = (
+    "phase_index",
+    "env_step",
+    "kind",
+    "label",
+    "task",
+    "visit",
+    "env_steps",
+    "wall_s",
+    "resumed",
+)
 
 
 class Stopped(Exception):
@@ -50,8 +60,16 @@ class Runner:
     `save_checkpoints=False` writes none.
     """
 
-    def __init__(self, cfg, run_dir: str | Path, *, progress_bar: bool = True, tensorboard: bool = True,
-                 schedule: list[Phase] | None = None, save_checkpoints: bool = True):
+    def __init__(
+        self,
+        cfg,
+        run_dir: str | Path,
+        *,
+        progress_bar: bool = True,
+        tensorboard: bool = True,
+        schedule: list[Phase] | None = None,
+        save_checkpoints: bool = True,
+    ):
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.spec = run_spec(methods.run_tasks(cfg))
@@ -61,7 +79,9 @@ class Runner:
         self.agent: AgentState = new_agent(cfg, self.spec)
         self.position = RunPosition()
         self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard)
-        self.checkpointer = Checkpointer(self.run_dir, keep=cfg.keep_checkpoints) if save_checkpoints else None
+        self.checkpointer = (
+            Checkpointer(self.run_dir, keep=cfg.keep_checkpoints) if save_checkpoints else None
+        )
         self.progress_bar = progress_bar
         self.last_checkpoint: Path | None = None
         self.stop_signal: int | None = None
@@ -79,7 +99,9 @@ class Runner:
         except config_lib.ConfigError as e:
             raise CheckpointError(f"checkpoint {path}: its config no longer loads ({e})") from None
         if _schedule_json(methods.schedule(cfg)) != meta.get("schedule"):
-            raise CheckpointError(f"checkpoint {path}: its schedule differs from what this code makes of its config")
+            raise CheckpointError(
+                f"checkpoint {path}: its schedule differs from what this code makes of its config"
+            )
         position = RunPosition.from_dict(meta["position"])
         index, complete = position.phase_index, position.phase_complete
 
@@ -90,12 +112,20 @@ class Runner:
 
         truncate_logs(Path(run_dir), keep)  # before the logger opens the files for appending
         runner = cls(cfg, run_dir, **kw)
-        runner.agent = ckpt_lib.restore(path, new_agent(cfg, runner.spec, meta["progressive_columns"]))
-        runner.position = position.replace(phase_index=index + 1, phase_steps_done=0, phase_complete=False) if complete else position
+        runner.agent = ckpt_lib.restore(
+            path, new_agent(cfg, runner.spec, meta["progressive_columns"])
+        )
+        runner.position = (
+            position.replace(phase_index=index + 1, phase_steps_done=0, phase_complete=False)
+            if complete
+            else position
+        )
         runner.last_checkpoint = path
         if runner.position.phase_index >= runner.num_phases:
             runner.close()
-            raise CheckpointError(f"run {run_dir} has finished: nothing left to run (final checkpoint {path})")
+            raise CheckpointError(
+                f"run {run_dir} has finished: nothing left to run (final checkpoint {path})"
+            )
         return runner
 
     # ---- the run ----
@@ -106,17 +136,32 @@ class Runner:
             for index in range(first, self.num_phases):
                 phase = self.schedule[index]
                 if index > first:
-                    self.position = self.position.replace(phase_index=index, phase_steps_done=0, phase_complete=False)
+                    self.position = self.position.replace(
+                        phase_index=index, phase_steps_done=0, phase_complete=False
+                    )
                 if self.stop_requested():
                     self.stop()
                 started, steps_before = time.perf_counter(), self.position.env_step
-                agent, position = run_phase(self.learners[phase.kind], phase, self.agent, self.position, self)
-                self.agent, self.position = agent, position.replace(phase_steps_done=phase.steps, phase_complete=True)
-                phase_log.write(dict(
-                    phase_index=index, env_step=self.position.env_step, kind=phase.kind, label=phase.label,
-                    task=phase.task, visit=phase.visit, env_steps=self.position.env_step - steps_before,
-                    wall_s=time.perf_counter() - started, resumed=int(index == first and resumed),
-                ))
+                agent, position = run_phase(
+                    self.learners[phase.kind], phase, self.agent, self.position, self
+                )
+                self.agent, self.position = (
+                    agent,
+                    position.replace(phase_steps_done=phase.steps, phase_complete=True),
+                )
+                phase_log.write(
+                    dict(
+                        phase_index=index,
+                        env_step=self.position.env_step,
+                        kind=phase.kind,
+                        label=phase.label,
+                        task=phase.task,
+                        visit=phase.visit,
+                        env_steps=self.position.env_step - steps_before,
+                        wall_s=time.perf_counter() - started,
+                        resumed=int(index == first and resumed),
+                    )
+                )
                 self.checkpoint(self.agent, self.position, phase)
         finally:
             phase_log.close()
@@ -147,9 +192,14 @@ class Runner:
         index = position.phase_index
         following = self.schedule[index + 1] if index + 1 < self.num_phases else None
         visit_ends = following is None or (following.task, following.visit, following.agnostic) != (
-            phase.task, phase.visit, phase.agnostic)
+            phase.task,
+            phase.visit,
+            phase.agnostic,
+        )
         permanent = position.phase_complete and visit_ends
-        self.last_checkpoint = self.checkpointer.save(position.env_step, agent, meta, permanent=permanent)
+        self.last_checkpoint = self.checkpointer.save(
+            position.env_step, agent, meta, permanent=permanent
+        )
 
     def request_stop(self, signum: int) -> None:
         """Finish the current update, checkpoint, and raise Stopped (called from a signal handler)."""
@@ -162,7 +212,9 @@ class Runner:
         raise Stopped(self.stop_signal or 0, self.last_checkpoint)
 
     def write_result(self, row: dict[str, Any]) -> None:
-        if self._results is None:  # opened at the first evaluation: a run without any writes no results.csv
+        if (
+            self._results is None
+        ):  # opened at the first evaluation: a run without any writes no results.csv
             self._results = CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
         self._results.write(row)
 
@@ -174,6 +226,11 @@ class Runner:
         counts = [param_count(c.params) for c in agent.columns]
         k = len(counts) - 1
         log = CsvFile(self.run_dir / "columns.csv", ("column", "task", "params", "total_params"))
-        log.write({"column": k, "task": phase.task, "params": counts[k], "total_params": sum(counts)})
+        log.write(
+            {"column": k, "task": phase.task, "params": counts[k], "total_params": sum(counts)}
+        )
         log.close()
-        print(f"progressive column {k} for {phase.task}: {counts[k]:,} parameters, {sum(counts):,} in all", file=sys.stderr)
+        print(
+            f"progressive column {k} for {phase.task}: {counts[k]:,} parameters, {sum(counts):,} in all",
+            file=sys.stderr,
+        )
