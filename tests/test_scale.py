@@ -15,8 +15,8 @@ import pytest
 
 from tapd_jax.core import reward_norm
 from tapd_jax.core.fisher import sample_objective
+from tapd_jax.core.spec import EnvSpec
 from tapd_jax.core.state import RunPosition, make_column, new_agent
-from tapd_jax.envs.games import EnvSpec
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.tools import scale_checks

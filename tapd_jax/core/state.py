@@ -19,7 +19,7 @@ from flax import struct
 
 from tapd_jax.core.networks import Column, ForwardModel, init_column
 from tapd_jax.core.reward_norm import RewardStats, init_stats
-from tapd_jax.envs.games import EnvSpec
+from tapd_jax.core.spec import EnvSpec
 
 
 def make_optimizer(cfg) -> optax.GradientTransformation:

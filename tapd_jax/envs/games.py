@@ -3,11 +3,12 @@ need to know of their observations and actions (`EnvSpec`), and the seeds of the
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import gymnasium
 import numpy as np
+
+from tapd_jax.core.spec import EnvSpec
 
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
 # MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace without a version
@@ -37,19 +38,6 @@ def is_atari(task: str) -> bool:
 
 def is_minatar(task: str) -> bool:
     return task in MINATAR_GAMES
-
-
-@dataclasses.dataclass(frozen=True)
-class EnvSpec:
-    """What the networks need to know about a task's observations and actions."""
-
-    obs_shape: tuple[int, ...]  # one observation, without the env axis
-    obs_dtype: np.dtype
-    num_actions: int
-
-    @property
-    def is_image(self) -> bool:
-        return len(self.obs_shape) == 3
 
 
 ATARI_SPEC = EnvSpec((4, 84, 84), np.dtype(np.uint8), len(UNIFIED_ACTIONS))

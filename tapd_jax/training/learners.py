@@ -32,6 +32,7 @@ from flax import struct
 from tapd_jax.core.batch import Rollout
 from tapd_jax.core.fisher import make_fisher_step, minmax_normalise, online_update
 from tapd_jax.core.reward_norm import RewardStats
+from tapd_jax.core.spec import EnvSpec
 from tapd_jax.core.state import (
     AgentState,
     RunPosition,
@@ -47,7 +48,6 @@ from tapd_jax.core.steps import (
     make_explore_steps,
     make_progressive_steps,
 )
-from tapd_jax.envs.games import EnvSpec
 from tapd_jax.experiment.methods import Phase, agnostic_draws
 from tapd_jax.training.evaluation import Act, make_act
 

@@ -5,7 +5,7 @@ A new kind of phase is a learner in learners.py and one row here.
 
 from __future__ import annotations
 
-from tapd_jax.envs.games import EnvSpec
+from tapd_jax.core.spec import EnvSpec
 from tapd_jax.training.learners import (
     ColumnLearner,
     CompressLearner,
