@@ -10,7 +10,7 @@ from tapd_jax.core.steps import make_distill_step
 from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase, schedule
-from tapd_jax.training.learners import ewc_switch
+from tapd_jax.training.learners.base import ewc_switch
 
 VALUE_COEF = jnp.float32(Config().distill_value_coef)
 

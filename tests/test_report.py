@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tapd_jax.analysis.report import build_report, main
+from tapd_jax.analysis.report import build_report
+from tapd_jax.commands.report import main
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
 RESULTS = (

@@ -176,7 +176,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
     import jax.numpy as jnp
 
     from tapd_jax.training import checkpoint as ckpt
-    from tapd_jax.training import learners
+    from tapd_jax.training.learners import base as learners
 
     real = learners.make_a2c_steps
 

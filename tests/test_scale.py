@@ -26,8 +26,8 @@ from tapd_jax.training.learners import (
     FisherLearner,
     ProgressLearner,
     RunSteps,
-    ewc_switch,
 )
+from tapd_jax.training.learners.base import ewc_switch
 
 REWARDS = np.array([[-4.0, -6.0], [-5.0, -3.0], [-2.0, -8.0]], np.float32)  # [T=3, N=2]
 MORE = np.array([[-1.0, -9.0]], np.float32)
@@ -334,7 +334,7 @@ def test_ewc_penalty_gamma_of_eq_10():
 
 
 def test_run_labels_name_the_scale_settings():
-    from tapd_jax.analysis.report import run_label
+    from tapd_jax.analysis.runs import run_label
 
     today = Config(method="tapd", agnostic_phase=True).to_dict()
     assert run_label(today) == "tapd-v1"

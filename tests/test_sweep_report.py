@@ -7,8 +7,9 @@ import math
 import pytest
 import yaml
 
+from tapd_jax.analysis import metrics
 from tapd_jax.analysis import sweep_report as sr
-from tapd_jax.analysis.report import load_run
+from tapd_jax.analysis.runs import load_run
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
 A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
@@ -132,35 +133,35 @@ def pc_run(root, seed, first_a=4.0):
 
 
 def test_ci95_is_the_t_interval_of_the_mean():
-    mean, half = sr.ci95([4.0, 6.0])
+    mean, half = metrics.ci95([4.0, 6.0])
     assert mean == 5.0 and half == pytest.approx(12.706 * math.sqrt(2) / math.sqrt(2))
-    mean, half = sr.ci95([1.0, 2.0, 3.0, float("nan")])  # nan ignored: n = 3, sd 1, t 4.303
+    mean, half = metrics.ci95([1.0, 2.0, 3.0, float("nan")])  # nan ignored: n = 3, sd 1, t 4.303
     assert mean == 2.0 and half == pytest.approx(4.303 / math.sqrt(3))
-    assert sr.ci95([7.0])[0] == 7.0 and math.isnan(sr.ci95([7.0])[1])
+    assert metrics.ci95([7.0])[0] == 7.0 and math.isnan(metrics.ci95([7.0])[1])
 
 
 def test_first_visit_retention_and_forgetting_by_hand(tmp_path):
     run = load_run(pc_run(tmp_path, 0), [])
-    assert sr.first_visit_scores(run) == {
+    assert metrics.first_visit_scores(run) == {
         A: 4.0,
         B: 6.0,
     }  # the active column on the task it just learned
-    labels, m = sr.retention_matrix(run, [A, B], RANDOM)
+    labels, m = metrics.retention_matrix(run, [A, B], RANDOM)
     assert labels == ["Breakout v1", "SpaceInvaders v1"]
     # the KB: (score - random) / (first visit - random)
     assert m[0].tolist() == pytest.approx([(3 - 1) / (4 - 1), (2 - 1) / (4 - 1)])
     assert m[1].tolist() == pytest.approx([0.5 / 6, 5 / 6])
-    assert sr.forgetting(run, [A, B]) == {A: 3.0 - 2.0, B: 0.0}
+    assert metrics.forgetting(run, [A, B]) == {A: 3.0 - 2.0, B: 0.0}
 
 
 def test_auc_and_forward_transfer_by_hand(tmp_path):
     run = load_run(pc_run(tmp_path, 0), [])
     # 10 bins of 10 env steps: 0 | carried 0 0 0 | 2 at step 50 | carried 2 2 2 2 | 4 at step 100
-    assert sr.first_visit_auc(run, A, bins=10) == pytest.approx((0 * 4 + 2 * 5 + 4) / 10)
+    assert metrics.first_visit_auc(run, A, bins=10) == pytest.approx((0 * 4 + 2 * 5 + 4) / 10)
     # B's episodes are counted from its own phase's start (env step 120): one at step 10 of it
-    assert sr.first_visit_auc(run, B, bins=10) == pytest.approx(3.0)
-    assert sr.forward_transfer(1.4, 1.0, 0.5) == pytest.approx((1.4 - 0.5) / (1.0 - 0.5) - 1)
-    assert math.isnan(sr.forward_transfer(1.4, 0.5, 0.5))  # from scratch no better than random
+    assert metrics.first_visit_auc(run, B, bins=10) == pytest.approx(3.0)
+    assert metrics.forward_transfer(1.4, 1.0, 0.5) == pytest.approx((1.4 - 0.5) / (1.0 - 0.5) - 1)
+    assert math.isnan(metrics.forward_transfer(1.4, 0.5, 0.5))  # from scratch no better than random
 
 
 def test_sweep_report_tables(tmp_path):
@@ -212,7 +213,7 @@ def test_sweep_report_tables(tmp_path):
 
 
 def test_results_table_of_a_run(tmp_path):
-    from tapd_jax.analysis.report import results_table
+    from tapd_jax.analysis.tables import results_table
 
     run = pc_run(tmp_path, 0)
     lines = results_table(run).splitlines()

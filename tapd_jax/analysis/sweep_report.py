@@ -19,190 +19,26 @@ A number that cannot be computed (no episode ended, a first visit no better than
 
 from __future__ import annotations
 
-import json
-import math
 import warnings
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from tapd_jax.analysis.report import (
-    Run,
-    _colours,
-    _curve,
-    _f,
-    _phase_starts,
-    _pyplot,
-    _save,
-    build_report,
-    load_run,
+from tapd_jax.analysis.figures import first_visit_figure
+from tapd_jax.analysis.metrics import (
+    CURVE_BINS,
+    ci95,
+    first_visit_auc,
+    first_visit_scores,
+    forgetting,
+    forward_transfer,
+    retention_matrix,
 )
+from tapd_jax.analysis.report import build_report
+from tapd_jax.analysis.runs import Run, is_finished, load_random, load_run, run_wall_s
+from tapd_jax.analysis.tables import cell
 from tapd_jax.envs.games import RANDOM_SCORES
-
-CURVE_BINS = 20
-
-# t_{0.975, n-1} for n = 2..30 seeds (a 95% interval of the mean); beyond, the normal 1.96
-_T975 = [
-    12.706,
-    4.303,
-    3.182,
-    2.776,
-    2.571,
-    2.447,
-    2.365,
-    2.306,
-    2.262,
-    2.228,
-    2.201,
-    2.179,
-    2.160,
-    2.145,
-    2.131,
-    2.120,
-    2.110,
-    2.101,
-    2.093,
-    2.086,
-    2.080,
-    2.074,
-    2.069,
-    2.064,
-    2.060,
-    2.056,
-    2.052,
-    2.048,
-    2.045,
-]
-
-
-def ci95(xs) -> tuple[float, float]:
-    """(mean, half-width of the 95% t interval) of the finite values; half-width nan for fewer than 2."""
-    a = np.array([x for x in xs if x is not None and math.isfinite(x)], float)
-    if a.size == 0:
-        return float("nan"), float("nan")
-    if a.size == 1:
-        return float(a[0]), float("nan")
-    t = _T975[a.size - 2] if a.size - 2 < len(_T975) else 1.96
-    return float(a.mean()), float(t * a.std(ddof=1) / math.sqrt(a.size))
-
-
-def learner_network(run: Run) -> str:
-    """The network a run's evaluations score for the task just learned (active column if it has one)."""
-    return "active" if any(r["network"] == "active" for r in run.tables["results"]) else "kb"
-
-
-def keeper_network(run: Run) -> str:
-    """The network that keeps every task: the KB (P&C, TAPD, Online EWC, finetune) or, for
-    Progressive Nets, its columns (scored as `active` rows, each task by its own column)."""
-    return "active" if run.method.startswith("progressive-nets") else "kb"
-
-
-def first_visit_scores(run: Run) -> dict[str, float]:
-    net = learner_network(run)
-    return {
-        r["eval_task"]: _f(r["score"])
-        for r in run.tables["results"]
-        if r["network"] == net and r["after_task"] == r["eval_task"] and int(r["visit"]) == 0
-    }
-
-
-def evaluations(run: Run, network: str) -> list[tuple[str, int, dict[str, float]]]:
-    """[(after_task, visit, {eval_task: score})] of one network, in the order the run evaluated."""
-    out: dict[int, tuple[str, int, dict[str, float]]] = {}
-    for r in run.tables["results"]:
-        if r["network"] == network:
-            key = int(r["phase_index"])
-            out.setdefault(key, (r["after_task"], int(r["visit"]), {}))[2][r["eval_task"]] = _f(
-                r["score"]
-            )
-    return [out[k] for k in sorted(out)]
-
-
-def retention_matrix(
-    run: Run, tasks: list[str], random: dict[str, float]
-) -> tuple[list[str], np.ndarray]:
-    """(column labels "task vN", [tasks, evaluations]) of the keeper's normalised scores; nan where
-    the task was not evaluated, or its first visit was no better than random."""
-    first = first_visit_scores(run)
-    evals = evaluations(run, keeper_network(run))
-    labels = [f"{t.split('/')[-1]} v{v + 1}" for t, v, _ in evals]
-    m = np.full((len(tasks), len(evals)), np.nan)
-    for j, (_, _, scores) in enumerate(evals):
-        for i, task in enumerate(tasks):
-            low, high = random.get(task, 0.0), first.get(task, float("nan"))
-            if task in scores and math.isfinite(high) and high - low > 1e-9:
-                m[i, j] = (scores[task] - low) / (high - low)
-    return labels, m
-
-
-def forgetting(run: Run, tasks: list[str]) -> dict[str, float]:
-    """task -> best keeper score from the end of the task's first visit on, minus the final one."""
-    evals = evaluations(run, keeper_network(run))
-    out = {}
-    for task in tasks:
-        start = next((j for j, (t, v, _) in enumerate(evals) if t == task and v == 0), None)
-        seen = (
-            [s[task] for _, _, s in evals[start:] if task in s and math.isfinite(s[task])]
-            if start is not None
-            else []
-        )
-        if seen and task in evals[-1][2] and math.isfinite(evals[-1][2][task]):
-            out[task] = max(seen) - evals[-1][2][task]
-    return out
-
-
-def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
-    """Mean over `bins` equal bins of the first-visit progress phase of the mean score of the episodes
-    ending in each bin (empty bins carry the previous one forward; nan before the first episode)."""
-    starts = _phase_starts(run)
-    length = int(run.config.get("num_env_steps_progress", 1))
-    rows = [
-        r
-        for r in run.tables["episodes"]
-        if r["phase"] == "progress" and r["task"] == task and int(r["visit"]) == 0
-    ]
-    if not rows:
-        return float("nan")
-    xs = np.array([int(r["env_step"]) - starts[int(r["phase_index"])] for r in rows])
-    ys = np.array([_f(r["score"]) for r in rows])
-    curve = _curve(
-        xs, ys, np.linspace(0, length, bins + 1) + 0.5
-    )  # an episode ending at step k*length/bins is in bin k
-    return float(np.nanmean(curve)) if np.isfinite(curve).any() else float("nan")
-
-
-def forward_transfer(auc: float, auc_scratch: float, random: float) -> float:
-    """(AUC - random) / (AUC_scratch - random) - 1; nan when from-scratch A2C was no better than random."""
-    if not (math.isfinite(auc) and math.isfinite(auc_scratch)) or auc_scratch - random <= 1e-9:
-        return float("nan")
-    return (auc - random) / (auc_scratch - random) - 1.0
-
-
-def _cell(mean: float, half: float = float("nan"), digits: int = 2) -> str:
-    if not math.isfinite(mean):
-        return "-"
-    return f"{mean:.{digits}f} ± {half:.{digits}f}" if math.isfinite(half) else f"{mean:.{digits}f}"
-
-
-def load_random(path: Path | None = None) -> dict[str, float]:
-    path = RANDOM_SCORES if path is None else path
-    if not path.exists():
-        return {}
-    return {r["game"]: float(r["mean"]) for r in json.loads(path.read_text())["results"]}
-
-
-def _finished(run: Run) -> bool:
-    """Every phase of the run's schedule has its row in phases.csv."""
-    from tapd_jax.experiment.methods import schedule
-
-    return {int(r["phase_index"]) for r in run.tables["phases"]} >= set(
-        range(len(schedule(run.cfg)))
-    )
-
-
-def _wall_s(run: Run) -> float:
-    return sum(_f(r["wall_s"]) for r in run.tables["phases"])
 
 
 def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path:
@@ -218,7 +54,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     build_report(run_dirs, out, random_path)
     problems: list[str] = []
     runs = [r for r in (load_run(p, problems) for p in run_dirs) if r is not None]
-    finished = {r.path for r in runs if _finished(r)}
+    finished = {r.path for r in runs if is_finished(r)}
     random = {**load_random(random_path)} if random_path else {}
     for run in runs:
         random.update(run.random)
@@ -259,7 +95,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
         scores = [first_visit_scores(r) for r in by_method[m]]
         md.append(
             f"| {m} | "
-            + " | ".join(_cell(*ci95([s.get(t, float("nan")) for s in scores])) for t in tasks)
+            + " | ".join(cell(*ci95([s.get(t, float("nan")) for s in scores])) for t in tasks)
             + " |"
         )
 
@@ -286,7 +122,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
             "|---|" + "---|" * width,
         ]
         md += [
-            f"| {t} | " + " | ".join(_cell(x) for x in mean[i]) + " |" for i, t in enumerate(tasks)
+            f"| {t} | " + " | ".join(cell(x) for x in mean[i]) + " |" for i, t in enumerate(tasks)
         ] + [""]
 
     md += [
@@ -302,7 +138,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
         f = [forgetting(r, tasks) for r in by_method[m] if r.path in finished]
         md.append(
             f"| {m} | "
-            + " | ".join(_cell(*ci95([x.get(t, float("nan")) for x in f])) for t in tasks)
+            + " | ".join(cell(*ci95([x.get(t, float("nan")) for x in f])) for t in tasks)
             + " |"
         )
 
@@ -318,7 +154,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
         md += [
             f"(AUC - random) / (AUC of from-scratch A2C - random) - 1 over the first visit ({CURVE_BINS} bins); "
             "0: as fast as from scratch. From-scratch AUC: "
-            + ", ".join(f"{t} {_cell(ref[t])}" for t in tasks),
+            + ", ".join(f"{t} {cell(ref[t])}" for t in tasks),
             "",
             "| method | " + " | ".join(tasks) + " |",
             "|---|" + "---|" * len(tasks),
@@ -327,7 +163,7 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
             if m == "a2c":
                 continue
             cells = [
-                _cell(
+                cell(
                     *ci95(
                         [
                             forward_transfer(first_visit_auc(r, t), ref[t], random.get(t, 0.0))
@@ -360,8 +196,8 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
         "|---|---|---|",
     ]
     for m in methods:
-        walls = [_wall_s(r) / 60 for r in by_method[m] if r.path in finished]
-        md.append(f"| {m} | {_cell(*ci95(walls), digits=1)} | {len(walls)} |")
+        walls = [run_wall_s(r) / 60 for r in by_method[m] if r.path in finished]
+        md.append(f"| {m} | {cell(*ci95(walls), digits=1)} | {len(walls)} |")
     if problems:
         md += ["", "## Missing or damaged inputs", ""] + [f"- {p}" for p in dict.fromkeys(problems)]
     path = out / "sweep.md"
@@ -369,48 +205,3 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     return path
 
 
-def first_visit_figure(by_method: dict[str, list[Run]], tasks: list[str], out: Path) -> Path | None:
-    if not tasks or not any(r.tables["episodes"] for rs in by_method.values() for r in rs):
-        return None
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.2), squeeze=False)
-    colours = _colours(sorted(by_method))
-    for ax, task in zip(axes[0], tasks, strict=True):
-        for m, runs in sorted(by_method.items()):
-            curves = []
-            for run in runs:
-                length = int(run.config.get("num_env_steps_progress", 1))
-                rows = [
-                    r
-                    for r in run.tables["episodes"]
-                    if r["phase"] == "progress" and r["task"] == task and int(r["visit"]) == 0
-                ]
-                if rows:
-                    starts = _phase_starts(run)
-                    xs = np.array(
-                        [int(r["env_step"]) - starts[int(r["phase_index"])] for r in rows]
-                    )
-                    curves.append(
-                        _curve(
-                            xs,
-                            np.array([_f(r["score"]) for r in rows]),
-                            np.linspace(0, length, CURVE_BINS + 1) + 0.5,
-                        )
-                    )
-            if not curves:
-                continue
-            a = np.array(curves)
-            stats = [ci95(a[:, b]) for b in range(a.shape[1])]
-            mean, half = (
-                np.array([s[0] for s in stats]),
-                np.nan_to_num(np.array([s[1] for s in stats])),
-            )
-            x = (np.arange(CURVE_BINS) + 0.5) * length / CURVE_BINS / 1e3
-            ax.plot(x, mean, color=colours[m], label=f"{m} ({len(curves)})")
-            ax.fill_between(x, mean - half, mean + half, color=colours[m], alpha=0.15)
-        ax.set_title(task, fontsize=10)
-        ax.set_xlabel("env steps of the first visit (k)", fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("raw score")
-    axes[0][0].legend(fontsize=7)
-    return _save(plt, fig, out / "first_visit_curves.png")

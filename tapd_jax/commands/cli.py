@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.methods import AGNOSTIC_METHOD
 from tapd_jax.training.checkpoint import CheckpointError
 
 EXIT_USAGE = 2
@@ -63,9 +64,9 @@ def _overrides(args: argparse.Namespace) -> dict:
         text = getattr(args, f"cfg_{name}")
         if text is not None:
             out[name] = config_lib.parse_cli_value(name, text)
-    if "variation" in out:  # --variation N implies --method tapd
-        if out.setdefault("method", "tapd") != "tapd":
-            raise UsageError(f"--variation needs --method tapd, not {out['method']!r}")
+    if "variation" in out:  # --variation N implies the method with the task-agnostic phase
+        if out.setdefault("method", AGNOSTIC_METHOD) != AGNOSTIC_METHOD:
+            raise UsageError(f"--variation needs --method {AGNOSTIC_METHOD}, not {out['method']!r}")
     return out
 
 

@@ -29,18 +29,8 @@ from pathlib import Path
 from typing import Any
 
 from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.methods import SWEEP_METHODS
 
-# grid method -> the config keys it sets (TAPD's variations are methods of the comparison)
-SWEEP_METHODS: dict[str, dict[str, Any]] = {
-    "tapd-v1": {"method": "tapd", "variation": 1},
-    "tapd-v2": {"method": "tapd", "variation": 2},
-    "tapd-v3": {"method": "tapd", "variation": 3},
-    "progress-compress": {"method": "progress-compress"},
-    "online-ewc": {"method": "online-ewc"},
-    "progressive-nets": {"method": "progressive-nets"},
-    "finetune": {"method": "finetune"},
-    "a2c": {"method": "a2c"},  # from scratch on every visit: the reference of forward transfer
-}
 GRID_KEYS = (
     "method",
     "variation",
@@ -266,7 +256,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--methods",
-        default="tapd-v1,tapd-v2,tapd-v3,progress-compress,online-ewc,progressive-nets,finetune,a2c",
+        default=",".join(SWEEP_METHODS),
         help=f"comma-separated, of {', '.join(SWEEP_METHODS)} (default: all of them)",
     )
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")

@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from tapd_jax.envs.games import ATARI_GAMES, MINATAR_GAMES
+from tapd_jax.experiment.methods import AGNOSTIC_METHOD, METHODS
 
 INTRINSIC_NORMS = ("none", "return_std", "standardise", "batch_centre", "centred_return_std")
 AGNOSTIC_KB_VALUES = ("regress", "none", "reset")
@@ -40,7 +41,6 @@ PAPER_LITERAL = {
     "value_adaptor_init": "orthogonal",
     "fisher_advantage_norm": False,
 }
-METHODS = ("a2c", "progress-compress", "tapd", "online-ewc", "progressive-nets", "finetune")
 
 
 class ConfigError(ValueError):
@@ -262,10 +262,7 @@ def validate(cfg: Config) -> Config:
                     f"config key '{key}': unknown game {game!r} (Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
                     f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
                 )
-    if cfg.method not in METHODS:
-        raise ConfigError(
-            f"config key 'method': unknown method {cfg.method!r} (one of {', '.join(METHODS)})"
-        )
+    _check_method(cfg.method)
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     for key, allowed in CHOICES.items():
@@ -296,16 +293,25 @@ def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
             raise ConfigError(f"config key '{key}': unknown key")
         checked[key] = _check_value(key, value)
     cfg = dataclasses.replace(base or Config(), **checked)
-    # agnostic_phase (the paper's row) and method tapd say the same thing: keep them in step.
-    if cfg.method == "tapd" or (
-        cfg.agnostic_phase and cfg.method == "progress-compress" and "method" not in checked
-    ):
-        cfg = dataclasses.replace(cfg, method="tapd", agnostic_phase=True)
+    _check_method(cfg.method)
+    # agnostic_phase (the paper's row) and the method with the task-agnostic phase say the same
+    # thing: keep them in step (agnostic_phase alone turns the default method into that one)
+    default_method = FIELDS["method"].default
+    implied = cfg.agnostic_phase and cfg.method == default_method and "method" not in checked
+    if METHODS[cfg.method].agnostic_phase or implied:
+        cfg = dataclasses.replace(cfg, method=AGNOSTIC_METHOD, agnostic_phase=True)
     elif cfg.agnostic_phase:
         raise ConfigError(
-            f"config key 'agnostic_phase': true needs method tapd, not {cfg.method!r}"
+            f"config key 'agnostic_phase': true needs method {AGNOSTIC_METHOD}, not {cfg.method!r}"
         )
     return validate(cfg)
+
+
+def _check_method(name: str) -> None:
+    if name not in METHODS:
+        raise ConfigError(
+            f"config key 'method': unknown method {name!r} (one of {', '.join(METHODS)})"
+        )
 
 
 def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Config:

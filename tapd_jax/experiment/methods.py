@@ -1,7 +1,9 @@
-"""Methods as schedules: the exact sequence of phases (kind, task, visit, steps) a config runs.
+"""The methods: one registry (`METHODS`) of everything in which the methods differ.
 
-Every difference between methods lives here, as the phase kinds a schedule emits (each kind has
-one learner, `phases.PHASE_KINDS`):
+Each method is a schedule, the exact sequence of phases (kind, task, visit, steps) a config runs,
+and a few declarations the rest of the code reads instead of the method's name: its sweep
+variants, the network that keeps old tasks, the config keys its report label shows. The phase
+kinds a schedule emits (each kind has one learner, `training.phases.PHASE_KINDS`):
 - progress:        A2C of a fresh active column on the task (laterals on once the KB holds a compress);
 - progress_ewc:    A2C of the one network (held as the KB) under online EWC (the Online EWC baseline);
 - progress_column: A2C of the task's own column, reading the earlier ones (Progressive Nets);
@@ -10,15 +12,17 @@ one learner, `phases.PHASE_KINDS`):
 - fisher:          the KB acts for `steps` samples; per-sample Fisher, online update, anchor <- KB;
 - evaluate:        the phase's `networks` on every task of the run, `steps` agent steps each.
 Phases of the task-agnostic phase carry agnostic=True (their compress distils an exploratory
-policy, their Fisher uses intrinsic advantages); their `visit` is the index of the draw.
+policy, their Fisher uses intrinsic advantages); their `visit` is the index of the draw. The first
+phase after them carries after_agnostic=True.
 
-A new method is a function here returning its list of phases, registered in SCHEDULES (and its
-name in config.METHODS).
+A new method is a schedule function here and one `Method` in METHODS.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import Any
 
 from tapd_jax.envs.meta import TaskSampler
 
@@ -30,12 +34,15 @@ class Phase:
     visit: int  # 0-based visit of the task
     steps: int  # env steps (rounded up to whole rollouts); samples (fisher); agent steps per task (evaluate)
     agnostic: bool = False  # part of the task-agnostic phase
-    networks: str = (
-        ""  # evaluate: which networks, "+"-separated: active (with its laterals), kb, column
-    )
+    networks: str = ""  # evaluate: "+"-separated networks: active (with its laterals), kb, column
+    after_agnostic: bool = False  # the first phase after the task-agnostic phase
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The phase as a checkpoint records it (after_agnostic only where set, as before it was)."""
+        out = dataclasses.asdict(self)
+        if not self.after_agnostic:
+            del out["after_agnostic"]
+        return out
 
     @property
     def label(self) -> str:
@@ -106,7 +113,8 @@ def tapd_schedule(cfg) -> list[Phase]:
             Phase("compress", game, draw, cfg.num_env_steps_agnostic_compress, agnostic=True),
             Phase("fisher", game, draw, fisher_samples(cfg), agnostic=True),
         ]
-    return agnostic + progress_compress_schedule(cfg)
+    first, *rest = progress_compress_schedule(cfg)
+    return [*agnostic, dataclasses.replace(first, after_agnostic=True), *rest]
 
 
 def online_ewc_schedule(cfg) -> list[Phase]:
@@ -155,28 +163,101 @@ def progressive_nets_schedule(cfg) -> list[Phase]:
     ]
 
 
-SCHEDULES = {
-    "a2c": a2c_schedule,
-    "progress-compress": progress_compress_schedule,
-    "tapd": tapd_schedule,
-    "online-ewc": online_ewc_schedule,
-    "progressive-nets": progressive_nets_schedule,
-    "finetune": finetune_schedule,
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """One method of the comparison, as the rest of the code sees it."""
+
+    name: str  # the config's `method`
+    schedule: Callable[[Any], list[Phase]]
+    # the network that keeps every task, as results.csv names it: "kb" (the KB; Online EWC's and
+    # finetune's one network), "active" (Progressive Nets: each task scored by its own column), or
+    # "" (none: plain A2C relearns every visit)
+    keeper: str
+    # the network that learned the task just visited, as results.csv names it
+    learner: str = "active"
+    # sweep names -> the config keys each sets (default: the method's name, {"method": name})
+    variants: dict[str, dict[str, Any]] | None = None
+    # config keys the method's runs depend on, shown in a report label where off their defaults
+    label_keys: tuple[str, ...] = ()
+    agnostic_phase: bool = False  # it runs the task-agnostic phase (the config's agnostic_phase)
+    transfer_reference: bool = False  # from scratch: the reference of forward transfer
+
+    def sweep_variants(self) -> dict[str, dict[str, Any]]:
+        return self.variants or {self.name: {"method": self.name}}
+
+    def variant_of(self, config: dict[str, Any]) -> str:
+        """The sweep name of a run's config: the variant whose keys it has."""
+        for name, keys in self.sweep_variants().items():
+            if all(config.get(k, v if k == "method" else None) == v for k, v in keys.items()):
+                return name
+        return self.name
+
+
+SCALE_OPTIONS = ("intrinsic_reward_norm", "agnostic_kb_value", "value_adaptor_init")
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method(
+            "tapd",
+            tapd_schedule,
+            keeper="kb",
+            variants={f"tapd-v{v}": {"method": "tapd", "variation": v} for v in (1, 2, 3)},
+            label_keys=(*SCALE_OPTIONS, "fisher_advantage_norm", "ewc_penalty_gamma"),
+            agnostic_phase=True,
+        ),
+        Method(
+            "progress-compress",
+            progress_compress_schedule,
+            keeper="kb",
+            label_keys=("value_adaptor_init", "fisher_advantage_norm", "ewc_penalty_gamma"),
+        ),
+        Method(
+            "online-ewc",
+            online_ewc_schedule,
+            keeper="kb",
+            learner="kb",
+            label_keys=("fisher_advantage_norm", "ewc_penalty_gamma"),
+        ),
+        Method(
+            "progressive-nets",
+            progressive_nets_schedule,
+            keeper="active",
+            label_keys=("value_adaptor_init",),
+        ),
+        Method("finetune", finetune_schedule, keeper="kb", learner="kb"),
+        Method("a2c", a2c_schedule, keeper="", transfer_reference=True),
+    )
 }
+# sweep name -> config keys, over every method (TAPD's variations count as methods of a sweep)
+SWEEP_METHODS: dict[str, dict[str, Any]] = {
+    name: keys for m in METHODS.values() for name, keys in m.sweep_variants().items()
+}
+AGNOSTIC_METHOD = next(m.name for m in METHODS.values() if m.agnostic_phase)
+
+
+def method_of(cfg) -> Method:
+    return METHODS[cfg.method]
 
 
 def run_tasks(cfg) -> tuple[str, ...]:
-    """Every game a run's networks meet: the tasks, and the agnostic games for TAPD."""
-    extra = (
-        tuple(g for g in cfg.agnostic_tasks if g not in cfg.tasks) if cfg.method == "tapd" else ()
-    )
+    """Every game a run's networks meet: the tasks, and the agnostic games where the method
+    runs the task-agnostic phase."""
+    agnostic = method_of(cfg).agnostic_phase
+    extra = tuple(g for g in cfg.agnostic_tasks if g not in cfg.tasks) if agnostic else ()
     return tuple(cfg.tasks) + extra
 
 
 def schedule(cfg) -> list[Phase]:
-    return SCHEDULES[cfg.method](cfg)
+    return method_of(cfg).schedule(cfg)
 
 
+def schedule_matches(saved: list[dict[str, Any]], phases: list[Phase]) -> bool:
+    """A checkpoint's recorded schedule is this code's `phases` (a field it lacks: its default)."""
+    current = [p.to_dict() for p in phases]
+    return len(saved) == len(current) and all(
+        s == {k: c.get(k, False) for k in s} and set(c) <= set(s) | {"after_agnostic"}
+        for s, c in zip(saved, current, strict=True)
+    )
 def phase_env_steps(cfg) -> list[int]:
     """The env steps each phase of the schedule takes: rollout phases (Fisher samples too) rounded
     up to whole rollouts of num_steps x num_processes, evaluations none (their envs are their own)."""

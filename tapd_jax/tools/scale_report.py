@@ -27,25 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from tapd_jax.analysis.report import (
-    Run,
-    _colours,
-    _curve,
-    _f,
-    _phase_starts,
-    _pyplot,
-    _save,
-    load_run,
-)
-from tapd_jax.analysis.sweep_report import (
-    RANDOM_SCORES,
-    _cell,
-    ci95,
-    first_visit_figure,
-    first_visit_scores,
-    load_random,
-    retention_matrix,
-)
+from tapd_jax.analysis.figures import colour_map, first_visit_figure, pyplot, save_figure
+from tapd_jax.analysis.metrics import bin_means, ci95, first_visit_scores, retention_matrix
+from tapd_jax.analysis.runs import Run, load_random, load_run, phase_starts, to_float
+from tapd_jax.analysis.tables import cell
+from tapd_jax.envs.games import RANDOM_SCORES
 
 PROBE_ENVS, PROBE_STEPS = 16, 200
 
@@ -64,7 +50,7 @@ def explore_entropy(run: Run) -> tuple[float, float]:
     """(mean over draws of the last half of each draw's entropy rows, min over the phase); nan without rows."""
     by_draw: dict[int, list[float]] = defaultdict(list)
     for r in run.tables["train_agnostic_explore"]:
-        by_draw[int(r["visit"])].append(_f(r["entropy"]))
+        by_draw[int(r["visit"])].append(to_float(r["entropy"]))
     if not by_draw:
         return float("nan"), float("nan")
     finals = [float(np.mean(v[len(v) // 2 :])) for v in by_draw.values()]
@@ -81,7 +67,7 @@ def start_entropy(run: Run, task: str) -> float:
     """Mean entropy over the first tenth of the log rows of the task's first progress phase."""
     rows = first_progress_rows(run, task)
     return (
-        float(np.mean([_f(r["entropy"]) for r in rows[: max(1, len(rows) // 10)]]))
+        float(np.mean([to_float(r["entropy"]) for r in rows[: max(1, len(rows) // 10)]]))
         if rows
         else float("nan")
     )
@@ -186,7 +172,7 @@ def build(paths: list[Path], out: Path) -> Path:
         "|---|" + "---|" * len(cols),
     ]
     for label, measured in rows.items():
-        cells = [_cell(*ci95([m[k] for m in measured])) for k in keys]
+        cells = [cell(*ci95([m[k] for m in measured])) for k in keys]
         md.append(f"| {label} ({len(measured)}) | " + " | ".join(cells) + " |")
     md += ["", "Runs: " + ", ".join(f"`{r.path}`" for r in runs)]
     if problems:
@@ -210,9 +196,9 @@ def build(paths: list[Path], out: Path) -> Path:
 def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path | None:
     if task is None:
         return None
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax_explore, ax_progress) = plt.subplots(1, 2, figsize=(12, 4))
-    colours = _colours(sorted(groups))
+    colours = colour_map(sorted(groups))
     for label, runs in sorted(groups.items()):
         explore = [
             r.tables["train_agnostic_explore"] for r in runs if r.tables["train_agnostic_explore"]
@@ -221,9 +207,9 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
             length = max(int(rows[-1]["env_step"]) for rows in explore)
             grid = np.linspace(0, length, 100)
             curves = [
-                _curve(
+                bin_means(
                     np.array([int(r["env_step"]) for r in rows]),
-                    np.array([_f(r["entropy"]) for r in rows]),
+                    np.array([to_float(r["entropy"]) for r in rows]),
                     grid,
                 )
                 for rows in explore
@@ -235,11 +221,11 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
             grid = np.linspace(0, int(runs[0].config.get("num_env_steps_progress", 1)), 100)
             curves = []
             for r, rows in progress:
-                start = _phase_starts(r)[int(rows[0]["phase_index"])]
+                start = phase_starts(r)[int(rows[0]["phase_index"])]
                 curves.append(
-                    _curve(
+                    bin_means(
                         np.array([int(x["env_step"]) - start for x in rows]),
-                        np.array([_f(x["entropy"]) for x in rows]),
+                        np.array([to_float(x["entropy"]) for x in rows]),
                         grid,
                     )
                 )
@@ -255,7 +241,7 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
     for ax in (ax_explore, ax_progress):
         ax.axhline(math.log(6), color="grey", lw=0.5, ls=":")
     ax_progress.legend(fontsize=7)
-    return _save(plt, fig, out / "scale.png")
+    return save_figure(plt, fig, out / "scale.png")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,30 +1,18 @@
-"""Run logs: CSV files (what reports read) and TensorBoard event files (what people browse).
-
-runs/<name>/
-  config.yaml        the full config, written once at the start
-  train_<phase>.csv  one row every `log_every` updates: phase index, env step, task, visit, losses, speed
-  episodes.csv       one row per finished real episode: phase index, env step, phase, task, visit, raw score, length
-  results.csv        the end-of-task-visit evaluations (written by the evaluate phase)
-  tb/                TensorBoard events, tags namespaced charts/ and losses/
-
-Every CSV row carries the index of the schedule phase that wrote it, so a resumed run drops the
-rows written after its checkpoint (`truncate_logs`) and appends without duplicates.
-"""
+"""Run logs: the CSV files of `experiment.runfiles` (what reports read) and TensorBoard event
+files (what people browse: tb/, tags namespaced charts/ and losses/)."""
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
 import platform
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-EPISODE_FIELDS = ("phase_index", "env_step", "phase", "task", "visit", "score", "length")
+from tapd_jax.experiment.runfiles import EPISODES, TRAIN_KEYS, CsvWriter, train_file
 
 
 class RunLogger:
@@ -33,8 +21,8 @@ class RunLogger:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
         (self.run_dir / "machine.json").write_text(json.dumps(machine_info(), indent=2))
-        self._episodes = CsvFile(self.run_dir / "episodes.csv", EPISODE_FIELDS)
-        self._train: dict[str, CsvFile] = {}  # one file per phase label: their metrics differ
+        self._episodes = EPISODES.writer(self.run_dir)
+        self._train: dict[str, CsvWriter] = {}  # one file per phase label: their metrics differ
         self._tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter
@@ -54,17 +42,8 @@ class RunLogger:
         score: float,
         length: int,
     ) -> None:
-        self._episodes.write(
-            dict(
-                phase_index=index,
-                env_step=env_step,
-                phase=phase,
-                task=task,
-                visit=visit,
-                score=score,
-                length=length,
-            )
-        )
+        keys = (index, env_step, phase, task, visit, score, length)
+        self._episodes.write(dict(zip(EPISODES.fields, keys, strict=True)))
         if self._tb is not None:
             self._tb.add_scalar(f"charts/{phase}/{task}/episode_score", score, env_step)
             self._tb.add_scalar(f"charts/{phase}/{task}/episode_length", length, env_step)
@@ -78,13 +57,9 @@ class RunLogger:
         visit: int,
         metrics: dict[str, float],
     ) -> None:
-        row = dict(
-            phase_index=index, env_step=env_step, phase=phase, task=task, visit=visit, **metrics
-        )
-        if (
-            phase not in self._train
-        ):  # columns fixed by the phase's first row (or the existing file)
-            self._train[phase] = CsvFile(self.run_dir / f"train_{phase}.csv", tuple(row))
+        row = {**dict(zip(TRAIN_KEYS, (index, env_step, phase, task, visit), strict=True)), **metrics}
+        if phase not in self._train:  # columns fixed by the phase's first row (or the existing file)
+            self._train[phase] = CsvWriter(self.run_dir / train_file(phase), tuple(row))
         self._train[phase].write(row)
         self._episodes.flush()
         if self._tb is not None:
@@ -99,59 +74,6 @@ class RunLogger:
             f.close()
         if self._tb is not None:
             self._tb.close()
-
-
-class CsvFile:
-    """An append-only CSV; an existing file keeps its own header (a resumed run)."""
-
-    def __init__(self, path: Path, fields: tuple[str, ...]):
-        if path.exists() and path.stat().st_size > 0:
-            with path.open(newline="") as f:
-                fields = tuple(next(csv.reader(f)))
-            self._file = path.open("a", newline="")
-            self._writer = csv.DictWriter(self._file, fieldnames=fields)
-        else:
-            self._file = path.open("w", newline="")
-            self._writer = csv.DictWriter(self._file, fieldnames=fields)
-            self._writer.writeheader()
-
-    def write(self, row: dict[str, Any]) -> None:
-        self._writer.writerow(
-            row
-        )  # a key outside the header is a programming error: DictWriter raises
-        self._file.flush()
-
-    def flush(self) -> None:
-        self._file.flush()
-
-    def close(self) -> None:
-        self._file.close()
-
-
-def truncate_logs(run_dir: Path, keep: Callable[[int, int], bool]) -> None:
-    """Drop every CSV row whose (phase_index, env_step) `keep` rejects; rewrite files atomically."""
-    for path in Path(run_dir).glob("*.csv"):
-        with path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            fields = reader.fieldnames
-            if not fields or "phase_index" not in fields:
-                continue
-            rows = [
-                r
-                for r in reader
-                if _complete(r, fields) and keep(int(r["phase_index"]), int(float(r["env_step"])))
-            ]
-        tmp = path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields)
-            writer.writeheader()
-            writer.writerows(rows)
-        tmp.replace(path)
-
-
-def _complete(row: dict[str, Any], fields: list[str]) -> bool:
-    # a row cut by a kill mid-write has missing trailing fields
-    return all(row.get(k) is not None for k in fields) and None not in row
 
 
 def machine_info() -> dict[str, Any]:

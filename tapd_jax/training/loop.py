@@ -24,21 +24,9 @@ from tapd_jax.core.state import AgentState, RunPosition
 from tapd_jax.envs.games import derive_seed
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.training.evaluation import evaluate
-from tapd_jax.training.learners import Evaluator, Learner
+from tapd_jax.training.learners import Evaluator, Learner, Record
 from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.rollout import make_collector
-
-RESULTS_FIELDS = (
-    "env_step",
-    "phase_index",
-    "after_task",
-    "visit",
-    "eval_task",
-    "network",
-    "score",
-    "episodes",
-    "agent_steps",
-)
 
 
 class NumericalError(Exception):
@@ -58,7 +46,7 @@ class Hooks(Protocol):
     def stop_requested(self) -> bool: ...
     def stop(self) -> None: ...  # raises the runner's Stopped
     def write_result(self, row: dict[str, Any]) -> None: ...
-    def phase_begun(self, agent: AgentState, phase: Phase) -> None: ...
+    def write_record(self, record: Record) -> None: ...
 
 
 def check_finite(
@@ -83,7 +71,9 @@ def run_phase(
         return run_evaluation(learner, phase, agent, position, hooks), position
     if position.phase_steps_done == 0:
         agent, position = learner.begin(agent, position, phase)
-        hooks.phase_begun(agent, phase)
+        record = learner.begun(agent, phase)
+        if record is not None:
+            hooks.write_record(record)
     started = time.perf_counter()
     carry, position = run_rollouts(
         learner, phase, learner.init(agent, position, phase), agent, position, hooks

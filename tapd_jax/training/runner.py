@@ -16,29 +16,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tapd_jax.core.state import AgentState, RunPosition, new_agent, param_count
+from tapd_jax.core.state import AgentState, RunPosition, new_agent
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import methods
 from tapd_jax.experiment.methods import Phase
+from tapd_jax.experiment.runfiles import PHASES, RESULTS, CsvWriter, rewrite_rows
 from tapd_jax.training import checkpoint as ckpt_lib
 from tapd_jax.training.checkpoint import Checkpointer, CheckpointError
-from tapd_jax.training.logger import CsvFile, RunLogger, truncate_logs
-from tapd_jax.training.loop import RESULTS_FIELDS, NumericalError, run_phase
+from tapd_jax.training.learners import Record
+from tapd_jax.training.logger import RunLogger
+from tapd_jax.training.loop import NumericalError, run_phase
 from tapd_jax.training.phases import build_learners
 
 __all__ = ["NumericalError", "Runner", "Stopped"]
 
-PHASE_FIELDS = (
-    "phase_index",
-    "env_step",
-    "kind",
-    "label",
-    "task",
-    "visit",
-    "env_steps",
-    "wall_s",
-    "resumed",
-)
 
 
 class Stopped(Exception):
@@ -85,7 +76,7 @@ class Runner:
         self.progress_bar = progress_bar
         self.last_checkpoint: Path | None = None
         self.stop_signal: int | None = None
-        self._results: CsvFile | None = None
+        self._results: CsvWriter | None = None
 
     @classmethod
     def resume(cls, run_dir: str | Path, **kw) -> Runner:
@@ -98,7 +89,7 @@ class Runner:
             cfg = config_lib.from_saved(meta["config"])
         except config_lib.ConfigError as e:
             raise CheckpointError(f"checkpoint {path}: its config no longer loads ({e})") from None
-        if _schedule_json(methods.schedule(cfg)) != meta.get("schedule"):
+        if not methods.schedule_matches(meta.get("schedule") or [], methods.schedule(cfg)):
             raise CheckpointError(
                 f"checkpoint {path}: its schedule differs from what this code makes of its config"
             )
@@ -110,7 +101,7 @@ class Runner:
                 return row_index < index
             return complete or row_step <= position.env_step
 
-        truncate_logs(Path(run_dir), keep)  # before the logger opens the files for appending
+        rewrite_rows(Path(run_dir), keep)  # before the logger opens the files for appending
         runner = cls(cfg, run_dir, **kw)
         runner.agent = ckpt_lib.restore(
             path, new_agent(cfg, runner.spec, meta["progressive_columns"])
@@ -131,7 +122,7 @@ class Runner:
     # ---- the run ----
     def run(self) -> Path | None:
         first, resumed = self.position.phase_index, self.position.phase_steps_done > 0
-        phase_log = CsvFile(self.run_dir / "phases.csv", PHASE_FIELDS)
+        phase_log = PHASES.writer(self.run_dir)
         try:
             for index in range(first, self.num_phases):
                 phase = self.schedule[index]
@@ -215,22 +206,12 @@ class Runner:
         if (
             self._results is None
         ):  # opened at the first evaluation: a run without any writes no results.csv
-            self._results = CsvFile(self.run_dir / "results.csv", RESULTS_FIELDS)
+            self._results = RESULTS.writer(self.run_dir)
         self._results.write(row)
 
-    def phase_begun(self, agent: AgentState, phase: Phase) -> None:
-        """After a phase's begin: Progressive Nets' parameters added by each new column (the
-        scalability point of the paper) go to columns.csv."""
-        if len(agent.columns) <= len(self.agent.columns):
-            return
-        counts = [param_count(c.params) for c in agent.columns]
-        k = len(counts) - 1
-        log = CsvFile(self.run_dir / "columns.csv", ("column", "task", "params", "total_params"))
-        log.write(
-            {"column": k, "task": phase.task, "params": counts[k], "total_params": sum(counts)}
-        )
+    def write_record(self, record: Record) -> None:
+        """A row a phase's begin left for a run file (a new Progressive column's parameters)."""
+        log = record.file.writer(self.run_dir)
+        log.write(record.row)
         log.close()
-        print(
-            f"progressive column {k} for {phase.task}: {counts[k]:,} parameters, {sum(counts):,} in all",
-            file=sys.stderr,
-        )
+        print(record.message, file=sys.stderr)

@@ -1,0 +1,227 @@
+"""The reports' figures: learning curves, forward transfer, the task-agnostic phase and the
+first-visit curves over seeds; PNG files through matplotlib's Agg backend."""
+
+from __future__ import annotations
+
+import warnings
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tapd_jax.analysis.metrics import CURVE_BINS, bin_means, ci95
+from tapd_jax.analysis.runs import Run, phase_starts, to_float
+
+CURVE_POINTS = 100
+
+
+def pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def colour_map(names: list[str]) -> dict[str, Any]:
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10"]
+    return {n: cmap(i % 10) for i, n in enumerate(names)}
+
+
+def learning_curves(
+    runs: list[Run], tasks: list[str], out: Path, problems: list[str]
+) -> Path | None:
+    plt = pyplot()
+
+    have = [r for r in runs if r.tables["episodes"] or r.tables["train_progress"]]
+    if not have:
+        problems.append("no episodes.csv / train_progress.csv in any run: no learning curves")
+        return None
+    fig, axes = plt.subplots(len(tasks), 2, figsize=(12, 2.6 * len(tasks)), squeeze=False)
+    colours = colour_map(sorted({r.method for r in runs}))
+    for row, task in enumerate(tasks):
+        for col, (table, key, label) in enumerate(
+            (("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))
+        ):
+            ax = axes[row][col]
+            by_method: dict[str, list[np.ndarray]] = defaultdict(list)
+            length = None
+            for run in have:
+                progress = int(run.config.get("num_env_steps_progress", 1))
+                visits = int(run.config.get("num_visits", 1))
+                length = progress * visits
+                grid = np.linspace(0, length, CURVE_POINTS + 1)
+                starts = phase_starts(run)
+                rows = [
+                    r
+                    for r in run.tables[table]
+                    if r.get("task") == task and r.get("phase", "progress") == "progress"
+                ]
+                if not rows:
+                    continue
+                if "phase_index" not in rows[0]:
+                    problems.append(
+                        f"`{run.path}/{table}.csv`: no phase_index column (an older run): no {label} curve"
+                    )
+                    continue
+                xs = np.array(
+                    [
+                        int(r["visit"]) * progress
+                        + int(r["env_step"])
+                        - starts.get(int(r["phase_index"]), 0)
+                        for r in rows
+                    ]
+                )
+                ys = np.array([to_float(r[key]) for r in rows])
+                by_method[run.method].append(bin_means(xs, ys, grid))
+            for method, curves in sorted(by_method.items()):
+                a = np.array(curves)
+                centre = (
+                    np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2
+                ) / 1e6
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    mean, sd = np.nanmean(a, axis=0), np.nanstd(a, axis=0)
+                ax.plot(
+                    centre,
+                    mean,
+                    color=colours[method],
+                    label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})",
+                )
+                if len(curves) > 1:
+                    ax.fill_between(centre, mean - sd, mean + sd, color=colours[method], alpha=0.2)
+            if length:
+                progress = length / max(int(have[0].config.get("num_visits", 1)), 1)
+                for v in range(1, int(have[0].config.get("num_visits", 1))):
+                    ax.axvline(v * progress / 1e6, color="grey", lw=0.8, ls="--")
+            ax.set_title(f"{task}: {label}", fontsize=10)
+            ax.set_xlabel("progress env steps on this task (M); dashed: next visit", fontsize=8)
+            ax.grid(alpha=0.3)
+            if row == 0 and col == 0:
+                ax.legend(fontsize=8)
+    return save_figure(plt, fig, out / "learning_curves.png")
+
+
+def transfer_figure(norm: dict[str, np.ndarray], tasks: list[str], out: Path) -> Path | None:
+    plt = pyplot()
+
+    if not norm:
+        return None
+    methods = sorted(norm)
+    colours = colour_map(methods)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 10))
+    width = 0.8 / len(methods)
+    x = np.arange(len(tasks))
+    for k, m in enumerate(methods):
+        a = norm[m]
+        with warnings.catch_warnings():  # tasks or visits without scores are gaps, not warnings
+            warnings.simplefilter("ignore", RuntimeWarning)
+            axes[0].bar(x + k * width, np.nanvar(a, axis=0), width, color=colours[m], label=m)
+            axes[1].bar(
+                np.arange(a.shape[0]) + k * width,
+                np.nanvar(a, axis=1),
+                width,
+                color=colours[m],
+                label=m,
+            )
+            axes[2].plot(x, np.nanmean(a, axis=0), "o-", color=colours[m], label=m)
+    axes[0].set_title("variance across visits (normalised score), per task")
+    axes[0].set_xticks(x + 0.4 - width / 2, tasks)
+    axes[1].set_title("variance across tasks (normalised score), per visit")
+    axes[1].set_xticks(
+        np.arange(next(iter(norm.values())).shape[0]) + 0.4 - width / 2,
+        [f"visit {v + 1}" for v in range(next(iter(norm.values())).shape[0])],
+    )
+    axes[2].set_title("average normalised score per task (over visits)")
+    axes[2].set_xticks(x, tasks)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return save_figure(plt, fig, out / "forward_transfer.png")
+
+
+def agnostic_figure(runs: list[Run], out: Path) -> Path | None:
+    plt = pyplot()
+
+    tapd = [r for r in runs if r.tables["train_agnostic_explore"]]
+    if not tapd:
+        return None
+    fig, ax = plt.subplots(figsize=(10, 4))
+    colours = colour_map([str(r.path.name) for r in tapd])
+    for run in tapd:
+        rows = run.tables["train_agnostic_explore"]
+        ax.plot(
+            [int(r["env_step"]) / 1e6 for r in rows],
+            [to_float(r["intrinsic_reward"]) for r in rows],
+            color=colours[run.path.name],
+            label=f"{run.path.name} ({run.method})",
+        )
+        for p in run.tables["phases"]:
+            if p["label"] == "agnostic_compress":
+                start = (int(p["env_step"]) - int(p["env_steps"])) / 1e6
+                ax.axvline(start, color="grey", lw=0.8, ls="--")
+                ax.text(start, ax.get_ylim()[1], p["task"][:5], fontsize=7, rotation=90, va="top")
+    ax.set_xlabel("run env steps (M); dashed: a distillation into the KB begins (game of the draw)")
+    ax.set_ylabel("mean intrinsic reward log(L_forward + eps)")
+    ax.set_title("task-agnostic phase")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(plt, fig, out / "agnostic_phase.png")
+
+
+def first_visit_figure(by_method: dict[str, list[Run]], tasks: list[str], out: Path) -> Path | None:
+    if not tasks or not any(r.tables["episodes"] for rs in by_method.values() for r in rs):
+        return None
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.2), squeeze=False)
+    colours = colour_map(sorted(by_method))
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for m, runs in sorted(by_method.items()):
+            curves = []
+            for run in runs:
+                length = int(run.config.get("num_env_steps_progress", 1))
+                rows = [
+                    r
+                    for r in run.tables["episodes"]
+                    if r["phase"] == "progress" and r["task"] == task and int(r["visit"]) == 0
+                ]
+                if rows:
+                    starts = phase_starts(run)
+                    xs = np.array(
+                        [int(r["env_step"]) - starts[int(r["phase_index"])] for r in rows]
+                    )
+                    curves.append(
+                        bin_means(
+                            xs,
+                            np.array([to_float(r["score"]) for r in rows]),
+                            np.linspace(0, length, CURVE_BINS + 1) + 0.5,
+                        )
+                    )
+            if not curves:
+                continue
+            a = np.array(curves)
+            stats = [ci95(a[:, b]) for b in range(a.shape[1])]
+            mean, half = (
+                np.array([s[0] for s in stats]),
+                np.nan_to_num(np.array([s[1] for s in stats])),
+            )
+            x = (np.arange(CURVE_BINS) + 0.5) * length / CURVE_BINS / 1e3
+            ax.plot(x, mean, color=colours[m], label=f"{m} ({len(curves)})")
+            ax.fill_between(x, mean - half, mean + half, color=colours[m], alpha=0.15)
+        ax.set_title(task, fontsize=10)
+        ax.set_xlabel("env steps of the first visit (k)", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("raw score")
+    axes[0][0].legend(fontsize=7)
+    return save_figure(plt, fig, out / "first_visit_curves.png")

@@ -1,0 +1,141 @@
+"""Runs as the reports see them: a run directory's config and CSV files, loaded once, and the
+label its rows are grouped under. Whatever is missing or damaged goes to `problems`, never fatal."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from tapd_jax.envs.games import RANDOM_SCORES
+from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment import methods as methods_lib
+from tapd_jax.experiment.runfiles import EPISODES, PHASES, RESULTS, read_rows, train_file
+
+
+@dataclasses.dataclass
+class Run:
+    """One run directory as loaded: its config (raw and as a Config) and its tables' rows."""
+
+    path: Path
+    method: str  # the label rows and lines are grouped by (tapd-v1, progress-compress, ...)
+    config: dict[str, Any]
+    tables: dict[str, list[dict[str, str]]]  # csv name -> rows
+    machine: dict[str, Any]
+    random: dict[str, float]  # game -> random-policy score, from evaluations/random-*.json
+
+    @functools.cached_property
+    def cfg(self) -> config_lib.Config:
+        """The run's Config, rebuilt from its config.yaml (keys it lacks as the code had them then)."""
+        return config_lib.from_saved(self.config, known_keys_only=True)
+
+
+def run_label(config: dict) -> str:
+    """The group a run's rows and lines go under: its method's sweep name (TAPD with its
+    variation), then "(paper-literal)" when the scale options it depends on are all at the paper's
+    settings (as every run made before they existed), else "(key=value, ...)" for those of its
+    method's label keys off today's defaults."""
+    name = config.get("method", "?")
+    method = methods_lib.METHODS.get(name)
+    if method is None:
+        return name
+    defaults = config_lib.Config()
+    saved = {**config_lib.PAPER_LITERAL, **config}  # keys a run lacks: it ran before they existed
+    label = method.variant_of({**defaults.to_dict(), **saved})
+    keys = method.label_keys
+    off = {k: saved.get(k, getattr(defaults, k)) for k in keys}
+    off = {k: v for k, v in off.items() if v != getattr(defaults, k)}
+    literal = [k for k in keys if k in config_lib.PAPER_LITERAL]
+    at_paper = all(saved[k] == config_lib.PAPER_LITERAL[k] for k in literal)
+    if literal and off and at_paper and set(off) <= set(literal):
+        return f"{label} (paper-literal)"
+    if off:
+        return f"{label} ({', '.join(f'{k}={str(v).lower()}' for k, v in off.items())})"
+    return label
+
+
+# the tables a report reads, by the name `Run.tables` keys them
+TABLES = {
+    "results": RESULTS.name,
+    "episodes": EPISODES.name,
+    "train_progress": train_file("progress"),
+    "train_agnostic_explore": train_file("agnostic_explore"),
+    "phases": PHASES.name,
+}
+
+
+def load_run(path: Path, problems: list[str]) -> Run | None:
+    cfg_path = path / "config.yaml"
+    if not cfg_path.exists():
+        problems.append(f"`{path}`: no config.yaml, not a run directory (skipped)")
+        return None
+    try:
+        config = yaml.safe_load(cfg_path.read_text()) or {}
+    except yaml.YAMLError:
+        problems.append(f"`{cfg_path}`: not valid YAML (skipped)")
+        return None
+    method = methods_lib.METHODS.get(config.get("method"))
+    explores = method is not None and method.agnostic_phase
+    tables = {}
+    for name, file in TABLES.items():
+        rows = read_rows(path / file, problems)
+        if rows and name == "phases" and not {"label", "wall_s", "env_steps"} <= set(rows[0]):
+            problems.append(f"`{path}/{file}`: columns missing")
+            rows = []
+        if rows is None:
+            if name != "train_agnostic_explore" or explores:
+                problems.append(f"`{path}`: missing {file}")
+            rows = []
+        tables[name] = rows
+    machine = {}
+    if (path / "machine.json").exists():
+        try:
+            machine = json.loads((path / "machine.json").read_text())
+        except json.JSONDecodeError:
+            problems.append(f"`{path}/machine.json`: unreadable")
+    random: dict[str, float] = {}
+    for f in (
+        sorted((path / "evaluations").glob("random-*.json"))
+        if (path / "evaluations").is_dir()
+        else []
+    ):
+        try:
+            for r in json.loads(f.read_text())["results"]:
+                random[r["game"]] = r["mean"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            problems.append(f"`{f}`: unreadable random-policy evaluation")
+    return Run(path, run_label(config), config, tables, machine, random)
+
+
+def to_float(x: str) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def phase_starts(run: Run) -> dict[int, int]:
+    """Env step at which each phase began, recomputed from the run's own schedule."""
+    steps = methods_lib.phase_env_steps(run.cfg)
+    return {i: sum(steps[:i]) for i in range(len(steps))}
+
+
+def load_random(path: Path | None = None) -> dict[str, float]:
+    path = RANDOM_SCORES if path is None else path
+    if not path.exists():
+        return {}
+    return {r["game"]: float(r["mean"]) for r in json.loads(path.read_text())["results"]}
+
+
+def is_finished(run: Run) -> bool:
+    """Every phase of the run's schedule has its row in phases.csv."""
+    done = {int(r["phase_index"]) for r in run.tables["phases"]}
+    return done >= set(range(len(methods_lib.schedule(run.cfg))))
+
+
+def run_wall_s(run: Run) -> float:
+    return sum(to_float(r["wall_s"]) for r in run.tables["phases"])
