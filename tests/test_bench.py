@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from tapd_jax.commands import bench
+from tapd_jax.tools import bench_setup, measure
 
 
 def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
     out = tmp_path / "bench.json"
     # XLA's count is tested by hand below; here a made-up count, to check the rate made of it
     monkeypatch.setattr(
-        bench, "flops_per_env_step", lambda cfg, game, *, laterals: {"total": 4.0e6}
+        measure, "flops_per_env_step", lambda cfg, game, *, laterals: {"total": 4.0e6}
     )
     assert (
         bench.main(
@@ -80,7 +81,7 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
         ]
     )
     torch_sps = iter([100.0, 50.0, 300.0, 150.0, 200.0, 100.0])  # no laterals, laterals; per repeat
-    monkeypatch.setattr(bench, "_timed_phases", lambda cfg, schedule: next(phases))
+    monkeypatch.setattr(measure, "_timed_phases", lambda cfg, schedule: next(phases))
     monkeypatch.setattr(
         torch_baseline, "run", lambda cfg, game, steps, *, laterals: next(torch_sps)
     )
@@ -91,17 +92,17 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
 
     fused_sps = iter([700.0, 2000.0, 1500.0])
     monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda game, steps: next(fused_sps))
-    out = bench.run_bench(
+    out = measure.run_bench(
         "MinAtar/Breakout",
         320,
         (
             "progress",
             "progress_laterals",
             "compress",
-            *bench.TORCH_MEASURES,
-            bench.REFERENCE_MEASURE,
+            *measure.TORCH_MEASURES,
+            measure.REFERENCE_MEASURE,
         ),
-        bench.bench_config("MinAtar/Breakout"),
+        bench_setup.bench_config("MinAtar/Breakout"),
         repeats=3,
     )["results"]
     assert (
@@ -121,7 +122,7 @@ def test_torch_baseline_runs_a2c_on_minatar():
     pytest.importorskip("torch")
     from tapd_jax.tools import torch_baseline
 
-    cfg = bench.bench_config("MinAtar/SpaceInvaders")
+    cfg = bench_setup.bench_config("MinAtar/SpaceInvaders")
     assert torch_baseline.run(cfg, "MinAtar/SpaceInvaders", 640, laterals=True) > 0
 
 
@@ -131,12 +132,12 @@ def test_flops_per_env_step_of_the_minatar_column_by_hand():
     so 0.813 MFLOP. Progress without laterals acts with one forward a frame and updates with a
     forward and a backward (about twice a forward, less conv1's unneeded input gradient) on
     T+1 frames a T-step rollout; with laterals acting adds the KB's forward and the adaptors."""
-    cfg = bench.bench_config("MinAtar/Breakout")
+    cfg = bench_setup.bench_config("MinAtar/Breakout")
     forward = 2 * 406_400
-    plain = bench.flops_per_env_step(cfg, "MinAtar/Breakout", laterals=False)
+    plain = measure.flops_per_env_step(cfg, "MinAtar/Breakout", laterals=False)
     assert forward <= plain["act"] < 1.1 * forward  # the forward and the sampling
     assert 2.6 * forward < plain["update"] < 3.6 * forward
-    lat = bench.flops_per_env_step(cfg, "MinAtar/Breakout", laterals=True)
+    lat = measure.flops_per_env_step(cfg, "MinAtar/Breakout", laterals=True)
     assert 2 * forward < lat["act"] < 2.6 * forward
     assert lat["total"] == lat["act"] + lat["update"] and lat["total"] > plain["total"]
 
@@ -151,7 +152,7 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     from tapd_jax.envs.games import MINATAR_SPEC
     from tapd_jax.tools import fused_reference
 
-    cfg = bench.bench_config("MinAtar/Breakout")
+    cfg = bench_setup.bench_config("MinAtar/Breakout")
     params = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(3), adaptors=False).params
     frames = jax.random.bernoulli(jax.random.PRNGKey(4), 0.2, (16, *MINATAR_SPEC.obs_shape))
     logits, values = fused_reference.forward(params, frames)

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tapd_jax.commands import cli
+from tapd_jax.commands import evaluate as evaluate_command
+from tapd_jax.commands import train as train_command
 from tapd_jax.experiment.config import Config, load
 from tapd_jax.experiment.methods import phase_env_steps, schedule
 
@@ -194,7 +195,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
         return dataclasses.replace(steps, update=update)
 
     monkeypatch.setattr(learners, "make_a2c_steps", poisoned)
-    code = cli.train_main(
+    code = train_command.main(
         [
             "--runs-dir",
             str(tmp_path),
@@ -234,7 +235,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
 @pytest.fixture(scope="module")
 def saved_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("saved")
-    code = cli.train_main(
+    code = train_command.main(
         [
             "--runs-dir",
             str(root),
@@ -264,7 +265,7 @@ def _copy(run: Path, dest: Path) -> Path:
 
 
 def _one_line_exit_2(args, capsys, match):
-    main = cli.evaluate_main if args[0] == "evaluate" else cli.train_main
+    main = evaluate_command.main if args[0] == "evaluate" else train_command.main
     code = main(args[1:])
     err = capsys.readouterr().err.strip()
     assert code == 2, err
@@ -364,7 +365,7 @@ def test_overwrite_removes_only_a_run_directory(saved_run, tmp_path, capsys):
     )
     assert (run / "notes.txt").exists() and (run / "checkpoints").is_dir()
     (run / "notes.txt").unlink()
-    code = cli.train_main(
+    code = train_command.main(
         [
             "--runs-dir",
             str(tmp_path),

@@ -1,9 +1,9 @@
 """`bin/bench`: env steps/s of each phase, through the training code itself (the runner, the loop
-and the learners of a real run).
+and the learners of a real run; `tools/measure.py`).
 
 Each measurement runs a short warm-up phase first (compilation), then times one whole phase of
-`--steps` env steps, env start included (the wall time phases.csv records). The emulator alone (random actions, no learner) is the
-ceiling. `--repeats N` runs every measurement N times in the same process and reports the median.
+`--steps` env steps, env start included (the wall time phases.csv records). The emulator alone
+(random actions, no learner) is the ceiling. `--repeats N` runs every measurement N times in the same process and reports the median.
 Peak memory is the process's peak resident set over all measurements, paper-config networks.
 For progress (with and without laterals) it also gives the arithmetic of one env step as XLA
 compiles it (MFLOP/step) and the rate the measured speed is (GFLOP/s): a speed target divided by
@@ -13,238 +13,15 @@ the measured one, times that rate, is what the target asks of the machine.
 from __future__ import annotations
 
 import argparse
-import csv
+import importlib.util
 import json
-import platform
-import resource
 import sys
-import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
-
+from tapd_jax.commands.common import EXIT_USAGE
 from tapd_jax.envs.games import ATARI_GAMES, MINATAR_GAMES
-from tapd_jax.experiment.config import Config
-from tapd_jax.experiment.methods import Phase, fisher_samples
-
-MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
-# the PyTorch reference loop (`torch_baseline`, MinAtar games, `--torch`): A2C without and with laterals
-TORCH_MEASURES = {"torch_progress": False, "torch_progress_laterals": True}
-# the same A2C fused into one jitted scan of many cycles (`fused_reference`, `--reference`): the bound
-# restructuring the learner could reach on this machine
-REFERENCE_MEASURE = "fused_reference"
-# what each measure is compared with in the "x torch" column (compress: the laterals loop, as issue 13 asks)
-TORCH_REFERENCE = {
-    "progress": "torch_progress",
-    "progress_laterals": "torch_progress_laterals",
-    "compress": "torch_progress_laterals",
-    REFERENCE_MEASURE: "torch_progress",
-}
-
-
-def _emulator(cfg: Config, game: str, steps: int) -> float:
-    """Env steps/s of the envs alone, uniform random actions: the host's vector env stepped in a
-    plain loop, or a JAX-native game's jitted scan (the collector a run uses, no learner)."""
-    import jax
-
-    from tapd_jax.training.rollout import DeviceCollector, make_collector
-
-    collector = make_collector(cfg, game, seed=0)
-    n_actions, n = collector.env.spec.num_actions, cfg.num_processes
-    if not isinstance(collector, DeviceCollector):
-        env, rng = collector.env, np.random.default_rng(0)
-        for _ in range(50):  # warm-up
-            env.step(rng.integers(0, n_actions, n))
-        actions = rng.integers(0, n_actions, (-(-steps // n), n))
-        start = time.perf_counter()
-        for a in actions:
-            env.step(a)
-        elapsed = time.perf_counter() - start
-        env.close()
-        return actions.size / elapsed
-
-    def act(key, obs):
-        key, sub = jax.random.split(key)
-        return jax.random.randint(sub, (n,), 0, n_actions), key, None
-
-    key, _, _ = collector.collect(act, None, jax.random.PRNGKey(0))  # warm-up (and compilation)
-    rollouts = -(-steps // (cfg.num_steps * n))
-    start = time.perf_counter()
-    for _ in range(rollouts):
-        key, batch, _ = collector.collect(act, None, key)
-    jax.block_until_ready(batch.obs)
-    return rollouts * cfg.num_steps * n / (time.perf_counter() - start)
-
-
-# the A2C measures whose arithmetic `flops_per_env_step` counts (laterals on or off)
-FLOP_MEASURES = {"progress": False, "progress_laterals": True}
-
-
-def flops_per_env_step(cfg: Config, game: str, *, laterals: bool) -> dict[str, float]:
-    """Floating-point operations of one progress env step as XLA compiles it (its cost analysis of
-    the programs a run executes): the acting step on num_processes frames (KB and active column when
-    `laterals`) and the A2C update on a rollout, per env step -> {"act", "update", "total"} in FLOP.
-    Times env steps/s, the GFLOP/s a measured or a target speed asks of the machine."""
-    import jax
-
-    from tapd_jax.core.batch import Rollout
-    from tapd_jax.core.state import new_agent
-    from tapd_jax.envs.games import run_spec
-    from tapd_jax.experiment.methods import run_tasks
-    from tapd_jax.training.learners import RunSteps
-
-    spec = run_spec(run_tasks(cfg))
-    a2c = RunSteps.build(cfg, spec).a2c
-    agent = new_agent(cfg, spec)
-    T, N = cfg.num_steps, cfg.num_processes
-    frames = np.zeros((N, *spec.obs_shape), spec.obs_dtype)
-
-    def flops(fn, *args, **kwargs) -> float:
-        cost = fn.lower(*args, **kwargs).compile().cost_analysis()
-        return float((cost[0] if isinstance(cost, list) else cost)["flops"])
-
-    active, kb = agent.active.params, agent.kb.params
-    if laterals:
-        act = flops(a2c.act_keeping_kb, active, kb, frames, agent.key)
-        kb_acts = a2c.act_keeping_kb(active, kb, frames, agent.key)[3]
-        kept = jax.tree.map(
-            lambda x: np.broadcast_to(x, (T, *x.shape)), kb_acts
-        )  # the KB activations acting keeps
-    else:
-        act, kept = flops(a2c.act, active, None, frames, agent.key, laterals=False), None
-    zeros = np.zeros((T, N), np.float32)
-    batch = Rollout(
-        obs=np.zeros((T + 1, *frames.shape), frames.dtype),
-        actions=zeros.astype(np.int32),
-        rewards=zeros,
-        terminals=zeros.astype(bool),
-        truncations=zeros.astype(bool),
-        truncation_values=zeros,
-        resets=zeros.astype(bool),
-        kb_activations=kept,
-    )
-    update = flops(a2c.update, agent.active, kb, batch, laterals=laterals)
-    return {"act": act / N, "update": update / (T * N), "total": act / N + update / (T * N)}
-
-
-def bench_config(game: str) -> Config:
-    """The paper's config for an Atari game; for a MinAtar game its shape at MinAtar scale: 64 envs x 5
-    steps, sticky actions 0.1 (the rest the paper's)."""
-    if game in ATARI_GAMES:
-        return Config()
-    return Config(
-        tasks=(game,), agnostic_tasks=(game,), num_processes=64, num_steps=5, sticky_action_prob=0.1
-    )
-
-
-def bench_schedule(
-    game: str, steps: int, only: tuple[str, ...], cfg: Config
-) -> list[tuple[Phase, str | None]]:
-    """The phases one repeat runs, each with the measure it times (None: a warm-up that compiles, or
-    a phase that brings the run where the measure needs it: laterals read the KB once it holds a
-    compress, and a compress distils a teacher that read it)."""
-    warm = 2 * cfg.num_steps * cfg.num_processes
-    out: list[tuple[Phase, str | None]] = []
-
-    def add(kind: str, measure: str | None, n: int = steps) -> None:
-        out.append((Phase(kind, game, 0, n if measure else warm), measure))
-
-    if "progress" in only:
-        add("progress", None)
-        add("progress", "progress")
-    if {"progress_laterals", "compress", "explore"} & set(only):
-        add("compress", None)
-        add("progress", None)  # from here on the active column reads the KB
-    if "progress_laterals" in only:
-        add("progress", "progress_laterals")
-    for kind in ("compress", "explore"):
-        if kind in only:
-            add(kind, None)
-            add(kind, kind)
-    if "fisher" in only:
-        out.append((Phase("fisher", game, 0, cfg.batch_size_fisher), None))
-        out.append((Phase("fisher", game, 0, fisher_samples(cfg)), "fisher"))
-    return out
-
-
-def _timed_phases(cfg: Config, schedule: list[tuple[Phase, str | None]]) -> dict[str, float]:
-    """Runs the schedule through the Runner (the training loop itself, no checkpoints) -> measure: phases.csv row."""
-    from tapd_jax.training.runner import Runner
-
-    with tempfile.TemporaryDirectory() as tmp:
-        Runner(
-            cfg,
-            Path(tmp),
-            progress_bar=False,
-            tensorboard=False,
-            schedule=[p for p, _ in schedule],
-            save_checkpoints=False,
-        ).run()
-        with (Path(tmp) / "phases.csv").open() as f:
-            rows = list(csv.DictReader(f))
-    out = {}
-    for (_, measure), row in zip(schedule, rows, strict=True):
-        if measure == "fisher":
-            out[measure] = float(row["wall_s"])
-        elif measure:
-            out[measure] = int(row["env_steps"]) / float(row["wall_s"])
-    return out
-
-
-def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats: int = 1) -> dict:
-    """{"results": {measure: {"env_steps_per_s" or "seconds": median, "runs": [...], ...}}, ...}.
-
-    Each repeat is a fresh run (so the first progress phase again reads no KB), compiled in its
-    own warm-up phases; every phase is timed whole, env start included."""
-    runs: dict[str, list[float]] = {name: [] for name in only}
-    schedule = bench_schedule(game, steps, only, cfg)
-    for _ in range(repeats):
-        if "emulator" in only:
-            runs["emulator"].append(_emulator(cfg, game, steps))
-        for name, value in _timed_phases(cfg, schedule).items():
-            runs[name].append(value)
-        for name, laterals in TORCH_MEASURES.items():
-            if name in only:
-                from tapd_jax.tools import torch_baseline
-
-                runs[name].append(torch_baseline.run(cfg, game, steps, laterals=laterals))
-        if REFERENCE_MEASURE in only:
-            from tapd_jax.tools import fused_reference
-
-            runs[REFERENCE_MEASURE].append(fused_reference.env_steps_per_s(game, steps))
-    results: dict[str, dict] = {}
-    emulator = float(np.median(runs["emulator"])) if "emulator" in runs else None
-    for name, values in runs.items():
-        key = "seconds" if name == "fisher" else "env_steps_per_s"
-        results[name] = {key: float(np.median(values)), "runs": values}
-        if name == "fisher":
-            results[name]["samples"] = fisher_samples(cfg)
-        elif emulator:
-            results[name]["ratio_to_emulator"] = results[name]["env_steps_per_s"] / emulator
-    for name, laterals in FLOP_MEASURES.items():
-        if name in results:
-            per_step = flops_per_env_step(cfg, game, laterals=laterals)["total"]
-            results[name]["mflop_per_env_step"] = per_step / 1e6
-            results[name]["gflop_per_s"] = per_step * results[name]["env_steps_per_s"] / 1e9
-    for name, reference in TORCH_REFERENCE.items():
-        if (
-            name in results and reference in results
-        ):  # medians of the same repeats, so one host state
-            results[name]["ratio_to_torch"] = (
-                results[name]["env_steps_per_s"] / results[reference]["env_steps_per_s"]
-            )
-    return {
-        "game": game,
-        "steps": steps,
-        "repeats": repeats,
-        "num_processes": cfg.num_processes,
-        "num_steps": cfg.num_steps,
-        "results": results,
-        "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-        "machine": f"{platform.processor() or platform.machine()}, {_cpu_count()} cores, python {platform.python_version()}",
-        "jax_devices": _devices(),
-    }
+from tapd_jax.tools.bench_setup import bench_config
+from tapd_jax.tools.measure import MEASURES, REFERENCE_MEASURE, TORCH_MEASURES, run_bench
 
 
 def _jax_native(game: str) -> bool:
@@ -254,30 +31,17 @@ def _jax_native(game: str) -> bool:
 
 
 def _has_torch() -> bool:
-    import importlib.util
-
     return importlib.util.find_spec("torch") is not None
 
 
-def _cpu_count() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0))
-
-
-def _devices() -> str:
-    import jax
-
-    return ", ".join(str(d) for d in jax.devices())
-
-
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bin/bench", description=__doc__)
     p.add_argument(
         "--game",
         default="Pong",
         choices=ATARI_GAMES + MINATAR_GAMES,
-        help="an Atari game (the paper's config) or a MinAtar one (64 envs x 5 steps); default Pong",
+        help="an Atari game (the paper's config) or a MinAtar one (64 envs x 5 steps); "
+        "default Pong",
     )
     p.add_argument(
         "--steps", type=int, default=20_000, help="env steps per measurement (default 20000)"
@@ -294,63 +58,71 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--torch",
         action="store_true",
-        help="MinAtar games: also time the PyTorch reference loop (tapd_jax/torch_baseline.py, needs torch) "
-        "without and with laterals, in each repeat, and give each phase's ratio to it",
+        help="MinAtar games: also time the PyTorch reference loop (tapd_jax/tools/torch_baseline.py, "
+        "needs torch) without and with laterals, in each repeat, and give each phase's ratio to it",
     )
     p.add_argument(
         "--reference",
         action="store_true",
-        help="JAX-native MinAtar games: also time the same A2C fused into one jitted scan of many cycles "
-        "(tapd_jax/fused_reference.py, no laterals), in each repeat: the bound of restructuring the learner",
+        help="JAX-native MinAtar games: also time the same A2C fused into one jitted scan of many "
+        "cycles (tapd_jax/tools/fused_reference.py, no laterals), in each repeat: the bound of "
+        "restructuring the learner",
     )
     p.add_argument("--json", help="also write the results here")
-    args = p.parse_args(argv)
+    return p
+
+
+def _usage_error(args, only: tuple[str, ...]) -> str | None:
+    unknown = set(only) - set(MEASURES) - set(TORCH_MEASURES) - {REFERENCE_MEASURE}
+    checks = (
+        (unknown, f"unknown measures {sorted(unknown)}"),
+        (args.steps <= 0, "--steps must be positive"),
+        (args.repeats <= 0, "--repeats must be positive"),
+        (not only, "no measures given"),
+        (args.torch and args.game not in MINATAR_GAMES, "--torch: the PyTorch loop runs MinAtar games only"),
+        (args.torch and not _has_torch(), "--torch needs torch: pip install -e '.[torch]'"),
+        (REFERENCE_MEASURE in only and not _jax_native(args.game),
+         "--reference: the fused reference runs JAX-native MinAtar games only"),
+    )  # fmt: skip
+    return next((message for failed, message in checks if failed), None)
+
+
+def _print_table(args, out: dict) -> None:
+    print(
+        f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, "
+        f"jax on {out['jax_devices']}"
+        + (f", median of {args.repeats} runs" if args.repeats > 1 else "")
+    )
+    heads = (("env steps/s", 14), ("x emulator", 12), ("x torch", 10), ("seconds", 10),
+             ("MFLOP/step", 12), ("GFLOP/s", 10))  # fmt: skip
+    print(f"{'measure':<24}" + "".join(f"{h:>{w}}" for h, w in heads))
+    cells = (("env_steps_per_s", ".0f"), ("ratio_to_emulator", ".2f"), ("ratio_to_torch", ".2f"),
+             ("seconds", ".1f"), ("mflop_per_env_step", ".2f"), ("gflop_per_s", ".1f"))  # fmt: skip
+    for name, r in out["results"].items():
+        row = "".join(
+            f"{format(r[k], f) if k in r else '-':>{w}}"
+            for (k, f), (_, w) in zip(cells, heads, strict=True)
+        )
+        print(f"{name:<24}{row}")
+    print(f"peak memory {out['peak_rss_gib']:.2f} GiB")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     only = (
         tuple(s.strip() for s in args.only.split(",") if s.strip())
         + (tuple(TORCH_MEASURES) if args.torch else ())
         + ((REFERENCE_MEASURE,) if args.reference else ())
     )
-    unknown = set(only) - set(MEASURES) - set(TORCH_MEASURES) - {REFERENCE_MEASURE}
-    error = (
-        f"unknown measures {sorted(unknown)}"
-        if unknown
-        else "--steps must be positive"
-        if args.steps <= 0
-        else "--repeats must be positive"
-        if args.repeats <= 0
-        else "no measures given"
-        if not only
-        else "--torch: the PyTorch loop runs MinAtar games only"
-        if args.torch and args.game not in MINATAR_GAMES
-        else "--torch needs torch: pip install -e '.[torch]'"
-        if args.torch and not _has_torch()
-        else "--reference: the fused reference runs JAX-native MinAtar games only"
-        if REFERENCE_MEASURE in only and not _jax_native(args.game)
-        else None
-    )
+    error = _usage_error(args, only)
     if error:
         print(f"bin/bench: error: {error}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     from tapd_jax.core import xla_cache
 
     xla_cache.enable()  # the warm-up phases compile; the timed phases never did
     out = run_bench(args.game, args.steps, only, bench_config(args.game), args.repeats)
-    print(
-        f"{args.game}, {out['num_processes']} envs x {out['num_steps']} steps, {out['machine']}, jax on {out['jax_devices']}"
-        + (f", median of {args.repeats} runs" if args.repeats > 1 else "")
-    )
-    print(
-        f"{'measure':<24}{'env steps/s':>14}{'x emulator':>12}{'x torch':>10}{'seconds':>10}{'MFLOP/step':>12}{'GFLOP/s':>10}"
-    )
-    for name, r in out["results"].items():
-        sps = f"{r['env_steps_per_s']:.0f}" if "env_steps_per_s" in r else "-"
-        ratio = f"{r['ratio_to_emulator']:.2f}" if "ratio_to_emulator" in r else "-"
-        torch_ratio = f"{r['ratio_to_torch']:.2f}" if "ratio_to_torch" in r else "-"
-        secs = f"{r['seconds']:.1f}" if "seconds" in r else "-"
-        mflop = f"{r['mflop_per_env_step']:.2f}" if "mflop_per_env_step" in r else "-"
-        gflops = f"{r['gflop_per_s']:.1f}" if "gflop_per_s" in r else "-"
-        print(f"{name:<24}{sps:>14}{ratio:>12}{torch_ratio:>10}{secs:>10}{mflop:>12}{gflops:>10}")
-    print(f"peak memory {out['peak_rss_gib']:.2f} GiB")
+    _print_table(args, out)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0

@@ -1,7 +1,9 @@
-"""`bin/sweep`: methods x seeds x config overrides of one config, each run a Ray task, into one sweep directory.
+"""`bin/sweep`: methods x seeds x config overrides of one config, each run a Ray task, in one
+sweep directory.
 
 A sweep directory holds
-  sweep.json       the grid (the config file's text, every point's overrides and full config): what a rerun must match
+  sweep.json       the grid (the config file's text, every point's overrides and full config):
+                   what a rerun must match
   config.yaml      the config every run starts from
   runs/<name>/     one run directory per point (a `bin/train` run directory)
   attempts/<name>.csv  one row per attempt at the run: pid, start, what it started from
@@ -17,234 +19,25 @@ driver and a new one) from writing one run directory at once: the second waits f
 from __future__ import annotations
 
 import argparse
-import csv
-import dataclasses
-import fcntl
-import itertools
 import json
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
+from tapd_jax.commands.common import EXIT_USAGE
+from tapd_jax.commands.sweep_grid import (
+    GridError,
+    Point,
+    check_sweep_dir,
+    parse_grid,
+    scheduled_env_steps,
+)
+from tapd_jax.commands.sweep_runs import read_attempts, run_env_steps, run_point, run_state
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.methods import SWEEP_METHODS
 
-GRID_KEYS = (
-    "method",
-    "variation",
-    "agnostic_phase",
-    "seed",
-)  # set by the grid's axes, not by --set
-EXIT_USAGE = 2
 
-
-class GridError(ValueError):
-    """A bad grid: one line, exit status 2, nothing written."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Point:
-    name: str  # the run directory's name
-    method: str  # a key of SWEEP_METHODS
-    seed: int
-    overrides: dict[
-        str, Any
-    ]  # config keys over the sweep's config file (method, seed and --set values)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "method": self.method,
-            "seed": self.seed,
-            "overrides": self.overrides,
-        }
-
-
-def parse_grid(
-    config_path: str | None,
-    methods: str,
-    seeds: str,
-    sets: list[str],
-    *,
-    paper_literal: bool = False,
-) -> list[Point]:
-    """Every point of methods x seeds x (each --set key's values), its config checked; raises GridError.
-    `paper_literal`: config.PAPER_LITERAL under every point's --set values."""
-    names = [m.strip() for m in methods.split(",") if m.strip()]
-    unknown = [m for m in names if m not in SWEEP_METHODS]
-    if unknown:
-        raise GridError(f"unknown method {unknown[0]!r} (one of {', '.join(SWEEP_METHODS)})")
-    try:
-        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
-    except ValueError:
-        raise GridError(f"--seeds: expected comma-separated integers, got {seeds!r}") from None
-    axes: dict[str, list[Any]] = {}
-    for item in sets:
-        key, sep, text = item.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep:
-            raise GridError(f"--set {item!r}: expected KEY=VALUE")
-        if key not in config_lib.FIELDS:
-            raise GridError(f"--set {item!r}: '{key}' is not a config key")
-        if key in GRID_KEYS:
-            raise GridError(f"--set {item!r}: '{key}' is an axis of the grid (--methods, --seeds)")
-        try:
-            value = config_lib.parse_cli_value(key, text)
-        except config_lib.ConfigError as e:
-            raise GridError(str(e)) from None
-        axes.setdefault(key, []).append(value)
-    if not names or not seed_list:
-        raise GridError("empty grid: give at least one method (--methods) and one seed (--seeds)")
-    keys = sorted(axes)
-    points = []
-    # seed-major: the first seed of every method comes first, so a sweep cut short has whole comparisons
-    for seed, method, values in itertools.product(
-        seed_list, names, itertools.product(*(axes[k] for k in keys))
-    ):
-        chosen = dict(zip(keys, values, strict=True))
-        suffix = "".join(f"_{k}={_slug(v)}" for k, v in chosen.items() if len(axes[k]) > 1)
-        overrides = {
-            **(config_lib.PAPER_LITERAL if paper_literal else {}),
-            **SWEEP_METHODS[method],
-            "seed": seed,
-            **chosen,
-        }
-        point = Point(f"{method}_s{seed}{suffix}", method, seed, overrides)
-        try:
-            cfg = config_lib.load(config_path, overrides)
-            from tapd_jax.envs.games import run_spec
-            from tapd_jax.experiment.methods import run_tasks
-
-            run_spec(run_tasks(cfg))
-        except (config_lib.ConfigError, ValueError) as e:
-            raise GridError(f"point {point.name}: {e}") from None
-        points.append(point)
-    if len({p.name for p in points}) != len(points):
-        raise GridError("the grid names two points alike (a method or seed given twice)")
-    return points
-
-
-def _slug(value: Any) -> str:
-    text = ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
-    return text.replace("/", "-").replace(" ", "")
-
-
-def scheduled_env_steps(cfg) -> int:
-    """The env steps a finished run has taken."""
-    from tapd_jax.experiment.methods import phase_env_steps
-
-    return sum(phase_env_steps(cfg))
-
-
-# ---------------------------------------------------------------- one run (the Ray task's body)
-def run_state(run_dir: Path) -> tuple[str, int]:
-    """("new" | "partial" | "finished", env step of the newest checkpoint) of a run directory."""
-    from tapd_jax.training import checkpoint as ckpt
-    from tapd_jax.training.checkpoint import CheckpointError
-
-    try:
-        meta = ckpt.read_meta(ckpt.resolve(run_dir))
-    except CheckpointError:
-        return "new", 0
-    pos = meta["position"]
-    finished = pos["phase_complete"] and pos["phase_index"] == len(meta["schedule"]) - 1
-    return ("finished" if finished else "partial"), int(pos["env_step"])
-
-
-def run_point(sweep_dir: str, name: str, overrides: dict[str, Any]) -> dict[str, Any]:
-    """Train one point to the end, from its newest checkpoint when it has one -> summary."""
-    from tapd_jax.commands.cli import _remove_run_dir
-    from tapd_jax.core import xla_cache
-    from tapd_jax.training.runner import Runner
-
-    _exit_when_orphaned()
-    xla_cache.enable()  # every seed of a config compiles the same programs: once per machine
-    sweep = Path(sweep_dir)
-    run_dir = sweep / "runs" / name
-    (sweep / "locks").mkdir(exist_ok=True)
-    with open(sweep / "locks" / f"{name}.lock", "w") as lock:
-        fcntl.flock(
-            lock, fcntl.LOCK_EX
-        )  # an earlier attempt still alive (a killed driver's worker) goes first
-        state, env_step = run_state(run_dir)
-        _record_attempt(sweep, name, state, env_step)
-        started = time.time()
-        if state == "finished":
-            return {"name": name, "state": "finished", "wall_s": 0.0}
-        if state == "partial":
-            runner = Runner.resume(run_dir, progress_bar=False, tensorboard=False)
-        else:
-            if run_dir.exists():  # an attempt that died before its first checkpoint: start it again
-                _remove_run_dir(run_dir)
-            cfg = config_lib.load(sweep / "config.yaml", overrides)
-            runner = Runner(cfg, run_dir, progress_bar=False, tensorboard=False)
-        runner.run()
-        return {"name": name, "state": "trained", "wall_s": time.time() - started}
-
-
-def _exit_when_orphaned(every_s: float = 2.0) -> None:
-    """A Ray worker outlives its raylet when the driver is killed while it trains (no Ray call
-    notices); exit as soon as the worker's parent process changes, so no orphan keeps training."""
-    import threading
-
-    parent = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(every_s)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="orphan-watch").start()
-
-
-ATTEMPT_FIELDS = ("attempt", "pid", "host", "started", "from_state", "from_env_step")
-
-
-def _record_attempt(sweep: Path, name: str, state: str, env_step: int) -> None:
-    path = sweep / "attempts" / f"{name}.csv"
-    path.parent.mkdir(exist_ok=True)
-    rows = read_attempts(sweep, name)
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        w = csv.DictWriter(f, ATTEMPT_FIELDS)
-        if new:
-            w.writeheader()
-        w.writerow(
-            dict(
-                attempt=len(rows) + 1,
-                pid=os.getpid(),
-                host=os.uname().nodename,
-                started=f"{time.time():.3f}",
-                from_state=state,
-                from_env_step=env_step,
-            )
-        )
-
-
-def read_attempts(sweep: Path, name: str) -> list[dict[str, str]]:
-    path = sweep / "attempts" / f"{name}.csv"
-    if not path.exists():
-        return []
-    with path.open() as f:
-        return list(csv.DictReader(f))
-
-
-def _run_env_steps(run_dir: Path) -> int:
-    """Env steps of the run's finished phases (the newest row of phases.csv)."""
-    path = run_dir / "phases.csv"
-    if not path.exists():
-        return 0
-    last = 0
-    with path.open() as f:
-        for row in csv.DictReader(f):
-            last = int(row["env_step"])
-    return last
-
-
-# ---------------------------------------------------------------- the driver
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="bin/sweep",
@@ -300,45 +93,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
-    """A rerun must be the same sweep: the same config text and points, and (so that runs not yet
-    started are not made under other defaults than the ones before them) the same full configs."""
-    if (sweep_dir / "sweep.json").exists():
-        old = json.loads((sweep_dir / "sweep.json").read_text())
-
-        def by_name(points):
-            return {p["name"]: p for p in points or []}
-
-        if old.get("config") != grid["config"] or by_name(old.get("points")) != by_name(
-            grid["points"]
-        ):
-            raise GridError(
-                f"{sweep_dir} holds a different sweep (another config or grid); give a new --sweep-dir"
-            )
-        if "configs" in old:
-            for name, cfg in grid["configs"].items():
-                changed = sorted(
-                    k
-                    for k in set(cfg) | set(old["configs"].get(name, {}))
-                    if cfg.get(k) != old["configs"].get(name, {}).get(k)
-                )
-                if changed:
-                    raise GridError(
-                        f"{sweep_dir}: the code's defaults changed since the sweep began ({name}: "
-                        f"{', '.join(changed)}); give them with --set, or a new --sweep-dir"
-                    )
-        elif any(
-            not (sweep_dir / "runs" / p["name"] / "config.yaml").exists() for p in grid["points"]
-        ):
-            raise GridError(
-                f"{sweep_dir} was made before sweeps recorded their runs' full configs, and some of its "
-                "runs have not started: they would take today's defaults; finish it with the code that "
-                "began it, or give a new --sweep-dir"
-            )
-    elif sweep_dir.exists() and any(sweep_dir.iterdir()):
-        raise GridError(f"{sweep_dir} exists and is not a sweep directory")
-
-
 def _worker_env(args) -> dict[str, str]:
     root = str(Path(__file__).resolve().parent.parent)
     env = {"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
@@ -375,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                 {"config": config_text, "points": [p.to_dict() for p in points], "configs": configs}
             )
         )  # as stored
-        _check_sweep_dir(sweep_dir, grid)
+        check_sweep_dir(sweep_dir, grid)
     except GridError as e:
         print(f"bin/sweep: error: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -456,8 +210,6 @@ class Driver:
                 ray.shutdown()
 
     def _watch(self, ray, todo: list[Point], done_before: int) -> list[str]:
-        from tqdm import tqdm
-
         task = ray.remote(run_point).options(
             num_cpus=self.args.cpus_per_run,
             num_gpus=self.args.gpus_per_run,
@@ -468,20 +220,7 @@ class Driver:
         refs = {task.remote(str(self.sweep_dir.resolve()), p.name, p.overrides): p for p in todo}
         for p in todo:
             self.say(p.name, "queued")
-        totals = {
-            p.name: scheduled_env_steps(
-                config_lib.load(self.sweep_dir / "config.yaml", p.overrides)
-            )
-            for p in self.points
-        }
-        bar = tqdm(
-            total=sum(totals.values()),
-            unit=" env steps",
-            unit_scale=True,
-            dynamic_ncols=True,
-            disable=self.args.no_progress,
-            desc=f"runs {done_before}/{len(self.points)}",
-        )
+        bar = self._progress_bar(done_before)
         start, start_steps = time.time(), self._steps_done()
         failed: list[str] = []
         finished = done_before
@@ -490,36 +229,52 @@ class Driver:
             ready, pending = ray.wait(pending, num_returns=1, timeout=2.0)
             self._report_attempts(todo)
             for ref in ready:
-                point = refs[ref]
-                try:
-                    out = ray.get(ref)
+                if self._ended(ray, ref, refs[ref]):
                     finished += 1
-                    self.say(point.name, f"finished ({out['wall_s']:.0f} s this attempt)")
-                except Exception as e:  # the run raised (a numerical fault, a bad checkpoint) or its retries ran out
-                    failed.append(point.name)
-                    message = (
-                        str(e).strip().splitlines()[-1][:300]
-                        if str(e).strip()
-                        else type(e).__name__
-                    )
-                    self.say(point.name, f"failed: {message}")
+                else:
+                    failed.append(refs[ref].name)
             steps = self._steps_done()
             bar.update(steps - bar.n)
             bar.set_description(f"runs {finished}/{len(self.points)}")
             bar.set_postfix(sps=f"{(steps - start_steps) / max(time.time() - start, 1e-9):.0f}")
         bar.close()
+        retry = f" ({', '.join(failed)}); give the same command again to retry them"
         print(
             f"bin/sweep: {finished} of {len(self.points)} runs finished, {len(failed)} failed"
-            + (
-                f" ({', '.join(failed)}); give the same command again to retry them"
-                if failed
-                else ""
-            )
+            + (retry if failed else "")
         )
         return failed
 
+    def _ended(self, ray, ref, point: Point) -> bool:
+        """Says how a run's task ended -> whether it finished (else it raised, e.g. a numerical
+        fault or a bad checkpoint, or its retries ran out)."""
+        try:
+            out = ray.get(ref)
+        except Exception as e:
+            text = str(e).strip()
+            self.say(
+                point.name, f"failed: {text.splitlines()[-1][:300] if text else type(e).__name__}"
+            )
+            return False
+        self.say(point.name, f"finished ({out['wall_s']:.0f} s this attempt)")
+        return True
+
+    def _progress_bar(self, done_before: int):
+        from tqdm import tqdm
+
+        config = self.sweep_dir / "config.yaml"
+        total = sum(scheduled_env_steps(config_lib.load(config, p.overrides)) for p in self.points)
+        return tqdm(
+            total=total,
+            unit=" env steps",
+            unit_scale=True,
+            dynamic_ncols=True,
+            disable=self.args.no_progress,
+            desc=f"runs {done_before}/{len(self.points)}",
+        )
+
     def _steps_done(self) -> int:
-        return sum(_run_env_steps(self.sweep_dir / "runs" / p.name) for p in self.points)
+        return sum(run_env_steps(self.sweep_dir / "runs" / p.name) for p in self.points)
 
     def _report_attempts(self, todo: list[Point]) -> None:
         for p in todo:

@@ -258,6 +258,8 @@ def schedule_matches(saved: list[dict[str, Any]], phases: list[Phase]) -> bool:
         s == {k: c.get(k, False) for k in s} and set(c) <= set(s) | {"after_agnostic"}
         for s, c in zip(saved, current, strict=True)
     )
+
+
 def phase_env_steps(cfg) -> list[int]:
     """The env steps each phase of the schedule takes: rollout phases (Fisher samples too) rounded
     up to whole rollouts of num_steps x num_processes, evaluations none (their envs are their own)."""

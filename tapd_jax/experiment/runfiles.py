@@ -8,7 +8,7 @@ runs/<name>/
   results.csv          the evaluations after each task visit: RESULTS
   phases.csv           every finished phase: PHASES
   columns.csv          Progressive Nets: the parameters each new column adds: COLUMNS
-A sweep keeps one attempts/<run>.csv per run: ATTEMPTS.
+A sweep keeps one attempts/<run>.csv per run: ATTEMPT_FIELDS.
 
 Every run CSV carries the index of the schedule phase that wrote each row, so a resumed run drops
 the rows written after its checkpoint (`rewrite_rows`) and appends without duplicates. A row cut by
@@ -57,9 +57,8 @@ PHASES = RunFile(
 COLUMNS = RunFile("columns.csv", ("column", "task", "params", "total_params"))
 # the leading columns of every train_<label>.csv; the phase's own metrics follow them
 TRAIN_KEYS = ("phase_index", "env_step", "phase", "task", "visit")
-ATTEMPTS = RunFile(
-    "attempts.csv", ("attempt", "pid", "host", "started", "from_state", "from_env_step")
-)
+# a sweep's attempts/<run>.csv: one row per attempt at the run, what it started from
+ATTEMPT_FIELDS = ("attempt", "pid", "host", "started", "from_state", "from_env_step")
 
 
 def train_file(label: str) -> str:

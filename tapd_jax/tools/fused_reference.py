@@ -28,12 +28,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tapd_jax.commands.bench import bench_config
 from tapd_jax.core.conv import conv2d_matmul
 from tapd_jax.core.losses import a2c_loss, nstep_returns
 from tapd_jax.core.state import make_optimizer, new_column_state
 from tapd_jax.envs.games import MINATAR_SPEC
 from tapd_jax.envs.gymnax import GYMNAX_IDS, JaxMinAtar
+from tapd_jax.tools.bench_setup import bench_config
 
 
 def _conv(x: jax.Array, layer: dict) -> jax.Array:

@@ -1,0 +1,162 @@
+"""A sweep's grid: methods x seeds x each --set key's values over one config file, every point's
+config checked before anything runs, and the check that a rerun is the same sweep."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+from pathlib import Path
+from typing import Any
+
+from tapd_jax.envs.games import run_spec
+from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.methods import SWEEP_METHODS, run_tasks
+
+GRID_KEYS = (
+    "method",
+    "variation",
+    "agnostic_phase",
+    "seed",
+)  # set by the grid's axes, not by --set
+
+
+class GridError(ValueError):
+    """A bad grid: one line, exit status 2, nothing written."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    name: str  # the run directory's name
+    method: str  # a key of SWEEP_METHODS
+    seed: int
+    overrides: dict[
+        str, Any
+    ]  # config keys over the sweep's config file (method, seed and --set values)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "method": self.method,
+            "seed": self.seed,
+            "overrides": self.overrides,
+        }
+
+
+def parse_grid(
+    config_path: str | None,
+    methods: str,
+    seeds: str,
+    sets: list[str],
+    *,
+    paper_literal: bool = False,
+) -> list[Point]:
+    """Every point of methods x seeds x (each --set key's values), its config checked; raises
+    GridError. `paper_literal`: config.PAPER_LITERAL under every point's --set values."""
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    unknown = [m for m in names if m not in SWEEP_METHODS]
+    if unknown:
+        raise GridError(f"unknown method {unknown[0]!r} (one of {', '.join(SWEEP_METHODS)})")
+    try:
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+    except ValueError:
+        raise GridError(f"--seeds: expected comma-separated integers, got {seeds!r}") from None
+    axes = _set_axes(sets)
+    if not names or not seed_list:
+        raise GridError("empty grid: give at least one method (--methods) and one seed (--seeds)")
+    keys = sorted(axes)
+    points = []
+    # seed-major: the first seed of every method comes first (a sweep cut short: whole comparisons)
+    for seed, method, values in itertools.product(
+        seed_list, names, itertools.product(*(axes[k] for k in keys))
+    ):
+        chosen = dict(zip(keys, values, strict=True))
+        suffix = "".join(f"_{k}={_slug(v)}" for k, v in chosen.items() if len(axes[k]) > 1)
+        overrides = {
+            **(config_lib.PAPER_LITERAL if paper_literal else {}),
+            **SWEEP_METHODS[method],
+            "seed": seed,
+            **chosen,
+        }
+        point = Point(f"{method}_s{seed}{suffix}", method, seed, overrides)
+        try:
+            run_spec(run_tasks(config_lib.load(config_path, overrides)))
+        except (config_lib.ConfigError, ValueError) as e:
+            raise GridError(f"point {point.name}: {e}") from None
+        points.append(point)
+    if len({p.name for p in points}) != len(points):
+        raise GridError("the grid names two points alike (a method or seed given twice)")
+    return points
+
+
+def _set_axes(sets: list[str]) -> dict[str, list[Any]]:
+    """--set KEY=VALUE items -> key -> its values (a key given twice is an axis of the grid)."""
+    axes: dict[str, list[Any]] = {}
+    for item in sets:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep:
+            raise GridError(f"--set {item!r}: expected KEY=VALUE")
+        if key not in config_lib.FIELDS:
+            raise GridError(f"--set {item!r}: '{key}' is not a config key")
+        if key in GRID_KEYS:
+            raise GridError(f"--set {item!r}: '{key}' is an axis of the grid (--methods, --seeds)")
+        try:
+            value = config_lib.parse_cli_value(key, text)
+        except config_lib.ConfigError as e:
+            raise GridError(str(e)) from None
+        axes.setdefault(key, []).append(value)
+    return axes
+
+
+def _slug(value: Any) -> str:
+    text = ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+    return text.replace("/", "-").replace(" ", "")
+
+
+def scheduled_env_steps(cfg) -> int:
+    """The env steps a finished run has taken."""
+    from tapd_jax.experiment.methods import phase_env_steps
+
+    return sum(phase_env_steps(cfg))
+
+
+def check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
+    """A rerun must be the same sweep: the same config text and points, and (so that runs not yet
+    started are not made under other defaults than the ones before them) the same full configs."""
+    if (sweep_dir / "sweep.json").exists():
+        old = json.loads((sweep_dir / "sweep.json").read_text())
+
+        def by_name(points):
+            return {p["name"]: p for p in points or []}
+
+        if old.get("config") != grid["config"] or by_name(old.get("points")) != by_name(
+            grid["points"]
+        ):
+            raise GridError(
+                f"{sweep_dir} holds a different sweep (another config or grid); give a new --sweep-dir"
+            )
+        if "configs" in old:
+            for name, cfg in grid["configs"].items():
+                changed = sorted(
+                    k
+                    for k in set(cfg) | set(old["configs"].get(name, {}))
+                    if cfg.get(k) != old["configs"].get(name, {}).get(k)
+                )
+                if changed:
+                    raise GridError(
+                        f"{sweep_dir}: the code's defaults changed since the sweep began ({name}: "
+                        f"{', '.join(changed)}); give them with --set, or a new --sweep-dir"
+                    )
+        elif any(
+            not (sweep_dir / "runs" / p["name"] / "config.yaml").exists() for p in grid["points"]
+        ):
+            raise GridError(
+                f"{sweep_dir} was made before sweeps recorded their runs' full configs, and some of its "
+                "runs have not started: they would take today's defaults; finish it with the code that "
+                "began it, or give a new --sweep-dir"
+            )
+    elif sweep_dir.exists() and not sweep_dir.is_dir():
+        raise GridError(f"{sweep_dir} is a file, not a sweep directory")
+    elif sweep_dir.exists() and any(sweep_dir.iterdir()):
+        raise GridError(f"{sweep_dir} exists and is not a sweep directory")
