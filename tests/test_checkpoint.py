@@ -98,15 +98,16 @@ def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
 
 
 class _Killed(BaseException):
-    """The process dying at this point (BaseException: no `except Exception` on the way stops it)."""
+    """The process dying at this point (a BaseException: no `except Exception` on the way stops
+    it)."""
 
 
 def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_name(
     tmp_path, monkeypatch
 ):
-    """Pruning deletes checkpoints; a deletion is many file removals, and a kill among them once left
-    a half-deleted checkpoint under its step name, which the resumed run then failed to read (the
-    SIGKILL test, seen once). Here the removal dies after the files of `meta/` are gone."""
+    """Pruning deletes checkpoints; a deletion is many file removals, and a kill among them once
+    left a half-deleted checkpoint under its step name, which the resumed run then failed to read
+    (the SIGKILL test, seen once). Here the removal dies after the files of `meta/` are gone."""
     import shutil
 
     cfg = Config(num_processes=2)
@@ -137,3 +138,64 @@ def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_
     again.save(30, agent, meta, permanent=False)
     again.close()
     assert _steps(tmp_path) == [30] and not (tmp_path / "checkpoints" / ckpt.TRASH).exists()
+
+
+def _replaced_until_killed(run, k, agent, meta, monkeypatch) -> bool:
+    """A checkpoint at env step 10 ("old"), then its replacement ("new") dying just before its
+    k-th os.rename -> whether the replacement completed before that."""
+    import os
+
+    saver = ckpt.Checkpointer(run, keep=1)
+    saver.save(10, agent, {**meta, "which": "old"}, permanent=False)
+    rename, calls = os.rename, []
+
+    def rename_killed(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == k:
+            raise _Killed
+        return rename(*args, **kwargs)
+
+    monkeypatch.setattr(os, "rename", rename_killed)
+    try:
+        saver.save(10, agent, {**meta, "which": "new"}, permanent=False)
+        return True
+    except _Killed:
+        return False
+    finally:
+        monkeypatch.undo()
+
+
+def test_a_kill_while_a_checkpoint_is_replaced_leaves_the_old_or_the_new_one(tmp_path, monkeypatch):
+    """An evaluate phase takes no env steps, so the checkpoint after it replaces the one at the same
+    env step. The replacement once deleted the old one before writing the new: a kill between the
+    two left the run without that checkpoint (a sweep then began the run again from zero). Here the
+    replacement dies just before its k-th rename (Orbax commits a write by renames, a deletion is
+    one), for every k until one completes: the newest checkpoint is then the old one or the new
+    one, whole, never the old one again once the new one was found, and a resumed run goes on."""
+    import itertools
+
+    cfg = Config(num_processes=2)
+    agent = new_agent(cfg, ATARI_SPEC)
+    meta = {"config": cfg.to_dict()}
+    found = []
+    for k in itertools.count(1):
+        run = tmp_path / str(k)
+        completed = _replaced_until_killed(run, k, agent, meta, monkeypatch)
+        newest = ckpt.resolve(run)
+        found.append(ckpt.read_meta(newest)["which"])
+        restored = ckpt.restore(newest, agent)
+        assert all(
+            np.array_equal(a, b)
+            for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(agent), strict=True)
+        )
+        # the resumed run: Runner.resume makes its Checkpointer between resolving and restoring
+        again = ckpt.Checkpointer(run, keep=2)
+        assert ckpt.resolve(run) == newest
+        again.save(20, agent, {**meta, "which": "later"}, permanent=False)
+        again.close()
+        assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["10", "20"]
+        assert ckpt.read_meta(run / "checkpoints" / "10")["which"] == found[-1]
+        if completed:
+            break
+    old = found.count("old")
+    assert old > 0 and found == ["old"] * old + ["new"] * (len(found) - old), found

@@ -160,7 +160,8 @@ def _wait_for(predicate, timeout):
 
 
 def _past_first_phase(run):
-    """The run has finished its first phase and written that phase's end checkpoint, and is not done."""
+    """The run has finished its first phase and written that phase's end checkpoint, and is not
+    done."""
     if not (run / "phases.csv").exists() or not _phase_rows(run):
         return False
     state, step = sweep.run_state(run)
@@ -285,7 +286,8 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
         and "**finetune**" in sweep_md
         and "## Forward transfer" in sweep_md
     )
-    # their evaluations score their own networks (the four commands at once: each is mostly start-up)
+    # their evaluations score their own networks (the four commands at once: each is mostly
+    # start-up)
     evaluations = {
         m: _evaluate_started(runs[m]) for m in ("online-ewc", "progressive-nets", "finetune")
     }
@@ -307,26 +309,39 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
 
 @pytest.mark.slow
 def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
+    """The driver (and what it started) SIGKILLed at an exact point of the run, not at a moment:
+    the worker holds right after the checkpoint at the end of the run's first phase (the
+    checkpointer's fault hook), so nothing is written after it; the same command then resumes
+    from that checkpoint, and the rows written before the kill are kept as they were."""
+    from tapd_jax.experiment import config as config_lib
+    from tapd_jax.experiment.methods import phase_env_steps
+    from tapd_jax.training import checkpoint as ckpt
+
     out = tmp_path / "sweep"
     args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=2", "--no-report")
-    proc = _sweep(out, *args, start_new_session=True)
+    (point,) = sweep.parse_grid(TINY, "finetune", "0", ["num_visits=2"])
+    first_end = phase_env_steps(config_lib.load(TINY, point.overrides))[0]
+    held = {**os.environ, ckpt.HOLD: str(first_end)}
+    proc = _sweep(out, *args, start_new_session=True, env=held)
     run = out / "runs" / "finetune_s0"
-    assert _wait_for(lambda: _past_first_phase(run), 240)
+    assert _wait_for(lambda: sweep.run_state(run) == ("partial", first_end), 240)
     os.killpg(
         proc.pid, signal.SIGKILL
-    )  # the driver and what it started (its local Ray instance, the worker)
-    before = _phase_rows(run)
+    )  # the driver and what it started (its local Ray instance; the worker exits when orphaned)
     proc.communicate()
-    assert sweep.run_state(run)[0] == "partial"
+    before = _phase_rows(run)
+    assert [int(r["phase_index"]) for r in before] == [0], before
+    assert sweep.run_state(run) == ("partial", first_end)
     again = _sweep(out, *args)
     text, _ = again.communicate(timeout=600)
     assert again.returncode == 0, text[-3000:]
     assert sweep.run_state(run)[0] == "finished"
-    last = sweep.read_attempts(out, run.name)[-1]
-    assert last["from_state"] == "partial" and int(last["from_env_step"]) > 0
-    # (not _kept_from_before_the_kill: the killed driver's worker may train on for up to 2 s and
-    # rotate checkpoints before its orphan guard stops it; seen once: resumed from an earlier one)
-    assert before
+    attempts = sweep.read_attempts(out, run.name)
+    assert [(a["from_state"], int(a["from_env_step"])) for a in attempts] == [
+        ("new", 0),
+        ("partial", first_end),
+    ]
+    _kept_from_before_the_kill(run, before, first_end)
     rows = _phase_rows(run)
     assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
     _no_row_twice(run)

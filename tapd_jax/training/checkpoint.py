@@ -1,28 +1,45 @@
 """Checkpoints, through Orbax only: named items `state` (the AgentState tree) and `meta` (JSON).
 
-<run_dir>/checkpoints/<env_step>/ holds one checkpoint; Orbax writes it to a temporary directory
-and renames it when complete, so a crash never leaves a half-written checkpoint under a step name.
-Deleting one is a rename too (into checkpoints/deleted/, emptied after), so a crash never leaves a
-half-deleted one under a step name either.
+<run_dir>/checkpoints/<env_step>/ holds one checkpoint, and no crash at any instant leaves a run
+without its newest complete checkpoint:
+- Orbax writes each checkpoint to a temporary directory and renames it when complete, so a crash
+  never leaves a half-written one under a checkpoint's name.
+- Replacing the checkpoint at an env step (a later position at the same env step: an evaluate phase
+  takes none) writes the new one whole as <env_step>.new/ first, then moves the old one away and
+  renames the new one into place. resolve() ranks <env_step>.new above <env_step>, so until the new
+  one is complete the old one is the newest, and from then on the new one is. A Checkpointer
+  finishes a swap a crash interrupted when it first saves, not when it starts: Runner.resume makes
+  its Checkpointer between resolving a checkpoint and restoring it.
+- Deleting one (a replaced or a pruned one) is a rename into checkpoints/deleted/, emptied after and
+  at start, so a crash never leaves a half-deleted one under a checkpoint's name; nothing reads the
+  trash.
 `meta` carries the format version, the full config and the schedule position, so a checkpoint is
 restored into an abstract target rebuilt from its own config.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
+import time
 from pathlib import Path
 from typing import Any
 
 import jax
 import orbax.checkpoint as ocp
 
-FORMAT_VERSION = 3  # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic
+# 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic
+FORMAT_VERSION = 3
+# a version-2 checkpoint restores with fresh intrinsic-reward statistics (it predates them)
+READS = (2, 3)
 TRASH = "deleted"  # where a deleted checkpoint goes in one rename before it is removed
-READS = (
-    2,
-    3,
-)  # a version-2 checkpoint restores with fresh intrinsic-reward statistics (it ran before they existed)
+NEW = ".new"  # suffix of a replacement, written whole before it takes its env step's name
+UNFINISHED = "orbax-checkpoint-tmp"  # in the names of Orbax's writes not yet complete
+# fault injection for tests: set to an env step, a process stops dead right after its first
+# checkpoint at that env step (Checkpointer._hold_if_asked)
+HOLD = "TAPD_HOLD_AFTER_CHECKPOINT"
+HOLD_S = 600.0  # how long it waits there to be killed before it kills itself
 
 
 class CheckpointError(RuntimeError):
@@ -30,90 +47,131 @@ class CheckpointError(RuntimeError):
 
 
 class Checkpointer:
-    """Saves to <run_dir>/checkpoints; keeps every `permanent` checkpoint and the last `keep` others."""
+    """Saves to <run_dir>/checkpoints; keeps every `permanent` checkpoint and the last `keep`
+    others. One Checkpointer writes a run's checkpoints at a time (a sweep's per-run lock)."""
 
     def __init__(self, run_dir: str | Path, keep: int = 3):
         self.directory = Path(run_dir).absolute() / "checkpoints"
         self.keep = keep
         self._permanent: dict[int, bool] = {}  # env step -> kept for good, read from meta once
-        self._manager = ocp.CheckpointManager(
-            self.directory,
-            options=ocp.CheckpointManagerOptions(
-                max_to_keep=None,
-                enable_async_checkpointing=False,
-                create=True,
-                cleanup_tmp_directories=True,
-                todelete_subdir=TRASH,
-            ),
-            item_names=("state", "meta"),
-        )
-        self._empty_trash()  # what a crash left there
+        self._swaps_finished = False
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._orbax = ocp.Checkpointer(ocp.CompositeCheckpointHandler())
+        for path in self.directory.iterdir():  # what a crash left: unfinished writes, the trash
+            if UNFINISHED in path.name:
+                self._discard(path)
+        self._empty_trash()
 
     def save(self, env_step: int, state: Any, meta: dict[str, Any], *, permanent: bool) -> Path:
+        """The checkpoint at `env_step` (replacing one there) -> its directory. When it returns,
+        the checkpoints/ directory holds checkpoints under their env steps' names only."""
         meta = {
             **meta,
             "format_version": FORMAT_VERSION,
             "env_step": env_step,
             "permanent": permanent,
         }
-        if (
-            env_step in self._manager.all_steps()
-        ):  # a later position at the same env step (e.g. after an evaluation)
-            self._manager.delete(env_step)
-        # one transfer of the whole tree to numpy first: Orbax's path for jax.Arrays (a host copy per
-        # array, replica slices) took 0.35 s for the MinAtar agent's 114 arrays, numpy 0.14 s; the
-        # checkpoint restores to the same jax.Arrays bit for bit
-        self._manager.save(
-            env_step,
+        self._finish_swaps()
+        final = self.directory / str(env_step)
+        replaces = final.exists()  # a later position at the same env step (after an evaluation)
+        # one transfer of the whole tree to numpy first: Orbax's path for jax.Arrays (a host copy
+        # per array, replica slices) is slower for the agent's many small arrays; the checkpoint
+        # restores to the same jax.Arrays bit for bit
+        self._orbax.save(
+            _replacement(final) if replaces else final,
             args=ocp.args.Composite(
                 state=ocp.args.StandardSave(jax.device_get(state)), meta=ocp.args.JsonSave(meta)
             ),
-            force=True,
         )
-        self._manager.wait_until_finished()
+        if replaces:
+            self._swap(final)
         self._permanent[env_step] = permanent
         self._prune()
         self._empty_trash()
-        return self.directory / str(env_step)
+        self._hold_if_asked(env_step)
+        return final
+
+    def _swap(self, final: Path) -> None:
+        """The complete replacement of `final` takes its name; the old one goes to the trash. In
+        between, resolve() finds the replacement under its own name."""
+        if final.exists():
+            self._discard(final)
+        _replacement(final).rename(final)
+
+    def _finish_swaps(self) -> None:
+        """The swaps a crash interrupted (a replacement exists only once complete), once, before
+        this Checkpointer's first save: from then on every name is an env step's."""
+        if not self._swaps_finished:
+            for path in self.directory.iterdir():
+                if path.name.endswith(NEW) and _step(path.name) is not None:
+                    self._swap(path.with_name(path.name.removesuffix(NEW)))
+            self._swaps_finished = True
+
+    def _discard(self, path: Path) -> None:
+        """Out of sight in one rename (into the trash); the next _empty_trash removes it."""
+        trash = self.directory / TRASH
+        trash.mkdir(exist_ok=True)
+        if (trash / path.name).exists():  # left there by a crash during a removal
+            shutil.rmtree(trash / path.name)
+        path.rename(trash / path.name)
 
     def _empty_trash(self) -> None:
         shutil.rmtree(self.directory / TRASH, ignore_errors=True)
 
     def _prune(self) -> None:
-        steps = self._manager.all_steps()
-        for step in steps:
+        steps = {
+            int(p.name): p for p in self.directory.iterdir() if p.name.isdigit() and p.is_dir()
+        }
+        for step, path in steps.items():
             if step not in self._permanent:  # one saved before this process (a resumed run)
                 try:
-                    self._permanent[step] = bool(
-                        read_meta(self.directory / str(step)).get("permanent")
-                    )
-                except (
-                    CheckpointError
-                ):  # half-deleted by a crash of a version before the trash: prunable
+                    self._permanent[step] = bool(read_meta(path).get("permanent"))
+                except CheckpointError:  # half-deleted by a version before the trash: prunable
                     self._permanent[step] = False
         periodic = [s for s in steps if not self._permanent[s]]
         for step in sorted(periodic)[: -self.keep]:
-            self._manager.delete(step)
+            self._discard(steps[step])
             del self._permanent[step]
 
+    def _hold_if_asked(self, env_step: int) -> None:
+        """Fault injection: where the environment sets HOLD to this env step, the process stops
+        here for good, as if killed right after this checkpoint but killable by whoever runs it,
+        so that a test kills a run (or its sweep's driver) at an exact point of the run rather
+        than at a moment. Never returns then: after HOLD_S it SIGKILLs itself."""
+        if os.environ.get(HOLD) == str(env_step):
+            time.sleep(HOLD_S)
+            os.kill(os.getpid(), signal.SIGKILL)
+
     def close(self) -> None:
-        self._manager.close()
+        self._orbax.close()
+
+
+def _replacement(final: Path) -> Path:
+    return final.with_name(final.name + NEW)
+
+
+def _step(name: str) -> int | None:
+    """The env step of a checkpoint's directory name (<env_step> or <env_step>.new), else None."""
+    digits = name.removesuffix(NEW)
+    return int(digits) if digits.isdigit() else None
 
 
 def resolve(path: str | Path) -> Path:
-    """A checkpoint directory from a checkpoint, a checkpoints/ directory or a run directory (newest)."""
+    """A checkpoint directory from a checkpoint, a checkpoints/ directory or a run directory: the
+    newest complete one, by env step, and at one env step a replacement (<env_step>.new, complete
+    whenever it exists) over the one it replaces."""
     path = Path(path).absolute()
     if (path / "meta").is_dir() and (path / "state").is_dir():
         return path
     for parent in (path / "checkpoints", path):
         if parent.is_dir():
-            steps = sorted(
-                (int(p.name), p)
+            found = [
+                ((step, p.name.endswith(NEW)), p)
                 for p in parent.iterdir()
-                if p.name.isdigit() and (p / "meta").is_dir()
-            )
-            if steps:
-                return steps[-1][1]
+                if (step := _step(p.name)) is not None and (p / "meta").is_dir()
+            ]
+            if found:
+                return max(found, key=lambda rank_path: rank_path[0])[1]
     raise CheckpointError(f"no checkpoint found at {path}")
 
 
@@ -127,8 +185,9 @@ def read_meta(path: str | Path) -> dict[str, Any]:
         ) from None
     if not isinstance(meta, dict) or meta.get("format_version") not in READS:
         version = meta.get("format_version") if isinstance(meta, dict) else None
+        reads = ", ".join(map(str, READS))
         raise CheckpointError(
-            f"checkpoint {path}: format version {version!r}, this code reads {', '.join(map(str, READS))}"
+            f"checkpoint {path}: format version {version!r}, this code reads {reads}"
         )
     return meta
 
@@ -149,6 +208,7 @@ def _restore(path: Path, target: Any) -> Any:
     try:
         return ocp.StandardCheckpointer().restore(path / "state", abstract)
     except Exception as e:
+        first = str(e).splitlines()[0][:200]
         raise CheckpointError(
-            f"checkpoint {path}: state does not restore ({type(e).__name__}: {str(e).splitlines()[0][:200]})"
+            f"checkpoint {path}: state does not restore ({type(e).__name__}: {first})"
         ) from None
