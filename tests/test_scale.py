@@ -17,6 +17,7 @@ from tapd_jax.core import reward_norm
 from tapd_jax.core.fisher import sample_objective
 from tapd_jax.core.spec import EnvSpec
 from tapd_jax.core.state import RunPosition, make_column, new_agent
+from tapd_jax.experiment import methods
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.tools import scale_checks
@@ -296,7 +297,8 @@ def test_distill_without_value_regression_leaves_the_kb_critic(make_rollout):
 
 @pytest.mark.parametrize("option", ["reset", "regress"])
 def test_kb_value_head_reset_when_the_agnostic_phase_ends(option):
-    """reset: the first downstream progress re-initialises the KB's critic (only it); not before, not after."""
+    """reset: the first downstream progress (the phase the schedule marks after_agnostic)
+    re-initialises the KB's critic (only it); no other progress phase does."""
     cfg, steps = _steps(
         agnostic_kb_value=option,
         method="tapd",
@@ -304,18 +306,24 @@ def test_kb_value_head_reset_when_the_agnostic_phase_ends(option):
         num_samples_drawn=2,
         agnostic_tasks=("CartPole-v1",),
     )
+    phases = methods.schedule(cfg)
+    marked = [i for i, p in enumerate(phases) if p.after_agnostic]
+    first_downstream = next(i for i, p in enumerate(phases) if not p.agnostic)
+    assert marked == [first_downstream] and phases[first_downstream].kind == "progress"
+    later = [p for p in phases[first_downstream + 1 :] if p.kind == "progress"]
     agent = new_agent(cfg, SPEC)
     critic = jax.tree.map(lambda x: x + 3.0, agent.kb.params["params"]["critic"])
     agent = agent.replace(
         kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}})
     )
     learner = ProgressLearner(steps)
-    task = Phase("progress", "CartPole-v1", 0, 16)
-    for done, expect_reset in ((2, option == "reset"), (1, False), (3, False)):
-        after, _ = learner.begin(agent, RunPosition(compresses_done=done), task)
+    cases = [(phases[first_downstream], option == "reset")] + [(p, False) for p in later]
+    assert len(cases) >= 2
+    for phase, expect_reset in cases:
+        after, _ = learner.begin(agent, RunPosition(compresses_done=2), phase)
         kb, before = after.kb.params["params"], agent.kb.params["params"]
         reset = not np.array_equal(kb["critic"]["kernel"], before["critic"]["kernel"])
-        assert reset == expect_reset, (done, option)
+        assert reset == expect_reset, (phase, option)
         np.testing.assert_array_equal(kb["hidden"]["kernel"], before["hidden"]["kernel"])
         if reset:
             assert float(np.max(np.abs(kb["critic"]["bias"]))) == 0.0

@@ -42,75 +42,75 @@ def colour_map(names: list[str]) -> dict[str, Any]:
 def learning_curves(
     runs: list[Run], tasks: list[str], out: Path, problems: list[str]
 ) -> Path | None:
+    """Raw score and policy entropy over each task's progress env steps (every visit end to end,
+    visits dashed), one line per method: the mean over seeds with a band of one SD."""
     plt = pyplot()
-
     have = [r for r in runs if r.tables["episodes"] or r.tables["train_progress"]]
     if not have:
         problems.append("no episodes.csv / train_progress.csv in any run: no learning curves")
         return None
     fig, axes = plt.subplots(len(tasks), 2, figsize=(12, 2.6 * len(tasks)), squeeze=False)
     colours = colour_map(sorted({r.method for r in runs}))
+    panels = (("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))
+    visits = have[0].cfg.num_visits
+    length = have[-1].cfg.num_env_steps_progress * have[-1].cfg.num_visits
+    centre = (np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2) / 1e6
     for row, task in enumerate(tasks):
-        for col, (table, key, label) in enumerate(
-            (("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))
-        ):
+        for col, (table, key, label) in enumerate(panels):
             ax = axes[row][col]
             by_method: dict[str, list[np.ndarray]] = defaultdict(list)
-            length = None
             for run in have:
-                progress = int(run.config.get("num_env_steps_progress", 1))
-                visits = int(run.config.get("num_visits", 1))
-                length = progress * visits
-                grid = np.linspace(0, length, CURVE_POINTS + 1)
-                starts = phase_starts(run)
-                rows = [
-                    r
-                    for r in run.tables[table]
-                    if r.get("task") == task and r.get("phase", "progress") == "progress"
-                ]
-                if not rows:
-                    continue
-                if "phase_index" not in rows[0]:
-                    problems.append(
-                        f"`{run.path}/{table}.csv`: no phase_index column (an older run): no {label} curve"
-                    )
-                    continue
-                xs = np.array(
-                    [
-                        int(r["visit"]) * progress
-                        + int(r["env_step"])
-                        - starts.get(int(r["phase_index"]), 0)
-                        for r in rows
-                    ]
-                )
-                ys = np.array([to_float(r[key]) for r in rows])
-                by_method[run.method].append(bin_means(xs, ys, grid))
+                curve = _task_curve(run, table, key, task, label, problems)
+                if curve is not None:
+                    by_method[run.method].append(curve)
             for method, curves in sorted(by_method.items()):
-                a = np.array(curves)
-                centre = (
-                    np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2
-                ) / 1e6
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    mean, sd = np.nanmean(a, axis=0), np.nanstd(a, axis=0)
-                ax.plot(
-                    centre,
-                    mean,
-                    color=colours[method],
-                    label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})",
-                )
-                if len(curves) > 1:
-                    ax.fill_between(centre, mean - sd, mean + sd, color=colours[method], alpha=0.2)
-            if length:
-                progress = length / max(int(have[0].config.get("num_visits", 1)), 1)
-                for v in range(1, int(have[0].config.get("num_visits", 1))):
-                    ax.axvline(v * progress / 1e6, color="grey", lw=0.8, ls="--")
+                _mean_and_sd(ax, centre, np.array(curves), colours[method], method)
+            for v in range(1, visits):
+                ax.axvline(v * length / visits / 1e6, color="grey", lw=0.8, ls="--")
             ax.set_title(f"{task}: {label}", fontsize=10)
             ax.set_xlabel("progress env steps on this task (M); dashed: next visit", fontsize=8)
             ax.grid(alpha=0.3)
             if row == 0 and col == 0:
                 ax.legend(fontsize=8)
     return save_figure(plt, fig, out / "learning_curves.png")
+
+
+def _task_curve(run: Run, table: str, key: str, task: str, label: str, problems: list[str]):
+    """One run's `key` over its progress env steps on `task`, visits end to end, in CURVE_POINTS
+    bins (None: no rows, or an older run without phase indices)."""
+    progress = run.cfg.num_env_steps_progress
+    rows = [
+        r
+        for r in run.tables[table]
+        if r.get("task") == task and r.get("phase", "progress") == "progress"
+    ]
+    if not rows:
+        return None
+    if "phase_index" not in rows[0]:
+        problems.append(
+            f"`{run.path}/{table}.csv`: no phase_index column (an older run): no {label} curve"
+        )
+        return None
+    starts = phase_starts(run)
+    xs = np.array(
+        [
+            int(r["visit"]) * progress + int(r["env_step"]) - starts.get(int(r["phase_index"]), 0)
+            for r in rows
+        ]
+    )
+    ys = np.array([to_float(r[key]) for r in rows])
+    grid = np.linspace(0, progress * run.cfg.num_visits, CURVE_POINTS + 1)
+    return bin_means(xs, ys, grid)
+
+
+def _mean_and_sd(ax, x: np.ndarray, curves: np.ndarray, colour, method: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean, sd = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
+    n = len(curves)
+    ax.plot(x, mean, color=colour, label=f"{method} ({n} seed{'s' if n > 1 else ''})")
+    if n > 1:
+        ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.2)
 
 
 def transfer_figure(norm: dict[str, np.ndarray], tasks: list[str], out: Path) -> Path | None:
@@ -190,7 +190,7 @@ def first_visit_figure(by_method: dict[str, list[Run]], tasks: list[str], out: P
         for m, runs in sorted(by_method.items()):
             curves = []
             for run in runs:
-                length = int(run.config.get("num_env_steps_progress", 1))
+                length = run.cfg.num_env_steps_progress
                 rows = [
                     r
                     for r in run.tables["episodes"]

@@ -61,8 +61,8 @@ def evaluations(run: Run, network: str) -> list[tuple[str, int, dict[str, float]
     for r in run.tables["results"]:
         if r["network"] == network:
             key = int(r["phase_index"])
-            out.setdefault(key, (r["after_task"], int(r["visit"]), {}))[2][r["eval_task"]] = to_float(
-                r["score"]
+            out.setdefault(key, (r["after_task"], int(r["visit"]), {}))[2][r["eval_task"]] = (
+                to_float(r["score"])
             )
     return [out[k] for k in sorted(out)]
 
@@ -104,7 +104,7 @@ def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
     """Mean over `bins` equal bins of the first-visit progress phase of the mean score of the episodes
     ending in each bin (empty bins carry the previous one forward; nan before the first episode)."""
     starts = phase_starts(run)
-    length = int(run.config.get("num_env_steps_progress", 1))
+    length = run.cfg.num_env_steps_progress
     rows = [
         r
         for r in run.tables["episodes"]
@@ -149,7 +149,9 @@ def normalised(
 ) -> dict[str, np.ndarray]:
     """method -> [visits, tasks] of (score - random) / (best compared score - random)."""
     means = {
-        m: np.array([[mean_finite(scores[m].get((v, t), [])) for t in tasks] for v in range(visits)])
+        m: np.array(
+            [[mean_finite(scores[m].get((v, t), [])) for t in tasks] for v in range(visits)]
+        )
         for m in scores
     }
     out = {}

@@ -4,7 +4,6 @@ label its rows are grouped under. Whatever is missing or damaged goes to `proble
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 from pathlib import Path
 from typing import Any
@@ -28,10 +27,8 @@ class Run:
     machine: dict[str, Any]
     random: dict[str, float]  # game -> random-policy score, from evaluations/random-*.json
 
-    @functools.cached_property
-    def cfg(self) -> config_lib.Config:
-        """The run's Config, rebuilt from its config.yaml (keys it lacks as the code had them then)."""
-        return config_lib.from_saved(self.config, known_keys_only=True)
+    # the run's Config, rebuilt from its config.yaml (keys it lacks as the code had them then)
+    cfg: config_lib.Config
 
 
 def run_label(config: dict) -> str:
@@ -75,8 +72,12 @@ def load_run(path: Path, problems: list[str]) -> Run | None:
         return None
     try:
         config = yaml.safe_load(cfg_path.read_text()) or {}
+        cfg = config_lib.from_saved(config, known_keys_only=True)
     except yaml.YAMLError:
         problems.append(f"`{cfg_path}`: not valid YAML (skipped)")
+        return None
+    except config_lib.ConfigError as e:
+        problems.append(f"`{cfg_path}`: {e} (skipped)")
         return None
     method = methods_lib.METHODS.get(config.get("method"))
     explores = method is not None and method.agnostic_phase
@@ -108,7 +109,7 @@ def load_run(path: Path, problems: list[str]) -> Run | None:
                 random[r["game"]] = r["mean"]
         except (json.JSONDecodeError, KeyError, TypeError):
             problems.append(f"`{f}`: unreadable random-policy evaluation")
-    return Run(path, run_label(config), config, tables, machine, random)
+    return Run(path, run_label(config), config, tables, machine, random, cfg)
 
 
 def to_float(x: str) -> float:
@@ -139,3 +140,25 @@ def is_finished(run: Run) -> bool:
 
 def run_wall_s(run: Run) -> float:
     return sum(to_float(r["wall_s"]) for r in run.tables["phases"])
+
+
+def load_runs(run_dirs: list[Path], problems: list[str]) -> list[Run]:
+    """The runs among run_dirs (what is not a run, or is missing, goes to problems)."""
+    problems += [f"`{p}`: no such directory" for p in run_dirs if not Path(p).is_dir()]
+    loaded = (load_run(Path(p), problems) for p in run_dirs if Path(p).is_dir())
+    return [r for r in loaded if r is not None]
+
+
+def random_scores(runs: list[Run], path: Path | None, problems: list[str]) -> dict[str, float]:
+    """game -> random-policy score: the runs' own evaluations, then the JSON at `path` if given."""
+    random: dict[str, float] = {}
+    for run in runs:
+        random.update(run.random)
+    if path is not None:
+        try:
+            random.update(
+                {r["game"]: r["mean"] for r in json.loads(Path(path).read_text())["results"]}
+            )
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+            problems.append(f"`{path}`: unreadable random-policy scores ({type(e).__name__})")
+    return random

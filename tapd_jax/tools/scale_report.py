@@ -142,7 +142,7 @@ def build(paths: list[Path], out: Path) -> Path:
     problems: list[str] = []
     runs = [r for r in (load_run(p, problems) for p in run_dirs(paths)) if r is not None]
     random = load_random(RANDOM_SCORES) if RANDOM_SCORES.exists() else {}
-    tasks = list(dict.fromkeys(t for r in runs for t in r.config.get("tasks", [])))
+    tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
     groups: dict[str, list[Run]] = defaultdict(list)
     for run in runs:
         groups[run.method].append(run)
@@ -218,7 +218,7 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
         progress = [(r, first_progress_rows(r, task)) for r in runs]
         progress = [(r, rows) for r, rows in progress if rows]
         if progress:
-            grid = np.linspace(0, int(runs[0].config.get("num_env_steps_progress", 1)), 100)
+            grid = np.linspace(0, runs[0].cfg.num_env_steps_progress, 100)
             curves = []
             for r, rows in progress:
                 start = phase_starts(r)[int(rows[0]["phase_index"])]
