@@ -1,4 +1,5 @@
-"""`python -m tapd_jax.tools.calibration RUN_DIR ...`: how many env steps plain A2C needs on each game.
+"""`python -m tapd_jax.tools.calibration RUN_DIR ...`: how many env steps plain A2C needs on each
+game.
 
 The table behind configs/minatar.yaml's step counts: for each game (the task of single-task `a2c`
 runs, one per seed) and each budget N, the mean raw score of the training episodes that ended in
@@ -13,7 +14,6 @@ is shorter than N, or had no episode end in the window, shows "-". The runs were
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from tapd_jax.envs.games import RANDOM_SCORES
+from tapd_jax.experiment.runfiles import EPISODES, read_rows, train_file
 
 BUDGETS = (100_000, 150_000, 200_000, 250_000, 300_000, 400_000, 800_000, 1_000_000)
 
@@ -38,8 +39,7 @@ def window_mean(steps: np.ndarray, scores: np.ndarray, budget: int, window: int)
 
 def _reached(run_dir: Path) -> int:
     """Env steps the run got to (its last training-log row: a killed run counts up to there)."""
-    with (run_dir / "train_progress.csv").open() as f:
-        rows = list(csv.DictReader(f))
+    rows = read_rows(run_dir / train_file("progress")) or []
     return int(rows[-1]["env_step"]) if rows else 0
 
 
@@ -52,8 +52,7 @@ def table(
     by_game: dict[str, list[tuple[int, np.ndarray, np.ndarray]]] = defaultdict(list)
     for d in run_dirs:
         cfg = yaml.safe_load((d / "config.yaml").read_text())
-        with (d / "episodes.csv").open() as f:
-            eps = list(csv.DictReader(f))
+        eps = EPISODES.read(d) or []
         by_game[cfg["tasks"][0]].append(
             (
                 _reached(d),

@@ -9,7 +9,6 @@ measurement that many times in one process, and the median is reported.
 
 from __future__ import annotations
 
-import csv
 import platform
 import resource
 import tempfile
@@ -20,20 +19,19 @@ import numpy as np
 
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase, fisher_samples
+from tapd_jax.experiment.runfiles import PHASES
 
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 
 
-# the PyTorch reference loop (`torch_baseline`, MinAtar games, `--torch`): A2C without and with laterals
+# the PyTorch reference loop (`torch_baseline`, MinAtar games, `--torch`): A2C without and with
+# laterals
 TORCH_MEASURES = {"torch_progress": False, "torch_progress_laterals": True}
-
-
-# the same A2C fused into one jitted scan of many cycles (`fused_reference`, `--reference`): the bound
-# restructuring the learner could reach on this machine
+# the same A2C fused into one jitted scan of many cycles (`fused_reference`, `--reference`): the
+# bound of what restructuring the learner could reach
 REFERENCE_MEASURE = "fused_reference"
-
-
-# what each measure is compared with in the "x torch" column (compress: the laterals loop, as issue 13 asks)
+# what each measure is compared with in the "x torch" column (compress: the loop with laterals, as
+# the speed target for compress was set)
 TORCH_REFERENCE = {
     "progress": "torch_progress",
     "progress_laterals": "torch_progress_laterals",
@@ -158,7 +156,8 @@ def bench_schedule(
 
 
 def _timed_phases(cfg: Config, schedule: list[tuple[Phase, str | None]]) -> dict[str, float]:
-    """Runs the schedule through the Runner (the training loop itself, no checkpoints) -> measure: phases.csv row."""
+    """Runs the schedule through the Runner (the training loop itself, no checkpoints) -> each
+    measure's env steps/s (the Fisher's: its seconds), from the phases.csv rows."""
     from tapd_jax.training.runner import Runner
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -170,8 +169,7 @@ def _timed_phases(cfg: Config, schedule: list[tuple[Phase, str | None]]) -> dict
             schedule=[p for p, _ in schedule],
             save_checkpoints=False,
         ).run()
-        with (Path(tmp) / "phases.csv").open() as f:
-            rows = list(csv.DictReader(f))
+        rows = PHASES.read(tmp)
     out = {}
     for (_, measure), row in zip(schedule, rows, strict=True):
         if measure == "fisher":
@@ -231,7 +229,8 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
         "num_steps": cfg.num_steps,
         "results": results,
         "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-        "machine": f"{platform.processor() or platform.machine()}, {_cpu_count()} cores, python {platform.python_version()}",
+        "machine": f"{platform.processor() or platform.machine()}, {_cpu_count()} cores, "
+        f"python {platform.python_version()}",
         "jax_devices": _devices(),
     }
 
