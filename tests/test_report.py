@@ -203,6 +203,13 @@ def test_missing_and_truncated_files_are_reported(tmp_path):
 
 def test_cli_exit_codes(tmp_path, capsys):
     assert main([str(tmp_path / "none")]) == 2
+    # a directory that is not a run: one line on stderr, exit 2, no report written
+    (tmp_path / "notes").mkdir()
+    capsys.readouterr()
+    assert main([str(tmp_path / "notes"), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"bin/report: error: not a run directory: {tmp_path / 'notes'}"
+    assert not (tmp_path / "r").exists()
     run = _run(tmp_path, "pc", "progress-compress", 0, {(0, "Pong"): 1.0})
     assert main([str(run), "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "report.md").exists()

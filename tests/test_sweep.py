@@ -39,6 +39,15 @@ def test_bad_grids_one_line_exit_2_nothing_written(tmp_path, capsys, args, messa
     assert not out.exists()
 
 
+def test_a_sweep_dir_that_is_a_file_is_one_line_exit_2_untouched(tmp_path, capsys):
+    out = tmp_path / "notes.txt"
+    out.write_text("mine\n")
+    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), "--methods", "a2c"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"bin/sweep: error: {out} is a file, not a sweep directory"
+    assert out.read_text() == "mine\n" and sorted(tmp_path.iterdir()) == [out]
+
+
 def test_grid_points_and_names():
     points = sweep.parse_grid(
         TINY, "tapd-v2,online-ewc", "0,1", ["lr=1e-3", "lr=2e-3", "num_visits=1"]
