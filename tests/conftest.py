@@ -4,7 +4,7 @@ import tempfile
 # Tests run on the CPU, one XLA thread pool shared with the emulator.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # One compilation cache for the whole session, in-process and in every command a test starts: the
-# end-to-end runs compile the same programs (tapd_jax/xla_cache.py); kept out of ~/.cache.
+# end-to-end runs compile the same programs (tapd_jax/core/xla_cache.py); kept out of ~/.cache.
 os.environ.setdefault("TAPD_JAX_COMPILATION_CACHE", tempfile.mkdtemp(prefix="tapd-jax-xla-"))
 
 import numpy as np  # noqa: E402

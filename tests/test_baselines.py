@@ -39,7 +39,8 @@ def test_online_ewc_penalty_and_gradient_hand_numbers():
         m["ewc"], 0.5 * 2.0 * 3.0 * 0.01 * n, rtol=1e-4
     )  # (lambda/2) sum F d^2
     np.testing.assert_allclose(m["loss"], m0["loss"] + m["ewc"], rtol=1e-5)
-    # with SGD(1), the parameter difference is the penalty's gradient lambda F (theta - theta*) = 0.6
+    # with SGD(1), the parameter difference is the penalty's gradient
+    # lambda F (theta - theta*) = 0.6
     diff = jax.tree.map(lambda a, b: np.asarray(b - a), with_pen.params, without.params)
     for d in jax.tree.leaves(diff):
         np.testing.assert_allclose(d, 0.6, rtol=1e-3, atol=1e-5)

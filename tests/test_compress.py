@@ -20,7 +20,8 @@ def setup():
     cfg = Config()
     column, _ = networks(cfg, ATARI_SPEC)
     agent = new_agent(cfg, ATARI_SPEC)
-    # a teacher far from the KB: a peaked policy (the init's actor gain 0.01 gives near-uniform ones)
+    # a teacher far from the KB: a peaked policy (the init's actor gain 0.01 gives near-uniform
+    # ones)
     params = jax.tree_util.tree_map_with_path(
         lambda path, x: x * 300 if "actor" in str(path) else x, agent.active.params
     )
@@ -47,7 +48,8 @@ def test_distill_step_lowers_the_kl_to_the_teacher_reading_its_kb(setup):
         )
         kls.append(float(m["kl"]))
     assert kls[-1] < 0.5 * kls[0], kls
-    # the teacher is the active column reading teacher_kb_params: another KB there is another teacher
+    # the teacher is the active column reading teacher_kb_params: another KB there is another
+    # teacher
     other_kb = jax.tree.map(lambda p: p * 3.0, agent.lateral_kb)
     _, m_other = distill(
         kb,

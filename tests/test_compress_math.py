@@ -1,4 +1,5 @@
-"""Distillation KL, the EWC penalty and the per-sample diagonal Fisher against hand numbers and loops."""
+"""Distillation KL, the EWC penalty and the per-sample diagonal Fisher against hand numbers and
+loops."""
 
 import chex
 import jax
@@ -85,7 +86,8 @@ def image_column():
 
 
 def fisher_in_batches(step, params, obs, actions, adv, *, batch_size, weights=None):
-    """Mean of the weighted per-sample squared gradients, the step applied batch_size samples at a time."""
+    """Mean of the weighted per-sample squared gradients, the step applied batch_size samples at a
+    time."""
     n = len(actions)
     weights = jnp.ones(n, jnp.float32) if weights is None else jnp.asarray(weights, jnp.float32)
     parts = [

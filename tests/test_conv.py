@@ -1,5 +1,6 @@
-"""The matmul convolution against XLA's: values and both gradients, for every shape the networks use
-and for awkward ones (odd sizes, stride not dividing the kernel, SAME padding, non-square inputs)."""
+"""The matmul convolution against XLA's: values and both gradients, for every shape the networks
+use and for awkward ones (odd sizes, stride not dividing the kernel, SAME padding, non-square
+inputs)."""
 
 import flax.linen as nn
 import jax

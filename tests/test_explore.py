@@ -1,4 +1,5 @@
-"""The task-agnostic phase: forward model, intrinsic reward, the explore update, draws and variations."""
+"""The task-agnostic phase: forward model, intrinsic reward, the explore update, draws and
+variations."""
 
 import dataclasses
 

@@ -7,7 +7,7 @@ import numpy as np
 from tapd_jax.experiment.config import Config
 from tapd_jax.training.runner import Runner
 
-BUDGET = 150_000  # env steps; 5 of 5 seeds first reach the bar between 77k and 97k
+BUDGET = 150_000  # env steps; every seed tried first reaches the bar well within it
 
 
 def test_a2c_solves_cartpole(tmp_path):
@@ -28,22 +28,22 @@ def test_a2c_solves_cartpole(tmp_path):
     scores = np.array(
         [float(r["score"]) for r in csv.DictReader((tmp_path / "episodes.csv").open())]
     )
-    rolling = np.convolve(
-        scores, np.ones(20) / 20, mode="valid"
-    )  # mean return of 20 consecutive episodes
+    # mean return of 20 consecutive episodes
+    rolling = np.convolve(scores, np.ones(20) / 20, mode="valid")
     assert rolling.max() >= 195, f"best 20-episode mean {rolling.max():.1f}"
     assert rolling[:5].mean() < 50  # and it started from a policy that could not balance
 
 
-MINATAR_BUDGET = (
-    150_000  # env steps; seed 0 of the calibration (configs/minatar.yaml) scored 3.2 in 100k-150k
-)
+# env steps; where the calibration (configs/minatar.yaml; docs/results.md, How many env steps
+# plain A2C needs) has every seed above the bar on Breakout
+MINATAR_BUDGET = 150_000
 
 
 def test_a2c_learns_minatar_breakout(tmp_path):
     """A2C at MinAtar scale (64 envs x 5 steps, sticky actions 0.1, gymnax under lax.scan) beats the
-    random policy on MinAtar Breakout (0.44 +- 0.64 over 100 episodes, tapd_jax/random_scores.json)
-    by far within the budget: the mean raw score of the last 100 episodes is at least 2.0."""
+    random policy on MinAtar Breakout (0.44 +- 0.64 over 100 episodes,
+    tapd_jax/envs/random_scores.json) by far within the budget: the mean raw score of the last 100
+    episodes is at least 2.0."""
     cfg = Config(
         method="a2c",
         tasks=("MinAtar/Breakout",),

@@ -42,7 +42,8 @@ class NStepTest(chex.TestCase):
 
     @chex.variants(with_jit=True, without_jit=True)
     def test_hand_numbers(self):
-        # one env, 3 steps, gamma 0.5: a terminal at t=0, a truncation at t=1 (V(final)=4), bootstrap 8.
+        # one env, 3 steps, gamma 0.5: a terminal at t=0, a truncation at t=1 (V(final)=4),
+        # bootstrap 8.
         r = np.array([[1.0], [2.0], [3.0]], np.float32)
         term = np.array([[True], [False], [False]])
         trunc = np.array([[False], [True], [False]])

@@ -1,5 +1,6 @@
 """The package as pip installs it (not editable, which would hide a subpackage or data file missing
-from pyproject): built into a fresh venv, every module imports from there, and a tiny command runs."""
+from pyproject): built into a fresh venv, every module imports from there, and a tiny command
+runs."""
 
 import os
 import subprocess
@@ -32,14 +33,14 @@ def test_a_non_editable_install_has_every_module_and_runs_a_command(tmp_path):
     )  # fmt: skip
     every_module = (
         "import importlib, pkgutil, tapd_jax\n"
-        "assert tapd_jax.__file__.startswith(%r), tapd_jax.__file__\n"
+        f"assert tapd_jax.__file__.startswith({site!r}), tapd_jax.__file__\n"
         "names = [m.name for m in pkgutil.walk_packages(tapd_jax.__path__, 'tapd_jax.')]\n"
         "for name in names:\n"
         "    importlib.import_module(name)\n"
         "from tapd_jax.analysis.runs import load_random\n"
         "assert set(load_random()) >= {'MinAtar/Breakout', 'MinAtar/Seaquest'}\n"
         "print(len(names))\n"
-    ) % site
+    )
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": ""}
     out = subprocess.run(
         [python, "-c", every_module], check=True, cwd=tmp_path, env=env, capture_output=True,

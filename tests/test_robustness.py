@@ -22,8 +22,8 @@ from tapd_jax.experiment.methods import phase_env_steps, schedule
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
 
-# Two MinAtar tasks, one visit: progress 2000, compress 800, Fisher 64 samples (2 rollouts), evaluate;
-# a checkpoint every 400 env steps (10 rollouts of 8 x 5).
+# Two MinAtar tasks, one visit: progress 2000, compress 800, Fisher 64 samples (2 rollouts),
+# evaluate; a checkpoint every 400 env steps (10 rollouts of 8 x 5).
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
 RUN_ARGS = [
     "--config",
@@ -99,7 +99,7 @@ def _newest_checkpoint(run: Path) -> int:
 @pytest.mark.slow
 def test_sigkill_at_random_moments_then_resume(tmp_path):
     # Kill moments are placed by the run's progress (its newest checkpoint), not by wall-clock time,
-    # so that a faster or slower machine cannot finish the run before the kills (CI did once): three
+    # so that a faster or slower machine cannot finish the run before the kills: three
     # kills at random points of the schedule, a random delay after each (mid-update, mid-phase),
     # and, second, one while Orbax is writing (its temporary directory exists).
     rng = random.Random(1234)

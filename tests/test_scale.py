@@ -1,8 +1,9 @@
-"""Issue 15: what keeps the intrinsic reward's scale out of the task-agnostic phase's products.
+"""What keeps the intrinsic reward's scale out of the task-agnostic phase's products.
 
 The normalisations against hand-computed numbers, their statistics through a checkpoint, the two
-scale experiments (tapd_jax/scale_checks.py) under the defaults and the paper-literal settings,
-the Fisher's advantage normalisation against a plain loop, the KB value options, eq. 10's gamma.
+scale experiments (tapd_jax/tools/scale_checks.py) under the defaults and the paper-literal
+settings, the Fisher's advantage normalisation against a plain loop, the KB value options, eq. 10's
+gamma.
 """
 
 import dataclasses
@@ -68,7 +69,8 @@ def test_batch_centre_hand_numbers():
         centred / np.sqrt(centred.var() + 1e-8),
         rtol=1e-5,
     )
-    # a drifting stream: the second rollout 100 lower is centred on its own mean, not on a lagging one
+    # a drifting stream: the second rollout 100 lower is centred on its own mean, not on a lagging
+    # one
     later = REWARDS - 100.0
     stats = reward_norm.update(stats, later, NO_CUTS, norm="batch_centre", gamma=0.99)
     out = reward_norm.normalise(stats, later, norm="batch_centre")
@@ -166,8 +168,9 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
 def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
     """Reward -5 + N(0, 0.5^2), non-episodic, 25 updates: rewards over the running std of the
     discounted return (the default) keep the policy's entropy above 1.0 (ln 6 = 1.79 is uniform;
-    seed 0 here; seed 1 dips to 0.63 at update 4 and is back at 1.65 by update 25, README); the
-    raw ones drive it to one action. The centred normalisations keep it near 1.79 for every seed."""
+    this test takes seed 0; seed 1 dips lower and recovers: docs/results.md, The two experiments);
+    the raw ones drive it to one action. The centred normalisations keep it near 1.79 for every
+    seed."""
     kept = scale_checks.offset_experiment(Config())
     assert min(kept["entropy"]) > 1.0, kept["entropy"]
     centred = scale_checks.offset_experiment(
@@ -181,7 +184,8 @@ def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
 
 def test_fresh_column_reading_a_kb_of_value_minus_300():
     """Default (value adaptor at zero): |V| of fresh columns below 5 and the zero-reward progress
-    keeps its entropy; orthogonal (+-1): |V| about 300 and the policy collapses within 10 updates."""
+    keeps its entropy; orthogonal (+-1): |V| about 300 and the policy collapses within 10
+    updates."""
     default = scale_checks.kb_value_experiment(Config())
     assert max(default["start_abs_value_max"]) < 5.0, default
     assert min(default["entropy"]) > 1.5, default["entropy"]
@@ -203,7 +207,8 @@ def _steps(**overrides):
 
 @pytest.mark.parametrize("normalised", [True, False])
 def test_fisher_advantage_norm_against_a_plain_loop(make_rollout, normalised):
-    """F = mean_i (d/dtheta log pi(a_i|s_i) * A_i / s)^2 with s = rms of the rollout's A (1 when off)."""
+    """F = mean_i (d/dtheta log pi(a_i|s_i) * A_i / s)^2 with s = rms of the rollout's A (1 when
+    off)."""
     cfg, steps = _steps(fisher_advantage_norm=normalised)
     agent = new_agent(cfg, SPEC)
     batch = make_rollout(4, 4, (5,), seed=3, num_actions=3)
@@ -236,7 +241,8 @@ def test_fisher_advantage_norm_against_a_plain_loop(make_rollout, normalised):
         carry.sums,
         loop,
     )
-    if normalised:  # free of the reward scale: about the same Fisher from rewards 10x larger (A = R - V, V fixed)
+    # free of the reward scale: about the same Fisher from rewards 10x larger (A = R - V, V fixed)
+    if normalised:
         louder = batch.replace(rewards=batch.rewards * 10.0)
         big, _ = learner.update(learner.init(agent, RunPosition(), phase), louder)
         adv_big = np.asarray(steps.a2c.advantages(agent.kb.params, None, louder, laterals=False))

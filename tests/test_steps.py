@@ -80,7 +80,8 @@ def test_greedy_act_is_the_argmax(setup, make_rollout):
 
 
 def test_kb_activations_kept_while_acting_give_the_same_update(setup, make_rollout):
-    """Rollout.kb_activations (from act_keeping_kb, step by step) stand in for the KB forward of the update."""
+    """Rollout.kb_activations (from act_keeping_kb, step by step) stand in for the KB forward of
+    the update."""
     cfg, column, steps, agent = setup
     batch = make_rollout(seed=3)
     # a KB that differs from the active column's init, so swapped or misplaced activations show

@@ -13,8 +13,9 @@ from tapd_jax.analysis.runs import load_run
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
 A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
-# progress 100 env steps (10 updates of 2 envs x 5 steps), compress 10, Fisher 4 samples (one 10-step rollout):
-# P&C phases 0 progress A, 1 compress, 2 fisher, 3 evaluate, 4 progress B (starts at env step 120), ..., 7 evaluate
+# progress 100 env steps (10 updates of 2 envs x 5 steps), compress 10, Fisher 4 samples (one
+# 10-step rollout): P&C phases 0 progress A, 1 compress, 2 fisher, 3 evaluate, 4 progress B
+# (starts at env step 120), ..., 7 evaluate
 CONFIG = dict(
     tasks=[A, B],
     num_visits=1,
@@ -38,8 +39,9 @@ def _write(path, name, fields, rows):
 
 
 def make_run(root, name, method, seed, results, episodes, wall=(60.0,)):
-    """results: {(phase_index, after_task): {(network, eval_task): score}}; episodes: [(phase_index, env_step, task, score)];
-    phases.csv has a row for each wall time (a finished run: one per phase of its schedule)."""
+    """results: {(phase_index, after_task): {(network, eval_task): score}};
+    episodes: [(phase_index, env_step, task, score)]; phases.csv has a row for each wall time (a
+    finished run: one per phase of its schedule)."""
     path = root / name
     path.mkdir()
     (path / "config.yaml").write_text(yaml.safe_dump({**CONFIG, "method": method, "seed": seed}))
@@ -194,17 +196,18 @@ def test_sweep_report_tables(tmp_path):
     random.write_text(json.dumps({"results": [{"game": A, "mean": 1.0}, {"game": B, "mean": 0.0}]}))
     md = sr.build_sweep_report(sweep, random).read_text()
     assert "4 runs (3 finished)" in md and "progress-compress (3 seeds, 2 finished)" in md
-    # first visit: A over seeds 4, 6 and the unfinished run's 5; B 6 and 6 (the unfinished run has none)
+    # first visit: A over seeds 4, 6 and the unfinished run's 5; B 6 and 6 (the unfinished run has
+    # none)
     assert "| progress-compress | 5.00 ± 2.48 | 6.00 ± 0.00 |" in md
-    assert (
-        unfinished.exists()
-    )  # and it is in no other table: the rest equals the two finished seeds
+    # and it is in no other table: the rest equals the two finished seeds
+    assert unfinished.exists()
     # retention of A after A: seed 0 (3 - 1) / (4 - 1), seed 1 (3 - 1) / (6 - 1): mean 0.53
     assert "| MinAtar/Breakout | 0.53 | 0.27 |" in md
     # forgetting of A: seed 0 3 - 2 = 1, seed 1 the same (the KB's scores do not depend on first_a)
     assert "| progress-compress | 1.00 ± 0.00 | 0.00 ± 0.00 |" in md
-    # transfer of A over 20 bins of 5 steps: bin 0 before any episode (left out), 0 in bins 1-8, 2 in 9-18,
-    # 4 in 19: AUC 24/19, against a2c's constant 2.0, random 1: (24/19 - 1) / (2 - 1) - 1 = -0.74
+    # transfer of A over 20 bins of 5 steps: bin 0 before any episode (left out), 0 in bins 1-8,
+    # 2 in 9-18, 4 in 19: AUC 24/19, against a2c's constant 2.0, random 1:
+    # (24/19 - 1) / (2 - 1) - 1 = -0.74
     assert "| progress-compress | -0.74 ± 0.00 |" in md
     assert (sweep / "report" / "first_visit_curves.png").exists() and (
         sweep / "report" / "report.md"
@@ -229,7 +232,8 @@ def test_results_table_of_a_run(tmp_path):
 
 
 def test_calibration_window_means_and_bar(tmp_path):
-    """The calibration table: per budget, the mean of the episodes ending in the window before it."""
+    """The calibration table: per budget, the mean of the episodes ending in the window before
+    it."""
     import numpy as np
 
     from tapd_jax.tools import calibration

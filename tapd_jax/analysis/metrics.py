@@ -25,7 +25,8 @@ _T975 = [
 
 
 def ci95(xs) -> tuple[float, float]:
-    """(mean, half-width of the 95% t interval) of the finite values; half-width nan for fewer than 2."""
+    """(mean, half-width of the 95% t interval) of the finite values; half-width nan for fewer
+    than 2."""
     a = np.array([x for x in xs if x is not None and math.isfinite(x)], float)
     if a.size == 0:
         return float("nan"), float("nan")
@@ -101,8 +102,9 @@ def forgetting(run: Run, tasks: list[str]) -> dict[str, float]:
 
 
 def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
-    """Mean over `bins` equal bins of the first-visit progress phase of the mean score of the episodes
-    ending in each bin (empty bins carry the previous one forward; nan before the first episode)."""
+    """Mean over `bins` equal bins of the first-visit progress phase of the mean score of the
+    episodes ending in each bin (empty bins carry the previous one forward; nan before the first
+    episode)."""
     starts = phase_starts(run)
     length = run.cfg.num_env_steps_progress
     rows = [
@@ -114,14 +116,14 @@ def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
         return float("nan")
     xs = np.array([int(r["env_step"]) - starts[int(r["phase_index"])] for r in rows])
     ys = np.array([to_float(r["score"]) for r in rows])
-    curve = bin_means(
-        xs, ys, np.linspace(0, length, bins + 1) + 0.5
-    )  # an episode ending at step k*length/bins is in bin k
+    # an episode ending at step k*length/bins is in bin k
+    curve = bin_means(xs, ys, np.linspace(0, length, bins + 1) + 0.5)
     return float(np.nanmean(curve)) if np.isfinite(curve).any() else float("nan")
 
 
 def forward_transfer(auc: float, auc_scratch: float, random: float) -> float:
-    """(AUC - random) / (AUC_scratch - random) - 1; nan when from-scratch A2C was no better than random."""
+    """(AUC - random) / (AUC_scratch - random) - 1; nan when from-scratch A2C was no better than
+    random."""
     if not (math.isfinite(auc) and math.isfinite(auc_scratch)) or auc_scratch - random <= 1e-9:
         return float("nan")
     return (auc - random) / (auc_scratch - random) - 1.0

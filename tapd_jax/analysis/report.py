@@ -57,7 +57,8 @@ def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = Non
         table = kb_table(run, tasks)
         if table:
             md += [f"## KB after each task visit: `{run.path.name}` ({run.method})", "",
-                   "The KB's raw score on every task (forgetting shows as a drop on earlier tasks).",
+                   "The KB's raw score on every task "
+                   "(forgetting shows as a drop on earlier tasks).",
                    "", table, ""]  # fmt: skip
     md += ["## Compute", "", compute_table(runs), ""]
     md += problems_section(problems)
@@ -93,7 +94,8 @@ def _normalised_section(norm: dict[str, np.ndarray], tasks: list[str]) -> list[s
         return []
     md = ["## Normalised scores", "",
           "(score - random) / (best compared score - random), mean over visits:", "",
-          "| method | " + " | ".join(tasks) + " | mean |", "|---|" + "---|" * (len(tasks) + 1)]  # fmt: skip
+          "| method | " + " | ".join(tasks) + " | mean |",
+          "|---|" + "---|" * (len(tasks) + 1)]  # fmt: skip
     for m, a in sorted(norm.items()):
         with np.errstate(all="ignore"):
             per_task = np.array([np.nanmean(c) if not np.all(np.isnan(c)) else np.nan for c in a.T])

@@ -1,4 +1,5 @@
-"""The report over a sweep (`bin/sweep`, or `bin/report SWEEP_DIR`): the comparison's numbers over seeds.
+"""The report over a sweep (`bin/sweep`, or `bin/report SWEEP_DIR`): the comparison's numbers over
+seeds.
 
 Writes <sweep>/report/sweep.md (and, beside it, `bin/report`'s report.md over the same runs) with:
 - first visit: each method's score on each task at the end of its first visit (the network that
@@ -61,7 +62,8 @@ def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path
     figure = first_visit_figure(sweep.by_method, sweep.tasks, out)
     if figure is not None:
         md += ["", "## First-visit learning curves", "",
-               "Mean raw score of the episodes ending in each bin, mean over seeds with a 95% band.",
+               "Mean raw score of the episodes ending in each bin, "
+               "mean over seeds with a 95% band.",
                "", f"![first-visit curves]({figure.name})"]  # fmt: skip
     md += sweep.wall_time() + [""] + problems_section(problems)
     path = out / "sweep.md"
@@ -120,9 +122,9 @@ class _Sweep:
 
     def retention(self) -> list[str]:
         md = ["", "## Retention", "",
-              "The keeper network (KB; Progressive Nets' columns) on each task (rows) after each task "
-              "visit (columns), (score - random) / (first-visit score - random): 1 keeps the first "
-              "visit's score.", ""]  # fmt: skip
+              "The keeper network (KB; Progressive Nets' columns) on each task (rows) after "
+              "each task visit (columns), (score - random) / (first-visit score - random): "
+              "1 keeps the first visit's score.", ""]  # fmt: skip
         for m in self.evaluated:
             mats = [retention_matrix(r, self.tasks, self.random) for r in self.done(m)]
             width = min((mat.shape[1] for _, mat in mats), default=0)
@@ -158,7 +160,8 @@ class _Sweep:
         ref = {t: ci95([first_visit_auc(r, t) for r in scratch])[0] for t in self.tasks}
         md += [f"(AUC - random) / (AUC of from-scratch A2C - random) - 1 over the first visit "
                f"({CURVE_BINS} bins); 0: as fast as from scratch. From-scratch AUC: "
-               + ", ".join(f"{t} {cell(ref[t])}" for t in self.tasks), "", *self.header()]  # fmt: skip
+               + ", ".join(f"{t} {cell(ref[t])}" for t in self.tasks),
+               "", *self.header()]  # fmt: skip
         for m in self.methods:
             if all(method_of(r.cfg).transfer_reference for r in self.by_method[m]):
                 continue

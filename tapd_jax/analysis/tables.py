@@ -129,7 +129,8 @@ def compute_table(runs: list[Run]) -> str:
 # ---------------------------------------------------------------- the report
 def results_table(run_dir: Path) -> str | None:
     """results.csv as a text table: one row per evaluation (after which task visit, which network),
-    one column per task scored (raw score, mean of the completed episodes; - where none completed)."""
+    one column per task scored (raw score, mean of the completed episodes; - where none
+    completed)."""
     problems: list[str] = []
     rows = RESULTS.read(run_dir, problems)
     if not rows:

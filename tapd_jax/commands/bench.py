@@ -3,7 +3,8 @@ and the learners of a real run; `tools/measure.py`).
 
 Each measurement runs a short warm-up phase first (compilation), then times one whole phase of
 `--steps` env steps, env start included (the wall time phases.csv records). The emulator alone
-(random actions, no learner) is the ceiling. `--repeats N` runs every measurement N times in the same process and reports the median.
+(random actions, no learner) is the ceiling. `--repeats N` runs every measurement N times in the
+same process and reports the median.
 Peak memory is the process's peak resident set over all measurements, paper-config networks.
 For progress (with and without laterals) it also gives the arithmetic of one env step as XLA
 compiles it (MFLOP/step) and the rate the measured speed is (GFLOP/s): a speed target divided by
@@ -58,8 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--torch",
         action="store_true",
-        help="MinAtar games: also time the PyTorch reference loop (tapd_jax/tools/torch_baseline.py, "
-        "needs torch) without and with laterals, in each repeat, and give each phase's ratio to it",
+        help="MinAtar games: also time the PyTorch reference loop "
+        "(tapd_jax/tools/torch_baseline.py, needs torch) without and with laterals, in each "
+        "repeat, and give each phase's ratio to it",
     )
     p.add_argument(
         "--reference",
@@ -79,7 +81,8 @@ def _usage_error(args, only: tuple[str, ...]) -> str | None:
         (args.steps <= 0, "--steps must be positive"),
         (args.repeats <= 0, "--repeats must be positive"),
         (not only, "no measures given"),
-        (args.torch and args.game not in MINATAR_GAMES, "--torch: the PyTorch loop runs MinAtar games only"),
+        (args.torch and args.game not in MINATAR_GAMES,
+         "--torch: the PyTorch loop runs MinAtar games only"),
         (args.torch and not _has_torch(), "--torch needs torch: pip install -e '.[torch]'"),
         (REFERENCE_MEASURE in only and not _jax_native(args.game),
          "--reference: the fused reference runs JAX-native MinAtar games only"),

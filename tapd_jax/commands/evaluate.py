@@ -30,8 +30,9 @@ def _evaluate_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--network",
         choices=("active", "kb", "column", "both"),
-        help="which network acts (default and both: every network the run's own evaluations score: "
-        "active and kb for P&C and TAPD, kb for Online EWC's one network, column for Progressive Nets)",
+        help="which network acts (default and both: every network the run's own evaluations "
+        "score: active and kb for P&C and TAPD, kb for Online EWC's one network, column for "
+        "Progressive Nets)",
     )
     p.add_argument(
         "--random",
@@ -228,7 +229,8 @@ def _networks(asked: str | None, evaluated: tuple[str, ...]) -> tuple[str, ...]:
         return evaluated
     if asked not in evaluated:
         raise UsageError(
-            f"--network {asked}: this run's evaluations score {', '.join(evaluated)} (give one of them, or none)"
+            f"--network {asked}: this run's evaluations score {', '.join(evaluated)} "
+            "(give one of them, or none)"
         )
     return (asked,)
 

@@ -7,7 +7,7 @@ A sweep directory holds
   config.yaml      the config every run starts from
   runs/<name>/     one run directory per point (a `bin/train` run directory)
   attempts/<name>.csv  one row per attempt at the run: pid, start, what it started from
-  report/          `bin/report` over the sweep (sweep_report.py), written at the end
+  report/          `bin/report` over the sweep (analysis.sweep_report), written at the end
 
 Fault tolerance: each run is a Ray task with `max_retries`; a task whose worker dies (SIGKILL,
 OOM, a preempted node) is run again by Ray, and every attempt goes on from the run's newest
@@ -58,12 +58,14 @@ def _parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="a config override for every run; give one key several times to make it an axis of the grid",
+        help="a config override for every run; "
+        "give one key several times to make it an axis of the grid",
     )
     p.add_argument(
         "--paper-literal",
         action="store_true",
-        help="every run at the paper's settings of the scale options (config.PAPER_LITERAL), under --set",
+        help="every run at the paper's settings of the scale options (config.PAPER_LITERAL), "
+        "under --set",
     )
     p.add_argument("--sweep-dir", help="the sweep directory (default: sweeps/<config file name>)")
     p.add_argument(
@@ -96,9 +98,9 @@ def _parser() -> argparse.ArgumentParser:
 def _worker_env(args) -> dict[str, str]:
     root = str(Path(__file__).resolve().parent.parent)
     env = {"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
-    if (
-        args.cpus_per_run <= 1
-    ):  # one core's worth: XLA's matmuls single-threaded (as fast per core here, no contention)
+    # one core's worth: XLA's matmuls single-threaded (as fast per core, and no contention between
+    # the runs sharing the cores)
+    if args.cpus_per_run <= 1:
         env["XLA_FLAGS"] = (
             os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
         ).strip()
@@ -164,12 +166,14 @@ class Driver:
         done_before = len(self.points) - len(todo)
         if not todo:
             print(
-                f"bin/sweep: nothing to run: all {len(self.points)} runs of {self.sweep_dir} have finished"
+                f"bin/sweep: nothing to run: "
+                f"all {len(self.points)} runs of {self.sweep_dir} have finished"
             )
             return []
         if done_before:
             print(
-                f"bin/sweep: {done_before} of {len(self.points)} runs have finished already; running the other {len(todo)}"
+                f"bin/sweep: {done_before} of {len(self.points)} runs have finished already; "
+                f"running the other {len(todo)}"
             )
         for p in todo:
             self.seen_attempts[p.name] = len(read_attempts(self.sweep_dir, p.name))
@@ -179,7 +183,8 @@ class Driver:
 
         started_here = not (self.args.address or ray.is_initialized())
         if started_here:
-            # address "local": a new instance even where `ray start` left one running (ray.init() would join that)
+            # address "local": a new instance even where `ray start` left one running
+            # (ray.init() would join that)
             ray.init(
                 address="local",
                 num_cpus=self.args.num_cpus,
@@ -190,11 +195,11 @@ class Driver:
         elif not ray.is_initialized():
             ray.init(address=self.args.address, log_to_driver=False, logging_level="ERROR")
 
-        def stop(
-            signum, frame
-        ):  # SIGTERM / SIGINT: shut down (the runs keep their checkpoints), then exit
+        # SIGTERM / SIGINT: shut down (the runs keep their checkpoints), then exit
+        def stop(signum, frame):
             print(
-                f"bin/sweep: stopped by signal {signum}; the same command again resumes every unfinished run",
+                f"bin/sweep: stopped by signal {signum}; "
+                "the same command again resumes every unfinished run",
                 file=sys.stderr,
                 flush=True,
             )

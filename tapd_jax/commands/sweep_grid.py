@@ -134,7 +134,8 @@ def check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
             grid["points"]
         ):
             raise GridError(
-                f"{sweep_dir} holds a different sweep (another config or grid); give a new --sweep-dir"
+                f"{sweep_dir} holds a different sweep (another config or grid); "
+                "give a new --sweep-dir"
             )
         if "configs" in old:
             for name, cfg in grid["configs"].items():
@@ -152,9 +153,9 @@ def check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
             not (sweep_dir / "runs" / p["name"] / "config.yaml").exists() for p in grid["points"]
         ):
             raise GridError(
-                f"{sweep_dir} was made before sweeps recorded their runs' full configs, and some of its "
-                "runs have not started: they would take today's defaults; finish it with the code that "
-                "began it, or give a new --sweep-dir"
+                f"{sweep_dir} was made before sweeps recorded their runs' full configs, and some "
+                "of its runs have not started: they would take today's defaults; finish it with "
+                "the code that began it, or give a new --sweep-dir"
             )
     elif sweep_dir.exists() and not sweep_dir.is_dir():
         raise GridError(f"{sweep_dir} is a file, not a sweep directory")

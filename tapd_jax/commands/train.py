@@ -65,7 +65,8 @@ def _resumed_runner(args, kw: dict):
 
     if args.config or overrides(args) or args.name or args.overwrite:
         raise UsageError(
-            "--resume takes the run's own config: give no --config, --name, --overwrite or overrides"
+            "--resume takes the run's own config: "
+            "give no --config, --name, --overwrite or overrides"
         )
     run_dir = Path(args.resume)
     if not run_dir.is_dir():
@@ -134,7 +135,8 @@ def _train(argv: list[str] | None) -> int:
 
 @contextlib.contextmanager
 def _stop_on_signals(runner):
-    """SIGINT/SIGTERM: finish the current update, checkpoint, exit 130/143; a second exits at once."""
+    """SIGINT/SIGTERM: finish the current update, checkpoint, exit 130/143; a second exits at
+    once."""
 
     def handler(signum, _frame):
         if runner.stop_signal is not None:

@@ -4,8 +4,8 @@ The native vector env cannot render, so this builds the equivalent single env: A
 frameskip 1 under AtariPreprocessing (frameskip 4 with max-pooling, 84x84 gray, up to noop_max
 no-ops) and a 4-frame stack, giving the networks the same [4, 84, 84] uint8 input; for MinAtar the
 reference game's gymnasium env (`MinAtar/<Game>-v0`, the full action set, the config's sticky
-actions and episode cut), its frames laid out as the Meta-Environment's (channels first, padded). Needs the
-`video` extra (moviepy).
+actions and episode cut), its frames laid out as the Meta-Environment's (channels first, padded).
+Needs the `video` extra (moviepy).
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from tapd_jax.envs.minatar import make_minatar_gym, minatar_frames
 def record(
     cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int
 ) -> list[Path]:
-    """Play `episodes` episodes of `game` with `act` (evaluation.make_act; None: random); returns the MP4 files."""
+    """Play `episodes` episodes of `game` with `act` (evaluation.make_act; None: random); returns
+    the MP4 files."""
     try:
         import moviepy  # noqa: F401
     except ImportError:
@@ -56,7 +57,8 @@ def record(
 
 
 def rendering_env(cfg, game: str):
-    """A single rgb_array env of `game` -> (env, agent action -> env action, env obs -> network frame)."""
+    """A single rgb_array env of `game` -> (env, agent action -> env action, env obs -> network
+    frame)."""
     if is_atari(game):
         import ale_py
 
@@ -87,7 +89,8 @@ def rendering_env(cfg, game: str):
 
 
 class _MinAtarPixels(gymnasium.Wrapper):
-    """MinAtar renders [10, 10, 3] floats in [0, 1]: uint8 pixels, each cell 16x16, for the video."""
+    """MinAtar renders [10, 10, 3] floats in [0, 1]: uint8 pixels, each cell 16x16, for the
+    video."""
 
     CELL = 16
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15}

@@ -11,7 +11,8 @@ import numpy as np
 from tapd_jax.core.spec import EnvSpec
 
 ATARI_GAMES = ("Pong", "SpaceInvaders", "BeamRider", "DemonAttack", "AirRaid")
-# MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace without a version
+# MinAtar (Young & Tian 2019) tasks are named MinAtar/<Game>, as minatar's gymnasium namespace
+# without a version
 MINATAR_GAMES = tuple(
     f"MinAtar/{g}" for g in ("Breakout", "SpaceInvaders", "Freeway", "Asterix", "Seaquest")
 )

@@ -1,12 +1,11 @@
 """JAX-native MinAtar: gymnax's ports, vmapped over the envs, for rollouts under `lax.scan`.
 
-Which games (README, Fidelity notes): Breakout, SpaceInvaders and Freeway step here, their
-trajectories being identical to the reference implementation's for the same actions (checked
-step by step), and faster in the training loop than the reference stepped from the host
-(progress, 64 envs x 5 steps, one process: SpaceInvaders 8.0k against 5.4k env steps/s, Freeway
-7.1k against 5.9k); Asterix (gymnax's spawn sampling can overwrite an entity when 7 of 8 rows are full)
-and Seaquest (100-row entity buffers: ~12k env steps/s for 64 envs, slower than the reference on
-the host) stay on the host path (`envs.MinAtarVector`). Made to match the reference: the full 6
+Which games (docs/fidelity.md, MinAtar; the speeds in docs/benchmarks.md, MinAtar sources):
+Breakout, SpaceInvaders and Freeway step here, their trajectories being identical to the reference
+implementation's for the same actions (checked step by step), and faster in the training loop than
+the reference stepped from the host; Asterix (gymnax's spawn sampling can overwrite an entity when
+7 of 8 rows are full) and Seaquest (100-row entity buffers, slower than the reference on the host)
+stay on the host path (`envs.minatar.MinAtarVector`). Made to match the reference: the full 6
 actions, sticky actions at `sticky_action_prob`, no time limit but `max_episode_steps`
 (a truncation), Freeway's 2500-step timer a terminal; observations as the host path gives them,
 bool [N, 10, 10, 10] channels first, padded with zeros.
@@ -58,7 +57,8 @@ class StepOut:
 
 @dataclasses.dataclass(frozen=True)
 class JaxMinAtar:
-    """`num_envs` games of one task; `reset(seed)` and `step(state, actions)` are pure and jittable."""
+    """`num_envs` games of one task; `reset(seed)` and `step(state, actions)` are pure and
+    jittable."""
 
     task: str
     num_envs: int
@@ -92,7 +92,8 @@ class JaxMinAtar:
 
     @staticmethod
     def _frames(obs: jax.Array) -> jax.Array:
-        """gymnax's float [N, 10, 10, C] -> bool [N, 10, 10, 10] channels first, channels in place."""
+        """gymnax's float [N, 10, 10, C] -> bool [N, 10, 10, 10] channels first, channels in
+        place."""
         x = jnp.moveaxis(obs > 0.5, -1, 1)
         return jnp.pad(x, ((0, 0), (0, MINATAR_CHANNELS - x.shape[1]), (0, 0), (0, 0)))
 

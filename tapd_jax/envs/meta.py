@@ -168,7 +168,8 @@ def make_env(
 
 
 class TaskSampler:
-    """Tasks for a run: a fixed sequence, or uniform draws from a set, reproducible from the seed."""
+    """Tasks for a run: a fixed sequence, or uniform draws from a set, reproducible from the
+    seed."""
 
     def __init__(self, tasks: tuple[str, ...], *, uniform: bool = False, seed: int = 0):
         if not tasks:

@@ -1,5 +1,6 @@
 """The reference MinAtar (Young & Tian 2019) on the host: its import without the rendering
-modules, its gymnasium env, the frames in the Meta-Environment's layout, and a vector of its games."""
+modules, its gymnasium env, the frames in the Meta-Environment's layout, and a vector of its
+games."""
 
 from __future__ import annotations
 
@@ -24,9 +25,9 @@ class _ImportedOnFirstUse(types.ModuleType):
 @contextlib.contextmanager
 def rendering_imports_held_back():
     """minatar's and gymnax's game modules import matplotlib.pyplot and seaborn (with scipy and
-    pandas) at the top, for rendering only: 1.1 s of every process start here, each. Inside this,
-    an import of them binds a stand-in that imports the real module when first read; anything
-    importing them after it gets the real modules."""
+    pandas) at the top, for rendering only, and those imports are slow, so they are held back
+    until first read: inside this, an import of them binds a stand-in that imports the real module
+    when first read; anything importing them after it gets the real modules."""
     held = [name for name in ("seaborn", "matplotlib.pyplot") if name not in sys.modules]
     for name in held:
         sys.modules[name] = _ImportedOnFirstUse(name)

@@ -2,7 +2,7 @@
 
 Every row of the paper's Table "Hyperparameter values" is a field named after it
 (num-env-steps-progress -> num_env_steps_progress). The remaining fields are the
-choices the paper leaves open (see SPEC.md and the README's Fidelity notes).
+choices the paper leaves open (see SPEC.md and docs/fidelity.md).
 Validation errors raise `ConfigError` with a one-line message naming the key.
 """
 
@@ -32,9 +32,9 @@ CHOICES = {
     "value_adaptor_init": VALUE_ADAPTOR_INITS,
     "minatar_source": ("auto", "host"),
 }
-# The options that keep the intrinsic reward's scale out of the task-agnostic phase's products (issue
-# 15), at the paper's (and this code's before them) settings: `--paper-literal`. Their defaults
-# were chosen by measurement (README, "The task-agnostic phase without scale leaks").
+# The options that keep the intrinsic reward's scale out of the task-agnostic phase's products,
+# at the paper's (and this code's before them) settings: `--paper-literal`. Their defaults were
+# chosen by measurement (docs/results.md, "The task-agnostic phase without scale leaks").
 PAPER_LITERAL = {
     "intrinsic_reward_norm": "none",
     "agnostic_kb_value": "regress",
@@ -56,7 +56,8 @@ class Config:
     # ---- the paper's hyperparameter table ----
     agnostic_phase: bool = _field(
         False,
-        "Run the task-agnostic phase before the tasks: true means method tapd (and method tapd sets it).",
+        "Run the task-agnostic phase before the tasks: true means method tapd "
+        "(and method tapd sets it).",
     )
     batch_size_fisher: int = _field(32, "Samples per batch of the Fisher estimate.", positive=True)
     eval_steps: int = _field(100_000, "Agent steps per task of an evaluation.", positive=True)
@@ -117,13 +118,13 @@ class Config:
     )
     fisher_advantage_norm: bool = _field(
         True,
-        "Divide each Fisher rollout's advantages by their root mean square, so the Fisher is free of the "
-        "reward scale (false: the paper's log pi * A).",
+        "Divide each Fisher rollout's advantages by their root mean square, so the Fisher is "
+        "free of the reward scale (false: the paper's log pi * A).",
     )
     ewc_penalty_gamma: bool = _field(
         False,
-        "EWC penalty (lambda/2) ewc_gamma F ||theta - theta*||^2 as the paper's eq. 10 writes it (false: "
-        "without ewc_gamma, as its Algorithm 1).",
+        "EWC penalty (lambda/2) ewc_gamma F ||theta - theta*||^2 as the paper's eq. 10 writes "
+        "it (false: without ewc_gamma, as its Algorithm 1).",
     )
     variation: int = _field(
         1, "TAPD variation (paper Section 4.2): 1 draws games, 2 one game, 3 one explore."
@@ -133,26 +134,27 @@ class Config:
     )
     forward_target: str = _field(
         "stop_gradient",
-        "Forward-model target features: stop_gradient, gradient (reference code) or frozen (random encoder).",
+        "Forward-model target features: stop_gradient, gradient (reference code) "
+        "or frozen (random encoder).",
     )
     intrinsic_reward_norm: str = _field(
         "return_std",
-        "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of the "
-        "discounted intrinsic return, Burda et al. 2018), standardise (running mean and std of the reward), "
-        "batch_centre (minus the rollout's mean, over a running std of the centred rewards) or centred_return_std "
-        "(minus the rollout's mean, over a running std of the centred rewards' discounted return); "
-        "tapd_jax/reward_norm.py.",
+        "Intrinsic reward normalisation: none (the paper), return_std (divide by a running std of "
+        "the discounted intrinsic return, Burda et al. 2018), standardise (running mean and std of "
+        "the reward), batch_centre (minus the rollout's mean, over a running std of the centred "
+        "rewards) or centred_return_std (minus the rollout's mean, over a running std of the "
+        "centred rewards' discounted return); tapd_jax/core/reward_norm.py.",
     )
     agnostic_kb_value: str = _field(
         "none",
-        "The KB's value in task-agnostic compresses: regress (onto the explorer's intrinsic value, as every "
-        "compress), none (no value regression there) or reset (regress, then re-initialise the KB's value head when "
-        "the task-agnostic phase ends).",
+        "The KB's value in task-agnostic compresses: regress (onto the explorer's intrinsic value, "
+        "as every compress), none (no value regression there) or reset (regress, then "
+        "re-initialise the KB's value head when the task-agnostic phase ends).",
     )
     value_adaptor_init: str = _field(
         "zeros",
-        "Initial weight of the value lateral adaptor (a fresh column reading the KB's value): zeros, or "
-        "orthogonal (+-1, the other adaptors' init).",
+        "Initial weight of the value lateral adaptor (a fresh column reading the KB's value): "
+        "zeros, or orthogonal (+-1, the other adaptors' init).",
     )
     intrinsic_episodic: bool = _field(
         False, "Cut intrinsic returns at terminals (default: non-episodic, Burda et al.)."
@@ -167,12 +169,14 @@ class Config:
     )
     sticky_action_prob: float = _field(
         0.0,
-        "Sticky actions: ALE repeat_action_probability (v5 registers 0.25); MinAtar's (0.1 in its paper).",
+        "Sticky actions: ALE repeat_action_probability (v5 registers 0.25); "
+        "MinAtar's (0.1 in its paper).",
     )
     minatar_source: str = _field(
         "auto",
-        "MinAtar games: auto (gymnax under lax.scan for Breakout, SpaceInvaders, Freeway, faster in the training "
-        "loop here; the reference on the host for the others) or host (the reference minatar for every game).",
+        "MinAtar games: auto (gymnax under lax.scan for Breakout, SpaceInvaders, Freeway, faster "
+        "in the training loop here; the reference on the host for the others) or host (the "
+        "reference minatar for every game).",
     )
     noop_max: int = _field(30, "Up to this many no-ops at an ALE reset.")
     max_episode_frames: int = _field(
@@ -259,7 +263,8 @@ def validate(cfg: Config) -> Config:
         for game in getattr(cfg, key):
             if game not in ATARI_GAMES and game not in MINATAR_GAMES and not _is_gym_id(game):
                 raise ConfigError(
-                    f"config key '{key}': unknown game {game!r} (Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
+                    f"config key '{key}': unknown game {game!r} "
+                    f"(Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
                     f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
                 )
     _check_method(cfg.method)
@@ -268,7 +273,8 @@ def validate(cfg: Config) -> Config:
     for key, allowed in CHOICES.items():
         if getattr(cfg, key) not in allowed:
             raise ConfigError(
-                f"config key '{key}': must be {', '.join(allowed[:-1])} or {allowed[-1]}, got {getattr(cfg, key)!r}"
+                f"config key '{key}': must be {', '.join(allowed[:-1])} or {allowed[-1]}, "
+                f"got {getattr(cfg, key)!r}"
             )
     if not 0.0 <= cfg.sticky_action_prob <= 1.0:
         raise ConfigError(
@@ -315,8 +321,9 @@ def _check_method(name: str) -> None:
 
 
 def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Config:
-    """The config a run saved (its config.yaml, a checkpoint's meta): keys it lacks take the values the
-    code had when it was written, not today's defaults (a run from before PAPER_LITERAL's keys ran so).
+    """The config a run saved (its config.yaml, a checkpoint's meta): keys it lacks take the values
+    the code had when it was written, not today's defaults (a run from before PAPER_LITERAL's keys
+    ran so).
     `known_keys_only` drops keys this code no longer has (reports) instead of raising (resuming)."""
     if not isinstance(values, dict):
         raise ConfigError(

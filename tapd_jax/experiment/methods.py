@@ -4,8 +4,10 @@ Each method is a schedule, the exact sequence of phases (kind, task, visit, step
 and a few declarations the rest of the code reads instead of the method's name: its sweep
 variants, the network that keeps old tasks, the config keys its report label shows. The phase
 kinds a schedule emits (each kind has one learner, `training.phases.PHASE_KINDS`):
-- progress:        A2C of a fresh active column on the task (laterals on once the KB holds a compress);
-- progress_ewc:    A2C of the one network (held as the KB) under online EWC (the Online EWC baseline);
+- progress:        A2C of a fresh active column on the task (laterals on once the KB holds a
+                   compress);
+- progress_ewc:    A2C of the one network (held as the KB) under online EWC (the Online EWC
+                   baseline);
 - progress_column: A2C of the task's own column, reading the earlier ones (Progressive Nets);
 - explore:         A2C of the active column on the intrinsic reward only (task-agnostic phase);
 - compress:        distil the active column into the KB (KL + value regression + online EWC);
@@ -32,13 +34,15 @@ class Phase:
     kind: str  # a key of phases.PHASE_KINDS
     task: str
     visit: int  # 0-based visit of the task
-    steps: int  # env steps (rounded up to whole rollouts); samples (fisher); agent steps per task (evaluate)
+    # env steps (rounded up to whole rollouts); samples (fisher); agent steps per task (evaluate)
+    steps: int
     agnostic: bool = False  # part of the task-agnostic phase
     networks: str = ""  # evaluate: "+"-separated networks: active (with its laterals), kb, column
     after_agnostic: bool = False  # the first phase after the task-agnostic phase
 
     def to_dict(self) -> dict:
-        """The phase as a checkpoint records it (after_agnostic only where set, as before it was)."""
+        """The phase as a checkpoint records it (after_agnostic only where set, as before it
+        was)."""
         out = dataclasses.asdict(self)
         if not self.after_agnostic:
             del out["after_agnostic"]
@@ -46,14 +50,15 @@ class Phase:
 
     @property
     def label(self) -> str:
-        """The name logs use (train_<label>.csv): the kind, every progress kind as progress, prefixed
-        agnostic_ inside the task-agnostic phase."""
+        """The name logs use (train_<label>.csv): the kind, every progress kind as progress,
+        prefixed agnostic_ inside the task-agnostic phase."""
         name = "progress" if self.kind.startswith("progress") else self.kind
         return f"agnostic_{name}" if self.agnostic else name
 
 
 def a2c_schedule(cfg) -> list[Phase]:
-    """Plain A2C: a fresh active column learns each task in turn, on every visit; no KB, no laterals."""
+    """Plain A2C: a fresh active column learns each task in turn, on every visit; no KB, no
+    laterals."""
     return [
         Phase("progress", task, visit, cfg.num_env_steps_progress)
         for visit in range(cfg.num_visits)
@@ -70,7 +75,8 @@ def evaluation(cfg, task: str, visit: int, networks: str) -> Phase:
 
 
 def task_visit(cfg, task: str, visit: int) -> list[Phase]:
-    """One task visit of Progress & Compress (paper Algorithm 2), then the end-of-visit evaluation."""
+    """One task visit of Progress & Compress (paper Algorithm 2), then the end-of-visit
+    evaluation."""
     return [
         Phase("progress", task, visit, cfg.num_env_steps_progress),
         Phase("compress", task, visit, cfg.num_env_steps_compress),
@@ -105,7 +111,8 @@ def agnostic_draws(cfg) -> list[str]:
 
 
 def tapd_schedule(cfg) -> list[Phase]:
-    """TAPD: explore / compress (/ Fisher) per draw (paper eq. alterning), then Progress & Compress."""
+    """TAPD: explore / compress (/ Fisher) per draw (paper eq. alterning), then Progress &
+    Compress."""
     agnostic = []
     for draw, game in enumerate(agnostic_draws(cfg)):
         agnostic += [
@@ -137,7 +144,8 @@ def online_ewc_schedule(cfg) -> list[Phase]:
 def finetune_schedule(cfg) -> list[Phase]:
     """Fine-tuning, the lower bound of forgetting: one network (held as the KB, as Online EWC's),
     never re-initialised, trained on each task in turn with no KB, no laterals and no EWC (its
-    progress_ewc phases never see a Fisher, so their penalty is never on), evaluated after each visit."""
+    progress_ewc phases never see a Fisher, so their penalty is never on), evaluated after each
+    visit."""
     return [
         p
         for visit in range(cfg.num_visits)
@@ -262,7 +270,8 @@ def schedule_matches(saved: list[dict[str, Any]], phases: list[Phase]) -> bool:
 
 def phase_env_steps(cfg) -> list[int]:
     """The env steps each phase of the schedule takes: rollout phases (Fisher samples too) rounded
-    up to whole rollouts of num_steps x num_processes, evaluations none (their envs are their own)."""
+    up to whole rollouts of num_steps x num_processes, evaluations none (their envs are their
+    own)."""
     per_update = cfg.num_steps * cfg.num_processes
     return [
         0 if p.kind == "evaluate" else -(-p.steps // per_update) * per_update for p in schedule(cfg)

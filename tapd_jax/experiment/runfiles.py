@@ -67,7 +67,8 @@ def train_file(label: str) -> str:
 
 
 class CsvWriter:
-    """An append-only CSV, flushed every row; an existing file keeps its own header (a resumed run)."""
+    """An append-only CSV, flushed every row; an existing file keeps its own header (a resumed
+    run)."""
 
     def __init__(self, path: Path, fields: tuple[str, ...]):
         if path.exists() and path.stat().st_size > 0:
@@ -92,7 +93,8 @@ class CsvWriter:
 
 
 def complete(row: dict[str, Any]) -> bool:
-    """A row has every field of its header (a kill mid-write leaves None; extra cells a None key)."""
+    """A row has every field of its header (a kill mid-write leaves None; extra cells a None
+    key)."""
     return None not in row and all(v is not None for v in row.values())
 
 

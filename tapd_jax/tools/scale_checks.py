@@ -1,4 +1,4 @@
-"""The two scale experiments of issue 15, on the real networks and update steps (random MinAtar frames).
+"""The two scale experiments, on the real networks and update steps (random MinAtar frames).
 
 - offset: a non-episodic A2C (the explore update's setting) on rewards offset + N(0, noise^2),
   through the intrinsic reward normalisation; the policy's entropy after each update. An offset
@@ -49,7 +49,8 @@ def _rollout(rng: np.random.Generator, rewards: np.ndarray) -> Rollout:
 
 
 def _acting_rollout(a2c, params, kb_params, laterals: bool, rng, key, rewards):
-    """A rollout of random frames whose actions the column samples (so the policy gradient is on-policy)."""
+    """A rollout of random frames whose actions the column samples (so the policy gradient is
+    on-policy)."""
     batch = _rollout(rng, rewards)
     obs = batch.obs[:-1].reshape(STEPS * ENVS, *MINATAR_SPEC.obs_shape)
     actions, _, key = a2c.act(params, kb_params, obs, key, laterals=laterals)
@@ -94,7 +95,8 @@ def offset_experiment(
 
 
 def kb_with_value(cfg: Config, value: float, seed: int = 0):
-    """KB parameters whose value head gives `value` plus its (small) init output: the critic's bias set."""
+    """KB parameters whose value head gives `value` plus its (small) init output: the critic's bias
+    set."""
     kb = new_agent(dataclasses.replace(cfg, seed=seed), MINATAR_SPEC).kb.params
     critic = {
         **kb["params"]["critic"],
@@ -149,10 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=3, help="seeds of each experiment (default 3)")
     args = p.parse_args(argv)
     print(
-        "offset experiment: non-episodic A2C, reward -5 + N(0, 0.5^2), 25 updates of 16 envs x 5 steps"
+        "offset experiment: non-episodic A2C, reward -5 + N(0, 0.5^2), "
+        "25 updates of 16 envs x 5 steps"
     )
     print(
-        f"{'setting':38s} {'entropy at update 5 / 10 / 25 (min of 25), per seed':60s} value mean at 25"
+        f"{'setting':38s} {'entropy at update 5 / 10 / 25 (min of 25), per seed':60s} "
+        "value mean at 25"
     )
     for name, over in SETTINGS.items():
         if name.startswith("value_adaptor"):
@@ -160,16 +164,19 @@ def main(argv: list[str] | None = None) -> int:
         cfg = Config(**{**PAPER_LITERAL, **over}) if name != "defaults" else Config()
         runs = [offset_experiment(cfg, seed=s) for s in range(args.seeds)]
         ent = "  ".join(
-            f"{r['entropy'][4]:.2f}/{r['entropy'][9]:.2f}/{r['entropy'][24]:.2f} ({min(r['entropy']):.2f})"
+            f"{r['entropy'][4]:.2f}/{r['entropy'][9]:.2f}/{r['entropy'][24]:.2f} "
+            f"({min(r['entropy']):.2f})"
             for r in runs
         )
         values = " ".join(f"{r['value_mean'][-1]:.1f}" for r in runs)
         print(f"{name:38s} {ent:60s} {values}")
     print(
-        "\nKB-value experiment: fresh active columns reading a KB of value -300; zero-reward progress, 10 updates"
+        "\nKB-value experiment: fresh active columns reading a KB of value -300; "
+        "zero-reward progress, 10 updates"
     )
     print(
-        f"{'setting':38s} {'max |V| at init (6 columns)':40s} entropy at update 1 / 3 / 10 (per seed)"
+        f"{'setting':38s} {'max |V| at init (6 columns)':40s} "
+        "entropy at update 1 / 3 / 10 (per seed)"
     )
     for name, over in SETTINGS.items():
         if name.startswith("intrinsic"):

@@ -1,8 +1,8 @@
-"""The task-agnostic phase's scale measured over runs (issue 15): `python -m tapd_jax.tools.scale_report DIR... --out OUT`.
+"""The task-agnostic phase's scale measured over runs.
 
-DIR is a run directory or a sweep directory (its runs/). Runs are grouped by `report.run_label`
-(method, then the scale settings off today's defaults, or "paper-literal"). Per group, mean and
-95% t interval over seeds of:
+`python -m tapd_jax.tools.scale_report DIR... --out OUT`: DIR is a run directory or a sweep
+directory (its runs/). Runs are grouped by `report.run_label` (method, then the scale settings off
+today's defaults, or "paper-literal"). Per group, mean and 95% t interval over seeds of:
 - the explore policy's entropy: the mean over the task-agnostic draws of each draw's last half of
   log rows, and its minimum over the whole phase (train_agnostic_explore.csv);
 - the KB's value magnitude when the task-agnostic phase ends: mean |V_kb| over the frames the KB
@@ -47,7 +47,8 @@ def run_dirs(paths: list[Path]) -> list[Path]:
 
 
 def explore_entropy(run: Run) -> tuple[float, float]:
-    """(mean over draws of the last half of each draw's entropy rows, min over the phase); nan without rows."""
+    """(mean over draws of the last half of each draw's entropy rows, min over the phase); nan
+    without rows."""
     by_draw: dict[int, list[float]] = defaultdict(list)
     for r in run.tables["train_agnostic_explore"]:
         by_draw[int(r["visit"])].append(to_float(r["entropy"]))
@@ -84,9 +85,8 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     if not agnostic:
         return {}
     kept = run.path / KB_VALUE_FILE
-    if (
-        kept.exists()
-    ):  # measured before (the checkpoint at the phase's end is kept for good: it does not change)
+    # measured before (the checkpoint at the phase's end is kept for good: it does not change)
+    if kept.exists():
         return json.loads(kept.read_text())
     path = run.path / "checkpoints" / str(max(int(r["env_step"]) for r in agnostic))
     if not (path / "meta").is_dir():
@@ -166,7 +166,8 @@ def build(paths: list[Path], out: Path) -> Path:
         "# The task-agnostic phase's scale",
         "",
         "Mean ± 95% t interval over seeds (seeds per group in brackets); "
-        "`-`: not measured for that method. Entropy of a uniform policy over MinAtar's 6 actions: 1.79.",
+        "`-`: not measured for that method. "
+        "Entropy of a uniform policy over MinAtar's 6 actions: 1.79.",
         "",
         "| group | " + " | ".join(cols) + " |",
         "|---|" + "---|" * len(cols),
@@ -185,7 +186,8 @@ def build(paths: list[Path], out: Path) -> Path:
     if curves:
         md += [
             "",
-            "First-visit learning curves (mean raw score of the episodes ending in each bin; 95% bands):",
+            "First-visit learning curves "
+            "(mean raw score of the episodes ending in each bin; 95% bands):",
             "",
             f"![first visits]({curves.name})",
         ]

@@ -1,8 +1,8 @@
-"""The speed reference of `bin/bench --torch` (issue 13): a plain PyTorch A2C host loop on MinAtar.
+"""The speed reference of `bin/bench --torch`: a plain PyTorch A2C host loop on MinAtar.
 
 What a researcher would write first, so that tapd_jax's speed is judged against it on the same
 machine in the same run: a gymnasium `SyncVectorEnv` of the reference minatar envs (full action
-set, sticky actions as the config says), channels zero-padded to 10, the column of `networks.py`
+set, sticky actions as the config says), channels zero-padded to 10, the column of `core.networks`
 at MinAtar size (conv 16 3x3 -> conv 32 3x3 -> dense 128 -> actor and critic), and, with laterals,
 a frozen KB of the same shape whose activations feed the active column's adaptors (1x1 convs, a
 128-128-128 MLP, a scalar for the value) as in the paper. A2C: n-step returns, RMSprop, gradient

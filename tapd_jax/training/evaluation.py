@@ -83,7 +83,8 @@ def evaluate(
     num_envs: int | None = None,
     seed: int = 0,
 ) -> EvalResult:
-    """Raw scores of `act` (None: the uniform random policy) on `task`, for a budget of episodes or agent steps."""
+    """Raw scores of `act` (None: the uniform random policy) on `task`, for a budget of episodes
+    or agent steps."""
     if (episodes is None) == (agent_steps is None):
         raise ValueError("give exactly one of episodes and agent_steps")
     budget = episodes if episodes is not None else agent_steps

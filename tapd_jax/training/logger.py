@@ -57,8 +57,10 @@ class RunLogger:
         visit: int,
         metrics: dict[str, float],
     ) -> None:
-        row = {**dict(zip(TRAIN_KEYS, (index, env_step, phase, task, visit), strict=True)), **metrics}
-        if phase not in self._train:  # columns fixed by the phase's first row (or the existing file)
+        keys = dict(zip(TRAIN_KEYS, (index, env_step, phase, task, visit), strict=True))
+        row = {**keys, **metrics}
+        # columns fixed by the phase's first row (or the existing file)
+        if phase not in self._train:
             self._train[phase] = CsvWriter(self.run_dir / train_file(phase), tuple(row))
         self._train[phase].write(row)
         self._episodes.flush()

@@ -30,7 +30,8 @@ from tapd_jax.training.rollout import make_collector
 
 
 class NumericalError(Exception):
-    """A non-finite loss, gradient, parameter or Fisher; the message names phase, task, step and term."""
+    """A non-finite loss, gradient, parameter or Fisher; the message names phase, task, step and
+    term."""
 
 
 class Hooks(Protocol):
@@ -55,8 +56,10 @@ def check_finite(
     bad = [k for k, v in metrics.items() if not math.isfinite(v)]
     if bad:
         raise NumericalError(
-            f"non-finite {', '.join(bad)} in phase {position.phase_index} ({phase.label} {phase.task} visit "
-            f"{phase.visit + 1}) at run env step {position.env_step}; the last good checkpoint is {hooks.last_checkpoint}"
+            f"non-finite {', '.join(bad)} in phase {position.phase_index} "
+            f"({phase.label} {phase.task} visit {phase.visit + 1}) "
+            f"at run env step {position.env_step}; "
+            f"the last good checkpoint is {hooks.last_checkpoint}"
         )
 
 
@@ -199,13 +202,14 @@ def run_evaluation(
     evaluation uses the same env seeds (cfg.seed), so visits compare like with like and
     `bin/evaluate --steps eval_steps` on the checkpoint reproduces these numbers. Two run at once
     (each has its own envs, seeds and key, so the numbers are those of one after the other; the
-    envs' Python and the networks' XLA overlap: the main command's 24 evaluations took 53 s, not 73);
-    rows are written in the phase's order."""
+    envs' Python and the networks' XLA overlap, so the pair takes less than the two in turn); rows
+    are written in the phase's order."""
     cfg = hooks.cfg
     acts = list(evaluator.acts(agent, position, phase))
     bar = tqdm(
         total=len(acts),
-        desc=f"[{position.phase_index + 1}/{hooks.num_phases}] evaluate after {phase.task} visit {phase.visit + 1}",
+        desc=f"[{position.phase_index + 1}/{hooks.num_phases}] "
+        f"evaluate after {phase.task} visit {phase.visit + 1}",
         disable=not hooks.progress_bar,
         dynamic_ncols=True,
         unit=" evals",

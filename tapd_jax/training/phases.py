@@ -1,6 +1,7 @@
-"""The phase kinds: each kind of phase a schedule names (methods.py) and the learner that runs it.
+"""The phase kinds: each kind of phase a schedule names (experiment.methods) and the learner that
+runs it.
 
-A new kind of phase is a learner in learners.py and one row here.
+A new kind of phase is a learner in training/learners/ and one row here.
 """
 
 from __future__ import annotations

@@ -40,7 +40,8 @@ Value = Callable[[Any, np.ndarray], jax.Array] | None
 
 
 class HostCollector:
-    """Steps one vector env (`MetaEnv`) across rollouts, keeping its current observation between them."""
+    """Steps one vector env (`MetaEnv`) across rollouts, keeping its current observation between
+    them."""
 
     def __init__(self, env, num_steps: int, *, clip_rewards: bool = True):
         self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
@@ -96,7 +97,8 @@ class HostCollector:
 class DeviceCollector:
     """Rollouts of a JAX-native vector env, each one jitted `lax.scan` of `act` and the env step.
     Gives what `HostCollector` gives for the same policy. The compiled rollout is shared by every
-    phase with the same env, rollout length and act (`_rollout_fn`), so a phase compiles nothing new."""
+    phase with the same env, rollout length and act (`_rollout_fn`), so a phase compiles nothing
+    new."""
 
     def __init__(self, env: JaxMinAtar, seed: int, num_steps: int, *, clip_rewards: bool = True):
         self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
@@ -126,7 +128,8 @@ def _reset_fn(env: JaxMinAtar):
 
 @functools.cache
 def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, value: Value):
-    """The jitted rollout: `(carry, env state, obs) -> (carry, env state, obs, Rollout, (ended, scores, lengths))`."""
+    """The jitted rollout:
+    `(carry, env state, obs) -> (carry, env state, obs, Rollout, (ended, scores, lengths))`."""
 
     def rollout(carry, state, obs):
         def step(c, _):
@@ -174,7 +177,8 @@ def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, v
 
 
 def make_collector(cfg, task: str, seed: int) -> HostCollector | DeviceCollector:
-    """The device collector for JAX-native tasks when cfg.minatar_source allows, else the host one."""
+    """The device collector for JAX-native tasks when cfg.minatar_source allows, else the host
+    one."""
     if is_jax_native(task) and cfg.minatar_source == "auto":
         env = JaxMinAtar(task, cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames)
         return DeviceCollector(env, seed, cfg.num_steps, clip_rewards=cfg.clip_rewards)

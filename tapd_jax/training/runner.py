@@ -4,7 +4,7 @@ It holds the agent, the `RunPosition`, the logs and the checkpointer, and hands 
 hooks (checkpoint, stop, results). Robustness: `Runner.resume` continues a run from its newest
 checkpoint at the exact schedule position (envs are re-created and reset with a seed derived
 from that position: emulator state cannot be saved); `request_stop` (from a signal) ends the run
-at the next update with a checkpoint; a non-finite number raises `NumericalError` (loop.py)
+at the next update with a checkpoint; a non-finite number raises `NumericalError` (training.loop)
 before anything bad is saved.
 """
 
@@ -29,7 +29,6 @@ from tapd_jax.training.loop import NumericalError, run_phase
 from tapd_jax.training.phases import build_learners
 
 __all__ = ["NumericalError", "Runner", "Stopped"]
-
 
 
 class Stopped(Exception):
@@ -193,7 +192,8 @@ class Runner:
         )
 
     def request_stop(self, signum: int) -> None:
-        """Finish the current update, checkpoint, and raise Stopped (called from a signal handler)."""
+        """Finish the current update, checkpoint, and raise Stopped (called from a signal
+        handler)."""
         self.stop_signal = signum
 
     def stop_requested(self) -> bool:

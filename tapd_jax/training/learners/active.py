@@ -42,7 +42,8 @@ class ProgressLearner(Learner):
             agent = reset_kb_value_head(self.cfg, self.steps.spec, agent)
         if self.fresh_column():  # a new active column, adaptors and optimiser state
             agent = reinit_active(self.cfg, self.steps.spec, agent)
-        agent = agent.replace(lateral_kb=agent.kb.params)  # the KB as it is now, frozen for the phase
+        # the KB as it is now, frozen for the phase
+        agent = agent.replace(lateral_kb=agent.kb.params)
         return agent, position.replace(laterals=position.compresses_done > 0)
 
     def init(self, agent, position, phase) -> ActiveCarry:

@@ -55,7 +55,8 @@ class RunSteps:
 
 
 def advantage_normalised(advantages: jax.Array) -> jax.Array:
-    """A / sqrt(mean(A^2)) over a rollout's samples (fisher_advantage_norm); all-zero A stay zero."""
+    """A / sqrt(mean(A^2)) over a rollout's samples (fisher_advantage_norm); all-zero A stay
+    zero."""
     return advantages / jnp.sqrt(jnp.mean(advantages**2) + 1e-12)
 
 
@@ -99,9 +100,8 @@ class Learner:
     def begun(self, agent: AgentState, phase: Phase) -> Record | None:
         return None
 
-    value = None  # value(carry, obs) -> V for truncation bootstraps; None: the phase learns from no returns
+    # value(carry, obs) -> V for truncation bootstraps; None: the phase learns from no returns
+    value = None
 
     def finish(self, carry: Any, agent: AgentState, position: RunPosition, phase: Phase):
         return self.write(carry, agent), position, None
-
-

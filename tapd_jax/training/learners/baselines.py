@@ -66,7 +66,8 @@ class OnlineEWCLearner(Learner):
         network, metrics = self.steps.a2c.update_ewc(
             carry.network, batch, carry.fisher, carry.anchor, ewc_lambda
         )
-        return carry.replace(network=network, steps_done=count_env_steps(carry.steps_done, batch)), {
+        steps_done = count_env_steps(carry.steps_done, batch)
+        return carry.replace(network=network, steps_done=steps_done), {
             **metrics,
             "ewc_on": on.astype(jnp.float32),
         }
@@ -107,7 +108,9 @@ class ColumnLearner(Learner):
         counts = [param_count(c.params) for c in agent.columns]
         k, total = self._index(phase), sum(counts)
         row = {"column": k, "task": phase.task, "params": counts[k], "total_params": total}
-        message = f"progressive column {k} for {phase.task}: {counts[k]:,} parameters, {total:,} in all"
+        message = (
+            f"progressive column {k} for {phase.task}: {counts[k]:,} parameters, {total:,} in all"
+        )
         return Record(COLUMNS, row, message)
 
     def init(self, agent, position, phase) -> ColumnCarry:

@@ -15,7 +15,8 @@ from tapd_jax.training.learners.base import (
 
 class Evaluator:
     """evaluate: no learning; the phase's networks (active with its laterals, kb, or each task's
-    own Progressive column) on every task of the run, as acting functions for `evaluation.evaluate`."""
+    own Progressive column) on every task of the run, as acting functions for
+    `evaluation.evaluate`."""
 
     def __init__(self, steps: RunSteps):
         self.steps, self.cfg = steps, steps.cfg

@@ -33,7 +33,8 @@ class CompressCarry:
     key: jax.Array
     steps_done: jax.Array  # env steps of the phase
     ewc_possible: jax.Array  # a Fisher exists
-    value_coef: jax.Array  # weight of the KB value regression (0 in task-agnostic compresses under agnostic_kb_value none)
+    # weight of the KB value regression (0 in task-agnostic compresses under agnostic_kb_value none)
+    value_coef: jax.Array
     laterals: bool = struct.field(pytree_node=False)
 
 
@@ -166,7 +167,8 @@ class FisherLearner(Learner):
         obs = batch.obs[:-1].reshape(-1, *batch.obs.shape[2:])
         sums = self.steps.fisher(carry.params, obs, batch.actions.reshape(-1), advantages, weights)
         carry = carry.replace(
-            sums=jax.tree.map(jnp.add, carry.sums, sums), steps_done=count_env_steps(carry.steps_done, batch)
+            sums=jax.tree.map(jnp.add, carry.sums, sums),
+            steps_done=count_env_steps(carry.steps_done, batch),
         )
         return carry, {"advantage_abs_mean": raw_abs_mean}
 
