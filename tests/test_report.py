@@ -24,7 +24,8 @@ RESULTS = (
 )
 
 
-# a run of today's code records every key; without these it reads as one from before they existed (paper-literal)
+# a run of today's code records every key; without these it reads as one from before they existed
+# (paper-literal)
 TODAYS_SCALE_OPTIONS = {k: getattr(Config(), k) for k in PAPER_LITERAL}
 
 

@@ -1,10 +1,9 @@
 """2-D convolution for the networks: XLA's own on accelerators, a matmul formulation on the CPU.
 
-Why: on the CPU, XLA's convolution *gradients* (the backward-filter and backward-input passes) run on
-one thread, and they were ~75% of an A2C update (profile in the README, issue 8). The same
+Why: on the CPU, XLA's convolution *gradients* (the backward-filter and backward-input passes)
+run on one thread, and they were most of an A2C update (docs/benchmarks.md). The same
 convolution written as space-to-depth, one dense matmul and a sum of shifted slices uses only ops
-XLA's CPU backend runs fast on every core, and its autodiff is the same few ops transposed: the
-whole Nature-CNN forward+backward on 210 frames took 131 ms instead of 297 ms here.
+XLA's CPU backend runs fast on every core, and its autodiff is the same few ops transposed.
 
 The formulation, for a VALID convolution of kernel k and stride s (SAME is padding first):
   1. pad the kernel with zero taps to kp = ceil(k / s) * s, so kp is a multiple of s;
@@ -15,8 +14,7 @@ The formulation, for a VALID convolution of kernel k and stride s (SAME is paddi
 Steps 3-4 write q*q*F numbers per position. Where k*k*C is smaller (few input channels: the
 forward model's first layer), the k*k strided slices of the input, concatenated (im2col), are the
 smaller tensor, and one matmul of those patches with the kernel gives y directly. The CPU is
-memory-bound here, so the smaller intermediate is the faster one (forward model layer 1: 105 ms
-instead of 173 ms for forward+backward on 210 frames).
+memory-bound at these sizes, so the smaller intermediate is the faster one.
 Same parameters (kernel [k, k, C, F] HWIO, bias [F]) and same numbers as `flax.linen.Conv` up to
 float rounding; `tests/test_conv.py` checks values and gradients against `lax.conv_general_dilated`.
 """
@@ -34,7 +32,8 @@ IMPLEMENTATIONS = ("auto", "xla", "matmul")
 
 
 def _output_and_padding(size: int, k: int, s: int, padding: str) -> tuple[int, int]:
-    """Output length and low-side padding of one spatial dimension (XLA's SAME: extra pad goes high)."""
+    """Output length and low-side padding of one spatial dimension (XLA's SAME: the extra pad
+    goes high)."""
     if padding == "VALID":
         if size < k:
             raise ValueError(
@@ -48,7 +47,8 @@ def _output_and_padding(size: int, k: int, s: int, padding: str) -> tuple[int, i
 
 
 def conv2d_matmul(x: jax.Array, kernel: jax.Array, stride: int, padding: str) -> jax.Array:
-    """x [N, H, W, C] (NHWC), kernel [k, k, C, F] (HWIO) -> [N, OH, OW, F], by the formulation above."""
+    """x [N, H, W, C] (NHWC), kernel [k, k, C, F] (HWIO) -> [N, OH, OW, F], by the formulation
+    above."""
     n, h, w, c = x.shape
     k, k2, c_in, f = kernel.shape
     if k != k2 or c_in != c:

@@ -1,4 +1,4 @@
-"""Running statistics of the intrinsic reward, and the normalisations built on them (issue 15).
+"""Running statistics of the intrinsic reward, and the normalisations built on them.
 
 r_i = log(L_forward + eps) is -2 to -8 per step: an offset that, left in, drives the explore policy
 to a deterministic one within a few updates and fits the KB's value to hundreds. The options
@@ -10,7 +10,7 @@ to a deterministic one within a few updates and fits the KB's value to hundreds.
 - standardise: (r - mean(r)) / std(r) over every reward seen: unit scale, and no offset while the
                reward is stationary; it is not: the forward model learns, r falls (about -0.4 to
                -3.6 over a 40k-step MinAtar explore), the running mean lags behind and leaves an
-               offset of about -0.8 std, enough to collapse the policy again (README);
+               offset of about -0.8 std, enough to collapse the policy again (docs/results.md);
 - batch_centre: (r - mean of the rollout's r) / std, the std a running one of those centred
                rewards: no offset whatever the drift (each rollout's novelty relative to its own
                mean; a constant shift of a non-episodic reward changes no policy's ranking);
@@ -52,7 +52,8 @@ def init_stats(num_envs: int) -> RewardStats:
 
 
 def merge(stats: RewardStats, values: jax.Array) -> RewardStats:
-    """Count, mean and variance of everything merged so far and `values` (Chan et al.'s parallel update)."""
+    """Count, mean and variance of everything merged so far and `values` (Chan et al.'s parallel
+    update)."""
     values = values.reshape(-1).astype(jnp.float32)
     n = jnp.float32(values.size)
     batch_mean = jnp.mean(values)
@@ -67,7 +68,8 @@ def merge(stats: RewardStats, values: jax.Array) -> RewardStats:
 def discounted_returns(
     start: jax.Array, rewards: jax.Array, dones: jax.Array, gamma: float
 ) -> jax.Array:
-    """G_t = r_t + gamma (1 - done_{t-1}) G_{t-1} per env, from G_{-1} = start; rewards [T, N] -> [T, N]."""
+    """G_t = r_t + gamma (1 - done_{t-1}) G_{t-1} per env, from G_{-1} = start; rewards [T, N]
+    -> [T, N]."""
 
     def step(g, xs):
         r, done_before = xs

@@ -1,4 +1,5 @@
-"""What the networks know of a task: the shape and dtype of one observation, and the action count."""
+"""What the networks know of a task: the shape and dtype of one observation, and the number of
+actions."""
 
 from __future__ import annotations
 

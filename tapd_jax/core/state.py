@@ -58,24 +58,28 @@ class TrainState:
 
 @struct.dataclass
 class AgentState:
-    """Everything that learns: active column (with its adaptors), KB, forward model, and the RNG key."""
+    """Everything that learns: active column (with its adaptors), KB, forward model, RNG key."""
 
     active: TrainState  # the active column with its lateral adaptors
-    kb: TrainState  # a column without adaptors: the KB (Online EWC: its one network, trained by A2C)
+    # a column without adaptors: the KB (Online EWC: its one network, trained by A2C)
+    kb: TrainState
     forward: TrainState
-    lateral_kb: Any  # the KB parameters the active column reads through its laterals (as in its progress phase)
+    # the KB parameters the active column reads through its laterals (as in its progress phase)
+    lateral_kb: Any
     fisher: Any  # running diagonal Fisher of the KB (zeros until the first Fisher phase)
-    anchor: Any  # theta*: the KB's parameters at the last Fisher phase (after its compress, or its task)
+    # theta*: the KB's parameters at the last Fisher phase (after its compress, or its task)
+    anchor: Any
     key: jax.Array
-    columns: tuple = ()  # Progressive Nets: one train state per task column, column k reading columns 0..k-1
-    intrinsic: RewardStats | None = (
-        None  # running statistics of the intrinsic reward (task-agnostic phase)
-    )
+    # Progressive Nets: one train state per task column, column k reading columns 0..k-1
+    columns: tuple = ()
+    # running statistics of the intrinsic reward (task-agnostic phase)
+    intrinsic: RewardStats | None = None
 
 
 @struct.dataclass
 class AgentStateV2:
-    """AgentState as checkpoint format 2 holds it (before the intrinsic statistics): a restore target."""
+    """AgentState as checkpoint format 2 holds it (before the intrinsic statistics): a restore
+    target."""
 
     active: TrainState
     kb: TrainState
@@ -98,7 +102,8 @@ class AgentStateV2:
 
 @dataclasses.dataclass(frozen=True)
 class RunPosition:
-    """Where a run stands in its schedule, and the counters the phases read (checkpoint metadata)."""
+    """Where a run stands in its schedule, and the counters the phases read (checkpoint
+    metadata)."""
 
     phase_index: int = 0
     phase_steps_done: int = 0  # env steps (or samples) of the current phase already done
@@ -126,7 +131,8 @@ class RunPosition:
 
 
 def make_column(cfg, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
-    """The column of this config (active column, KB with lateral_columns=0, a Progressive column)."""
+    """The column of this config (active column, KB with lateral_columns=0, a Progressive
+    column)."""
     actions = spec_or_actions if isinstance(spec_or_actions, int) else spec_or_actions.num_actions
     return Column(
         actions,
@@ -169,7 +175,8 @@ def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
 
 
 def new_progressive_column(cfg, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
-    """Column k of Progressive Nets: the column architecture with adaptors from k earlier columns."""
+    """Column k of Progressive Nets: the column architecture with adaptors from k earlier
+    columns."""
     column = make_column(cfg, spec, lateral_columns=k)
     return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
 

@@ -1,9 +1,9 @@
-"""JAX's persistent compilation cache for the commands: compile a program once per machine, not once a run.
+"""JAX's persistent compilation cache for the commands: compile a program once per machine, not
+once a run.
 
 Why: at MinAtar scale compilation is a large part of a short run, and every run of a config (each
-seed of a sweep, each resume, each test) compiles the same programs. Measured here: a tiny P&C run
-(`bin/train --config tests/minatar_tiny.yaml --method progress-compress --num-visits 1`) took 55 s
-with an empty cache and 21 s with a warm one. JAX keys each entry by the program, the compile
+seed of a sweep, each resume, each test) compiles the same programs (docs/benchmarks.md has
+the measured gain). JAX keys each entry by the program, the compile
 options and its own version, so a changed network or config compiles anew and never reads a stale
 entry.
 
@@ -26,7 +26,8 @@ def cache_dir() -> Path | None:
 
 
 def enable() -> Path | None:
-    """Point JAX at the cache directory (every compiled program is kept, however quick to compile)."""
+    """Point JAX at the cache directory (every compiled program is kept, however quick to
+    compile)."""
     import jax
 
     path = cache_dir()

@@ -4,8 +4,8 @@ game.
 The table behind configs/minatar.yaml's step counts: for each game (the task of single-task `a2c`
 runs, one per seed) and each budget N, the mean raw score of the training episodes that ended in
 the last `window` env steps before N, per seed, in bold where it clears the bar
-max(3 x random mean, random mean + 3 random std) of tapd_jax/random_scores.json. A seed whose run
-is shorter than N, or had no episode end in the window, shows "-". The runs were made with
+max(3 x random mean, random mean + 3 random std) of tapd_jax/envs/random_scores.json. A seed
+whose run is shorter than N, or had no episode end in the window, shows "-". The runs were made with
 
     bin/train --method a2c --tasks MinAtar/<Game> --num-visits 1 --num-processes 64 --num-steps 5 \\
         --sticky-action-prob 0.1 --num-env-steps-progress 1000000 --seed <s> --name a2c_<Game>_s<s>
