@@ -33,7 +33,8 @@ def _run(args, **kw):
 
 
 def _run_together(*commands):
-    """Several commands at once (each mostly process start-up on one core); their CompletedProcesses."""
+    """Several commands at once (each mostly process start-up on one core); their
+    CompletedProcesses."""
     procs = [
         subprocess.Popen(
             [sys.executable, *args],
@@ -152,7 +153,7 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
     for r in results:
         assert int(r["agent_steps"]) == 80
         if int(r["episodes"]):
-            assert float(r["score"]) == float(r["score"])  # finite where an episode completed
+            assert math.isfinite(float(r["score"])), r  # finite where an episode completed
 
     compress = list(csv.DictReader((run / "train_compress.csv").open()))
     assert len(compress) == 4 * 5  # 4 compresses of 5 rollouts of 8 x 5 env steps
@@ -164,7 +165,8 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
         assert (float(r["ewc"]) > 0.0) == on
     assert len(list(csv.DictReader((run / "train_fisher_estimate.csv").open()))) == 4
 
-    # a mid-run boundary: the end of the first task visit: 400 + 200 + 80 (64 Fisher samples, 2 rollouts) env steps.
+    # a mid-run boundary: the end of the first task visit: 400 + 200 + 80 (64 Fisher samples,
+    # 2 rollouts) env steps.
     # bin/evaluate with the run's seed and eval steps gives exactly the in-training evaluation.
     boundary = run / "checkpoints" / "680"
     out = tmp_path / "eval.json"

@@ -166,7 +166,8 @@ def test_device_rollouts_are_the_plain_loop_of_the_same_env_steps():
 @pytest.mark.parametrize("task", ["MinAtar/SpaceInvaders", "MinAtar/Breakout"])
 def test_the_jax_native_game_is_the_reference_game(task):
     """Same actions, no sticky actions: gymnax's port gives the reference's frames, rewards and ends
-    (SpaceInvaders is deterministic; Breakout's random ball start is copied from the port's state)."""
+    (SpaceInvaders is deterministic; Breakout's random ball start is copied from the port's
+    state)."""
     from minatar import Environment
 
     from tapd_jax.envs.gymnax import JaxMinAtar
@@ -247,8 +248,8 @@ def test_reset_state_has_the_step_states_types(task):
 
 def test_minatar_envs_start_without_their_rendering_imports_which_still_work_when_read():
     """minatar and gymnax import matplotlib.pyplot and seaborn for rendering (1.1 s a process
-    each); a training process never renders, so they wait until read (envs.rendering_imports_held_back).
-    Both sources, in a fresh interpreter."""
+    each); a training process never renders, so they wait until read
+    (envs.rendering_imports_held_back). Both sources, in a fresh interpreter."""
     import subprocess
     import sys
 
@@ -261,11 +262,13 @@ env = MetaEnv("MinAtar/SpaceInvaders", 2, seed=0, sticky_action_prob=0.1)
 env.reset(); env.step([0, 5])
 device = JaxMinAtar("MinAtar/Breakout", 2, sticky_action_prob=0.1, max_episode_steps=100)
 state, obs = device.reset(0); device.step(state, jnp.zeros(2, jnp.int32))
-assert "seaborn" not in sys.modules and "matplotlib.pyplot" not in sys.modules and "scipy.stats" not in sys.modules
+for held_back in ("seaborn", "matplotlib.pyplot", "scipy.stats"):
+    assert held_back not in sys.modules, held_back
 import minatar.environment as rendering
 assert len(rendering.sns.color_palette("cubehelix", 6)) == 6 and "scipy.stats" in sys.modules
 import matplotlib.pyplot as plt, seaborn
-assert plt is sys.modules["matplotlib.pyplot"] and hasattr(plt, "subplots") and type(seaborn).__name__ == "module"
+assert plt is sys.modules["matplotlib.pyplot"] and hasattr(plt, "subplots")
+assert type(seaborn).__name__ == "module"
 import gymnax.environments.misc.pong as pong
 assert pong.plt.subplots is plt.subplots
 print("ok")
@@ -277,11 +280,12 @@ print("ok")
 def test_the_video_env_of_a_minatar_game_gives_the_networks_frames():
     """bin/evaluate --video builds a single rendering env (video.rendering_env); for MinAtar it was
     gymnasium.make("MinAtar/Breakout"), an id that does not exist. Its frames are MetaEnv's layout,
-    and those of the reference game stepped by hand; it renders RGB."""
+    and those of the reference game stepped by hand; it renders RGB; its episodes end at the
+    config's cut (firing from seed 3 the game itself ends after 18 steps; the cut here is 5)."""
     from tapd_jax.commands.video import rendering_env
     from tapd_jax.experiment.config import Config
 
-    cfg = Config(sticky_action_prob=0.0, max_episode_frames=50)
+    cfg = Config(sticky_action_prob=0.0, max_episode_frames=5)
     env, action_map, frame = rendering_env(cfg, "MinAtar/SpaceInvaders")
     assert list(action_map) == list(range(6))
     obs = frame(env.reset(seed=3)[0])
@@ -296,9 +300,9 @@ def test_the_video_env_of_a_minatar_game_gives_the_networks_frames():
         pixels.shape == (160, 160, 3) and pixels.dtype == np.uint8 and pixels.max() > 100
     )  # 16x16 a cell
     steps, done = 0, False
-    while not done:
+    while not done and steps < 100:
         raw, _, terminated, truncated, _ = env.step(5)
         np.testing.assert_array_equal(frame(raw)[:6], np.moveaxis(raw, -1, 0))
         steps, done = steps + 1, terminated or truncated
-    assert steps <= 50  # the config's episode cut
+    assert (steps, terminated, truncated) == (5, False, True)  # cut by the config, not game over
     env.close()

@@ -166,7 +166,8 @@ def test_the_fisher_is_the_kbs_and_the_anchor_is_the_kb_after_its_training(
     fisher = spies["fisher"]
     assert len(fisher.inits) == 2
     for k, (_, _, _, carry) in enumerate(fisher.inits):
-        # the Fisher phase's network is the KB as its compress (Online EWC: its task's progress) left it
+        # the Fisher phase's network is the KB as its compress (Online EWC: its task's progress)
+        # left it
         last = spies[trained_by].phase_updates(k)[-1][2]
         trained = last.kb if method == "progress-compress" else last.network
         assert _equal(carry.params, trained.params)
@@ -184,6 +185,9 @@ def test_the_fisher_is_the_kbs_and_the_anchor_is_the_kb_after_its_training(
 
 
 def test_every_task_visit_starts_a_fresh_active_column_adaptors_and_optimiser(pc, tapd):
+    """Each visit's active column starts at step 0 with a new optimiser state and new weights: new
+    against the previous visit's initial weights (a column re-made from the same key would differ
+    from the previous visit's trained weights only), and against its trained ones."""
     for _, runner, spies in (pc, tapd):
         tx = make_optimizer(runner.cfg)
         inits = spies["progress"].inits
@@ -193,19 +197,22 @@ def test_every_task_visit_starts_a_fresh_active_column_adaptors_and_optimiser(pc
             assert int(carry.active.step) == 0
             assert _equal(carry.active.opt_state, tx.init(carry.active.params))
             if k:
-                # every weight matrix new, the adaptors' too (biases start at zero in every column, and
-                # the scalar value adaptor's orthogonal init is +1 or -1)
+                # every weight matrix new, the adaptors' too (biases start at zero in every column,
+                # and the scalar value adaptor's orthogonal init is +1 or -1)
                 kernels = [
-                    (jax.tree_util.keystr(p), a, b)
-                    for (p, a), b in zip(
+                    (jax.tree_util.keystr(p), fresh, before, trained)
+                    for (p, fresh), before, trained in zip(
                         jax.tree_util.tree_leaves_with_path(carry.active.params),
+                        jax.tree.leaves(inits[k - 1][3].active.params),
                         jax.tree.leaves(ends[k - 1].params),
                         strict=True,
                     )
-                    if "kernel" in jax.tree_util.keystr(p) and a.size > 1
+                    if "kernel" in jax.tree_util.keystr(p) and fresh.size > 1
                 ]
-                assert any("lat0_" in name for name, _, _ in kernels)
-                assert all(not np.array_equal(a, b) for _, a, b in kernels)
+                assert any("lat0_" in name for name, *_ in kernels)
+                for name, fresh, before, trained in kernels:
+                    assert not np.array_equal(fresh, before), f"{name}: the previous visit's init"
+                    assert not np.array_equal(fresh, trained), name
 
 
 @pytest.mark.parametrize("episodic", [False, True])
@@ -221,7 +228,8 @@ def test_the_explore_return_is_not_cut_at_terminals_unless_episodic(tmp_path, ta
     carry, batch, after, _ = spies["explore"].updates[0]
     assert batch.terminals.any()  # CartPole episodes end inside a rollout
     rewards, _ = steps.explore.rewards(carry.forward.params, batch)
-    # normalised as the run's config says (reward_norm: its own tests), returns cut only where episodic
+    # normalised as the run's config says (reward_norm: its own tests), returns cut only where
+    # episodic
     cuts = (batch.terminals | batch.truncations) if episodic else np.zeros_like(batch.terminals)
     stats = reward_norm.update(
         carry.intrinsic, rewards, cuts, norm=cfg.intrinsic_reward_norm, gamma=cfg.gamma

@@ -4,11 +4,10 @@ probe on a checkpoint whose KB value is known, and the grouped table."""
 import csv
 
 import jax.numpy as jnp
-import numpy as np
 import pytest
 import yaml
 
-from tapd_jax.analysis.report import load_run
+from tapd_jax.analysis.runs import load_run
 from tapd_jax.core.state import new_agent
 from tapd_jax.envs.games import MINATAR_SPEC
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
@@ -45,8 +44,22 @@ def _write(path, name, rows):
         w.writerows(rows)
 
 
-def _run(root, name, config, explore, progress):
-    """explore: {draw: [entropy per row]}; progress: {task: [entropy per row]} of the first visit."""
+AGNOSTIC_EXPLORE = dict(
+    phase_index=0,
+    env_step=40,
+    kind="explore",
+    label="agnostic_explore",
+    task=TASKS[0],
+    visit=0,
+    env_steps=40,
+    wall_s=1.0,
+    resumed=0,
+)
+
+
+def _run(root, name, config, explore, progress, phases=(AGNOSTIC_EXPLORE,)):
+    """explore: {draw: [entropy per row]}; progress: {task: [entropy per row]} of the first visit;
+    phases: the rows of phases.csv."""
     path = root / name
     path.mkdir()
     (path / "config.yaml").write_text(yaml.safe_dump(config))
@@ -68,23 +81,7 @@ def _run(root, name, config, explore, progress):
             for k, e in enumerate(es)
         ],
     )
-    _write(
-        path,
-        "phases",
-        [
-            dict(
-                phase_index=0,
-                env_step=40,
-                kind="explore",
-                label="agnostic_explore",
-                task=TASKS[0],
-                visit=0,
-                env_steps=40,
-                wall_s=1.0,
-                resumed=0,
-            )
-        ],
-    )
+    _write(path, "phases", list(phases))
     for name in ("results", "episodes"):
         _write(path, name, [])
     return path
@@ -100,7 +97,8 @@ def test_entropy_measures_by_hand(tmp_path):
     )
     run = load_run(path, [])
     final, low = scale_report.explore_entropy(run)
-    # draw 0: mean of its last half [1.0, 0.5] = 0.75; draw 1 (3 rows): rows from index 1, [1.1, 0.9] = 1.0
+    # draw 0: mean of its last half [1.0, 0.5] = 0.75; draw 1 (3 rows): rows from index 1,
+    # [1.1, 0.9] = 1.0
     assert final == pytest.approx((0.75 + 1.0) / 2) and low == pytest.approx(0.5)
     assert scale_report.start_entropy(run, TASKS[0]) == pytest.approx(
         0.75
@@ -112,15 +110,40 @@ def test_entropy_measures_by_hand(tmp_path):
 
 
 def test_kb_value_probe_reads_the_checkpoint_at_the_end_of_the_agnostic_phase(tmp_path):
+    """Three checkpoints, each with its own KB value bias: inside the task-agnostic phase (after its
+    explore), at its end (after its compress) and after the first progress phase. The probe reads
+    the one at the end: about 50, not 20 or 100."""
     cfg = Config(**CONFIG)
     agent = new_agent(cfg, MINATAR_SPEC)
-    critic = {**agent.kb.params["params"]["critic"], "bias": jnp.full((1,), -50.0)}
-    agent = agent.replace(
-        kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}})
-    )
-    path = _run(tmp_path, "b", cfg.to_dict(), explore={0: [1.0]}, progress={})
+
+    def with_kb_value_bias(bias):
+        critic = {**agent.kb.params["params"]["critic"], "bias": jnp.full((1,), bias)}
+        params = {"params": {**agent.kb.params["params"], "critic": critic}}
+        return agent.replace(kb=agent.kb.replace(params=params))
+
+    phases = [
+        {**AGNOSTIC_EXPLORE, "env_step": 20, "env_steps": 20},
+        {
+            **AGNOSTIC_EXPLORE,
+            "phase_index": 1,
+            "kind": "compress",
+            "label": "agnostic_compress",
+            "env_steps": 20,
+        },
+        {
+            **AGNOSTIC_EXPLORE,
+            "phase_index": 2,
+            "env_step": 140,
+            "kind": "progress",
+            "label": "progress",
+            "env_steps": 100,
+        },
+    ]
+    path = _run(tmp_path, "b", cfg.to_dict(), explore={0: [1.0]}, progress={}, phases=phases)
     saver = ckpt.Checkpointer(path)
-    saver.save(40, agent, {"config": cfg.to_dict(), "progressive_columns": 0}, permanent=True)
+    for step, bias in ((20, -20.0), (40, -50.0), (140, -100.0)):
+        meta = {"config": cfg.to_dict(), "progressive_columns": 0}
+        saver.save(step, with_kb_value_bias(bias), meta, permanent=True)
     saver.close()
     values = scale_report.kb_value_at_agnostic_end(load_run(path, []))
     assert set(values) == set(TASKS)
@@ -135,8 +158,10 @@ def test_kb_value_probe_reads_the_checkpoint_at_the_end_of_the_agnostic_phase(tm
 
 def test_table_groups_by_setting(tmp_path):
     today = {**CONFIG, **{k: getattr(Config(), k) for k in PAPER_LITERAL}}
-    _run(tmp_path, "t0", {**today, "seed": 0}, {0: [1.0, 1.0]}, {TASKS[0]: [1.2]})
-    _run(tmp_path, "t1", {**today, "seed": 1}, {0: [1.4, 1.4]}, {TASKS[0]: [1.6]})
+    # Breakout's first progress phase, 20 rows: its start entropy is the mean of the first tenth,
+    # 1.2 and 1.6 (the rest of the phase, 0.2, is not the start)
+    _run(tmp_path, "t0", {**today, "seed": 0}, {0: [1.0, 1.0]}, {TASKS[0]: [1.2] * 2 + [0.2] * 18})
+    _run(tmp_path, "t1", {**today, "seed": 1}, {0: [1.4, 1.4]}, {TASKS[0]: [1.6] * 2 + [0.2] * 18})
     _run(
         tmp_path, "old", CONFIG, {0: [0.0, 0.0]}, {TASKS[0]: [0.0]}
     )  # no scale keys: paper-literal
@@ -153,5 +178,8 @@ def test_table_groups_by_setting(tmp_path):
         rows["tapd-v1 (2)"][1].startswith("1.20 ± ")
         and rows["tapd-v1 (paper-literal) (1)"][1] == "0.00"
     )
-    assert np.isfinite(float(rows["tapd-v1 (2)"][5].split(" ")[0]))  # start entropy, Breakout: 1.40
+    # start entropy, Breakout: mean 1.40 over the two seeds; 95% t half-width, 1 degree of freedom:
+    # 12.706 * std([1.2, 1.6], ddof=1) / sqrt(2) = 12.706 * 0.2 = 2.54
+    assert rows["tapd-v1 (2)"][5] == "1.40 ± 2.54"
+    assert rows["tapd-v1 (paper-literal) (1)"][5] == "0.00"
     assert (tmp_path / "out" / "scale.png").exists()
