@@ -118,18 +118,166 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
     assert out["compress"]["ratio_to_torch"] == 350.0 / 100.0  # against the loop with laterals
 
 
-def test_torch_baseline_runs_a2c_on_minatar():
-    pytest.importorskip("torch")
+def _jax_params(torch_column) -> dict:
+    """A `torch_baseline` column's parameters as `networks.Column`'s tree: conv kernels OIHW ->
+    HWIO, linear weights transposed, the hidden layer's inputs from PyTorch's (C, H, W) flattening
+    to JAX's (H, W, C); the adaptors, where it has them, as lat0_*."""
+    w = {k: v.detach().numpy().copy() for k, v in torch_column.state_dict().items()}
+
+    def conv(name):
+        return {"kernel": w[f"{name}.weight"].transpose(2, 3, 1, 0), "bias": w[f"{name}.bias"]}
+
+    def dense(name):
+        return {"kernel": w[f"{name}.weight"].T, "bias": w[f"{name}.bias"]}
+
+    hidden = w["hidden.weight"].reshape(128, 32, 6, 6).transpose(2, 3, 1, 0).reshape(-1, 128)
+    p = {
+        "conv1": conv("conv1"),
+        "conv2": conv("conv2"),
+        "hidden": {"kernel": hidden, "bias": w["hidden.bias"]},
+        "actor": dense("actor"),
+        "critic": dense("critic"),
+    }
+    if torch_column.laterals:
+        p |= {
+            "lat0_conv1": conv("lat_conv1"),
+            "lat0_conv2": conv("lat_conv2"),
+            "lat0_hidden": {"Dense_0": dense("lat_hidden.0"), "Dense_1": dense("lat_hidden.2")},
+            "lat0_value": dense("lat_value"),
+        }
+    return {"params": p}
+
+
+def test_the_torch_baseline_is_the_jax_column_with_and_without_laterals():
+    """bench's "x torch" ratios compare like with like only if the PyTorch loop trains the same
+    network: from the same parameters its column, and its active column reading a KB through the
+    adaptors, give `networks.Column`'s logits and values on the same MinAtar states (its frames
+    padded to the Meta-Environment's 10 channels as `minatar_frames` pads them)."""
+    torch = pytest.importorskip("torch")
+    import jax
+
+    from tapd_jax.core.networks import column_forward, init_column
+    from tapd_jax.core.state import make_column
+    from tapd_jax.envs.games import MINATAR_SPEC
+    from tapd_jax.envs.minatar import minatar_frames
     from tapd_jax.tools import torch_baseline
 
-    cfg = bench_setup.bench_config("MinAtar/SpaceInvaders")
-    assert torch_baseline.run(cfg, "MinAtar/SpaceInvaders", 640, laterals=True) > 0
+    _, TorchColumn = torch_baseline._modules()
+    torch.manual_seed(0)
+    active, kb = TorchColumn(10, 6, True), TorchColumn(10, 6, False)
+    cfg = bench_setup.bench_config("MinAtar/Breakout")
+    column = make_column(cfg, MINATAR_SPEC)
+    kb_column = make_column(cfg, MINATAR_SPEC, lateral_columns=0)
+    active_params, kb_params = _jax_params(active), _jax_params(kb)
+    obs = np.zeros((1, *MINATAR_SPEC.obs_shape), bool)
+    for got, jax_column in ((active_params, column), (kb_params, kb_column)):
+        want = jax.eval_shape(lambda key, c=jax_column: init_column(c, key, obs), jax.random.key(0))
+        assert jax.tree.map(np.shape, got) == jax.tree.map(np.shape, want)  # the same parameters
+    states = np.random.default_rng(0).random((32, 10, 10, 4)) < 0.3  # Breakout's 4 channels
+    x = torch_baseline._frames(states, torch)
+    frames = minatar_frames(states)
+    np.testing.assert_array_equal(x.numpy(), frames)
+    with torch.no_grad():
+        kb_logits, kb_values, kb_acts = kb(x)
+        logits, values, _ = active(x, kb_acts)
+        alone = active(x)[1]  # the same column not reading the KB
+    want_kb = jax.jit(kb_column.apply)(kb_params, frames)
+    want = jax.jit(column_forward, static_argnums=(0, 4))(
+        column, active_params, kb_params, frames, True
+    )
+    for got, wanted in ((kb_logits, want_kb[0]), (kb_values, want_kb[1])):
+        np.testing.assert_allclose(got.numpy(), wanted, rtol=1e-4, atol=1e-5)
+    for got, wanted in ((logits, want[0]), (values, want[1])):
+        np.testing.assert_allclose(got.numpy(), wanted, rtol=1e-4, atol=1e-5)
+    assert np.abs(values.numpy() - alone.numpy()).mean() > 1e-3  # the adaptors add into it
+
+
+def test_the_torch_baseline_loop_takes_the_jax_a2c_step(monkeypatch):
+    """`torch_baseline.run` on MinAtar, spied: its first two updates, from its own parameters and
+    on the rollouts it collected (frames, actions, sign-clipped rewards, episode ends), move its
+    parameters where the learner's A2C update (`steps.make_a2c_steps`, laterals on, the frozen KB
+    read through the adaptors, clipped RMSprop) moves them."""
+    torch = pytest.importorskip("torch")
+    import jax
+    import jax.numpy as jnp
+
+    from tapd_jax.core.batch import Rollout
+    from tapd_jax.core.state import TrainState, make_column, make_optimizer
+    from tapd_jax.core.steps import make_a2c_steps
+    from tapd_jax.envs.games import MINATAR_SPEC
+    from tapd_jax.tools import torch_baseline
+
+    real_modules, real_vector_env = torch_baseline._modules, torch_baseline._vector_env
+    columns, forwards, env_steps = [], [], []
+
+    def spied_modules():
+        torch_, Column = real_modules()
+
+        class Spied(Column):
+            def __init__(self, *args):
+                super().__init__(*args)
+                columns.append(self)
+
+            def forward(self, x, kb=None):  # the active column's forward with gradients: an update
+                if torch.is_grad_enabled() and self.laterals:
+                    forwards.append((x.numpy().copy(), _jax_params(self)))
+                return super().forward(x, kb)
+
+        return torch_, Spied
+
+    class Recorded:
+        def __init__(self, env):
+            self.env = env
+
+        def __getattr__(self, name):
+            return getattr(self.env, name)
+
+        def step(self, actions):
+            out = self.env.step(actions)
+            env_steps.append((np.array(actions), *out[1:4]))
+            return out
+
+    monkeypatch.setattr(torch_baseline, "_modules", spied_modules)
+    monkeypatch.setattr(torch_baseline, "_vector_env", lambda *a: Recorded(real_vector_env(*a)))
+    cfg = bench_setup.bench_config("MinAtar/Breakout")
+    n, t_len = cfg.num_processes, cfg.num_steps
+    assert torch_baseline.run(cfg, "MinAtar/Breakout", n * t_len, laterals=True) > 0
+    assert len(forwards) == 3 and len(env_steps) == 3 * t_len  # 2 warm-up updates, 1 timed
+    (kb,) = [c for c in columns if not c.laterals]
+    kb_params = _jax_params(kb)
+
+    a2c = make_a2c_steps(make_column(cfg, MINATAR_SPEC), cfg)
+    params = forwards[0][1]  # the PyTorch column's initial parameters
+    state = TrainState(
+        params=params, opt_state=make_optimizer(cfg).init(params), step=jnp.zeros((), jnp.int32)
+    )
+    for u in range(2):  # update u read forwards[u]; forwards[u + 1] holds the parameters it left
+        actions, rewards, terminated, truncated = map(
+            np.stack, zip(*env_steps[u * t_len : (u + 1) * t_len], strict=True)
+        )
+        assert not truncated.any()  # a cut episode: the PyTorch loop would not bootstrap it
+        batch = Rollout(
+            obs=forwards[u][0].reshape(t_len + 1, n, *MINATAR_SPEC.obs_shape),
+            actions=actions.astype(np.int32),
+            rewards=np.sign(rewards).astype(np.float32),
+            terminals=terminated,
+            truncations=truncated,
+            truncation_values=np.zeros((t_len, n), np.float32),
+            resets=terminated,
+        )
+        state, _ = a2c.update(state, kb_params, batch, laterals=True)
+        torch_after = jax.tree.leaves(forwards[u + 1][1])
+        for before, got, want in zip(
+            jax.tree.leaves(forwards[u][1]), torch_after, jax.tree.leaves(state.params), strict=True
+        ):
+            assert not np.array_equal(got, before)  # every parameter moves
+            np.testing.assert_allclose(got, want, rtol=1e-4, atol=2e-6)
 
 
 def test_flops_per_env_step_of_the_minatar_column_by_hand():
     """A plain MinAtar column's forward is 406,400 multiply-adds a frame (conv 3x3 10->16 on 8x8:
-    92,160; conv 3x3 16->32 on 6x6: 165,888; dense 1152->128: 147,456; actor and critic 128->7: 896),
-    so 0.813 MFLOP. Progress without laterals acts with one forward a frame and updates with a
+    92,160; conv 3x3 16->32 on 6x6: 165,888; dense 1152->128: 147,456; actor and critic 128->7:
+    896), so 0.813 MFLOP. Progress without laterals acts with one forward a frame and updates with a
     forward and a backward (about twice a forward, less conv1's unneeded input gradient) on
     T+1 frames a T-step rollout; with laterals acting adds the KB's forward and the adaptors."""
     cfg = bench_setup.bench_config("MinAtar/Breakout")
@@ -143,29 +291,70 @@ def test_flops_per_env_step_of_the_minatar_column_by_hand():
 
 
 def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
-    """`fused_reference` bounds bench's progress speed only if it computes the same network: its
-    forward equals `networks.Column`'s from the same parameters; and its fused cycles move them."""
+    """`fused_reference` bounds bench's progress speed only if it computes what the learner does:
+    its forward equals `networks.Column`'s from the same parameters; and its fused cycles are the
+    learner's A2C: the learner's own rollout (`rollout.DeviceCollector`) and update
+    (`steps.make_a2c_steps`), from the same parameters, env state and key, end two cycles at the
+    same parameters and optimiser state; and each update steps down the A2C loss of its rollout."""
     import jax
     import jax.numpy as jnp
 
-    from tapd_jax.core.state import make_column, new_column_state
+    from tapd_jax.core.state import TrainState, make_column, new_column_state
+    from tapd_jax.core.steps import make_a2c_steps
     from tapd_jax.envs.games import MINATAR_SPEC
+    from tapd_jax.envs.gymnax import JaxMinAtar
     from tapd_jax.tools import fused_reference
+    from tapd_jax.training.rollout import DeviceCollector
 
     cfg = bench_setup.bench_config("MinAtar/Breakout")
     params = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(3), adaptors=False).params
     frames = jax.random.bernoulli(jax.random.PRNGKey(4), 0.2, (16, *MINATAR_SPEC.obs_shape))
     logits, values = fused_reference.forward(params, frames)
-    want_logits, want_values, _ = make_column(cfg, MINATAR_SPEC, lateral_columns=0).apply(
-        params, frames
-    )
+    column = make_column(cfg, MINATAR_SPEC, lateral_columns=0)
+    want_logits, want_values, _ = column.apply(params, frames)
     np.testing.assert_allclose(logits, want_logits, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(values, want_values, rtol=1e-5, atol=1e-6)
     init, run, per_cycle = fused_reference.make_cycles("MinAtar/Breakout", 2)
+    assert per_cycle == cfg.num_processes * cfg.num_steps == 320
     start = init(0)
-    after = run(start)
-    assert per_cycle == 320
-    moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), start[0], after[0])
-    assert all(jax.tree.leaves(moved)) and all(
-        np.isfinite(x).all() for x in jax.tree.leaves(after[0])
+    params, opt_state, env_state, obs, key = start
+    fused_params, fused_opt_state, *_ = run(start)
+
+    a2c = make_a2c_steps(column, cfg)
+
+    def act(carry, obs):  # the learner's sampling; the carry holds the parameters and the key
+        params, key = carry
+        actions, _, key = a2c.act(params, None, obs, key, laterals=False)
+        return actions, (params, key), None
+
+    def value(carry, obs):
+        return a2c.value(carry[0], None, obs, laterals=False)
+
+    env = JaxMinAtar(
+        "MinAtar/Breakout",
+        cfg.num_processes,
+        sticky_action_prob=cfg.sticky_action_prob,
+        max_episode_steps=cfg.max_episode_frames,
     )
+    collector = DeviceCollector(env, 0, cfg.num_steps, clip_rewards=cfg.clip_rewards)
+    collector.state, collector.obs = env_state, obs
+    state = TrainState(params=params, opt_state=opt_state, step=jnp.zeros((), jnp.int32))
+    for _ in range(2):
+        (_, key), batch, _ = collector.collect(act, value, (state.params, key))
+        updated, metrics = a2c.update(state, None, batch, laterals=False)
+
+        def loss_at(params, state=state, batch=batch):  # the rollout's A2C loss at `params`
+            update = a2c.update(state.replace(params=params), None, batch, laterals=False)
+            return float(update[1]["loss"])
+
+        # the step is a descent direction of that loss (a whole RMSprop step can overshoot it)
+        step = jax.tree.map(jnp.subtract, updated.params, state.params)
+        nearby = jax.tree.map(lambda p, d: p + 0.01 * d, state.params, step)
+        assert loss_at(nearby) < float(metrics["loss"])
+        state = updated
+    for got, want in zip(
+        jax.tree.leaves((fused_params, fused_opt_state)),
+        jax.tree.leaves((state.params, state.opt_state)),
+        strict=True,
+    ):
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
