@@ -6,8 +6,9 @@ set, sticky actions as the config says), channels zero-padded to 10, the column 
 at MinAtar size (conv 16 3x3 -> conv 32 3x3 -> dense 128 -> actor and critic), and, with laterals,
 a frozen KB of the same shape whose activations feed the active column's adaptors (1x1 convs, a
 128-128-128 MLP, a scalar for the value) as in the paper. A2C: n-step returns, RMSprop, gradient
-clipping, the config's coefficients. Only its speed is used; it learns as A2C does, but nothing
-here is checked against the JAX code beyond the shapes. Needs torch (`pip install -e '.[torch]'`).
+clipping, the config's coefficients. Only its speed is used; tests/test_bench.py checks that its
+networks give the JAX column's outputs and that its loop takes the JAX learner's A2C step (a
+truncation ends its returns as a terminal does). Needs torch (`pip install -e '.[torch]'`).
 """
 
 from __future__ import annotations
