@@ -1,0 +1,66 @@
+"""The compress step: the KB distilled from the active column, under the EWC penalty."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from tapd_jax.core.losses import distill_kl, ewc_penalty
+from tapd_jax.core.networks import Column, column_forward
+from tapd_jax.core.state import TrainState, make_optimizer
+
+
+def make_distill_step(column: Column, cfg):
+    """Jitted compress step on the KB: KL(pi_active || pi_kb) + c (V_kb - V_active)^2 + EWC.
+
+    `update(kb, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, value_coef, *,
+    laterals)`. The teacher is the active column reading `teacher_kb_params` (the KB as it was
+    when the compress began) through its laterals, so it is a fixed policy; nothing here moves it.
+    `ewc_lambda` and `value_coef` (c) are traced scalars (0 switches the penalty or the value
+    regression off without a recompile).
+    """
+    temperature = cfg.distill_temperature
+    tx = make_optimizer(cfg)
+
+    @partial(jax.jit, static_argnames=("laterals",))
+    def update(
+        kb: TrainState,
+        active_params,
+        teacher_kb_params,
+        obs,
+        fisher,
+        anchor,
+        ewc_lambda,
+        value_coef,
+        *,
+        laterals: bool,
+    ):
+        teacher_logits, teacher_values, _ = column_forward(
+            column, active_params, teacher_kb_params, obs, laterals
+        )
+
+        def loss_fn(params):
+            logits, values, _ = column.apply(params, obs)
+            kl = distill_kl(teacher_logits, logits, temperature=temperature)
+            value_loss = jnp.mean((values - jax.lax.stop_gradient(teacher_values)) ** 2)
+            ewc = ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)
+            loss = kl + value_coef * value_loss + ewc
+            return loss, {
+                "loss": loss,
+                "kl": kl,
+                "value_loss": value_loss,
+                "ewc": ewc,
+                "kb_value_abs_mean": jnp.mean(jnp.abs(values)),
+                "teacher_value_abs_mean": jnp.mean(jnp.abs(teacher_values)),
+            }
+
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(kb.params)
+        metrics["grad_norm"] = optax.global_norm(grads)
+        kb = kb.apply_gradients(grads, tx)
+        metrics["param_norm"] = optax.global_norm(kb.params)
+        return kb, metrics
+
+    return update
