@@ -35,7 +35,8 @@ def sample_objective(
 
 
 def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
-    """Jitted `step(params, obs [B, ...], actions [B], advantages [B], weights [B]) -> sum_i w_i g_i^2`.
+    """Jitted `step(params, obs [B, ...], actions [B], advantages [B], weights [B])
+    -> sum_i w_i g_i^2`.
 
     One batch of per-sample squared gradients, weighted and summed: callers accumulate the sums
     over batches and divide by the sample count (weights 0 leave samples out, e.g. those past the
@@ -45,40 +46,14 @@ def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
     for y = x W + b applied once per sample, g_i(W) = x_i^T delta_i with delta_i = d obj_i / d y_i,
     so sum_i g_i(W)^2 = (x^2)^T (delta^2) and sum_i g_i(b)^2 = sum_i delta_i^2, one small matmul
     from a single batched backward pass. The other parameters (convolutions) take `vmap(grad)`.
-    On the Nature column a step of 32 samples takes 46 ms here instead of 197 ms; tests compare both
-    kinds of parameter with a loop of single-sample gradients.
+    Tests compare both kinds of parameter with a loop of single-sample gradients.
     """
     if target not in FISHER_TARGETS:
         raise ValueError(f"Fisher target must be one of {FISHER_TARGETS}, got {target!r}")
     per_sample_grad = jax.vmap(
         jax.grad(partial(sample_objective, column), argnums=0), in_axes=(None, 0, 0, 0, None)
     )
-
-    def batch_objective(params: Any, outputs_shift: dict | None, obs, actions, advantages):
-        """sum_i obj_i, each Dense output shifted by `outputs_shift[path]` (zeros: the gradient
-        with respect to them is delta); returns also every Dense layer's input, by module path."""
-        inputs: dict[tuple[str, ...], jax.Array] = {}
-
-        def record_dense(next_fun, args, kwargs, context):
-            out = next_fun(*args, **kwargs)
-            if isinstance(context.module, nn.Dense) and context.method_name == "__call__":
-                path = context.module.path
-                if args[0].ndim != 2 or path in inputs:
-                    raise ValueError(
-                        f"Dense {'/'.join(path)} must be applied once per sample to [B, features]"
-                    )
-                inputs[path] = args[0]
-                if outputs_shift is not None:
-                    out = out + outputs_shift[path]
-            return out
-
-        with nn.intercept_methods(record_dense):
-            logits, _, _ = column.apply(params, obs)
-        logp = jnp.take_along_axis(jax.nn.log_softmax(logits), actions[:, None], axis=1)[:, 0]
-        objective = (
-            logp * jax.lax.stop_gradient(advantages) if target == "log_pi_advantage" else logp
-        )
-        return jnp.sum(objective), inputs
+    batch_objective = partial(_batch_objective, column, target)
 
     @jax.jit
     def step(
@@ -106,6 +81,39 @@ def make_fisher_step(column: Column, target: str = "log_pi_advantage"):
         return sums
 
     return step
+
+
+def _batch_objective(
+    column: Column,
+    target: str,
+    params: Any,
+    outputs_shift: dict | None,
+    obs: jax.Array,
+    actions: jax.Array,
+    advantages: jax.Array,
+):
+    """sum_i obj_i, each Dense output shifted by `outputs_shift[path]` (zeros: the gradient
+    with respect to them is delta); returns also every Dense layer's input, by module path."""
+    inputs: dict[tuple[str, ...], jax.Array] = {}
+
+    def record_dense(next_fun, args, kwargs, context):
+        out = next_fun(*args, **kwargs)
+        if isinstance(context.module, nn.Dense) and context.method_name == "__call__":
+            path = context.module.path
+            if args[0].ndim != 2 or path in inputs:
+                raise ValueError(
+                    f"Dense {'/'.join(path)} must be applied once per sample to [B, features]"
+                )
+            inputs[path] = args[0]
+            if outputs_shift is not None:
+                out = out + outputs_shift[path]
+        return out
+
+    with nn.intercept_methods(record_dense):
+        logits, _, _ = column.apply(params, obs)
+    logp = jnp.take_along_axis(jax.nn.log_softmax(logits), actions[:, None], axis=1)[:, 0]
+    objective = logp * jax.lax.stop_gradient(advantages) if target == "log_pi_advantage" else logp
+    return jnp.sum(objective), inputs
 
 
 def _dense_params(tree: Any, path: tuple[str, ...]) -> dict:

@@ -1,4 +1,5 @@
-"""Flax modules: the actor-critic column (active column and KB), its lateral adaptors, the forward model.
+"""Flax modules: the actor-critic column (active column and KB), its lateral adaptors, the
+forward model.
 
 Shapes: image observations [N, C, H, W], channels first as the envs give them: Atari uint8
 [N, 4, 84, 84] (scaled by 1/255 here), MinAtar bool [N, 10, 10, 10] (0/1 as they are); vector
@@ -28,8 +29,8 @@ _zeros = nn.initializers.zeros_init()
 # Nature-CNN (paper Table "Neural network architecture of the active column"): name, features,
 # kernel, stride.
 ATARI_CONVS = (("conv1", 32, 8, 4), ("conv2", 64, 4, 2), ("conv3", 32, 3, 1))
-# MinAtar size (the MinAtar baselines' one conv of 16 3x3 and 128 hidden units, with a second conv so
-# the conv laterals have a layer to read): 10x10 -> 8x8x16 -> 6x6x32 -> 128
+# MinAtar size (the MinAtar baselines' one conv of 16 3x3 and 128 hidden units, with a second conv
+# so the conv laterals have a layer to read): 10x10 -> 8x8x16 -> 6x6x32 -> 128
 MINATAR_CONVS = (("conv1", 16, 3, 1), ("conv2", 32, 3, 1))
 TORSOS = {84: (ATARI_CONVS, 512), 10: (MINATAR_CONVS, 128)}  # frame size -> (convs, hidden units)
 
@@ -50,17 +51,18 @@ def _torso(x: jax.Array) -> tuple[tuple, int]:
 
 
 class Column(nn.Module):
-    """Actor-critic column; with `lateral` (other columns' activations) its adaptors add into each layer.
+    """Actor-critic column; with `lateral` (other columns' activations) its adaptors add into each
+    layer.
 
     Layer names and their activations: conv1, conv2, conv3, hidden, value for images; h0, ...,
     hidden, value for vectors. For every activation of every column it reads (`lateral_columns` of
     them: 1, the KB, for P&C and TAPD; k for the k+1-th column of Progressive Nets) an adaptor adds
     into the matching layer after its nonlinearity: a 1x1 conv for conv features, a linear map for
     the other MLP layers, a 512-512 one-hidden-layer MLP for the last hidden layer, a scalar linear
-    for the value (zero at init unless value_adaptor_init is orthogonal). Adaptor j of layer L is named lat{j}_{L}. The lateral inputs are put under
-    stop_gradient here: nothing through them moves the columns they come from. Initialise with
-    `lateral` given so the adaptor parameters exist; `lateral=None` then gives exactly the column
-    without adaptors.
+    for the value (zero at init unless value_adaptor_init is orthogonal). Adaptor j of layer L is
+    named lat{j}_{L}. The lateral inputs are put under stop_gradient here: nothing through them
+    moves the columns they come from. Initialise with `lateral` given so the adaptor parameters
+    exist; `lateral=None` then gives exactly the column without adaptors.
     """
 
     num_actions: int
@@ -79,28 +81,10 @@ class Column(nn.Module):
                 )
             lateral = jax.tree.map(jax.lax.stop_gradient, list(lateral))
         acts: Activations = {}
+        add_lateral = partial(_add_lateral, acts, lateral)
         x = _preprocess(obs)
-
-        def add_lateral(name: str, x: jax.Array, make_adaptor: Any) -> jax.Array:
-            acts[name] = x
-            if not lateral:
-                return x
-            return x + sum(
-                make_adaptor(name=f"lat{j}_{name}")(lat[name]) for j, lat in enumerate(lateral)
-            )
-
         if x.ndim == 4:
-            convs, hidden = _torso(x)
-            for name, feats, k, s in convs:
-                x = nn.relu(
-                    Conv(feats, k, s, "VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(
-                        x
-                    )
-                )
-                x = add_lateral(
-                    name, x, partial(Conv, feats, 1, kernel_init=_relu_init, bias_init=_zeros)
-                )
-            x = x.reshape(x.shape[0], -1)
+            x, hidden = _conv_torso(x, add_lateral)
             hidden_sizes = (hidden,)
         else:
             hidden_sizes = self.mlp_hidden
@@ -115,8 +99,8 @@ class Column(nn.Module):
         value = nn.Dense(
             1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=_zeros, name="critic"
         )(x)
-        # the value adaptor reads the other column's value: at init +-1 (orthogonal) it hands a fresh
-        # column that value's scale; zeros (the default) starts it at the column's own value
+        # the value adaptor reads the other column's value: at init +-1 (orthogonal) it hands a
+        # fresh column that value's scale; zeros (the default) starts it at the column's own value
         value_init = (
             _zeros if self.value_adaptor_init == "zeros" else nn.initializers.orthogonal(1.0)
         )
@@ -131,6 +115,33 @@ class Column(nn.Module):
         )(x)
         acts["value"] = value
         return logits, value[:, 0], acts
+
+
+def _add_lateral(
+    acts: Activations,
+    lateral: Sequence[Activations] | None,
+    name: str,
+    x: jax.Array,
+    make_adaptor: Any,
+) -> jax.Array:
+    """Layer `name`'s activation x, kept in `acts`, plus one adaptor (`make_adaptor(name=...)`, a
+    submodule of the column calling this) per lateral column reading that column's `name`."""
+    acts[name] = x
+    if not lateral:
+        return x
+    return x + sum(make_adaptor(name=f"lat{j}_{name}")(lat[name]) for j, lat in enumerate(lateral))
+
+
+def _conv_torso(x: jax.Array, add_lateral: Any) -> tuple[jax.Array, int]:
+    """The column's convolutions (submodules of the column calling this) on frames x [N, H, W, C],
+    each with its lateral adaptors -> (flattened features [N, F], hidden units of the torso)."""
+    convs, hidden = _torso(x)
+    for name, feats, k, s in convs:
+        x = nn.relu(
+            Conv(feats, k, s, "VALID", kernel_init=_relu_init, bias_init=_zeros, name=name)(x)
+        )
+        x = add_lateral(name, x, partial(Conv, feats, 1, kernel_init=_relu_init, bias_init=_zeros))
+    return x.reshape(x.shape[0], -1), hidden
 
 
 class _MLPAdaptor(nn.Module):
@@ -179,7 +190,8 @@ ENCODER_CONVS = {84: 5, 10: 2}  # frame size -> stride-2 SAME convs of 32 3x3 do
 
 
 class ForwardModel(nn.Module):
-    """Encoder phi (5 x conv 32 3x3/2 SAME ReLU -> 288) and predictor F(phi(s_t), a_t) -> phi_hat(s_{t+1}).
+    """Encoder phi (5 x conv 32 3x3/2 SAME ReLU -> 288) and predictor
+    F(phi(s_t), a_t) -> phi_hat(s_{t+1}).
 
     Paper Table "Neural network architecture of the forward model". MinAtar frames take two such
     convs (10 -> 5 -> 3), the same 288 features; vector observations an MLP encoder of that width.
