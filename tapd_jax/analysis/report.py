@@ -80,9 +80,9 @@ def _transfer_section(scores, tasks: list[str], visits: int) -> list[str]:
         return md + ["(no results.csv rows in any run)", ""]
     return md + [
         "Raw score of the active column on the task it has just learned, at the end of the visit "
-        "(greedy, eval_steps agent steps); mean over seeds (± std where several); ↑/↓ against the "
-        "previous visit; best per task in bold; - where no episode completed or the run has no "
-        "such visit.",
+        "(greedy, eval_steps agent steps); mean over seeds (± std where several); "
+        "↑/↓ against the previous visit; best per task in bold; "
+        "- where no episode completed or the run has no such visit.",
         "",
         transfer_table(scores, tasks, visits),
         "",

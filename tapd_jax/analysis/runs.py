@@ -40,14 +40,15 @@ def run_label(config: dict) -> str:
     method = methods_lib.METHODS.get(name)
     if method is None:
         return name
-    defaults = config_lib.Config()
-    saved = {**config_lib.PAPER_LITERAL, **config}  # keys a run lacks: it ran before they existed
-    label = method.variant_of({**defaults.to_dict(), **saved})
+    defaults = config_lib.Config().to_dict()
+    # keys a run lacks: the scale options at the paper's settings (it ran before they existed),
+    # the others at today's defaults
+    full = {**defaults, **config_lib.PAPER_LITERAL, **config}
+    label = method.variant_of(full)
     keys = method.label_keys
-    off = {k: saved.get(k, getattr(defaults, k)) for k in keys}
-    off = {k: v for k, v in off.items() if v != getattr(defaults, k)}
+    off = {k: full[k] for k in keys if full[k] != defaults[k]}
     literal = [k for k in keys if k in config_lib.PAPER_LITERAL]
-    at_paper = all(saved[k] == config_lib.PAPER_LITERAL[k] for k in literal)
+    at_paper = all(full[k] == config_lib.PAPER_LITERAL[k] for k in literal)
     if literal and off and at_paper and set(off) <= set(literal):
         return f"{label} (paper-literal)"
     if off:

@@ -267,7 +267,6 @@ def validate(cfg: Config) -> Config:
                     f"(Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
                     f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
                 )
-    _check_method(cfg.method)
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     for key, allowed in CHOICES.items():

@@ -194,9 +194,9 @@ class Method:
         return self.variants or {self.name: {"method": self.name}}
 
     def variant_of(self, config: dict[str, Any]) -> str:
-        """The sweep name of a run's config: the variant whose keys it has."""
+        """The sweep name of a run's full config (every key): the variant whose keys it has."""
         for name, keys in self.sweep_variants().items():
-            if all(config.get(k, v if k == "method" else None) == v for k, v in keys.items()):
+            if all(config.get(k) == v for k, v in keys.items()):
                 return name
         return self.name
 
