@@ -7,7 +7,7 @@ from tapd_jax.core.state import (
     RunPosition,
 )
 from tapd_jax.experiment.methods import Phase
-from tapd_jax.training.evaluation import Act, make_act
+from tapd_jax.training.evaluation import Policy, make_act
 from tapd_jax.training.learners.base import (
     RunSteps,
 )
@@ -15,7 +15,8 @@ from tapd_jax.training.learners.base import (
 
 class Evaluator:
     """evaluate: no learning; the phase's networks (active with its laterals, kb, or each task's
-    own Progressive column) on every task of the run, as acting functions for
+    own Progressive column) on every task of the run, as acting functions (`evaluation.Policy`:
+    a pure policy and its params, so a device evaluation reuses its compiled program) for
     `evaluation.evaluate`."""
 
     def __init__(self, steps: RunSteps):
@@ -23,7 +24,7 @@ class Evaluator:
 
     def acts(
         self, agent: AgentState, position: RunPosition, phase: Phase
-    ) -> list[tuple[str, str, Act]]:
+    ) -> list[tuple[str, str, Policy]]:
         """(task, network, act) in order; a Progressive column exists once its task was visited."""
         out = []
         for j, task in enumerate(self.cfg.tasks):
