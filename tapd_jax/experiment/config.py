@@ -178,6 +178,11 @@ class Config:
         "in the training loop here; the reference on the host for the others) or host (the "
         "reference minatar for every game).",
     )
+    fused: bool = _field(
+        True,
+        "On JAX-native envs, run log_every rollouts and updates in one jitted call (false: one "
+        "call each, the reference the fused loop is tested against; host envs always do).",
+    )
     noop_max: int = _field(30, "Up to this many no-ops at an ALE reset.")
     max_episode_frames: int = _field(
         108_000, "ALE frames (MinAtar: agent steps) before an episode is truncated.", positive=True

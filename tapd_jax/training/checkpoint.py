@@ -14,7 +14,9 @@ without its newest complete checkpoint:
   at start, so a crash never leaves a half-deleted one under a checkpoint's name; nothing reads the
   trash.
 `meta` carries the format version, the full config and the schedule position, so a checkpoint is
-restored into an abstract target rebuilt from its own config.
+restored into an abstract target rebuilt from its own config. A checkpoint inside a phase on
+JAX-native envs also holds the item `env` (their state and frames; meta `env_task` names the game),
+so a resumed run goes on exactly as the uninterrupted one.
 """
 
 from __future__ import annotations
@@ -29,10 +31,12 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
-# 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic
-FORMAT_VERSION = 3
-# a version-2 checkpoint restores with fresh intrinsic-reward statistics (it predates them)
-READS = (2, 3)
+# 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic;
+# 4: + the item `env` (a JAX-native phase's env snapshot) in a checkpoint inside such a phase
+FORMAT_VERSION = 4
+# a version-2 checkpoint restores with fresh intrinsic-reward statistics (it predates them); one
+# of version 3 inside a phase has no env snapshot, so its envs start afresh as they did then
+READS = (2, 3, 4)
 TRASH = "deleted"  # where a deleted checkpoint goes in one rename before it is removed
 NEW = ".new"  # suffix of a replacement, written whole before it takes its env step's name
 UNFINISHED = "orbax-checkpoint-tmp"  # in the names of Orbax's writes not yet complete
@@ -62,9 +66,12 @@ class Checkpointer:
                 self._discard(path)
         self._empty_trash()
 
-    def save(self, env_step: int, state: Any, meta: dict[str, Any], *, permanent: bool) -> Path:
-        """The checkpoint at `env_step` (replacing one there) -> its directory. When it returns,
-        the checkpoints/ directory holds checkpoints under their env steps' names only."""
+    def save(
+        self, env_step: int, state: Any, meta: dict[str, Any], *, permanent: bool, env: Any = None
+    ) -> Path:
+        """The checkpoint at `env_step` (replacing one there) -> its directory; `env` (or None) is
+        saved as the item `env`. When it returns, the checkpoints/ directory holds checkpoints
+        under their env steps' names only."""
         meta = {
             **meta,
             "format_version": FORMAT_VERSION,
@@ -77,10 +84,12 @@ class Checkpointer:
         # one transfer of the whole tree to numpy first: Orbax's path for jax.Arrays (a host copy
         # per array, replica slices) is slower for the agent's many small arrays; the checkpoint
         # restores to the same jax.Arrays bit for bit
+        items = {"state": state} if env is None else {"state": state, "env": env}
         self._orbax.save(
             _replacement(final) if replaces else final,
             args=ocp.args.Composite(
-                state=ocp.args.StandardSave(jax.device_get(state)), meta=ocp.args.JsonSave(meta)
+                meta=ocp.args.JsonSave(meta),
+                **{k: ocp.args.StandardSave(v) for k, v in jax.device_get(items).items()},
             ),
         )
         if replaces:
@@ -203,12 +212,20 @@ def restore(path: str | Path, target: Any) -> Any:
     return _restore(path, target)
 
 
-def _restore(path: Path, target: Any) -> Any:
+def restore_env(path: str | Path, target: Any) -> Any:
+    """The `env` item (a JAX-native phase's env snapshot) restored into the structure of
+    `target`."""
+    return _restore(Path(path).absolute(), target, item="env")
+
+
+def _restore(path: Path, target: Any, item: str = "state") -> Any:
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+    if not (path / item).is_dir():
+        raise CheckpointError(f"checkpoint {path}: no item {item!r}")
     try:
-        return ocp.StandardCheckpointer().restore(path / "state", abstract)
+        return ocp.StandardCheckpointer().restore(path / item, abstract)
     except Exception as e:
         first = str(e).splitlines()[0][:200]
         raise CheckpointError(
-            f"checkpoint {path}: state does not restore ({type(e).__name__}: {first})"
+            f"checkpoint {path}: {item} does not restore ({type(e).__name__}: {first})"
         ) from None

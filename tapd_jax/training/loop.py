@@ -16,17 +16,17 @@ import time
 from pathlib import Path
 from typing import Any, Protocol
 
-import jax
 import numpy as np
 from tqdm import tqdm
 
 from tapd_jax.core.state import AgentState, RunPosition
 from tapd_jax.envs.games import derive_seed
 from tapd_jax.experiment.methods import Phase
+from tapd_jax.training.chunks import ChunkOut, chunk_length, run_chunk
 from tapd_jax.training.evaluation import evaluate
 from tapd_jax.training.learners import Evaluator, Learner, Record
 from tapd_jax.training.logger import RunLogger
-from tapd_jax.training.rollout import make_collector
+from tapd_jax.training.rollout import DeviceCollector, EnvSnapshot, make_collector
 
 
 class NumericalError(Exception):
@@ -43,7 +43,12 @@ class Hooks(Protocol):
     num_phases: int
     last_checkpoint: Path | None
 
-    def checkpoint(self, agent: AgentState, position: RunPosition, phase: Phase) -> None: ...
+    def checkpoint(
+        self, agent: AgentState, position: RunPosition, phase: Phase, env: EnvSnapshot | None = None
+    ) -> None: ...
+    # the env snapshot of the checkpoint a run resumed from inside a phase on `task`, once; else
+    # None (host envs, or none saved: the envs start afresh from a seed of the position)
+    def resumed_env(self, task: str) -> EnvSnapshot | None: ...
     def stop_requested(self) -> bool: ...
     def stop(self) -> None: ...  # raises the runner's Stopped
     def write_result(self, row: dict[str, Any]) -> None: ...
@@ -61,6 +66,17 @@ def check_finite(
             f"at run env step {position.env_step}; "
             f"the last good checkpoint is {hooks.last_checkpoint}"
         )
+
+
+def check_chunk_finite(
+    out: ChunkOut, per_update: int, phase: Phase, position: RunPosition, hooks: Hooks
+) -> None:
+    """Every update of a chunk (position: before it); the first with a non-finite number is named
+    by the env step at its end."""
+    n = len(out.episodes)
+    for i in range(n):
+        at = position.advanced(per_update * (i + 1))
+        check_finite({k: float(v[i]) for k, v in out.metrics.items()}, phase, at, hooks)
 
 
 def run_phase(
@@ -105,33 +121,46 @@ def run_rollouts(
     position: RunPosition,
     hooks: Hooks,
 ) -> tuple[Any, RunPosition]:
-    """Rollouts from position.phase_steps_done to phase.steps env steps -> (carry, position)."""
+    """Rollouts from position.phase_steps_done to phase.steps env steps -> (carry, position), in
+    chunks (`training.chunks`) that end at multiples of their length counted from the phase's
+    start, so a resumed run runs the chunks an uninterrupted one does. Checks, stops and
+    checkpoints come between chunks: a checkpoint falls at the end of the chunk that crosses a
+    multiple of checkpoint_every."""
     cfg = hooks.cfg
     per_update = cfg.num_steps * cfg.num_processes
     num_updates = math.ceil(phase.steps / per_update)
-    first = position.phase_steps_done // per_update
+    done = position.phase_steps_done // per_update
     collector = make_collector(
-        cfg, phase.task, derive_seed(cfg.seed, position.phase_index, position.phase_steps_done)
+        cfg,
+        phase.task,
+        derive_seed(cfg.seed, position.phase_index, position.phase_steps_done),
+        hooks.resumed_env(phase.task) if done else None,
     )
-    log = _TrainLog(phase, position, hooks, first * per_update, num_updates * per_update)
+    length = chunk_length(cfg, collector)
+    log = _TrainLog(phase, position, hooks, done * per_update, num_updates * per_update)
     try:
-        for u in range(first + 1, num_updates + 1):
-            carry, batch, episodes = collector.collect(learner.act, learner.value, carry)
-            carry, metrics = learner.update(carry, batch)
-            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-            check_finite(metrics, phase, position, hooks)
-            position = position.advanced(per_update)
-            log.update(position, metrics, episodes, last=u % cfg.log_every == 0 or u == num_updates)
-            if u == num_updates:
+        while done < num_updates:
+            n = min(length - done % length, num_updates - done)
+            carry, out = run_chunk(collector, learner, carry, n, length)
+            check_chunk_finite(out, per_update, phase, position, hooks)
+            for i in range(n):
+                done += 1
+                position = position.advanced(per_update)
+                log.update(
+                    position,
+                    {k: float(v[i]) for k, v in out.metrics.items()},
+                    out.episodes[i],
+                    last=done % cfg.log_every == 0 or done == num_updates,
+                )
+            if done == num_updates:
                 break
-            crossed = (
-                position.env_step // cfg.checkpoint_every
-                > (position.env_step - per_update) // cfg.checkpoint_every
-            )
+            every = cfg.checkpoint_every
+            crossed = position.env_step // every > (position.env_step - n * per_update) // every
             if hooks.stop_requested() and not learner.checkpoints_mid_phase:
                 hooks.stop()
             if (crossed or hooks.stop_requested()) and learner.checkpoints_mid_phase:
-                hooks.checkpoint(learner.write(carry, agent), position, phase)
+                env = collector.snapshot() if isinstance(collector, DeviceCollector) else None
+                hooks.checkpoint(learner.write(carry, agent), position, phase, env=env)
                 if hooks.stop_requested():
                     hooks.stop()
     finally:

@@ -22,9 +22,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from tapd_jax.core.batch import Rollout
-from tapd_jax.envs.gymnax import JaxMinAtar, is_jax_native
+from tapd_jax.envs.gymnax import EnvState, JaxMinAtar, is_jax_native
 from tapd_jax.envs.meta import make_env
 
 
@@ -98,27 +99,54 @@ class DeviceCollector:
     """Rollouts of a JAX-native vector env, each one jitted `lax.scan` of `act` and the env step.
     Gives what `HostCollector` gives for the same policy. The compiled rollout is shared by every
     phase with the same env, rollout length and act (`_rollout_fn`), so a phase compiles nothing
-    new."""
+    new. Its state (`snapshot`: the envs' state and current frames) goes into a mid-phase
+    checkpoint, and a collector made from it goes on exactly where that one was."""
 
-    def __init__(self, env: JaxMinAtar, seed: int, num_steps: int, *, clip_rewards: bool = True):
+    def __init__(
+        self,
+        env: JaxMinAtar,
+        seed: int,
+        num_steps: int,
+        *,
+        clip_rewards: bool = True,
+        snapshot: EnvSnapshot | None = None,
+    ):
         self.env, self.num_steps, self.clip_rewards = env, num_steps, clip_rewards
-        self.state, self.obs = _reset_fn(env)(seed)
+        if snapshot is None:
+            self.state, self.obs = _reset_fn(env)(seed)
+        else:
+            self.state, self.obs = snapshot.state, snapshot.obs
 
     def collect(self, act: Act, value: Value, carry: Any) -> tuple[Any, Rollout, list[Episode]]:
         fn = _rollout_fn(self.env, self.num_steps, self.clip_rewards, act, value)
-        carry, self.state, self.obs, batch, (ended, scores, lengths) = fn(
-            carry, self.state, self.obs
-        )
-        ended, scores, lengths = np.asarray(ended), np.asarray(scores), np.asarray(lengths)
-        t, i = np.nonzero(ended)  # time-major, as the host collector lists them
-        return (
-            carry,
-            batch,
-            [Episode(float(scores[a, b]), int(lengths[a, b])) for a, b in zip(t, i, strict=True)],
-        )
+        carry, self.state, self.obs, batch, ended = fn(carry, self.state, self.obs)
+        return carry, batch, episodes_of(*jax.device_get(ended))
+
+    def snapshot(self) -> EnvSnapshot:
+        return EnvSnapshot(self.state, self.obs)
 
     def close(self) -> None:
         pass
+
+
+@struct.dataclass
+class EnvSnapshot:
+    """A JAX-native vector env between two rollouts: what a collector needs to go on exactly."""
+
+    state: EnvState
+    obs: jax.Array
+
+
+def snapshot_target(cfg, task: str) -> EnvSnapshot:
+    """A snapshot of the shapes and dtypes a run's collector on `task` holds (a restore target)."""
+    state, obs = _reset_fn(jax_env(cfg, task))(0)
+    return EnvSnapshot(state, obs)
+
+
+def episodes_of(ended: np.ndarray, scores: np.ndarray, lengths: np.ndarray) -> list[Episode]:
+    """The episodes that ended in one rollout ([T, N] each), time-major as the host lists them."""
+    t, i = np.nonzero(np.asarray(ended))
+    return [Episode(float(scores[a, b]), int(lengths[a, b])) for a, b in zip(t, i, strict=True)]
 
 
 @functools.cache
@@ -126,60 +154,78 @@ def _reset_fn(env: JaxMinAtar):
     return jax.jit(env.reset)
 
 
+def rollout_scan(
+    env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, value: Value, carry, state, obs
+):
+    """One rollout of `num_steps` steps of every env, the learner's act inside a `lax.scan`
+    (un-jitted, to compose) -> (carry, env state, obs, Rollout, (ended, scores, lengths) [T, N])."""
+
+    def step(c, _):
+        carry, state, obs = c
+        actions, carry, extras = act(carry, obs)
+        state, out = env.step(state, actions)
+        zeros = jnp.zeros(out.reward.shape, jnp.float32)
+        if value is None:
+            bootstrap = zeros
+        else:  # V of the final frame where an episode was cut, computed only when one was
+            bootstrap = jax.lax.cond(
+                out.truncated.any(),
+                lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0),
+                lambda: zeros,
+            )
+        reward = jnp.sign(out.reward) if clip_rewards else out.reward
+        ys = (
+            obs,
+            actions.astype(jnp.int32),
+            reward,
+            out.terminal,
+            out.truncated,
+            bootstrap,
+            out.ended,
+            extras,
+            (out.ended, out.score, out.length),
+        )
+        return (carry, state, out.obs), ys
+
+    (carry, state, last), ys = jax.lax.scan(step, (carry, state, obs), None, length=num_steps)
+    frames, actions, rewards, terminals, truncations, bootstrap, resets, extras, episodes = ys
+    batch = Rollout(
+        obs=jnp.concatenate([frames, last[None]]),
+        actions=actions,
+        rewards=rewards,
+        terminals=terminals,
+        truncations=truncations,
+        truncation_values=bootstrap,
+        resets=resets,
+        kb_activations=extras,
+    )
+    return carry, state, last, batch, episodes
+
+
 @functools.cache
 def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, value: Value):
     """The jitted rollout:
     `(carry, env state, obs) -> (carry, env state, obs, Rollout, (ended, scores, lengths))`."""
-
-    def rollout(carry, state, obs):
-        def step(c, _):
-            carry, state, obs = c
-            actions, carry, extras = act(carry, obs)
-            state, out = env.step(state, actions)
-            zeros = jnp.zeros(out.reward.shape, jnp.float32)
-            if value is None:
-                bootstrap = zeros
-            else:  # V of the final frame where an episode was cut, computed only when one was
-                bootstrap = jax.lax.cond(
-                    out.truncated.any(),
-                    lambda: jnp.where(out.truncated, value(carry, out.final_obs), 0.0),
-                    lambda: zeros,
-                )
-            reward = jnp.sign(out.reward) if clip_rewards else out.reward
-            ys = (
-                obs,
-                actions.astype(jnp.int32),
-                reward,
-                out.terminal,
-                out.truncated,
-                bootstrap,
-                out.ended,
-                extras,
-                (out.ended, out.score, out.length),
-            )
-            return (carry, state, out.obs), ys
-
-        (carry, state, last), ys = jax.lax.scan(step, (carry, state, obs), None, length=num_steps)
-        frames, actions, rewards, terminals, truncations, bootstrap, resets, extras, episodes = ys
-        batch = Rollout(
-            obs=jnp.concatenate([frames, last[None]]),
-            actions=actions,
-            rewards=rewards,
-            terminals=terminals,
-            truncations=truncations,
-            truncation_values=bootstrap,
-            resets=resets,
-            kb_activations=extras,
-        )
-        return carry, state, last, batch, episodes
-
-    return jax.jit(rollout)
+    return jax.jit(functools.partial(rollout_scan, env, num_steps, clip_rewards, act, value))
 
 
-def make_collector(cfg, task: str, seed: int) -> HostCollector | DeviceCollector:
-    """The device collector for JAX-native tasks when cfg.minatar_source allows, else the host
-    one."""
+def jax_env(cfg, task: str) -> JaxMinAtar:
+    return JaxMinAtar(task, cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames)
+
+
+def make_collector(
+    cfg, task: str, seed: int, snapshot: EnvSnapshot | None = None
+) -> HostCollector | DeviceCollector:
+    """The device collector for JAX-native tasks when cfg.minatar_source allows (going on from
+    `snapshot` where one is given), else the host one."""
     if is_jax_native(task) and cfg.minatar_source == "auto":
-        env = JaxMinAtar(task, cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames)
-        return DeviceCollector(env, seed, cfg.num_steps, clip_rewards=cfg.clip_rewards)
+        return DeviceCollector(
+            jax_env(cfg, task),
+            seed,
+            cfg.num_steps,
+            clip_rewards=cfg.clip_rewards,
+            snapshot=snapshot,
+        )
+    if snapshot is not None:
+        raise ValueError(f"{task} steps on the host here: its envs have no snapshot to go on from")
     return HostCollector(make_env(cfg, task, seed), cfg.num_steps, clip_rewards=cfg.clip_rewards)

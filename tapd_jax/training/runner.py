@@ -2,10 +2,12 @@
 
 It holds the agent, the `RunPosition`, the logs and the checkpointer, and hands the loop its
 hooks (checkpoint, stop, results). Robustness: `Runner.resume` continues a run from its newest
-checkpoint at the exact schedule position (envs are re-created and reset with a seed derived
-from that position: emulator state cannot be saved); `request_stop` (from a signal) ends the run
-at the next update with a checkpoint; a non-finite number raises `NumericalError` (training.loop)
-before anything bad is saved.
+checkpoint at the exact schedule position (JAX-native envs from the snapshot the checkpoint holds,
+so the run goes on exactly as it would have; host envs are re-created and reset with a seed
+derived from that position: emulator state cannot be saved); `request_stop` (from a signal) ends
+the run at the end of the update (on JAX-native envs: the chunk of updates) running, with a
+checkpoint; a non-finite number raises `NumericalError` (training.loop) before anything bad is
+saved.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from tapd_jax.training.learners import Record
 from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_phase
 from tapd_jax.training.phases import build_learners
+from tapd_jax.training.rollout import EnvSnapshot, snapshot_target
 
 __all__ = ["NumericalError", "Runner", "Stopped"]
 
@@ -76,6 +79,7 @@ class Runner:
         self.last_checkpoint: Path | None = None
         self.stop_signal: int | None = None
         self._results: CsvWriter | None = None
+        self._env_checkpoint: tuple[Path, str] | None = None  # (checkpoint, task) with an env item
 
     @classmethod
     def resume(cls, run_dir: str | Path, **kw) -> Runner:
@@ -111,6 +115,8 @@ class Runner:
             else position
         )
         runner.last_checkpoint = path
+        if not complete and meta.get("env_task"):
+            runner._env_checkpoint = (path, meta["env_task"])
         if runner.position.phase_index >= runner.num_phases:
             runner.close()
             raise CheckpointError(
@@ -166,10 +172,13 @@ class Runner:
             self.checkpointer.close()
 
     # ---- hooks the loop calls ----
-    def checkpoint(self, agent: AgentState, position: RunPosition, phase: Phase) -> None:
-        """Every phase boundary and every checkpoint_every env steps. Kept for good: the end of each
-        task visit (or draw), which holds the KB after it and the active column as it was at the end
-        of its progress phase; the others rotate (keep_checkpoints)."""
+    def checkpoint(
+        self, agent: AgentState, position: RunPosition, phase: Phase, env: EnvSnapshot | None = None
+    ) -> None:
+        """Every phase boundary and every checkpoint_every env steps (inside a phase on JAX-native
+        envs, with their snapshot `env`). Kept for good: the end of each task visit (or draw),
+        which holds the KB after it and the active column as it was at the end of its progress
+        phase; the others rotate (keep_checkpoints)."""
         if self.checkpointer is None:
             return
         meta: dict[str, Any] = {
@@ -179,6 +188,8 @@ class Runner:
             "progressive_columns": len(agent.columns),
             "schedule": _schedule_json(self.schedule),
         }
+        if env is not None:
+            meta["env_task"] = phase.task
         index = position.phase_index
         following = self.schedule[index + 1] if index + 1 < self.num_phases else None
         visit_ends = following is None or (following.task, following.visit, following.agnostic) != (
@@ -188,8 +199,17 @@ class Runner:
         )
         permanent = position.phase_complete and visit_ends
         self.last_checkpoint = self.checkpointer.save(
-            position.env_step, agent, meta, permanent=permanent
+            position.env_step, agent, meta, permanent=permanent, env=env
         )
+
+    def resumed_env(self, task: str) -> EnvSnapshot | None:
+        """The env snapshot of the checkpoint this run resumed from inside a phase on `task`, once
+        (the phase that resumes takes it); None where it holds none."""
+        if self._env_checkpoint is None or self._env_checkpoint[1] != task:
+            return None
+        path, _ = self._env_checkpoint
+        self._env_checkpoint = None
+        return ckpt_lib.restore_env(path, snapshot_target(self.cfg, task))
 
     def request_stop(self, signum: int) -> None:
         """Finish the current update, checkpoint, and raise Stopped (called from a signal
