@@ -118,6 +118,33 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
     assert out["compress"]["ratio_to_torch"] == 350.0 / 100.0  # against the loop with laterals
 
 
+def test_bench_unfused_ratios_are_of_medians_of_the_same_repeats(monkeypatch):
+    """With unfused, every repeat also times the phases through the unfused loop (the config's
+    fused false); "x unfused" divides the medians (the Fisher's: its seconds, the other way
+    round), and progress is also given against the fused reference."""
+    from tapd_jax.tools import fused_reference
+
+    fused = iter([{"progress": 900.0, "fisher": 1.0}, {"progress": 1100.0, "fisher": 2.0}])
+    loop = iter([{"progress": 500.0, "fisher": 4.0}, {"progress": 300.0, "fisher": 2.0}])
+    monkeypatch.setattr(
+        measure, "_timed_phases", lambda cfg, schedule: next(fused if cfg.fused else loop)
+    )
+    monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda game, steps: 2000.0)
+    monkeypatch.setattr(measure, "flops_per_env_step", lambda cfg, game, *, laterals: {"total": 1})
+    out = measure.run_bench(
+        "MinAtar/Breakout",
+        320,
+        ("progress", "fisher", measure.REFERENCE_MEASURE),
+        bench_setup.bench_config("MinAtar/Breakout"),
+        repeats=2,
+        unfused=True,
+    )["results"]
+    assert out["progress_unfused"]["runs"] == [500.0, 300.0]
+    assert out["progress"]["ratio_to_unfused"] == 1000.0 / 400.0
+    assert out["fisher"]["ratio_to_unfused"] == 3.0 / 1.5
+    assert out["progress"]["ratio_to_reference"] == 1000.0 / 2000.0
+
+
 def _jax_params(torch_column) -> dict:
     """A `torch_baseline` column's parameters as `networks.Column`'s tree: conv kernels OIHW ->
     HWIO, linear weights transposed, the hidden layer's inputs from PyTorch's (C, H, W) flattening

@@ -21,12 +21,12 @@ from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment.config import load
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.training import checkpoint as ckpt_lib
-from tapd_jax.training.chunks import run_chunk
+from tapd_jax.training.chunks import chunk_length, run_chunk
 from tapd_jax.training.learners import RunSteps
 from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_rollouts
 from tapd_jax.training.phases import PHASE_KINDS
-from tapd_jax.training.rollout import DeviceCollector, jax_env, snapshot_target
+from tapd_jax.training.rollout import DeviceCollector, jax_env, make_collector, snapshot_target
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
@@ -117,6 +117,7 @@ class ToyLearner:
     and the truncated episodes' bootstrap values (V: the frame's sum) as a metric."""
 
     checkpoints_mid_phase = True
+    fuses = True
 
     def value(self, carry, obs):
         return obs.reshape(obs.shape[0], -1).sum(-1).astype(jnp.float32)
@@ -226,6 +227,20 @@ def test_the_unfused_loop_logs_what_the_fused_one_does(tmp_path):
     assert all(float(r[2]) != 0 for r in rows[True])  # truncations were bootstrapped
 
 
+def test_what_fuses(run_steps):
+    """log_every updates a chunk on JAX-native envs for a learner that fuses; one on host envs, with
+    fused false, and for the Fisher (a few rollouts a phase: compiling a fused program per game
+    costs more than it saves)."""
+    device = DeviceCollector(jax_env(CFG, TASK), 0, CFG.num_steps)
+    host = make_collector(dataclasses.replace(CFG, minatar_source="host"), TASK, 0)
+    fisher = PHASE_KINDS["fisher"](run_steps)
+    assert chunk_length(CFG, device, ToyLearner()) == CFG.log_every == 4
+    assert chunk_length(dataclasses.replace(CFG, fused=False), device, ToyLearner()) == 1
+    assert chunk_length(CFG, host, ToyLearner()) == 1
+    assert chunk_length(CFG, device, fisher) == 1
+    host.close()
+
+
 def test_an_env_snapshot_survives_a_checkpoint(tmp_path):
     collector = DeviceCollector(jax_env(TOY_CFG, TASK), 5, CFG.num_steps)
     collector.collect(ToyLearner().act, None, toy_carry())
@@ -239,8 +254,10 @@ def test_an_env_snapshot_survives_a_checkpoint(tmp_path):
 
 # ---- end to end: a run killed inside a phase and resumed prints the same results ----
 
+# Progressive Nets' one column on Breakout, then its evaluation: the chunk program is the one the
+# progress_column case above compiled (the same config), so the compilation cache holds it
 ARGS = [
-    *("--config", TINY, "--method", "a2c", "--tasks", TASK, "--num-visits", "1"),
+    *("--config", TINY, "--method", "progressive-nets", "--tasks", TASK, "--num-visits", "1"),
     *("--minatar-source", "auto", "--log-every", "4", "--num-env-steps-progress", "2000"),
     *("--checkpoint-every", "400", "--no-progress"),
 ]

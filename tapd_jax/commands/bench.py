@@ -9,6 +9,9 @@ Peak memory is the process's peak resident set over all measurements, paper-conf
 For progress (with and without laterals) it also gives the arithmetic of one env step as XLA
 compiles it (MFLOP/step) and the rate the measured speed is (GFLOP/s): a speed target divided by
 the measured one, times that rate, is what the target asks of the machine.
+On a JAX-native MinAtar game every phase is timed twice in each repeat: fused (log_every updates
+a jitted call, how a run trains there) and through the unfused loop (`<measure>_unfused`, one
+call a rollout and one an update); "x unfused" is the ratio (`--no-unfused` skips the loop).
 """
 
 from __future__ import annotations
@@ -70,6 +73,11 @@ def _parser() -> argparse.ArgumentParser:
         "cycles (tapd_jax/tools/fused_reference.py, no laterals), in each repeat: the bound of "
         "restructuring the learner",
     )
+    p.add_argument(
+        "--no-unfused",
+        action="store_true",
+        help="JAX-native MinAtar games: do not also time the phases through the unfused loop",
+    )
     p.add_argument("--json", help="also write the results here")
     return p
 
@@ -96,17 +104,18 @@ def _print_table(args, out: dict) -> None:
         f"jax on {out['jax_devices']}"
         + (f", median of {args.repeats} runs" if args.repeats > 1 else "")
     )
-    heads = (("env steps/s", 14), ("x emulator", 12), ("x torch", 10), ("seconds", 10),
-             ("MFLOP/step", 12), ("GFLOP/s", 10))  # fmt: skip
-    print(f"{'measure':<24}" + "".join(f"{h:>{w}}" for h, w in heads))
+    heads = (("env steps/s", 14), ("x emulator", 12), ("x torch", 10), ("x unfused", 11),
+             ("x reference", 13), ("seconds", 10), ("MFLOP/step", 12), ("GFLOP/s", 10))  # fmt: skip
+    print(f"{'measure':<26}" + "".join(f"{h:>{w}}" for h, w in heads))
     cells = (("env_steps_per_s", ".0f"), ("ratio_to_emulator", ".2f"), ("ratio_to_torch", ".2f"),
-             ("seconds", ".1f"), ("mflop_per_env_step", ".2f"), ("gflop_per_s", ".1f"))  # fmt: skip
+             ("ratio_to_unfused", ".2f"), ("ratio_to_reference", ".2f"), ("seconds", ".1f"),
+             ("mflop_per_env_step", ".2f"), ("gflop_per_s", ".1f"))  # fmt: skip
     for name, r in out["results"].items():
         row = "".join(
             f"{format(r[k], f) if k in r else '-':>{w}}"
             for (k, f), (_, w) in zip(cells, heads, strict=True)
         )
-        print(f"{name:<24}{row}")
+        print(f"{name:<26}{row}")
     print(f"peak memory {out['peak_rss_gib']:.2f} GiB")
 
 
@@ -124,7 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     from tapd_jax.core import xla_cache
 
     xla_cache.enable()  # the warm-up phases compile; the timed phases never did
-    out = run_bench(args.game, args.steps, only, bench_config(args.game), args.repeats)
+    cfg = bench_config(args.game)
+    unfused = not args.no_unfused and _jax_native(args.game) and cfg.minatar_source == "auto"
+    out = run_bench(args.game, args.steps, only, cfg, args.repeats, unfused=unfused)
     _print_table(args, out)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))

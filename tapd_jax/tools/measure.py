@@ -9,6 +9,7 @@ measurement that many times in one process, and the median is reported.
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import resource
 import tempfile
@@ -32,6 +33,9 @@ TORCH_MEASURES = {"torch_progress": False, "torch_progress_laterals": True}
 REFERENCE_MEASURE = "fused_reference"
 # what each measure is compared with in the "x torch" column (compress: the loop with laterals, as
 # the speed target for compress was set)
+# on JAX-native games every phase is also timed through the unfused loop (`fused: false`), under
+# its name with this suffix, and the fused one's "x unfused" ratio is given
+UNFUSED = "_unfused"
 TORCH_REFERENCE = {
     "progress": "torch_progress",
     "progress_laterals": "torch_progress_laterals",
@@ -179,18 +183,33 @@ def _timed_phases(cfg: Config, schedule: list[tuple[Phase, str | None]]) -> dict
     return out
 
 
-def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats: int = 1) -> dict:
+def run_bench(
+    game: str,
+    steps: int,
+    only: tuple[str, ...],
+    cfg: Config,
+    repeats: int = 1,
+    *,
+    unfused: bool = False,
+) -> dict:
     """{"results": {measure: {"env_steps_per_s" or "seconds": median, "runs": [...], ...}}, ...}.
 
     Each repeat is a fresh run (so the first progress phase again reads no KB), compiled in its
-    own warm-up phases; every phase is timed whole, env start included."""
-    runs: dict[str, list[float]] = {name: [] for name in only}
+    own warm-up phases; every phase is timed whole, env start included. `unfused`: each repeat
+    also runs the phases through the unfused loop (measures named <measure>_unfused)."""
     schedule = bench_schedule(game, steps, only, cfg)
+    timed = [name for _, name in schedule if name]
+    runs: dict[str, list[float]] = {name: [] for name in only}
+    runs.update({name + UNFUSED: [] for name in timed if unfused})
     for _ in range(repeats):
         if "emulator" in only:
             runs["emulator"].append(_emulator(cfg, game, steps))
         for name, value in _timed_phases(cfg, schedule).items():
             runs[name].append(value)
+        if unfused:
+            loop_cfg = dataclasses.replace(cfg, fused=False)
+            for name, value in _timed_phases(loop_cfg, schedule).items():
+                runs[name + UNFUSED].append(value)
         for name, laterals in TORCH_MEASURES.items():
             if name in only:
                 from tapd_jax.tools import torch_baseline
@@ -200,27 +219,8 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
             from tapd_jax.tools import fused_reference
 
             runs[REFERENCE_MEASURE].append(fused_reference.env_steps_per_s(game, steps))
-    results: dict[str, dict] = {}
-    emulator = float(np.median(runs["emulator"])) if "emulator" in runs else None
-    for name, values in runs.items():
-        key = "seconds" if name == "fisher" else "env_steps_per_s"
-        results[name] = {key: float(np.median(values)), "runs": values}
-        if name == "fisher":
-            results[name]["samples"] = fisher_samples(cfg)
-        elif emulator:
-            results[name]["ratio_to_emulator"] = results[name]["env_steps_per_s"] / emulator
-    for name, laterals in FLOP_MEASURES.items():
-        if name in results:
-            per_step = flops_per_env_step(cfg, game, laterals=laterals)["total"]
-            results[name]["mflop_per_env_step"] = per_step / 1e6
-            results[name]["gflop_per_s"] = per_step * results[name]["env_steps_per_s"] / 1e9
-    for name, reference in TORCH_REFERENCE.items():
-        if (
-            name in results and reference in results
-        ):  # medians of the same repeats, so one host state
-            results[name]["ratio_to_torch"] = (
-                results[name]["env_steps_per_s"] / results[reference]["env_steps_per_s"]
-            )
+    results = _medians(runs, cfg)
+    _ratios(results, cfg, game)
     return {
         "game": game,
         "steps": steps,
@@ -233,6 +233,47 @@ def run_bench(game: str, steps: int, only: tuple[str, ...], cfg: Config, repeats
         f"python {platform.python_version()}",
         "jax_devices": _devices(),
     }
+
+
+def _medians(runs: dict[str, list[float]], cfg: Config) -> dict[str, dict]:
+    results: dict[str, dict] = {}
+    for name, values in runs.items():
+        fisher = name.removesuffix(UNFUSED) == "fisher"
+        key = "seconds" if fisher else "env_steps_per_s"
+        results[name] = {key: float(np.median(values)), "runs": values}
+        if fisher:
+            results[name]["samples"] = fisher_samples(cfg)
+    return results
+
+
+def _ratios(results: dict[str, dict], cfg: Config, game: str) -> None:
+    """Each measure's ratios, of medians of the same repeats (so one host state): to the emulator,
+    the PyTorch loop, its own unfused loop, and (progress) the fused reference."""
+    emulator = results.get("emulator", {}).get("env_steps_per_s")
+    for name, r in results.items():
+        if emulator and "env_steps_per_s" in r and name != "emulator":
+            r["ratio_to_emulator"] = r["env_steps_per_s"] / emulator
+        loop = results.get(name + UNFUSED, {})
+        if "env_steps_per_s" in loop:
+            r["ratio_to_unfused"] = r["env_steps_per_s"] / loop["env_steps_per_s"]
+        elif "seconds" in loop:
+            r["ratio_to_unfused"] = loop["seconds"] / r["seconds"]  # a speed-up, as the others
+    if "progress" in results and REFERENCE_MEASURE in results:
+        results["progress"]["ratio_to_reference"] = (
+            results["progress"]["env_steps_per_s"] / results[REFERENCE_MEASURE]["env_steps_per_s"]
+        )
+    for name, laterals in FLOP_MEASURES.items():
+        if name in results:
+            per_step = flops_per_env_step(cfg, game, laterals=laterals)["total"]
+            results[name]["mflop_per_env_step"] = per_step / 1e6
+            results[name]["gflop_per_s"] = per_step * results[name]["env_steps_per_s"] / 1e9
+    for name, reference in TORCH_REFERENCE.items():
+        if (
+            name in results and reference in results
+        ):  # medians of the same repeats, so one host state
+            results[name]["ratio_to_torch"] = (
+                results[name]["env_steps_per_s"] / results[reference]["env_steps_per_s"]
+            )
 
 
 def _cpu_count() -> int:

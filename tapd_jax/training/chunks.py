@@ -43,10 +43,11 @@ class ChunkOut:
     episodes: list[list[Episode]]  # per update, time-major as the collectors list them
 
 
-def chunk_length(cfg, collector: HostCollector | DeviceCollector) -> int:
-    """Updates a chunk holds: log_every where the collector fuses them (so every training-log row
-    ends a chunk), else 1."""
-    return cfg.log_every if isinstance(collector, DeviceCollector) and cfg.fused else 1
+def chunk_length(cfg, collector: HostCollector | DeviceCollector, learner: Learner) -> int:
+    """Updates a chunk holds: log_every where the collector and the learner fuse them (so every
+    training-log row ends a chunk), else 1."""
+    fuses = isinstance(collector, DeviceCollector) and cfg.fused and learner.fuses
+    return cfg.log_every if fuses else 1
 
 
 def run_chunk(

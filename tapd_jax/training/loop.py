@@ -136,7 +136,7 @@ def run_rollouts(
         derive_seed(cfg.seed, position.phase_index, position.phase_steps_done),
         hooks.resumed_env(phase.task) if done else None,
     )
-    length = chunk_length(cfg, collector)
+    length = chunk_length(cfg, collector, learner)
     log = _TrainLog(phase, position, hooks, done * per_update, num_updates * per_update)
     try:
         while done < num_updates:

@@ -16,10 +16,11 @@ running state: the train states it moves, the parameters it reads, the RNG key a
 - `finish(carry, agent, position, phase) -> (agent, position, summary)`: after the last update;
   `summary` (or None) is a row of numbers for the `<label>_estimate` log.
 
-act, value and update are pure functions built from the jitted steps (`core.steps`), so a host
-loop (`training.loop`) and a `lax.scan` over JAX-native envs can drive them alike. Learners know
-nothing of the loop, the runner, logs or files; `checkpoints_mid_phase` False means a stop inside
-the phase abandons it (the resumed run redoes it whole).
+act, value and update are pure functions built from the jitted steps (`core.steps`), so the host
+loop and the fused chunks over JAX-native envs (`training.chunks`: many rollouts and updates in
+one jitted call) drive them alike. Learners know nothing of the loop, the runner, logs or files;
+`checkpoints_mid_phase` False means a stop inside the phase abandons it (the resumed run redoes it
+whole); `fuses` False keeps a kind's phases one call an update on JAX-native envs too.
 """
 
 from tapd_jax.training.learners.active import ActiveCarry, ExploreLearner, ProgressLearner

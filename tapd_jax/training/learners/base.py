@@ -86,6 +86,8 @@ class Learner:
     whose update composes several steps defines `_update` instead, and it is jitted whole."""
 
     checkpoints_mid_phase = True
+    # whether the loop runs log_every updates a jitted call on JAX-native envs (training.chunks)
+    fuses = True
 
     def __init__(self, steps: RunSteps):
         self.steps, self.cfg = steps, steps.cfg

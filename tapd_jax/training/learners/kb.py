@@ -130,6 +130,9 @@ class FisherLearner(Learner):
     |A| is constant."""
 
     checkpoints_mid_phase = False  # samples are not checkpointed: a stopped Fisher phase is redone
+    # a phase is a few rollouts (batch_size_fisher x num_steps_fisher samples): a fused program per
+    # game would take longer to compile than the updates it fuses run (docs/benchmarks.md)
+    fuses = False
 
     def init(self, agent, position, phase) -> FisherCarry:
         kb = agent.kb.params
