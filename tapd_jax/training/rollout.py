@@ -2,7 +2,8 @@
 
 Two collectors, one interface: `HostCollector` steps Python vector envs (ALE, the reference
 MinAtar, gymnasium) from the host; `DeviceCollector` runs a whole rollout of JAX-native envs
-(`jax_envs`) as one jitted `lax.scan`, the learner's act inside it. `make_collector` picks.
+(`envs.gymnax`) as one jitted `lax.scan` (`rollout_scan`), the learner's act inside it, and
+`training.chunks` fuses that scan with updates. `make_collector` picks.
 
 The host owns the envs; the device acts. `collect(act, value, carry)` runs `num_steps` steps of
 `act(carry, obs) -> (actions, carry, extras)` (extras: the KB activations a learner keeps, or
