@@ -26,6 +26,7 @@ def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
                 "emulator,progress,fisher",
                 "--repeats",
                 "2",
+                "--no-unfused",  # the unfused loop's timing and ratios: the test below
                 "--json",
                 str(out),
             ]
