@@ -180,7 +180,7 @@ def test_a_nan_in_the_third_update_of_a_chunk_names_that_update(tmp_path):
         hooks = Hooks(TOY_CFG, tmp_path / str(nan_at))
         with pytest.raises(NumericalError, match="non-finite loss") as e:
             run_rollouts(ToyLearner(), PHASE, toy_carry(nan_at), None, RunPosition(), hooks)
-        assert f"at run env step {(nan_at + 1) * PER_UPDATE};" in str(e.value)
+        assert f"at run env step {nan_at * PER_UPDATE};" in str(e.value)  # where it began
         hooks.logger.close()
 
 

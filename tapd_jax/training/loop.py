@@ -72,10 +72,10 @@ def check_chunk_finite(
     out: ChunkOut, per_update: int, phase: Phase, position: RunPosition, hooks: Hooks
 ) -> None:
     """Every update of a chunk (position: before it); the first with a non-finite number is named
-    by the env step at its end."""
+    by the run's env step where it began, as the unfused loop names one."""
     n = len(out.episodes)
     for i in range(n):
-        at = position.advanced(per_update * (i + 1))
+        at = position.advanced(per_update * i)
         check_finite({k: float(v[i]) for k, v in out.metrics.items()}, phase, at, hooks)
 
 
