@@ -18,6 +18,7 @@ from flax import struct
 
 from tapd_jax.core.state import RunPosition, new_agent
 from tapd_jax.envs.games import run_spec
+from tapd_jax.envs.gymnax import make_jax_env
 from tapd_jax.experiment.config import load
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.training import checkpoint as ckpt_lib
@@ -26,7 +27,7 @@ from tapd_jax.training.learners import RunSteps
 from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_rollouts
 from tapd_jax.training.phases import PHASE_KINDS
-from tapd_jax.training.rollout import DeviceCollector, jax_env, make_collector, snapshot_target
+from tapd_jax.training.rollout import DeviceCollector, make_collector, snapshot_target
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
@@ -78,10 +79,10 @@ def test_a_fused_chunk_does_what_the_loop_does(run_steps, name):
     agent, position = learner.begin(agent, position, phase)
     carry = learner.init(agent, position, phase)
 
-    fused = DeviceCollector(jax_env(CFG, TASK), 7, CFG.num_steps)
+    fused = DeviceCollector(make_jax_env(CFG, TASK), 7, CFG.num_steps)
     fused_carry, out = run_chunk(fused, learner, carry, 3, 4)
 
-    loop = DeviceCollector(jax_env(CFG, TASK), 7, CFG.num_steps)
+    loop = DeviceCollector(make_jax_env(CFG, TASK), 7, CFG.num_steps)
     loop_carry, metrics, episodes = carry, [], []
     for _ in range(3):
         loop_carry, batch, ended = loop.collect(learner.act, learner.value, loop_carry)
@@ -231,7 +232,7 @@ def test_what_fuses(run_steps):
     """log_every updates a chunk on JAX-native envs for a learner that fuses; one on host envs, with
     fused false, and for the Fisher (a few rollouts a phase: compiling a fused program per game
     costs more than it saves)."""
-    device = DeviceCollector(jax_env(CFG, TASK), 0, CFG.num_steps)
+    device = DeviceCollector(make_jax_env(CFG, TASK), 0, CFG.num_steps)
     host = make_collector(dataclasses.replace(CFG, minatar_source="host"), TASK, 0)
     fisher = PHASE_KINDS["fisher"](run_steps)
     assert chunk_length(CFG, device, ToyLearner()) == CFG.log_every == 4
@@ -242,7 +243,7 @@ def test_what_fuses(run_steps):
 
 
 def test_an_env_snapshot_survives_a_checkpoint(tmp_path):
-    collector = DeviceCollector(jax_env(TOY_CFG, TASK), 5, CFG.num_steps)
+    collector = DeviceCollector(make_jax_env(TOY_CFG, TASK), 5, CFG.num_steps)
     collector.collect(ToyLearner().act, None, toy_carry())
     saver = ckpt_lib.Checkpointer(tmp_path)
     path = saver.save(1, {"x": np.zeros(2)}, {}, permanent=False, env=collector.snapshot())

@@ -35,6 +35,14 @@ def is_jax_native(task: str) -> bool:
     return task in GYMNAX_IDS
 
 
+def make_jax_env(cfg, task: str, num_envs: int | None = None) -> JaxMinAtar:
+    """`task`'s JAX-native vector env as a config sets it up: num_envs (default
+    cfg.num_processes) games, the config's sticky actions and episode cut."""
+    return JaxMinAtar(
+        task, num_envs or cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames
+    )
+
+
 @struct.dataclass
 class EnvState:
     inner: Any  # the vmapped gymnax states (with the sticky-action wrapper's last action)

@@ -42,6 +42,12 @@ class ChunkOut:
     metrics: dict[str, np.ndarray]  # per update [n], in order
     episodes: list[list[Episode]]  # per update, time-major as the collectors list them
 
+    def rows(self) -> list[dict[str, float]]:
+        """The metrics of each update, in order, as the numbers a training-log row holds."""
+        return [
+            {k: float(v[i]) for k, v in self.metrics.items()} for i in range(len(self.episodes))
+        ]
+
 
 def chunk_length(cfg, collector: HostCollector | DeviceCollector, learner: Learner) -> int:
     """Updates a chunk holds: log_every where the collector and the learner fuse them (so every
@@ -65,9 +71,8 @@ def run_chunk(
         carry, metrics = learner.update(carry, batch)
         stacked = {k: np.asarray(v)[None] for k, v in jax.device_get(metrics).items()}
         return carry, ChunkOut(stacked, [episodes])
-    env = collector.env
     fn = _chunk_fn(
-        env,
+        collector.env,
         collector.num_steps,
         collector.clip_rewards,
         learner.act,

@@ -32,7 +32,7 @@ import numpy as np
 from tapd_jax.core.state import AgentState
 from tapd_jax.core.steps import A2CSteps, ProgressiveSteps
 from tapd_jax.envs.games import derive_seed
-from tapd_jax.envs.gymnax import JaxMinAtar, is_jax_native
+from tapd_jax.envs.gymnax import JaxMinAtar, is_jax_native, make_jax_env
 from tapd_jax.envs.meta import make_env
 
 
@@ -140,7 +140,7 @@ def evaluate(
         raise ValueError(f"evaluation budget must be positive, got {budget}")
     num_envs = num_envs or cfg.num_processes
     if on_device(cfg, act, task, agent_steps):
-        env = JaxMinAtar(task, num_envs, cfg.sticky_action_prob, cfg.max_episode_frames)
+        env = make_jax_env(cfg, task, num_envs)
         return evaluate_on_device(env, act, math.ceil(agent_steps / num_envs), seed)
     return _evaluate_on_host(cfg, act, task, episodes, agent_steps, num_envs, seed)
 

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from tapd_jax.core.state import AgentState, RunPosition
 from tapd_jax.envs.games import derive_seed
 from tapd_jax.experiment.methods import Phase
-from tapd_jax.training.chunks import ChunkOut, chunk_length, run_chunk
+from tapd_jax.training.chunks import chunk_length, run_chunk
 from tapd_jax.training.evaluation import evaluate
 from tapd_jax.training.learners import Evaluator, Learner, Record
 from tapd_jax.training.logger import RunLogger
@@ -69,14 +69,12 @@ def check_finite(
 
 
 def check_chunk_finite(
-    out: ChunkOut, per_update: int, phase: Phase, position: RunPosition, hooks: Hooks
+    rows: list[dict[str, float]], per_update: int, phase: Phase, position: RunPosition, hooks: Hooks
 ) -> None:
-    """Every update of a chunk (position: before it); the first with a non-finite number is named
-    by the run's env step where it began, as the unfused loop names one."""
-    n = len(out.episodes)
-    for i in range(n):
-        at = position.advanced(per_update * i)
-        check_finite({k: float(v[i]) for k, v in out.metrics.items()}, phase, at, hooks)
+    """Every update's metrics of a chunk (position: before it); the first with a non-finite number
+    is named by the run's env step where it began, as the unfused loop names one."""
+    for i, metrics in enumerate(rows):
+        check_finite(metrics, phase, position.advanced(per_update * i), hooks)
 
 
 def run_phase(
@@ -142,16 +140,13 @@ def run_rollouts(
         while done < num_updates:
             n = min(length - done % length, num_updates - done)
             carry, out = run_chunk(collector, learner, carry, n, length)
-            check_chunk_finite(out, per_update, phase, position, hooks)
-            for i in range(n):
+            rows = out.rows()
+            check_chunk_finite(rows, per_update, phase, position, hooks)
+            for metrics, episodes in zip(rows, out.episodes, strict=True):
                 done += 1
                 position = position.advanced(per_update)
-                log.update(
-                    position,
-                    {k: float(v[i]) for k, v in out.metrics.items()},
-                    out.episodes[i],
-                    last=done % cfg.log_every == 0 or done == num_updates,
-                )
+                last = done % cfg.log_every == 0 or done == num_updates
+                log.update(position, metrics, episodes, last=last)
             if done == num_updates:
                 break
             every = cfg.checkpoint_every

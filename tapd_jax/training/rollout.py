@@ -26,7 +26,7 @@ import numpy as np
 from flax import struct
 
 from tapd_jax.core.batch import Rollout
-from tapd_jax.envs.gymnax import EnvState, JaxMinAtar, is_jax_native
+from tapd_jax.envs.gymnax import EnvState, JaxMinAtar, is_jax_native, make_jax_env
 from tapd_jax.envs.meta import make_env
 
 
@@ -140,7 +140,7 @@ class EnvSnapshot:
 
 def snapshot_target(cfg, task: str) -> EnvSnapshot:
     """A snapshot of the shapes and dtypes a run's collector on `task` holds (a restore target)."""
-    state, obs = _reset_fn(jax_env(cfg, task))(0)
+    state, obs = _reset_fn(make_jax_env(cfg, task))(0)
     return EnvSnapshot(state, obs)
 
 
@@ -210,10 +210,6 @@ def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, v
     return jax.jit(functools.partial(rollout_scan, env, num_steps, clip_rewards, act, value))
 
 
-def jax_env(cfg, task: str) -> JaxMinAtar:
-    return JaxMinAtar(task, cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames)
-
-
 def make_collector(
     cfg, task: str, seed: int, snapshot: EnvSnapshot | None = None
 ) -> HostCollector | DeviceCollector:
@@ -221,7 +217,7 @@ def make_collector(
     `snapshot` where one is given), else the host one."""
     if is_jax_native(task) and cfg.minatar_source == "auto":
         return DeviceCollector(
-            jax_env(cfg, task),
+            make_jax_env(cfg, task),
             seed,
             cfg.num_steps,
             clip_rewards=cfg.clip_rewards,
