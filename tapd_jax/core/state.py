@@ -206,11 +206,10 @@ def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
     )
 
 
-def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
-    """The KB's critic re-initialised (kernel and bias as a fresh column's), its optimiser state
-    for it zeroed; the rest of the KB as it is (agnostic_kb_value: reset)."""
-    key, sub = jax.random.split(agent.key)
-    fresh = new_column_state(cfg, spec, sub, adaptors=False)
+def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState, key: jax.Array) -> AgentState:
+    """The KB's critic re-initialised from `key` (kernel and bias as a fresh column's), its
+    optimiser state for it zeroed; the rest of the KB as it is (agnostic_kb_value: reset)."""
+    fresh = new_column_state(cfg, spec, key, adaptors=False)
 
     def take_critic(path, mine, new):
         return new if "critic" in jax.tree_util.keystr(path) else mine
@@ -221,10 +220,10 @@ def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
             take_critic, agent.kb.opt_state, fresh.opt_state
         ),
     )
-    return agent.replace(kb=kb, key=key)
+    return agent.replace(kb=kb)
 
 
-def reinit_active(cfg, spec: EnvSpec, agent: AgentState) -> AgentState:
-    """New active column, adaptors and optimiser state (every task visit starts so)."""
-    key, sub = jax.random.split(agent.key)
-    return agent.replace(active=new_column_state(cfg, spec, sub), key=key)
+def reinit_active(cfg, spec: EnvSpec, agent: AgentState, key: jax.Array) -> AgentState:
+    """New active column, adaptors and optimiser state, from `key` (every task visit starts
+    so)."""
+    return agent.replace(active=new_column_state(cfg, spec, key))

@@ -20,8 +20,8 @@ import numpy as np
 from tqdm import tqdm
 
 from tapd_jax.core.state import AgentState, RunPosition
-from tapd_jax.envs.games import derive_seed
 from tapd_jax.experiment.methods import Phase
+from tapd_jax.experiment.streams import phase_key, phase_seed
 from tapd_jax.training.chunks import chunk_length, run_chunk
 from tapd_jax.training.evaluation import evaluate
 from tapd_jax.training.learners import Evaluator, Learner, Record
@@ -47,7 +47,7 @@ class Hooks(Protocol):
         self, agent: AgentState, position: RunPosition, phase: Phase, env: EnvSnapshot | None = None
     ) -> None: ...
     # the env snapshot of the checkpoint a run resumed from inside a phase on `task`, once; else
-    # None (host envs, or none saved: the envs start afresh from a seed of the position)
+    # None (host envs, or none saved: the envs start from a seed of the phase and its steps done)
     def resumed_env(self, task: str) -> EnvSnapshot | None: ...
     def stop_requested(self) -> bool: ...
     def stop(self) -> None: ...  # raises the runner's Stopped
@@ -77,6 +77,15 @@ def check_chunk_finite(
         check_finite(metrics, phase, position.advanced(per_update * i), hooks)
 
 
+def begin_phase(
+    learner: Learner, phase: Phase, agent: AgentState, position: RunPosition, seed: int
+) -> tuple[AgentState, RunPosition]:
+    """A phase's start: its actions' key from its own stream (`experiment.streams`), then the
+    learner's begin (a fresh network from the phase's "init" stream, laterals on or off)."""
+    agent = agent.replace(key=phase_key(seed, phase, "act"))
+    return learner.begin(agent, position, phase)
+
+
 def run_phase(
     learner: Learner | Evaluator,
     phase: Phase,
@@ -87,7 +96,7 @@ def run_phase(
     if isinstance(learner, Evaluator):
         return run_evaluation(learner, phase, agent, position, hooks), position
     if position.phase_steps_done == 0:
-        agent, position = learner.begin(agent, position, phase)
+        agent, position = begin_phase(learner, phase, agent, position, hooks.cfg.seed)
         record = learner.begun(agent, phase)
         if record is not None:
             hooks.write_record(record)
@@ -131,7 +140,7 @@ def run_rollouts(
     collector = make_collector(
         cfg,
         phase.task,
-        derive_seed(cfg.seed, position.phase_index, position.phase_steps_done),
+        phase_seed(cfg.seed, phase, "env", position.phase_steps_done),
         hooks.resumed_env(phase.task) if done else None,
     )
     length = chunk_length(cfg, collector, learner)

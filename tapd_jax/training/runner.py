@@ -3,11 +3,11 @@
 It holds the agent, the `RunPosition`, the logs and the checkpointer, and hands the loop its
 hooks (checkpoint, stop, results). Robustness: `Runner.resume` continues a run from its newest
 checkpoint at the exact schedule position (JAX-native envs from the snapshot the checkpoint holds,
-so the run goes on exactly as it would have; host envs are re-created and reset with a seed
-derived from that position: emulator state cannot be saved); `request_stop` (from a signal) ends
-the run at the end of the update (on JAX-native envs: the chunk of updates) running, with a
-checkpoint; a non-finite number raises `NumericalError` (training.loop) before anything bad is
-saved.
+so the run goes on exactly as it would have; host envs are re-created and reset with a seed of
+the phase and the env steps it has done: emulator state cannot be saved); `request_stop` (from a
+signal) ends the run at the end of the update (on JAX-native envs: the chunk of updates) running,
+with a checkpoint; a non-finite number raises `NumericalError` (training.loop) before anything
+bad is saved.
 """
 
 from __future__ import annotations

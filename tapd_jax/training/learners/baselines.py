@@ -12,11 +12,13 @@ from flax import struct
 from tapd_jax.core.batch import Rollout
 from tapd_jax.core.state import (
     TrainState,
+    new_column_state,
     new_progressive_column,
     param_count,
 )
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.experiment.runfiles import COLUMNS
+from tapd_jax.experiment.streams import phase_key
 from tapd_jax.training.learners.base import (
     Learner,
     Record,
@@ -32,7 +34,8 @@ class EWCCarry:
     anchor: Any
     key: jax.Array
     steps_done: jax.Array
-    ewc_possible: jax.Array
+    # static: a Fisher exists (else the plain A2C step, finetune's always, is the one compiled)
+    ewc_possible: bool = struct.field(pytree_node=False)
 
 
 class OnlineEWCLearner(Learner):
@@ -40,6 +43,13 @@ class OnlineEWCLearner(Learner):
     theta*)^2 from the second task on, after ewc_start env steps of the phase."""
 
     def begin(self, agent, position, phase):
+        if phase.visit == 0 and phase.task == self.cfg.tasks[0]:
+            # the one network starts with the first task, from that phase's own stream: the column
+            # every method's first progress phase starts from (common random numbers)
+            key = phase_key(self.cfg.seed, phase, "init")
+            agent = agent.replace(
+                kb=new_column_state(self.cfg, self.steps.spec, key, adaptors=False)
+            )
         return agent, position.replace(laterals=False)
 
     def init(self, agent, position, phase) -> EWCCarry:
@@ -49,7 +59,7 @@ class OnlineEWCLearner(Learner):
             anchor=agent.anchor,
             key=agent.key,
             steps_done=jnp.int32(position.phase_steps_done),
-            ewc_possible=jnp.bool_(position.fishers_done > 0),
+            ewc_possible=position.fishers_done > 0,
         )
 
     def act(self, carry: EWCCarry, obs):
@@ -62,11 +72,17 @@ class OnlineEWCLearner(Learner):
         return self.steps.a2c.value(carry.network.params, None, obs, laterals=False)
 
     def _update(self, carry: EWCCarry, batch: Rollout):
-        on, ewc_lambda = ewc_switch(self.cfg, carry.ewc_possible, carry.steps_done)
+        steps_done = count_env_steps(carry.steps_done, batch)
+        if not carry.ewc_possible:
+            # no Fisher yet (Online EWC's first task; finetune throughout): the plain A2C step, the
+            # very computation of the other methods' progress phases, not one with a zero penalty
+            network, metrics = self.steps.a2c.update(carry.network, None, batch, laterals=False)
+            metrics = {**metrics, "ewc": jnp.float32(0.0), "ewc_on": jnp.float32(0.0)}
+            return carry.replace(network=network, steps_done=steps_done), metrics
+        on, ewc_lambda = ewc_switch(self.cfg, jnp.bool_(True), carry.steps_done)
         network, metrics = self.steps.a2c.update_ewc(
             carry.network, batch, carry.fisher, carry.anchor, ewc_lambda
         )
-        steps_done = count_env_steps(carry.steps_done, batch)
         return carry.replace(network=network, steps_done=steps_done), {
             **metrics,
             "ewc_on": on.astype(jnp.float32),
@@ -93,11 +109,9 @@ class ColumnLearner(Learner):
     def begin(self, agent, position, phase):
         k = self._index(phase)
         if k == len(agent.columns):
-            key, sub = jax.random.split(agent.key)
-            agent = agent.replace(
-                columns=(*agent.columns, new_progressive_column(self.cfg, self.steps.spec, k, sub)),
-                key=key,
-            )
+            key = phase_key(self.cfg.seed, phase, "init")
+            column = new_progressive_column(self.cfg, self.steps.spec, k, key)
+            agent = agent.replace(columns=(*agent.columns, column))
         return agent, position.replace(laterals=False)
 
     def begun(self, agent, phase) -> Record | None:
