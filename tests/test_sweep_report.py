@@ -1,14 +1,13 @@
-"""The sweep report's numbers against hand-computed ones on small made-up run directories."""
+"""The run tables and readers of the reports on small made-up run directories (the comparison's
+metrics and report: tests/test_metrics.py)."""
 
 import csv
-import json
 import math
 
 import pytest
 import yaml
 
 from tapd_jax.analysis import metrics
-from tapd_jax.analysis import sweep_report as sr
 from tapd_jax.analysis.runs import load_run
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
@@ -140,79 +139,6 @@ def test_ci95_is_the_t_interval_of_the_mean():
     mean, half = metrics.ci95([1.0, 2.0, 3.0, float("nan")])  # nan ignored: n = 3, sd 1, t 4.303
     assert mean == 2.0 and half == pytest.approx(4.303 / math.sqrt(3))
     assert metrics.ci95([7.0])[0] == 7.0 and math.isnan(metrics.ci95([7.0])[1])
-
-
-def test_first_visit_retention_and_forgetting_by_hand(tmp_path):
-    run = load_run(pc_run(tmp_path, 0), [])
-    assert metrics.first_visit_scores(run) == {
-        A: 4.0,
-        B: 6.0,
-    }  # the active column on the task it just learned
-    labels, m = metrics.retention_matrix(run, [A, B], RANDOM)
-    assert labels == ["Breakout v1", "SpaceInvaders v1"]
-    # the KB: (score - random) / (first visit - random)
-    assert m[0].tolist() == pytest.approx([(3 - 1) / (4 - 1), (2 - 1) / (4 - 1)])
-    assert m[1].tolist() == pytest.approx([0.5 / 6, 5 / 6])
-    assert metrics.forgetting(run, [A, B]) == {A: 3.0 - 2.0, B: 0.0}
-
-
-def test_auc_and_forward_transfer_by_hand(tmp_path):
-    run = load_run(pc_run(tmp_path, 0), [])
-    # 10 bins of 10 env steps: 0 | carried 0 0 0 | 2 at step 50 | carried 2 2 2 2 | 4 at step 100
-    assert metrics.first_visit_auc(run, A, bins=10) == pytest.approx((0 * 4 + 2 * 5 + 4) / 10)
-    # B's episodes are counted from its own phase's start (env step 120): one at step 10 of it
-    assert metrics.first_visit_auc(run, B, bins=10) == pytest.approx(3.0)
-    assert metrics.forward_transfer(1.4, 1.0, 0.5) == pytest.approx((1.4 - 0.5) / (1.0 - 0.5) - 1)
-    assert math.isnan(metrics.forward_transfer(1.4, 0.5, 0.5))  # from scratch no better than random
-
-
-def test_sweep_report_tables(tmp_path):
-    sweep = tmp_path / "sweep"
-    (sweep / "runs").mkdir(parents=True)
-    (sweep / "sweep.json").write_text("{}")
-    pc_run(sweep / "runs", 0, first_a=4.0)
-    pc_run(sweep / "runs", 1, first_a=6.0)
-    make_run(
-        sweep / "runs",
-        "a2c_s0",
-        "a2c",
-        0,
-        {},
-        [(0, 10, A, 2.0), (1, 110, B, 3.0)],
-        wall=(30.0, 30.0),
-    )
-    unfinished = make_run(
-        sweep / "runs",
-        "pc_s2",
-        "progress-compress",
-        2,
-        {  # stopped after A: first visit only
-            (3, A): {("active", A): 5.0, ("active", B): 1.0, ("kb", A): 0.0, ("kb", B): 0.5}
-        },
-        [],
-        wall=(30.0, 30.0, 0, 0),
-    )
-    random = tmp_path / "random.json"
-    random.write_text(json.dumps({"results": [{"game": A, "mean": 1.0}, {"game": B, "mean": 0.0}]}))
-    md = sr.build_sweep_report(sweep, random).read_text()
-    assert "4 runs (3 finished)" in md and "progress-compress (3 seeds, 2 finished)" in md
-    # first visit: A over seeds 4, 6 and the unfinished run's 5; B 6 and 6 (the unfinished run has
-    # none)
-    assert "| progress-compress | 5.00 ± 2.48 | 6.00 ± 0.00 |" in md
-    # and it is in no other table: the rest equals the two finished seeds
-    assert unfinished.exists()
-    # retention of A after A: seed 0 (3 - 1) / (4 - 1), seed 1 (3 - 1) / (6 - 1): mean 0.53
-    assert "| MinAtar/Breakout | 0.53 | 0.27 |" in md
-    # forgetting of A: seed 0 3 - 2 = 1, seed 1 the same (the KB's scores do not depend on first_a)
-    assert "| progress-compress | 1.00 ± 0.00 | 0.00 ± 0.00 |" in md
-    # transfer of A over 20 bins of 5 steps: bin 0 before any episode (left out), 0 in bins 1-8,
-    # 2 in 9-18, 4 in 19: AUC 24/19, against a2c's constant 2.0, random 1:
-    # (24/19 - 1) / (2 - 1) - 1 = -0.74
-    assert "| progress-compress | -0.74 ± 0.00 |" in md
-    assert (sweep / "report" / "first_visit_curves.png").exists() and (
-        sweep / "report" / "report.md"
-    ).exists()
-    assert "| progress-compress | 2.0 ± 0.0 | 2 |" in md  # wall time: 120 s per run
 
 
 def test_results_table_of_a_run(tmp_path):

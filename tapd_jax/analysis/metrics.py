@@ -1,9 +1,11 @@
-"""The comparison's numbers, per run: first-visit scores, the keeper network's evaluations,
-retention, forgetting, the first-visit AUC and forward transfer; and over runs, the mean with its
-95% interval. A number that cannot be computed is nan."""
+"""The continual-learning metrics of one run, each a formula of docs/metrics.md: scores normalised
+against fixed per-game references, first-visit scores, per-switch retention, the average
+performance (ACC) after each visit, forgetting, the KB's fidelity to the active column, the
+first-visit AUC and forward transfer. A number that cannot be computed is nan."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import defaultdict
 
@@ -26,7 +28,7 @@ _T975 = [
 
 def ci95(xs) -> tuple[float, float]:
     """(mean, half-width of the 95% t interval) of the finite values; half-width nan for fewer
-    than 2."""
+    than 2 (the figures' bands)."""
     a = np.array([x for x in xs if x is not None and math.isfinite(x)], float)
     if a.size == 0:
         return float("nan"), float("nan")
@@ -36,73 +38,163 @@ def ci95(xs) -> tuple[float, float]:
     return float(a.mean()), float(t * a.std(ddof=1) / math.sqrt(a.size))
 
 
+@dataclasses.dataclass(frozen=True)
+class Normaliser:
+    """n(task, s) = (s - random[task]) / (reference[task] - random[task]): 0 is the random
+    policy, 1 the from-scratch A2C of the task's budget; nan where either end is missing or the
+    reference is no better than random."""
+
+    random: dict[str, float]
+    reference: dict[str, float]
+
+    def __call__(self, task: str, score: float) -> float:
+        low, high = self.random.get(task), self.reference.get(task)
+        if low is None or high is None or high - low <= 1e-9 or not math.isfinite(score):
+            return float("nan")
+        return (score - low) / (high - low)
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """One end-of-visit evaluation of one network: raw scores on every task it was scored on."""
+
+    after_task: str
+    visit: int
+    scores: dict[str, float]
+
+
+def evaluations(run: Run, network: str) -> list[Evaluation]:
+    """Every evaluation of `network` (a results.csv network name), in the run's order."""
+    out: dict[int, Evaluation] = {}
+    for r in run.tables["results"]:
+        if r["network"] == network:
+            key = int(r["phase_index"])
+            out.setdefault(key, Evaluation(r["after_task"], int(r["visit"]), {}))
+            out[key].scores[r["eval_task"]] = to_float(r["score"])
+    return [out[k] for k in sorted(out)]
+
+
 def learner_network(run: Run) -> str:
     """The results.csv network that learned the task just visited (its method declares it)."""
     return method_of(run.cfg).learner
 
 
 def keeper_network(run: Run) -> str:
-    """The results.csv network that keeps every task (its method declares it: the KB, or
-    Progressive Nets' columns as `active` rows; "" for none)."""
+    """The results.csv network that keeps every task (the KB; Progressive Nets' columns as
+    `active` rows; "" for none: plain A2C)."""
     return method_of(run.cfg).keeper
 
 
-def first_visit_scores(run: Run) -> dict[str, float]:
-    net = learner_network(run)
+def normalised(evals: list[Evaluation], norm: Normaliser) -> list[dict[str, float]]:
+    return [{t: norm(t, s) for t, s in e.scores.items()} for e in evals]
+
+
+def raw_first_visit(run: Run) -> dict[str, float]:
+    """task -> the learner's raw score on the task at the end of its first visit."""
     return {
-        r["eval_task"]: to_float(r["score"])
-        for r in run.tables["results"]
-        if r["network"] == net and r["after_task"] == r["eval_task"] and int(r["visit"]) == 0
+        e.after_task: e.scores[e.after_task]
+        for e in evaluations(run, learner_network(run))
+        if e.visit == 0 and e.after_task in e.scores
     }
 
 
-def evaluations(run: Run, network: str) -> list[tuple[str, int, dict[str, float]]]:
-    """[(after_task, visit, {eval_task: score})] of one network, in the order the run evaluated."""
-    out: dict[int, tuple[str, int, dict[str, float]]] = {}
-    for r in run.tables["results"]:
-        if r["network"] == network:
-            key = int(r["phase_index"])
-            out.setdefault(key, (r["after_task"], int(r["visit"]), {}))[2][r["eval_task"]] = (
-                to_float(r["score"])
-            )
-    return [out[k] for k in sorted(out)]
+def first_visit(run: Run, norm: Normaliser) -> dict[str, float]:
+    """task -> n(the learner's score on the task at the end of its first visit)."""
+    return {t: norm(t, s) for t, s in raw_first_visit(run).items()}
 
 
-def retention_matrix(
-    run: Run, tasks: list[str], random: dict[str, float]
-) -> tuple[list[str], np.ndarray]:
-    """(column labels "task vN", [tasks, evaluations]) of the keeper's normalised scores; nan where
-    the task was not evaluated, or its first visit was no better than random."""
-    first = first_visit_scores(run)
-    evals = evaluations(run, keeper_network(run))
-    labels = [f"{t.split('/')[-1]} v{v + 1}" for t, v, _ in evals]
-    m = np.full((len(tasks), len(evals)), np.nan)
-    for j, (_, _, scores) in enumerate(evals):
-        for i, task in enumerate(tasks):
-            low, high = random.get(task, 0.0), first.get(task, float("nan"))
-            if task in scores and math.isfinite(high) and high - low > 1e-9:
-                m[i, j] = (scores[task] - low) / (high - low)
-    return labels, m
+@dataclasses.dataclass(frozen=True)
+class Switch:
+    """The keeper on `task` before and after a visit to another task (normalised scores)."""
+
+    task: str
+    index: int  # 0: the first switch away from the task after its first visit, 1: the next, ...
+    visited: str  # the other task visited
+    visit: int  # that visit (0-based)
+    before: float
+    after: float
+
+    @property
+    def difference(self) -> float:
+        return self.after - self.before
 
 
-def forgetting(run: Run, tasks: list[str]) -> dict[str, float]:
-    """task -> best keeper score from the end of the task's first visit on, minus the final one."""
-    evals = evaluations(run, keeper_network(run))
+def switches(run: Run, norm: Normaliser) -> list[Switch]:
+    """Every switch of the keeper's evaluations: evaluation j after a visit to task B, and each
+    task A != B trained before it, with n(A) at evaluation j-1 (before) and at j (after)."""
+    keeper = keeper_network(run)
+    if not keeper:
+        return []
+    evals = evaluations(run, keeper)
+    scores = normalised(evals, norm)
+    trained: list[str] = []
+    count: dict[str, int] = defaultdict(int)
+    out = []
+    for j, e in enumerate(evals):
+        for task in trained if j else []:
+            if task != e.after_task and task in scores[j] and task in scores[j - 1]:
+                before, after = scores[j - 1][task], scores[j][task]
+                out.append(Switch(task, count[task], e.after_task, e.visit, before, after))
+                count[task] += 1
+        trained += [e.after_task] if e.after_task not in trained else []
+    return out
+
+
+def first_switch_retention(run: Run, norm: Normaliser) -> float:
+    """The mean over tasks of the difference at each task's first switch (after one visit to each
+    task, where every method has had the same steps on the earlier tasks); nan: no switch."""
+    first = [s.difference for s in switches(run, norm) if s.index == 0 and s.visit == 0]
+    return float(np.mean(first)) if first else float("nan")
+
+
+def acc(run: Run, network: str, norm: Normaliser) -> list[tuple[str, int, float]]:
+    """[(after_task, visit, ACC)]: after each visit, the mean of n over the tasks visited so far
+    (the last entry: over every task)."""
+    out, seen = [], []
+    evals = evaluations(run, network)
+    for e, n in zip(evals, normalised(evals, norm), strict=True):
+        seen += [e.after_task] if e.after_task not in seen else []
+        values = [n.get(t, float("nan")) for t in seen]
+        out.append((e.after_task, e.visit, float(np.mean(values))))
+    return out
+
+
+def forgetting(run: Run, norm: Normaliser) -> dict[str, float]:
+    """task -> max over the keeper's evaluations from the task's first visit up to the one before
+    the last of n(task), minus n(task) at the last; every task but the one visited last."""
+    evals = evaluations(run, keeper_network(run)) if keeper_network(run) else []
+    if len(evals) < 2:
+        return {}
+    scores = normalised(evals, norm)
     out = {}
-    for task in tasks:
-        start = next((j for j, (t, v, _) in enumerate(evals) if t == task and v == 0), None)
-        seen = (
-            [s[task] for _, _, s in evals[start:] if task in s and math.isfinite(s[task])]
-            if start is not None
-            else []
-        )
-        if seen and task in evals[-1][2] and math.isfinite(evals[-1][2][task]):
-            out[task] = max(seen) - evals[-1][2][task]
+    for task in dict.fromkeys(e.after_task for e in evals):
+        if task == evals[-1].after_task:
+            continue
+        start = next(j for j, e in enumerate(evals) if e.after_task == task)
+        earlier = [s[task] for s in scores[start:-1] if task in s]
+        if earlier and task in scores[-1]:
+            out[task] = max(earlier) - scores[-1][task]
+    return out
+
+
+def kb_fidelity(run: Run, norm: Normaliser) -> list[tuple[str, int, float, float]]:
+    """[(task, visit, n(KB), n(active))] on the task just visited, at each visit's end, for the
+    methods whose keeper is a KB distinct from the learner (P&C, TAPD); [] for the others."""
+    keeper, learner = keeper_network(run), learner_network(run)
+    if not keeper or keeper == learner:
+        return []
+    active = {(e.after_task, e.visit): e for e in evaluations(run, learner)}
+    out = []
+    for e in evaluations(run, keeper):
+        a = active.get((e.after_task, e.visit))
+        if a is not None and e.after_task in e.scores and e.after_task in a.scores:
+            t = e.after_task
+            out.append((t, e.visit, norm(t, e.scores[t]), norm(t, a.scores[t])))
     return out
 
 
 def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
-    """Mean over `bins` equal bins of the first-visit progress phase of the mean score of the
+    """Mean over `bins` equal bins of the first-visit progress phase of the mean raw score of the
     episodes ending in each bin (empty bins carry the previous one forward; nan before the first
     episode)."""
     starts = phase_starts(run)
@@ -121,17 +213,31 @@ def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
     return float(np.nanmean(curve)) if np.isfinite(curve).any() else float("nan")
 
 
-def forward_transfer(auc: float, auc_scratch: float, random: float) -> float:
-    """(AUC - random) / (AUC_scratch - random) - 1; nan when from-scratch A2C was no better than
-    random."""
-    if not (math.isfinite(auc) and math.isfinite(auc_scratch)) or auc_scratch - random <= 1e-9:
-        return float("nan")
-    return (auc - random) / (auc_scratch - random) - 1.0
+def forward_transfer(run: Run, scratch: Run, norm: Normaliser) -> dict[str, float]:
+    """task -> n(first-visit AUC) - n(first-visit AUC of from-scratch A2C at the same seed): 0
+    learns as fast as from scratch, > 0 faster (in units of the reference's gain over random)."""
+    tasks = dict.fromkeys(run.cfg.tasks)
+    return {
+        t: norm(t, first_visit_auc(run, t)) - norm(t, first_visit_auc(scratch, t)) for t in tasks
+    }
+
+
+def bin_means(xs: np.ndarray, ys: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Mean of ys in each grid bin, carried forward over empty bins."""
+    out = np.full(len(grid) - 1, np.nan)
+    idx = np.digitize(xs, grid) - 1
+    for b in range(len(grid) - 1):
+        sel = ys[idx == b]
+        if sel.size:
+            out[b] = sel.mean()
+        elif b > 0:
+            out[b] = out[b - 1]
+    return out
 
 
 def active_scores(runs: list[Run]) -> dict[str, dict[tuple[int, str], list[float]]]:
-    """method label -> (visit, task) -> per-seed score of the network that learned the task, on it
-    (the active column; Online EWC's and finetune's one network, evaluated as the KB)."""
+    """method label -> (visit, task) -> per-seed raw score of the network that learned the task,
+    on it (the active column; Online EWC's and finetune's one network, evaluated as the KB)."""
     out: dict[str, dict[tuple[int, str], list[float]]] = defaultdict(lambda: defaultdict(list))
     for run in runs:
         learner = learner_network(run)
@@ -146,37 +252,19 @@ def mean_finite(xs: list[float]) -> float:
     return float(np.mean(xs)) if xs else float("nan")
 
 
-def normalised(
-    scores, tasks: list[str], visits: int, random: dict[str, float]
+def normalised_means(
+    scores: dict[str, dict[tuple[int, str], list[float]]],
+    tasks: list[str],
+    visits: int,
+    norm: Normaliser,
 ) -> dict[str, np.ndarray]:
-    """method -> [visits, tasks] of (score - random) / (best compared score - random)."""
-    means = {
+    """method -> [visits, tasks] of n(mean raw score over seeds) (`active_scores`' scores)."""
+    return {
         m: np.array(
-            [[mean_finite(scores[m].get((v, t), [])) for t in tasks] for v in range(visits)]
+            [
+                [norm(t, mean_finite(scores[m].get((v, t), []))) for t in tasks]
+                for v in range(visits)
+            ]
         )
         for m in scores
     }
-    out = {}
-    for m, a in means.items():
-        norm = np.full_like(a, np.nan)
-        for j, t in enumerate(tasks):
-            column = np.concatenate([b[:, j] for b in means.values()])
-            best = float(np.nanmax(column)) if not np.all(np.isnan(column)) else float("nan")
-            low = random.get(t, 0.0)
-            if not math.isnan(best) and best != low:
-                norm[:, j] = (a[:, j] - low) / (best - low)
-        out[m] = norm
-    return out
-
-
-def bin_means(xs: np.ndarray, ys: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    """Mean of ys in each grid bin, carried forward over empty bins."""
-    out = np.full(len(grid) - 1, np.nan)
-    idx = np.digitize(xs, grid) - 1
-    for b in range(len(grid) - 1):
-        sel = ys[idx == b]
-        if sel.size:
-            out[b] = sel.mean()
-        elif b > 0:
-            out[b] = out[b - 1]
-    return out

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from tapd_jax.analysis.figures import agnostic_figure, learning_curves, transfer_figure
-from tapd_jax.analysis.metrics import active_scores, normalised
-from tapd_jax.analysis.runs import load_runs, random_scores
+from tapd_jax.analysis.metrics import Normaliser, active_scores, normalised_means
+from tapd_jax.analysis.runs import load_runs, random_scores, reference_scores
 from tapd_jax.analysis.tables import cell, compute_table, kb_table, transfer_table
 
 
@@ -26,17 +26,17 @@ def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = Non
     out.mkdir(parents=True, exist_ok=True)
     problems: list[str] = []
     runs = load_runs(run_dirs, problems)
-    random = random_scores(runs, random_json, problems)
+    norm = Normaliser(random_scores(runs, random_json, problems), reference_scores(runs, problems))
     tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
     visits = max((r.cfg.num_visits for r in runs), default=1)
     scores = active_scores(runs)
-    missing_random = [t for t in tasks if t not in random]
+    missing_random = [t for t in tasks if t not in norm.random]
     if missing_random and scores:
         problems.append(
             f"no random-policy score for {', '.join(missing_random)} "
-            "(`bin/evaluate --checkpoint RUN --random`): normalised with random = 0 there"
+            "(`bin/evaluate --checkpoint RUN --random`): no normalised score there"
         )
-    norm = normalised(scores, tasks, visits, random) if scores else {}
+    norm_means = normalised_means(scores, tasks, visits, norm) if scores else {}
     md = ["# tapd_jax report", "", "Runs:", ""]
     md += [
         f"- `{r.path}`: {r.method}, seed {r.cfg.seed}, tasks {', '.join(r.cfg.tasks)}, "
@@ -46,13 +46,13 @@ def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = Non
     md += _transfer_section(scores, tasks, visits)
     figures = (
         ("Learning curves", learning_curves(runs, tasks, out, problems)),
-        ("Forward transfer", transfer_figure(norm, tasks, out)),
+        ("Forward transfer", transfer_figure(norm_means, tasks, out)),
         ("Task-agnostic phase", agnostic_figure(runs, out)),
     )
     for name, path in figures:
         if path is not None:
             md += [f"## {name}", "", f"![{name}]({path.name})", ""]
-    md += _normalised_section(norm, tasks)
+    md += _normalised_section(norm_means, tasks)
     for run in runs:
         table = kb_table(run, tasks)
         if table:
@@ -80,7 +80,8 @@ def _transfer_section(scores, tasks: list[str], visits: int) -> list[str]:
         return md + ["(no results.csv rows in any run)", ""]
     return md + [
         "Raw score of the active column on the task it has just learned, at the end of the visit "
-        "(greedy, eval_steps agent steps); mean over seeds (± std where several); "
+        "(greedy, eval_steps agent steps); mean over seeds (± the sample standard deviation "
+        "over seeds, n - 1 in its denominator, where several); "
         "↑/↓ against the previous visit; best per task in bold; "
         "- where no episode completed or the run has no such visit.",
         "",
@@ -93,7 +94,8 @@ def _normalised_section(norm: dict[str, np.ndarray], tasks: list[str]) -> list[s
     if not norm:
         return []
     md = ["## Normalised scores", "",
-          "(score - random) / (best compared score - random), mean over visits:", "",
+          "(score - random) / (reference - random), the config's reference_scores (from-scratch "
+          "A2C at the task's budget), mean over visits:", "",
           "| method | " + " | ".join(tasks) + " | mean |",
           "|---|" + "---|" * (len(tasks) + 1)]  # fmt: skip
     for m, a in sorted(norm.items()):

@@ -127,7 +127,8 @@ def phase_starts(run: Run) -> dict[int, int]:
 
 
 def load_random(path: Path | None = None) -> dict[str, float]:
-    path = RANDOM_SCORES if path is None else path
+    """game -> random-policy score of a `bin/evaluate --random` JSON (default: the package's)."""
+    path = RANDOM_SCORES if path is None else Path(path)
     if not path.exists():
         return {}
     return {r["game"]: float(r["mean"]) for r in json.loads(path.read_text())["results"]}
@@ -151,15 +152,64 @@ def load_runs(run_dirs: list[Path], problems: list[str]) -> list[Run]:
 
 
 def random_scores(runs: list[Run], path: Path | None, problems: list[str]) -> dict[str, float]:
-    """game -> random-policy score: the runs' own evaluations, then the JSON at `path` if given."""
-    random: dict[str, float] = {}
-    for run in runs:
-        random.update(run.random)
-    if path is not None:
+    """game -> random-policy score: the JSON at `path` (`--random`, else the package's
+    random_scores.json), one fixed number a game for every run; a run's own evaluations
+    (`bin/evaluate --random` into its evaluations/) only for games the JSON lacks."""
+    fixed: dict[str, float] = {}
+    if path is not None and not Path(path).is_file():
+        problems.append(f"`{path}`: no such random-policy scores file")
+    elif path is not None or RANDOM_SCORES.exists():
         try:
-            random.update(
-                {r["game"]: r["mean"] for r in json.loads(Path(path).read_text())["results"]}
+            fixed = load_random(path)
+        except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+            where = path or RANDOM_SCORES
+            problems.append(f"`{where}`: unreadable random-policy scores ({type(e).__name__})")
+    own: dict[str, float] = {}
+    for run in runs:
+        own.update(run.random)
+    return {**own, **fixed}
+
+
+def reference_scores(runs: list[Run], problems: list[str]) -> dict[str, float]:
+    """game -> the from-scratch reference score the runs' configs record (`reference_scores`);
+    where runs disagree, the first run's, and a line in `problems`."""
+    seen: dict[str, dict[float, list[str]]] = {}
+    for run in runs:
+        for task, ref in zip(run.cfg.tasks, run.cfg.reference_scores, strict=False):
+            seen.setdefault(task, {}).setdefault(ref, []).append(run.path.name)
+    out = {}
+    for task, values in seen.items():
+        out[task] = next(iter(values))
+        if len(values) > 1:
+            which = "; ".join(f"{v:g} ({', '.join(names)})" for v, names in values.items())
+            problems.append(
+                f"the runs record different reference scores for {task}: {which}; "
+                f"normalised with {out[task]:g}"
             )
-        except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
-            problems.append(f"`{path}`: unreadable random-policy scores ({type(e).__name__})")
-    return random
+    tasks = dict.fromkeys(t for r in runs for t in r.cfg.tasks)
+    missing = [t for t in tasks if t not in out]
+    if missing and runs:
+        problems.append(
+            f"no reference score for {', '.join(missing)} in the runs' configs (config key "
+            "reference_scores): no normalised metric there, raw scores only"
+        )
+    return out
+
+
+def config_mismatches(runs: list[Run], axes: set[str]) -> list[str]:
+    """One line per config key, outside `axes` and the keys that name a method, on which the runs
+    differ (a comparison of them is then not like with like)."""
+    allowed = set(axes) | {"seed", "method", "variation", "agnostic_phase"}
+    allowed |= {k for m in methods_lib.METHODS.values() for k in m.label_keys}
+    configs = {r.path.name: r.cfg.to_dict() for r in runs}
+    lines = []
+    for key in sorted(config_lib.FIELDS):
+        values: dict[str, list[str]] = {}
+        for name, c in configs.items():
+            values.setdefault(repr(c[key]), []).append(name)
+        if key not in allowed and len(values) > 1:
+            which = "; ".join(f"{v} ({', '.join(n[:3])}{'...' if len(n) > 3 else ''})"
+                              for v, n in values.items())  # fmt: skip
+            lines.append(f"the runs differ in config key `{key}`, not an axis of the comparison: "
+                         f"{which}")  # fmt: skip
+    return lines

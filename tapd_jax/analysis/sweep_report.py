@@ -1,186 +1,273 @@
-"""The report over a sweep (`bin/sweep`, or `bin/report SWEEP_DIR`): the comparison's numbers over
-seeds.
+"""The report over a sweep (`bin/sweep`, or `bin/report SWEEP_DIR`): the comparison over seeds.
 
-Writes <sweep>/report/sweep.md (and, beside it, `bin/report`'s report.md over the same runs) with:
-- first visit: each method's score on each task at the end of its first visit (the network that
-  learned it: the active column, Online EWC's and finetune's one network, Progressive Nets' column),
-  mean and 95% confidence interval over seeds (Student's t);
-- retention: the keeper network (the KB; Progressive Nets' columns) on task i after each task
-  visit j, normalised per run as (score - random_i) / (first-visit score_i - random_i): 1 keeps
-  what the first visit reached, 0 is the random policy; mean over seeds;
-- forgetting: per task, the best score of the keeper network at any evaluation from the task's
-  first visit on, minus its score at the final evaluation (raw; mean and 95% CI over seeds);
-- forward transfer: the area under the first-visit learning curve (the mean over CURVE_BINS equal
-  bins of the phase's env steps of the mean raw score of the episodes ending there) normalised as
-  (AUC - random) / (AUC of from-scratch A2C - random), minus 1: 0 learns as fast as from scratch,
-  > 0 faster; needs the sweep's a2c runs (mean over their seeds);
-- first-visit learning curves with 95% bands over seeds, and each method's wall time.
-A number that cannot be computed (no episode ended, a first visit no better than random) is "-".
+Writes <out>/sweep.md (out: <sweep>/report unless given; beside it `bin/report`'s report.md over
+the same runs). It answers first: each question of `methods.QUESTIONS` as a paired difference over
+shared seeds with its interval and n, and the probability of improvement; then the figures
+(per-switch retention, the retention matrix, the probabilities of improvement, the first-visit
+curves, performance profiles from three tasks on), then the tables of every metric of
+docs/metrics.md. Every interval is a 95% bootstrap percentile interval (`analysis.stats`, seeded:
+a rebuild from the same CSVs gives the same digits). Only finished runs count.
 """
 
 from __future__ import annotations
 
-import warnings
-from collections import defaultdict
+import json
+import math
 from pathlib import Path
 
 import numpy as np
 
+from tapd_jax.analysis import comparison_figures as cf
+from tapd_jax.analysis import metrics, stats
+from tapd_jax.analysis.comparison import Answer, Comparison
 from tapd_jax.analysis.figures import first_visit_figure
-from tapd_jax.analysis.metrics import (
-    CURVE_BINS,
-    ci95,
-    first_visit_auc,
-    first_visit_scores,
-    forgetting,
-    forward_transfer,
-    retention_matrix,
-)
 from tapd_jax.analysis.report import build_report, problems_section
-from tapd_jax.analysis.runs import Run, is_finished, load_random, load_runs, run_wall_s
-from tapd_jax.analysis.tables import cell
-from tapd_jax.envs.games import RANDOM_SCORES
-from tapd_jax.experiment.methods import method_of
+from tapd_jax.analysis.runs import (
+    config_mismatches,
+    load_runs,
+    random_scores,
+    reference_scores,
+    run_wall_s,
+)
+from tapd_jax.analysis.tables import interval_cell
+
+STATS = (
+    "mean over seeds [95% interval: percentile bootstrap over seeds (stratified by task where "
+    f"there are several), {stats.RESAMPLES:,} resamples, seed {stats.SEED}]"
+)
 
 
-def build_sweep_report(sweep_dir: Path, random_json: Path | None = None) -> Path:
-    """Writes <sweep_dir>/report/sweep.md (and bin/report's report.md over the same runs)."""
+def build_sweep_report(
+    sweep_dir: Path, random_json: Path | None = None, out: Path | None = None
+) -> Path:
+    """Writes <out>/sweep.md (and bin/report's report.md over the same runs) -> its path."""
     sweep_dir = Path(sweep_dir)
-    out = sweep_dir / "report"
+    out = sweep_dir / "report" if out is None else Path(out)
     runs_dir = sweep_dir / "runs"
     run_dirs = sorted(p for p in runs_dir.iterdir() if p.is_dir()) if runs_dir.is_dir() else []
-    random_path = random_json or (RANDOM_SCORES if RANDOM_SCORES.exists() else None)
-    build_report(run_dirs, out, random_path)
+    build_report(run_dirs, out, random_json)
     problems: list[str] = []
     runs = load_runs(run_dirs, problems)
-    random = {**load_random(random_path)} if random_path else {}
-    for run in runs:
-        random.update(run.random)
-    sweep = _Sweep(runs, random)
-    md = [f"# Sweep `{sweep_dir}`", "", *sweep.summary()]
-    md += sweep.first_visits() + sweep.retention() + sweep.forgetting() + sweep.transfer()
-    figure = first_visit_figure(sweep.by_method, sweep.tasks, out)
-    if figure is not None:
-        md += ["", "## First-visit learning curves", "",
-               "Mean raw score of the episodes ending in each bin, "
-               "mean over seeds with a 95% band.",
-               "", f"![first-visit curves]({figure.name})"]  # fmt: skip
-    md += sweep.wall_time() + [""] + problems_section(problems)
+    norm = metrics.Normaliser(
+        random_scores(runs, random_json, problems), reference_scores(runs, problems)
+    )
+    problems += config_mismatches(runs, sweep_axes(sweep_dir, problems))
+    comp = Comparison(runs, norm)
+    report = _Report(comp, out, problems)
+    md = [f"# Sweep `{sweep_dir.name}`", "", *report.summary(), *report.questions()]
+    md += report.figures() + report.tables()
+    md += problems_section(problems)
     path = out / "sweep.md"
     path.write_text("\n".join(md).rstrip("\n") + "\n")
     return path
 
 
-class _Sweep:
-    """A sweep's runs grouped by method label, and the report's sections over them."""
+def sweep_axes(sweep_dir: Path, problems: list[str]) -> set[str]:
+    """The config keys the sweep's points set (methods, seeds, --set axes)."""
+    try:
+        points = json.loads((sweep_dir / "sweep.json").read_text())["points"]
+        return {k for p in points for k in p.get("overrides", {})}
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
+        problems.append(f"`{sweep_dir}/sweep.json`: unreadable, the sweep's axes unknown")
+        return set()
 
-    def __init__(self, runs: list[Run], random: dict[str, float]):
-        self.runs, self.random = runs, random
-        self.finished = {r.path for r in runs if is_finished(r)}
-        self.tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
-        self.by_method: dict[str, list[Run]] = defaultdict(list)
-        for run in runs:
-            self.by_method[run.method].append(run)
-        self.methods = sorted(self.by_method)
-        self.evaluated = [
-            m for m in self.methods if any(r.tables["results"] for r in self.by_method[m])
-        ]
 
-    def done(self, method: str) -> list[Run]:
-        return [r for r in self.by_method[method] if r.path in self.finished]
+class _Report:
+    """The sections of sweep.md over one Comparison."""
 
-    def header(self) -> list[str]:
-        return ["| method | " + " | ".join(self.tasks) + " |", "|---|" + "---|" * len(self.tasks)]
+    def __init__(self, comp: Comparison, out: Path, problems: list[str]):
+        self.comp, self.out, self.problems = comp, out, problems
+        self.answers = comp.answers()
+        for m in comp.methods:
+            if len(comp.done(m)) < 2:
+                problems.append(
+                    f"{m}: {len(comp.done(m))} finished run(s), fewer than 2: no interval"
+                )
 
-    def row(self, method: str, per_run: list[dict[str, float]]) -> str:
-        cells = (cell(*ci95([x.get(t, float("nan")) for x in per_run])) for t in self.tasks)
-        return f"| {method} | " + " | ".join(cells) + " |"
+    def header(self, first: str = "method") -> list[str]:
+        return [f"| {first} | " + " | ".join(cf.short(t) for t in self.comp.tasks) + " | n |",
+                "|---|" + "---|" * (len(self.comp.tasks) + 1)]  # fmt: skip
+
+    def task_rows(self, metric: str, skip_scratch: bool = False) -> list[str]:
+        lines = []
+        scratch = {r.method for r in self.comp.scratch.values()} if skip_scratch else set()
+        for m in self.comp.methods:
+            if m in scratch:
+                continue
+            mat = self.comp.matrix(m, metric)
+            if mat.size == 0 or not np.isfinite(mat).any():
+                continue
+            cells = [interval_cell(stats.aggregate(mat[:, j])) for j in range(mat.shape[1])]
+            lines.append(f"| {m} | " + " | ".join(cells) + f" | {mat.shape[0]} |")
+        return lines
 
     def summary(self) -> list[str]:
+        comp = self.comp
         counts = ", ".join(
-            f"{m} ({len(self.by_method[m])} seeds, {len(self.done(m))} finished)"
-            for m in self.methods
+            f"{m} ({len(comp.by_method[m])} runs, {len(comp.done(m))} finished)"
+            for m in comp.methods
         )
-        known = ", ".join(f"{t} {self.random[t]:.2f}" for t in self.tasks if t in self.random)
+        ends = ", ".join(
+            f"{cf.short(t)} {comp.norm.random.get(t, math.nan):.2f} / "
+            f"{comp.norm.reference.get(t, math.nan):.2f}"
+            for t in comp.tasks
+        )
         return [
-            f"{len(self.runs)} runs ({len(self.finished)} finished): {counts}",
+            f"{len(comp.runs)} runs ({len(comp.finished)} finished): {counts}.",
             "",
-            "First visits count every run that has one; retention, forgetting, transfer and wall "
-            "time only finished runs. Means over seeds ± the half-width of their 95% confidence "
-            "interval (Student's t); the per-run tables and figures are in [report.md](report.md). "
-            f"Random-policy scores: {known or 'none (normalised with 0)'}",
+            "Scores are normalised per game, n = (score - random) / (reference - random): 0 is "
+            "the random policy, 1 from-scratch A2C at the task's budget (the config's "
+            f"reference_scores). Random / reference: {ends}. Formulas: docs/metrics.md. "
+            f"Every number: {STATS}; n = finished runs (seeds), or pairs of runs at one seed. "
+            "Only finished runs count. Per-run tables and figures: [report.md](report.md).",
             "",
         ]
 
-    def first_visits(self) -> list[str]:
-        md = ["## First visit", "",
-              "Score on each task at the end of its first visit (the network that learned it).", "",
-              *self.header()]  # fmt: skip
-        return md + [
-            self.row(m, [first_visit_scores(r) for r in self.by_method[m]]) for m in self.evaluated
-        ]
-
-    def retention(self) -> list[str]:
-        md = ["", "## Retention", "",
-              "The keeper network (KB; Progressive Nets' columns) on each task (rows) after "
-              "each task visit (columns), (score - random) / (first-visit score - random): "
-              "1 keeps the first visit's score.", ""]  # fmt: skip
-        for m in self.evaluated:
-            mats = [retention_matrix(r, self.tasks, self.random) for r in self.done(m)]
-            width = min((mat.shape[1] for _, mat in mats), default=0)
-            if width == 0:
+    def questions(self) -> list[str]:
+        md = ["## The questions", "",
+              "Each as the paired difference (method - baseline) over the seeds both ran, "
+              "with its interval and the number of pairs n, and the probability that a run of "
+              "the method scores above one of the baseline (0.5: no difference), over the "
+              "tasks. No correction for multiple questions.", "",
+              "| question | metric | method - baseline | n | P(method > baseline) | answer |",
+              "|---|---|---|---|---|---|"]  # fmt: skip
+        for a in self.answers:
+            if not isinstance(a, Answer):
+                q, why = a
+                md.append(f"| {q.text} | {q.metric} | - | 0 | - | not asked: {why} |")
                 continue
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                mean = np.nanmean(np.stack([mat[:, :width] for _, mat in mats]), axis=0)
-            md += [f"**{m}**", "", "| task | " + " | ".join(mats[0][0][:width]) + " |",
-                   "|---|" + "---|" * width]  # fmt: skip
-            md += [
-                f"| {t} | " + " | ".join(cell(x) for x in mean[i]) + " |"
-                for i, t in enumerate(self.tasks)
-            ]
-            md += [""]
+            md.append(
+                f"| {a.question.text} ({a.method} vs {a.baseline}) | {a.question.metric} | "
+                f"{interval_cell(a.difference)} | {a.difference.n} | "
+                f"{interval_cell(a.improvement)} | {a.verdict} |"
+            )
+        return md + [""]
+
+    def figures(self) -> list[str]:
+        comp, out = self.comp, self.out
+        figures = (
+            ("Per-switch retention", cf.retention_figure(comp, out),
+             "The keeper's normalised score on a task after a visit to another, minus before it; "
+             "mean over seeds with its 95% bootstrap interval."),
+            ("Retention matrix", cf.retention_heatmap(comp, out),
+             "The keeper's normalised score on each task (rows) after each visit (columns), mean "
+             "over seeds."),
+            ("Probability of improvement", cf.improvement_figure(self.answers, out),
+             "P(method > baseline) on each question's metric, 95% stratified bootstrap interval."),
+            ("First-visit learning curves", first_visit_figure(comp.by_method, comp.tasks, out),
+             "Mean raw score of the episodes ending in each bin, mean over seeds with a 95% t "
+             "band."),
+            ("Performance profiles", cf.profile_figure(comp, out),
+             "Fraction of runs x tasks whose normalised first-visit score exceeds tau."),
+        )  # fmt: skip
+        md = []
+        for name, path, caption in figures:
+            if path is not None:
+                md += [f"## {name}", "", caption, "", f"![{name}]({path.name})", ""]
         return md
 
-    def forgetting(self) -> list[str]:
-        md = ["## Forgetting", "",
-              "Best keeper score from the task's first visit on minus its final score (raw; 0: "
-              "nothing lost).", "", *self.header()]  # fmt: skip
-        return md + [
-            self.row(m, [forgetting(r, self.tasks) for r in self.done(m)]) for m in self.evaluated
-        ]
+    def tables(self) -> list[str]:
+        return (
+            ["## Tables", ""]
+            + self.first_visit_tables()
+            + self.switch_table()
+            + self.acc_table()
+            + self.forgetting_table()
+            + self.fidelity_table()
+            + self.transfer_table()
+            + self.wall_time()
+        )
 
-    def transfer(self) -> list[str]:
-        md = ["", "## Forward transfer", ""]
-        scratch = [
-            r for r in self.runs if r.path in self.finished and method_of(r.cfg).transfer_reference
-        ]
-        if not scratch:
-            return md + ["(no a2c runs in the sweep: no from-scratch reference)"]
-        ref = {t: ci95([first_visit_auc(r, t) for r in scratch])[0] for t in self.tasks}
-        md += [f"(AUC - random) / (AUC of from-scratch A2C - random) - 1 over the first visit "
-               f"({CURVE_BINS} bins); 0: as fast as from scratch. From-scratch AUC: "
-               + ", ".join(f"{t} {cell(ref[t])}" for t in self.tasks),
-               "", *self.header()]  # fmt: skip
-        for m in self.methods:
-            if all(method_of(r.cfg).transfer_reference for r in self.by_method[m]):
+    def first_visit_tables(self) -> list[str]:
+        md = ["### First visit", "",
+              "The normalised score of the network that learned the task (active column; Online "
+              "EWC's and finetune's one network; Progressive Nets' column) at the end of its "
+              "first visit.", "", *self.header(), *self.task_rows("first_visit"), "",
+              "The same, raw scores:", "", *self.header(), *self.task_rows("raw_first_visit"),
+              "", "Over runs and tasks together (stratified by task):", "",
+              "| method | mean | IQM | n |", "|---|---|---|---|"]  # fmt: skip
+        for m in self.comp.methods:
+            mat = self.comp.matrix(m, "first_visit")
+            if mat.size and np.isfinite(mat).any():
+                mean, iqm = stats.aggregate(mat), stats.aggregate(mat, "iqm")
+                md.append(f"| {m} | {interval_cell(mean)} | {interval_cell(iqm)} | {mean.n} |")
+        return md + [""]
+
+    def switch_table(self) -> list[str]:
+        md = ["### Per-switch retention", "",
+              "The keeper on task A after a visit to another task against before it (normalised "
+              "scores): the difference after - before (led with: it is defined whatever the "
+              "score before, and adds over seeds), and the ratio of the means over seeds "
+              "(mean after / mean before: the share kept).", "",
+              "| method | task | switch | difference | ratio of means | n |",
+              "|---|---|---|---|---|---|"]  # fmt: skip
+        for m in self.comp.methods:
+            for (task, index), pairs in sorted(self.comp.switches(m).items()):
+                s = pairs[0][1]
+                diff = stats.aggregate([p.difference for _, p in pairs])
+                ratio = stats.ratio_of_means([p.after for _, p in pairs],
+                                             [p.before for _, p in pairs])  # fmt: skip
+                md.append(f"| {m} | {cf.short(task)} | {index + 1}: after "
+                          f"{cf.short(s.visited)} v{s.visit + 1} | {interval_cell(diff)} | "
+                          f"{interval_cell(ratio)} | {diff.n} |")  # fmt: skip
+        return md + [""]
+
+    def acc_table(self) -> list[str]:
+        md = ["### Average performance (ACC)", "",
+              "After each visit, the mean normalised score over the tasks visited so far (the "
+              "last column: every task, the run's end), of the keeper (KB; Progressive Nets' "
+              "columns) and of the learner (active column; the one network).", ""]  # fmt: skip
+        for role in ("keeper", "learner"):
+            rows = {m: self.comp.acc(m, role) for m in self.comp.methods}
+            rows = {m: r for m, r in rows.items() if r}
+            if not rows:
                 continue
-            per_run = [
-                {
-                    t: forward_transfer(first_visit_auc(r, t), ref[t], self.random.get(t, 0.0))
-                    for t in self.tasks
-                }
-                for r in self.done(m)
-            ]
-            md.append(self.row(m, per_run))
+            width = max(len(r) for r in rows.values())
+            first = max(rows.values(), key=len)
+            md += [f"**{role}**", "",
+                   "| method | " + " | ".join(f"{cf.short(t)} v{v + 1}" for t, v, _ in first)
+                   + " | n |", "|---|" + "---|" * (width + 1)]  # fmt: skip
+            for m, r in rows.items():
+                cells = [interval_cell(stats.aggregate(x)) for _, _, x in r]
+                cells += ["-"] * (width - len(cells))
+                md.append(f"| {m} | " + " | ".join(cells) + f" | {len(r[0][2])} |")
+            md.append("")
+        return md
+
+    def forgetting_table(self) -> list[str]:
+        return ["### Forgetting", "",
+                "Per task but the last one visited: the keeper's best normalised score from the "
+                "task's first visit up to the evaluation before the last, minus its last (0: "
+                "nothing lost). Read it with per-switch retention.", "",
+                *self.header(), *self.task_rows("forgetting"), ""]  # fmt: skip
+
+    def fidelity_table(self) -> list[str]:
+        md = ["### KB fidelity", "",
+              "At each visit's end, the KB's normalised score on the task just visited over the "
+              "active column's: the ratio of the means over seeds (1: the KB keeps what the "
+              "column learned).", "",
+              "| method | after | n(KB) / n(active) | n |", "|---|---|---|---|"]  # fmt: skip
+        for m in self.comp.methods:
+            for task, visit, iv in self.comp.fidelity(m):
+                md.append(f"| {m} | {cf.short(task)} v{visit + 1} | {interval_cell(iv)} | {iv.n} |")
+        return md + [""]
+
+    def transfer_table(self) -> list[str]:
+        md = ["### Forward transfer", ""]
+        if not self.comp.scratch:
+            return md + ["(no finished a2c runs: no from-scratch reference)", ""]
+        md += [f"n(first-visit AUC) - n(first-visit AUC of from-scratch A2C at the same seed), "
+               f"the AUC the mean over {metrics.CURVE_BINS} equal bins of the visit of the mean "
+               "raw score of the episodes ending there; 0: as fast as from scratch.", "",
+               *self.header(), *self.task_rows("transfer", skip_scratch=True), ""]  # fmt: skip
         return md
 
     def wall_time(self) -> list[str]:
-        md = ["", "## Wall time", "",
-              "Sum of the run's phase wall times (a resumed run: its last attempt's phases and the "
-              "earlier ones it kept).", "", "| method | wall time per run (min) | finished runs |",
+        md = ["### Wall time", "",
+              "Sum of the run's phase wall times (a resumed run: its last attempt's phases and "
+              "the earlier ones it kept), minutes.", "", "| method | wall time per run | n |",
               "|---|---|---|"]  # fmt: skip
-        for m in self.methods:
-            walls = [run_wall_s(r) / 60 for r in self.done(m)]
-            md.append(f"| {m} | {cell(*ci95(walls), digits=1)} | {len(walls)} |")
-        return md
+        for m in self.comp.methods:
+            walls = [run_wall_s(r) / 60 for r in self.comp.done(m)]
+            md.append(f"| {m} | {interval_cell(stats.aggregate(walls), digits=1)} | {len(walls)} |")
+        return md + [""]

@@ -11,6 +11,7 @@ import numpy as np
 
 from tapd_jax.analysis.metrics import mean_finite
 from tapd_jax.analysis.runs import Run, to_float
+from tapd_jax.analysis.stats import Interval
 from tapd_jax.experiment.runfiles import RESULTS
 
 
@@ -38,7 +39,7 @@ def transfer_table(
                     cells.append("-")
                     continue
                 runs = scores[m].get((v, t), [])
-                cell = f"{x:.2f}" + (f" ± {np.std(runs):.2f}" if len(runs) > 1 else "")
+                cell = f"{x:.2f}" + (f" ± {np.std(runs, ddof=1):.2f}" if len(runs) > 1 else "")
                 if x == best[i] and len(methods) > 1:
                     cell = f"**{cell}**"
                 if v > 0:
@@ -93,6 +94,16 @@ def cell(mean: float | None, half: float = float("nan"), digits: int = 2) -> str
     if math.isfinite(half):
         return f"{mean:.{digits}f} ± {half:.{digits}f}"
     return f"{mean:.{digits}f}"
+
+
+def interval_cell(iv: Interval, digits: int = 2) -> str:
+    """A statistic with its interval: "point [low, high]"; the point alone where the interval is
+    nan (fewer than 2 values), "-" where the point is."""
+    if not math.isfinite(iv.point):
+        return "-"
+    if math.isnan(iv.low) or math.isnan(iv.high):
+        return f"{iv.point:.{digits}f}"
+    return f"{iv.point:.{digits}f} [{iv.low:.{digits}f}, {iv.high:.{digits}f}]"
 
 
 def compute_table(runs: list[Run]) -> str:

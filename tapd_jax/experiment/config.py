@@ -100,6 +100,11 @@ class Config:
     tasks: tuple[str, ...] = _field(
         ATARI_GAMES, "Tasks of the progress and compress phases, in order."
     )
+    reference_scores: tuple[float, ...] = _field(
+        (),
+        "Each task's from-scratch A2C score at its budget, in the order of tasks: the reports' "
+        "normalised score is (score - random) / (reference - random) (none: raw scores only).",
+    )
     # ---- choices the paper leaves open ----
     distill_temperature: float = _field(
         1.0, "Temperature of both policies in the distillation KL.", positive=True
@@ -246,11 +251,16 @@ def _check_value(key: str, value: Any) -> Any:
             raise bad
     else:  # tuple[X, ...]
         (item,) = {a for a in typing.get_args(kind) if a is not Ellipsis}
-        if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value:
+        if isinstance(value, str) or not isinstance(value, (list, tuple)):
             raise bad
-        if any(isinstance(v, bool) or not isinstance(v, item) for v in value):
+        if not value and FIELDS[key].default != ():  # empty only where that is the default
             raise bad
-        value = tuple(value)
+        numbers = (int, float) if item is float else item  # YAML writes 5.0 as 5 too
+        if any(isinstance(v, bool) or not isinstance(v, numbers) for v in value):
+            raise bad
+        value = tuple(float(v) if item is float else v for v in value)
+        if item is float and not all(math.isfinite(v) for v in value):
+            raise ConfigError(f"config key '{key}': must be finite numbers, got {list(value)!r}")
     if FIELDS[key].metadata.get("positive") and value <= 0:
         raise ConfigError(f"config key '{key}': must be positive, got {value!r}")
     return value
@@ -272,6 +282,11 @@ def validate(cfg: Config) -> Config:
                     f"(Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
                     f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
                 )
+    if cfg.reference_scores and len(cfg.reference_scores) != len(cfg.tasks):
+        raise ConfigError(
+            f"config key 'reference_scores': one per task ({len(cfg.tasks)}), "
+            f"got {len(cfg.reference_scores)}"
+        )
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     for key, allowed in CHOICES.items():

@@ -57,12 +57,17 @@ class Phase:
 
 
 def a2c_schedule(cfg) -> list[Phase]:
-    """Plain A2C: a fresh active column learns each task in turn, on every visit; no KB, no
+    """Plain A2C: a fresh active column learns each task in turn, on every visit, and is evaluated
+    on every task after it (the from-scratch score of a task at its budget); no KB, no
     laterals."""
     return [
-        Phase("progress", task, visit, cfg.num_env_steps_progress)
+        p
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
+        for p in (
+            Phase("progress", task, visit, cfg.num_env_steps_progress),
+            evaluation(cfg, task, visit, "active"),
+        )
     ]
 
 
@@ -241,6 +246,39 @@ SWEEP_METHODS: dict[str, dict[str, Any]] = {
     name: keys for m in METHODS.values() for name, keys in m.sweep_variants().items()
 }
 AGNOSTIC_METHOD = next(m.name for m in METHODS.values() if m.agnostic_phase)
+
+
+@dataclasses.dataclass(frozen=True)
+class Question:
+    """A comparison the reports answer first: does `method` beat `baseline` on `metric`, paired
+    over the seeds they share?"""
+
+    text: str
+    method: str  # sweep names (SWEEP_METHODS)
+    baseline: str
+    # first_switch: the keeper's retention (difference) at each task's first switch, mean over
+    # tasks; first_visit: the normalised first-visit score; transfer: forward transfer
+    metric: str
+
+
+QUESTIONS = (
+    Question(
+        "Does P&C keep old tasks better than finetune?", "progress-compress", "finetune",
+        "first_switch",
+    ),
+    Question(
+        "Does Online EWC keep old tasks better than finetune?", "online-ewc", "finetune",
+        "first_switch",
+    ),
+    Question(
+        "Does TAPD's task-agnostic phase raise the first-visit scores?", "tapd-v1",
+        "progress-compress", "first_visit",
+    ),
+    Question(
+        "Does TAPD's task-agnostic phase speed up the first visits?", "tapd-v1",
+        "progress-compress", "transfer",
+    ),
+)  # fmt: skip
 
 
 def method_of(cfg) -> Method:

@@ -11,7 +11,8 @@ today's defaults, or "paper-literal"). Per group, mean and 95% t interval over s
 - the first downstream progress phase of each task: the policy's entropy over its first tenth
   (the collapse shows there) and the first-visit score (results.csv);
 - the KB's final retention per task: its last evaluation, normalised by random and by the first
-  visit (sweep_report.retention_matrix).
+  visit (this study's measure, kept as it was reported; the comparison's metrics normalise by
+  fixed references instead: docs/metrics.md).
 Writes OUT/scale.md, OUT/scale.png (the entropy curves: task-agnostic phase and the first task's
 first progress phase) and OUT/first_visit_curves.png (each task's first visit, per group).
 """
@@ -28,7 +29,13 @@ from pathlib import Path
 import numpy as np
 
 from tapd_jax.analysis.figures import colour_map, first_visit_figure, pyplot, save_figure
-from tapd_jax.analysis.metrics import bin_means, ci95, first_visit_scores, retention_matrix
+from tapd_jax.analysis.metrics import (
+    bin_means,
+    ci95,
+    evaluations,
+    keeper_network,
+    raw_first_visit,
+)
 from tapd_jax.analysis.runs import Run, load_random, load_run, phase_starts, to_float
 from tapd_jax.analysis.tables import cell
 from tapd_jax.envs.games import RANDOM_SCORES
@@ -128,14 +135,24 @@ def measure(run: Run, tasks: list[str], random: dict[str, float]) -> dict[str, f
     ent_final, ent_min = explore_entropy(run)
     row = {"explore_entropy": ent_final, "explore_entropy_min": ent_min}
     kb_value = kb_value_at_agnostic_end(run)
-    first = first_visit_scores(run)
-    _, retention = retention_matrix(run, tasks, random)
-    for i, task in enumerate(tasks):
+    first = raw_first_visit(run)
+    evals = evaluations(run, keeper_network(run)) if keeper_network(run) else []
+    for task in tasks:
         row[f"kb_value {task}"] = kb_value.get(task, float("nan"))
         row[f"start_entropy {task}"] = start_entropy(run, task)
         row[f"first_visit {task}"] = first.get(task, float("nan"))
-        row[f"retention {task}"] = float(retention[i, -1]) if retention.size else float("nan")
+        last = evals[-1].scores.get(task, float("nan")) if evals else float("nan")
+        row[f"retention {task}"] = _relative(last, first.get(task, float("nan")), random.get(task))
     return row
+
+
+def _relative(score: float, first: float, random: float | None) -> float:
+    """(score - random) / (first-visit score - random); nan where the first visit was no better
+    than random."""
+    low = 0.0 if random is None else random
+    if not math.isfinite(first) or first - low <= 1e-9:
+        return float("nan")
+    return (score - low) / (first - low)
 
 
 def build(paths: list[Path], out: Path) -> Path:

@@ -1,0 +1,173 @@
+"""A comparison of methods over seeds: every metric of `metrics` per run, grouped by method label
+and seed, with the intervals of `stats`; the questions of `methods.QUESTIONS` answered by paired
+differences over the seeds two methods share."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import defaultdict
+
+import numpy as np
+
+from tapd_jax.analysis import metrics, stats
+from tapd_jax.analysis.runs import Run, is_finished
+from tapd_jax.experiment.methods import QUESTIONS, Question, method_of
+
+NAN = float("nan")
+
+
+def base_name(label: str) -> str:
+    """A method label's sweep name ("progress-compress (paper-literal)" -> "progress-compress")."""
+    return label.split(" (")[0]
+
+
+@dataclasses.dataclass(frozen=True)
+class Answer:
+    """One question asked of one pair of method labels."""
+
+    question: Question
+    method: str  # the labels compared
+    baseline: str
+    difference: stats.Interval  # mean over shared seeds of (method - baseline)
+    improvement: stats.Interval  # P(method > baseline), over the per-task values
+
+    @property
+    def verdict(self) -> str:
+        d = self.difference
+        if d.n < 2 or math.isnan(d.low):
+            return "not resolved (fewer than 2 paired seeds)"
+        if d.low > 0:
+            return f"yes: {self.method} higher, the interval excludes 0"
+        if d.high < 0:
+            return f"no: {self.baseline} higher, the interval excludes 0"
+        return "not resolved: the interval holds 0"
+
+
+class Comparison:
+    """The runs grouped by method label; per-seed values of each metric on finished runs."""
+
+    def __init__(self, runs: list[Run], norm: metrics.Normaliser):
+        self.norm = norm
+        self.runs = runs
+        self.tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
+        self.by_method: dict[str, list[Run]] = defaultdict(list)
+        for run in runs:
+            self.by_method[run.method].append(run)
+        self.methods = sorted(self.by_method)
+        self.finished = {r.path for r in runs if is_finished(r)}
+        # from-scratch A2C by seed: forward transfer's reference at the same seed
+        self.scratch = {
+            r.cfg.seed: r
+            for r in runs
+            if method_of(r.cfg).transfer_reference and r.path in self.finished
+        }
+
+    def done(self, method: str) -> list[Run]:
+        return sorted(
+            (r for r in self.by_method[method] if r.path in self.finished), key=lambda r: r.cfg.seed
+        )
+
+    def seeds(self, method: str) -> list[int]:
+        return [r.cfg.seed for r in self.done(method)]
+
+    # ---- per-run values: {seed: {task: value}} ----
+    def per_task(self, method: str, metric: str) -> dict[int, dict[str, float]]:
+        """metric: first_visit, raw_first_visit, transfer, forgetting, first_switch."""
+        out = {}
+        for run in self.done(method):
+            if metric == "first_visit":
+                out[run.cfg.seed] = metrics.first_visit(run, self.norm)
+            elif metric == "raw_first_visit":
+                out[run.cfg.seed] = metrics.raw_first_visit(run)
+            elif metric == "forgetting":
+                out[run.cfg.seed] = metrics.forgetting(run, self.norm)
+            elif metric == "first_switch":
+                out[run.cfg.seed] = {
+                    s.task: s.difference
+                    for s in metrics.switches(run, self.norm)
+                    if s.index == 0 and s.visit == 0
+                }
+            elif metric == "transfer":
+                scratch = self.scratch.get(run.cfg.seed)
+                out[run.cfg.seed] = (
+                    metrics.forward_transfer(run, scratch, self.norm) if scratch else {}
+                )
+            else:
+                raise ValueError(f"unknown metric {metric!r}")
+        return out
+
+    def matrix(self, method: str, metric: str, tasks: list[str] | None = None) -> np.ndarray:
+        """[seeds, tasks] of a per-task metric (nan where a run has none)."""
+        tasks = self.tasks if tasks is None else tasks
+        values = self.per_task(method, metric)
+        return np.array(
+            [[values[s].get(t, NAN) for t in tasks] for s in sorted(values)], float
+        ).reshape(len(values), len(tasks))
+
+    def per_seed(self, method: str, metric: str) -> dict[int, float]:
+        """seed -> the mean over tasks of a per-task metric (nan where a run has none)."""
+        out = {}
+        for seed, values in self.per_task(method, metric).items():
+            finite = [v for v in values.values() if math.isfinite(v)]
+            out[seed] = float(np.mean(finite)) if finite else NAN
+        return out
+
+    def switches(self, method: str) -> dict[tuple[str, int], list[tuple[int, metrics.Switch]]]:
+        """(task, switch index) -> [(seed, switch)] over the finished runs."""
+        out: dict[tuple[str, int], list[tuple[int, metrics.Switch]]] = defaultdict(list)
+        for run in self.done(method):
+            for s in metrics.switches(run, self.norm):
+                out[(s.task, s.index)].append((run.cfg.seed, s))
+        return out
+
+    def acc(self, method: str, role: str) -> list[tuple[str, int, list[float]]]:
+        """[(after_task, visit, per-seed ACC)] of the keeper or the learner network (`role`), in
+        the order of the evaluations (the runs' common prefix)."""
+        network = metrics.keeper_network if role == "keeper" else metrics.learner_network
+        per_run = [metrics.acc(r, network(r), self.norm) for r in self.done(method) if network(r)]
+        width = min((len(a) for a in per_run), default=0)
+        return [
+            (per_run[0][j][0], per_run[0][j][1], [a[j][2] for a in per_run]) for j in range(width)
+        ]
+
+    def fidelity(self, method: str) -> list[tuple[str, int, stats.Interval]]:
+        """[(task, visit, ratio of means n(KB) / n(active) over seeds)] at each visit end."""
+        rows: dict[tuple[str, int], list[tuple[float, float]]] = defaultdict(list)
+        for run in self.done(method):
+            for task, visit, kb, active in metrics.kb_fidelity(run, self.norm):
+                rows[(task, visit)].append((kb, active))
+        return [
+            (t, v, stats.ratio_of_means([p[0] for p in pairs], [p[1] for p in pairs]))
+            for (t, v), pairs in sorted(rows.items(), key=lambda kv: (kv[0][1], kv[0][0]))
+        ]
+
+    # ---- the questions ----
+    def answers(self) -> list[Answer | tuple[Question, str]]:
+        """Each question for every pair of labels of its two methods: an Answer, or (question,
+        why it cannot be asked)."""
+        out: list[Answer | tuple[Question, str]] = []
+        for q in QUESTIONS:
+            mine = [m for m in self.methods if base_name(m) == q.method]
+            theirs = [m for m in self.methods if base_name(m) == q.baseline]
+            if not mine or not theirs:
+                missing = ", ".join(
+                    n for n, ms in ((q.method, mine), (q.baseline, theirs)) if not ms
+                )
+                out.append((q, f"no {missing} runs in the comparison"))
+                continue
+            if q.metric == "transfer" and not self.scratch:
+                out.append((q, "no finished from-scratch a2c runs (the reference of transfer)"))
+                continue
+            out += [self.answer(q, m, b) for m in mine for b in theirs]
+        return out
+
+    def answer(self, q: Question, method: str, baseline: str) -> Answer:
+        x, y = self.per_seed(method, q.metric), self.per_seed(baseline, q.metric)
+        shared = sorted(set(x) & set(y))
+        difference = stats.paired_difference([x[s] for s in shared], [y[s] for s in shared])
+        tasks = [t for t in self.tasks if np.isfinite(self.matrix(method, q.metric, [t])).any()]
+        improvement = stats.probability_of_improvement(
+            self.matrix(method, q.metric, tasks), self.matrix(baseline, q.metric, tasks)
+        )
+        return Answer(q, method, baseline, difference, improvement)

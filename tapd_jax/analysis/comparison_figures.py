@@ -1,0 +1,126 @@
+"""The comparison's figures: per-switch retention with intervals, the keeper's retention matrix as
+a heatmap, the probability of improvement of each question's pair, and the performance profiles
+of the first-visit scores (three tasks or more); PNG files through matplotlib's Agg backend."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from tapd_jax.analysis import metrics, stats
+from tapd_jax.analysis.comparison import Answer, Comparison
+from tapd_jax.analysis.figures import colour_map, pyplot, save_figure
+
+
+def short(task: str) -> str:
+    return task.split("/")[-1]
+
+
+def retention_figure(comp: Comparison, out: Path) -> Path | None:
+    """One panel a task: the keeper's retention (difference) at each switch away from it, mean
+    over seeds with its 95% bootstrap interval, one marker series per method."""
+    data = {m: comp.switches(m) for m in comp.methods}
+    tasks = [t for t in comp.tasks if any(k[0] == t for d in data.values() for k in d)]
+    if not tasks:
+        return None
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 3.6), squeeze=False)
+    colours = colour_map(comp.methods)
+    shift = np.linspace(-0.25, 0.25, max(len(comp.methods), 2))
+    for ax, task in zip(axes[0], tasks, strict=True):
+        labels: dict[int, str] = {}
+        for k, m in enumerate(comp.methods):
+            points = sorted((i, v) for (t, i), v in data[m].items() if t == task)
+            for i, pairs in points:
+                iv = stats.aggregate([s.difference for _, s in pairs])
+                s = pairs[0][1]
+                labels[i] = f"after {short(s.visited)} v{s.visit + 1}"
+                err = (
+                    [[iv.point - iv.low], [iv.high - iv.point]] if not math.isnan(iv.low) else None
+                )
+                ax.errorbar(i + shift[k], iv.point, yerr=err, fmt="o", color=colours[m],
+                            capsize=3, label=m if i == points[0][0] else None)  # fmt: skip
+        ax.axhline(0, color="grey", lw=0.8)
+        ax.set_xticks(sorted(labels), [labels[i] for i in sorted(labels)], fontsize=8)
+        ax.set_title(f"{short(task)}: keeper's n after - before", fontsize=10)
+        ax.set_ylabel("retention (difference of normalised scores)", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    return save_figure(plt, fig, out / "retention.png")
+
+
+def retention_heatmap(comp: Comparison, out: Path) -> Path | None:
+    """One panel a method with a keeper: its normalised score on each task (rows) after each
+    visit (columns), mean over seeds."""
+    panels = []
+    for m in comp.methods:
+        runs = [r for r in comp.done(m) if metrics.keeper_network(r)]
+        mats = []
+        for run in runs:
+            evals = metrics.evaluations(run, metrics.keeper_network(run))
+            scores = metrics.normalised(evals, comp.norm)
+            mats.append([[s.get(t, np.nan) for s in scores] for t in comp.tasks])
+        width = min((len(x[0]) for x in mats), default=0)
+        if width:
+            labels = [f"{short(e.after_task)} v{e.visit + 1}" for e in evals[:width]]
+            with np.errstate(all="ignore"):
+                mean = np.nanmean(np.array([np.array(x)[:, :width] for x in mats]), axis=0)
+            panels.append((m, labels, mean, len(mats)))
+    if not panels:
+        return None
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.4 * len(panels), 2.8), squeeze=False)
+    for ax, (m, labels, mean, n) in zip(axes[0], panels, strict=True):
+        ax.imshow(mean, vmin=0, vmax=1.2, cmap="viridis", aspect="auto")
+        for (i, j), v in np.ndenumerate(mean):
+            if math.isfinite(v):
+                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7, color="w")
+        ax.set_xticks(range(len(labels)), labels, rotation=45, ha="right", fontsize=7)
+        ax.set_yticks(range(len(comp.tasks)), [short(t) for t in comp.tasks], fontsize=7)
+        ax.set_title(f"{m} (n = {n})", fontsize=8)
+    return save_figure(plt, fig, out / "retention_matrix.png")
+
+
+def improvement_figure(answers: list[Answer], out: Path) -> Path | None:
+    """One row per question and pair: P(method > baseline) with its 95% interval."""
+    rows = [a for a in answers if isinstance(a, Answer) and math.isfinite(a.improvement.point)]
+    if not rows:
+        return None
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 0.5 + 0.45 * len(rows)))
+    for y, a in enumerate(rows):
+        iv = a.improvement
+        if not math.isnan(iv.low):
+            ax.plot([iv.low, iv.high], [y, y], color="C0", lw=3, alpha=0.6)
+        ax.plot(iv.point, y, "o", color="C0")
+    ax.axvline(0.5, color="grey", ls="--", lw=0.8)
+    ax.set_yticks(range(len(rows)), [f"{a.method} > {a.baseline} ({a.question.metric})"
+                                     for a in rows], fontsize=7)  # fmt: skip
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("probability of improvement (95% stratified bootstrap interval)", fontsize=8)
+    return save_figure(plt, fig, out / "improvement.png")
+
+
+def profile_figure(comp: Comparison, out: Path) -> Path | None:
+    """Performance profiles of the normalised first-visit scores (the fraction of runs x tasks
+    above tau, with a 95% band), one line per method; three tasks or more only."""
+    if len(comp.tasks) < 3:
+        return None
+    taus = np.linspace(-0.25, 1.5, 71)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    colours = colour_map(comp.methods)
+    for m in comp.methods:
+        scores = comp.matrix(m, "first_visit")
+        if scores.size == 0 or not np.isfinite(scores).any():
+            continue
+        profile, low, high = stats.performance_profile(scores, taus)
+        ax.plot(taus, profile, color=colours[m], label=m)
+        ax.fill_between(taus, low, high, color=colours[m], alpha=0.2)
+    ax.set_xlabel("normalised first-visit score tau", fontsize=8)
+    ax.set_ylabel("fraction of runs x tasks > tau", fontsize=8)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    return save_figure(plt, fig, out / "profiles.png")

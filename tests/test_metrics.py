@@ -1,0 +1,244 @@
+"""The continual-learning metrics (docs/metrics.md) on made-up runs, against hand-computed values,
+and the comparison's questions answered from them."""
+
+import csv
+import json
+import math
+
+import pytest
+import yaml
+
+from tapd_jax.analysis import metrics
+from tapd_jax.analysis.comparison import Comparison
+from tapd_jax.analysis.runs import config_mismatches, load_run, reference_scores
+from tapd_jax.experiment import methods
+from tapd_jax.experiment.config import PAPER_LITERAL, Config
+
+A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
+RANDOM, REFERENCE = {A: 1.0, B: 0.0}, {A: 5.0, B: 10.0}  # n_A(s) = (s - 1) / 4, n_B(s) = s / 10
+NORM = metrics.Normaliser(RANDOM, REFERENCE)
+CONFIG = dict(
+    tasks=[A, B],
+    reference_scores=[REFERENCE[A], REFERENCE[B]],
+    num_visits=2,
+    num_env_steps_progress=100,
+    num_env_steps_compress=10,
+    num_processes=2,
+    num_steps=5,
+    num_steps_fisher=1,
+    batch_size_fisher=4,
+    eval_steps=10,
+    **{k: getattr(Config(), k) for k in PAPER_LITERAL},  # as today's runs record them
+)
+# raw scores after each visit (A v1, B v1, A v2, B v2): network -> [{task: score}] per evaluation
+PC = {
+    "kb": [{A: 5, B: 0}, {A: 3, B: 8}, {A: 5, B: 6}, {A: 4, B: 9}],
+    "active": [{A: 5, B: 1}, {A: 1, B: 10}, {A: 6, B: 0}, {A: 1, B: 10}],
+}
+FINETUNE = {"kb": [{A: 5, B: 0}, {A: 1, B: 10}, {A: 5, B: 2}, {A: 2, B: 9}]}
+
+
+def _write(path, name, rows):
+    with (path / f"{name}.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, list(rows[0]) if rows else ["phase_index"])
+        w.writeheader()
+        w.writerows(rows)
+
+
+def make_run(root, name, method, seed, scores, episodes=(), **config):
+    """A finished run of `method`: its schedule's phases.csv, results.csv from `scores` (the k-th
+    evaluation of the schedule gets scores[network][k]), episodes [(phase_index, env_step, task,
+    score)]."""
+    path = root / name
+    path.mkdir(parents=True)
+    values = {**CONFIG, **config, "method": method, "seed": seed}
+    (path / "config.yaml").write_text(yaml.safe_dump(values))
+    schedule = methods.schedule(Config(**{k: tuple(v) if isinstance(v, list) else v
+                                          for k, v in values.items()}))  # fmt: skip
+    evaluations = [(i, p) for i, p in enumerate(schedule) if p.kind == "evaluate"]
+    results = [
+        dict(env_step=0, phase_index=i, after_task=p.task, visit=p.visit, eval_task=t,
+             network=network, score=s, episodes=1, agent_steps=10)
+        for network, per_eval in scores.items()
+        for (i, p), cells in zip(evaluations, per_eval, strict=False)
+        for t, s in cells.items()
+    ]  # fmt: skip
+    _write(path, "results", results)
+    _write(path, "phases", [
+        dict(phase_index=i, env_step=0, kind=p.kind, label=p.label, task=p.task, visit=p.visit,
+             env_steps=0, wall_s=30.0, resumed=0)
+        for i, p in enumerate(schedule)
+    ])  # fmt: skip
+    _write(path, "episodes", [
+        dict(phase_index=i, env_step=k, phase="progress", task=t, visit=0, score=s, length=5)
+        for i, k, t, s in episodes
+    ])  # fmt: skip
+    _write(path, "train_progress", [])
+    return path
+
+
+def _rounded(rows):
+    return [tuple(round(x, 9) if isinstance(x, float) else x for x in row) for row in rows]
+
+
+def test_normalised_against_fixed_references():
+    assert NORM(A, 3.0) == 0.5 and NORM(B, 10.0) == 1.0 and NORM(A, 1.0) == 0.0
+    assert math.isnan(NORM("MinAtar/Asterix", 3.0))  # no reference
+    assert math.isnan(metrics.Normaliser({A: 2.0}, {A: 2.0})(A, 3.0))  # reference at random
+
+
+def test_first_visit_switches_acc_forgetting_and_fidelity_by_hand(tmp_path):
+    run = load_run(make_run(tmp_path, "pc", "progress-compress", 0, PC), [])
+    assert metrics.first_visit(run, NORM) == {A: 1.0, B: 1.0}
+    assert metrics.raw_first_visit(run) == {A: 5.0, B: 10.0}
+    # the KB on A: 1.0 -> 0.5 after B v1, 1.0 -> 0.75 after B v2; on B: 0.8 -> 0.6 after A v2
+    got = [(s.task, s.index, s.visited, s.visit, s.before, s.after)
+           for s in metrics.switches(run, NORM)]  # fmt: skip
+    assert _rounded(got) == ([
+        (A, 0, B, 0, 1.0, 0.5), (B, 0, A, 1, 0.8, 0.6), (A, 1, B, 1, 1.0, 0.75),
+    ])  # fmt: skip
+    # at the first switch after one visit to each task: A's only (B's first comes after A v2)
+    assert metrics.first_switch_retention(run, NORM) == pytest.approx(-0.5)
+    # ACC over the tasks visited so far: [1], [(0.5 + 0.8) / 2], [(1 + 0.6) / 2], [(0.75 + 0.9) / 2]
+    assert [x for _, _, x in metrics.acc(run, "kb", NORM)] == pytest.approx([1, 0.65, 0.8, 0.825])
+    assert [x for _, _, x in metrics.acc(run, "active", NORM)] == pytest.approx(
+        [1, 0.5, 0.625, 0.5]
+    )
+    # forgetting of A, the only task before the last one visited: max(1, 0.5, 1) - 0.75
+    assert metrics.forgetting(run, NORM) == pytest.approx({A: 0.25})
+    assert _rounded(metrics.kb_fidelity(run, NORM)) == (
+        [(A, 0, 1.0, 1.0), (B, 0, 0.8, 1.0), (A, 1, 1.0, 1.25), (B, 1, 0.9, 1.0)]
+    )
+
+
+def test_a_run_ending_on_a_task_still_shows_its_forgetting_per_switch(tmp_path):
+    """Forgetting leaves out the last task (it cannot show any), per-switch retention does not."""
+    run = load_run(make_run(tmp_path, "ft", "finetune", 0, FINETUNE), [])
+    assert metrics.forgetting(run, NORM) == pytest.approx({A: 1.0 - 0.25})
+    assert B not in metrics.forgetting(run, NORM)
+    assert _rounded(
+        [(s.task, s.difference) for s in metrics.switches(run, NORM) if s.task == B]
+    ) == ([(B, round(0.2 - 1.0, 9))])
+    assert metrics.kb_fidelity(run, NORM) == []  # its keeper is its learner
+
+
+def test_auc_and_forward_transfer_paired_by_seed(tmp_path):
+    episodes = [(0, 10, A, 1.0), (0, 50, A, 3.0), (0, 100, A, 5.0)]
+    run = load_run(make_run(tmp_path, "pc", "progress-compress", 0, PC, episodes), [])
+    scratch_episodes = [(0, 10, A, 1.0), (0, 60, A, 1.0)]
+    scratch = load_run(make_run(tmp_path, "a2c", "a2c", 0, {}, scratch_episodes), [])
+    # 10 bins of 10 env steps: 1 | carried 1 1 1 | 3 at step 50 | carried 3 3 3 3 | 5 at step 100
+    assert metrics.first_visit_auc(run, A, bins=10) == pytest.approx((1 * 4 + 3 * 5 + 5) / 10)
+    auc = metrics.first_visit_auc(run, A)  # 20 bins of 5 steps; bin 0 holds no episode (nan)
+    assert auc == pytest.approx((1 * 8 + 3 * 10 + 5) / 19)
+    transfer = metrics.forward_transfer(run, scratch, NORM)
+    assert transfer[A] == pytest.approx((auc - 1) / 4 - 0.0)  # scratch stays at random
+    assert math.isnan(transfer[B])  # no episodes of B
+
+
+def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
+    runs = []
+    for seed, shift in ((0, 0.0), (1, 0.4), (2, -0.4)):
+        # P&C keeps A at 3 + shift after B (n 0.5 + shift / 4), finetune at 1 + shift (n 0 + ...)
+        pc = {k: [dict(e) for e in v] for k, v in PC.items()}
+        pc["kb"][1][A] = 3 + shift
+        ft = {"kb": [dict(e) for e in FINETUNE["kb"]]}
+        ft["kb"][1][A] = 1 + shift
+        runs.append(make_run(tmp_path, f"pc_s{seed}", "progress-compress", seed, pc))
+        runs.append(make_run(tmp_path, f"ft_s{seed}", "finetune", seed, ft))
+    runs.append(make_run(tmp_path, "ft_s9", "finetune", 9, FINETUNE))  # an unpaired seed
+    comp = Comparison([load_run(p, []) for p in runs], NORM)
+    answers = {a.question.text: a for a in comp.answers() if not isinstance(a, tuple)}
+    a = answers[methods.QUESTIONS[0].text]
+    # per seed: P&C -0.5 - ... : the same shift in both, so every paired difference is 0.5
+    assert (a.method, a.baseline) == ("progress-compress", "finetune")
+    assert a.difference.n == 3 and a.difference.point == pytest.approx(0.5)
+    assert a.difference.low == pytest.approx(0.5) and a.difference.high == pytest.approx(0.5)
+    assert a.verdict.startswith("yes")
+    assert a.improvement.point == pytest.approx(1.0)  # every P&C run above every finetune run
+    missing = [x for x in comp.answers() if isinstance(x, tuple)]
+    assert {q.metric for q, _ in missing} >= {"first_visit", "transfer"}  # no tapd, no a2c runs
+
+
+def test_reference_scores_and_config_mismatches_are_reported(tmp_path):
+    one = load_run(make_run(tmp_path, "a", "finetune", 0, FINETUNE), [])
+    other = load_run(
+        make_run(tmp_path, "b", "finetune", 1, FINETUNE, reference_scores=[6.0, 10.0],
+                 num_env_steps_progress=200), [],
+    )  # fmt: skip
+    problems = []
+    assert reference_scores([one, other], problems) == REFERENCE
+    assert len(problems) == 1 and "different reference scores for MinAtar/Breakout" in problems[0]
+    lines = config_mismatches([one, other], {"seed", "method"})
+    assert [ln.split("`")[1] for ln in lines] == ["num_env_steps_progress", "reference_scores"]
+    assert config_mismatches([one, other], {"num_env_steps_progress", "reference_scores"}) == []
+    none = load_run(make_run(tmp_path, "c", "finetune", 2, FINETUNE, reference_scores=[]), [])
+    problems = []
+    assert reference_scores([none], problems) == {}
+    assert "no reference score for MinAtar/Breakout, MinAtar/SpaceInvaders" in problems[0]
+
+
+def _sweep(tmp_path, seeds=(0, 1, 2)):
+    """A sweep of P&C, finetune and a2c at `seeds`, P&C keeping A better by 0.5 at every seed."""
+    sweep = tmp_path / "sweep"
+    (sweep / "runs").mkdir(parents=True)
+    points = []
+    for seed in seeds:
+        shift = 0.4 * (seed % 3 - 1)
+        pc = {k: [dict(e) for e in v] for k, v in PC.items()}
+        pc["kb"][1][A] = 3 + shift
+        ft = {"kb": [dict(e) for e in FINETUNE["kb"]]}
+        ft["kb"][1][A] = 1 + shift
+        episodes = [(0, 10, A, 1.0 + shift), (0, 60, A, 3.0)]
+        make_run(sweep / "runs", f"pc_s{seed}", "progress-compress", seed, pc, episodes)
+        make_run(sweep / "runs", f"ft_s{seed}", "finetune", seed, ft, episodes)
+        make_run(sweep / "runs", f"a2c_s{seed}", "a2c", seed, {"active": PC["active"]}, episodes)
+        points += [{"name": f"{m}_s{seed}", "overrides": {"method": m, "seed": seed}}
+                   for m in ("progress-compress", "finetune", "a2c")]  # fmt: skip
+    (sweep / "sweep.json").write_text(json.dumps({"points": points}))
+    random = tmp_path / "random.json"
+    random.write_text(json.dumps({"results": [{"game": t, "mean": v} for t, v in RANDOM.items()]}))
+    return sweep, random
+
+
+def test_the_sweep_report_answers_first(tmp_path):
+    from tapd_jax.analysis.sweep_report import build_sweep_report
+
+    sweep, random = _sweep(tmp_path)
+    md = build_sweep_report(sweep, random).read_text()
+    sections = [ln for ln in md.splitlines() if ln.startswith("## ")]
+    assert sections[0] == "## The questions"
+    row = next(ln for ln in md.splitlines() if ln.startswith("| Does P&C keep"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[1:4] == ["first_switch", "0.50 [0.50, 0.50]", "3"]
+    assert cells[4] == "1.00 [1.00, 1.00]" and cells[5].startswith("yes")
+    assert "not asked: no online-ewc runs" in md
+    # per-switch retention of A after B v1: P&C 0.5 - 1 + shift/4 over shifts -0.4, 0, 0.4
+    assert "| progress-compress | Breakout | 1: after SpaceInvaders v1 | -0.50 [" in md
+    assert "| 3 |" in md and "10,000 resamples, seed 0" in md
+    for png in ("retention.png", "retention_matrix.png", "improvement.png"):
+        assert (sweep / "report" / png).exists(), png
+    assert "## Missing or damaged inputs" not in md
+    # the same CSVs, the same digits (the bootstrap is seeded)
+    again = build_sweep_report(sweep, random, out=tmp_path / "again").read_text()
+    assert again == md
+
+
+def test_bad_inputs_are_one_line_each_and_the_rest_is_reported(tmp_path):
+    from tapd_jax.analysis.sweep_report import build_sweep_report
+
+    sweep, random = _sweep(tmp_path, seeds=(0, 1))
+    # a truncated CSV; a run whose config differs beyond the axes; a method with one seed
+    with (sweep / "runs" / "pc_s1" / "results.csv").open("a") as f:
+        f.write("0,3,MinAtar/Breakout")
+    config = yaml.safe_load((sweep / "runs" / "ft_s1" / "config.yaml").read_text())
+    (sweep / "runs" / "ft_s1" / "config.yaml").write_text(
+        yaml.safe_dump({**config, "entropy_coef": 0.05})
+    )
+    make_run(sweep / "runs", "ewc_s0", "online-ewc", 0, FINETUNE)
+    md = build_sweep_report(sweep, random).read_text()
+    problems = md.split("## Missing or damaged inputs")[1].strip().splitlines()
+    assert any("pc_s1/results.csv`: 1 truncated or malformed row(s) skipped" in p for p in problems)
+    assert any("config key `entropy_coef`" in p for p in problems)
+    assert any(p.startswith("- online-ewc: 1 finished run(s), fewer than 2") for p in problems)
+    assert "## The questions" in md and "| Does Online EWC" in md
