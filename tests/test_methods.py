@@ -29,10 +29,10 @@ def test_each_method_declares_what_the_rest_of_the_code_reads(name):
     # its evaluations score the networks it says keep and learn the tasks (results.csv names a
     # Progressive column `active`)
     scored = {"active" if n == "column" else n for n in methods.evaluated_networks(cfg)}
-    if any(p.kind == "evaluate" for p in phases):
-        assert {method.learner, method.keeper} <= scored
-    else:
-        assert method.keeper == "" and method.transfer_reference
+    assert any(p.kind == "evaluate" for p in phases)
+    assert {method.learner, method.keeper} - {""} <= scored
+    if method.keeper == "":  # nothing keeps old tasks: plain A2C, the from-scratch reference
+        assert method.transfer_reference
     assert cfg.agnostic_phase == method.agnostic_phase
     assert set(method.label_keys) <= set(config_lib.FIELDS)
 

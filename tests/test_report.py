@@ -214,3 +214,18 @@ def test_cli_exit_codes(tmp_path, capsys):
     run = _run(tmp_path, "pc", "progress-compress", 0, {(0, "Pong"): 1.0})
     assert main([str(run), "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "report.md").exists()
+    # runs none of which loads (a config.yaml that is not YAML), a sweep without runs: one line
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "config.yaml").write_text("tasks: [unclosed")
+    capsys.readouterr()
+    assert main([str(tmp_path / "bad"), "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"bin/report: error: no usable run (1 given): {tmp_path}/bad/config.yaml: "
+                   "not valid YAML (skipped)"]  # fmt: skip
+    assert not (tmp_path / "b").exists()
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "sweep.json").write_text("{}")
+    assert main([str(tmp_path / "sweep")]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"bin/report: error: {tmp_path}/sweep/runs holds no run directory"
+    )

@@ -139,7 +139,7 @@ class Comparison:
                 rows[(task, visit)].append((kb, active))
         return [
             (t, v, stats.ratio_of_means([p[0] for p in pairs], [p[1] for p in pairs]))
-            for (t, v), pairs in sorted(rows.items(), key=lambda kv: (kv[0][1], kv[0][0]))
+            for (t, v), pairs in rows.items()  # in the order of the evaluations
         ]
 
     # ---- the questions ----

@@ -17,15 +17,21 @@ import numpy as np
 
 from tapd_jax.analysis.figures import agnostic_figure, learning_curves, transfer_figure
 from tapd_jax.analysis.metrics import Normaliser, active_scores, normalised_means
-from tapd_jax.analysis.runs import load_runs, random_scores, reference_scores
+from tapd_jax.analysis.runs import (
+    config_mismatches,
+    load_runs,
+    random_scores,
+    reference_scores,
+)
 from tapd_jax.analysis.tables import cell, compute_table, kb_table, transfer_table
 
 
 def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = None) -> Path:
     """Writes <out>/report.md and its figures over the runs -> the report's path."""
-    out.mkdir(parents=True, exist_ok=True)
     problems: list[str] = []
     runs = load_runs(run_dirs, problems)
+    out.mkdir(parents=True, exist_ok=True)
+    problems += config_mismatches(runs, set())
     norm = Normaliser(random_scores(runs, random_json, problems), reference_scores(runs, problems))
     tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
     visits = max((r.cfg.num_visits for r in runs), default=1)

@@ -144,11 +144,21 @@ def run_wall_s(run: Run) -> float:
     return sum(to_float(r["wall_s"]) for r in run.tables["phases"])
 
 
+class NoUsableRuns(Exception):
+    """Not one of a report's run directories could be loaded; the message says why (its first
+    problem)."""
+
+
 def load_runs(run_dirs: list[Path], problems: list[str]) -> list[Run]:
-    """The runs among run_dirs (what is not a run, or is missing, goes to problems)."""
+    """The runs among run_dirs (what is not a run, or is missing, goes to problems); raises
+    NoUsableRuns where none is usable."""
     problems += [f"`{p}`: no such directory" for p in run_dirs if not Path(p).is_dir()]
     loaded = (load_run(Path(p), problems) for p in run_dirs if Path(p).is_dir())
-    return [r for r in loaded if r is not None]
+    runs = [r for r in loaded if r is not None]
+    if not runs:
+        why = problems[0].replace("`", "") if problems else "no run directories"
+        raise NoUsableRuns(f"no usable run ({len(run_dirs)} given): {why}")
+    return runs
 
 
 def random_scores(runs: list[Run], path: Path | None, problems: list[str]) -> dict[str, float]:

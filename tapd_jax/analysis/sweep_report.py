@@ -23,6 +23,7 @@ from tapd_jax.analysis.comparison import Answer, Comparison
 from tapd_jax.analysis.figures import first_visit_figure
 from tapd_jax.analysis.report import build_report, problems_section
 from tapd_jax.analysis.runs import (
+    NoUsableRuns,
     config_mismatches,
     load_runs,
     random_scores,
@@ -45,6 +46,8 @@ def build_sweep_report(
     out = sweep_dir / "report" if out is None else Path(out)
     runs_dir = sweep_dir / "runs"
     run_dirs = sorted(p for p in runs_dir.iterdir() if p.is_dir()) if runs_dir.is_dir() else []
+    if not run_dirs:
+        raise NoUsableRuns(f"{runs_dir} holds no run directory")
     build_report(run_dirs, out, random_json)
     problems: list[str] = []
     runs = load_runs(run_dirs, problems)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from tapd_jax.analysis.report import build_report
+from tapd_jax.analysis.runs import NoUsableRuns
 from tapd_jax.analysis.sweep_report import build_sweep_report
 
 EXIT_USAGE = 2
@@ -23,7 +24,10 @@ def _parser() -> argparse.ArgumentParser:
         help="run directories (several seeds of a method are averaged), or one "
         "bin/sweep directory (its report over seeds: <sweep>/report/sweep.md)",
     )
-    p.add_argument("--out", default="report", help="output directory (default: report/)")
+    p.add_argument(
+        "--out",
+        help="output directory (default: report/; for a sweep or a snapshot: its report/)",
+    )
     p.add_argument(
         "--random", help="JSON of `bin/evaluate --random` (random-policy scores for normalisation)"
     )
@@ -33,14 +37,21 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     random = Path(args.random) if args.random else None
-    if len(args.runs) == 1 and (Path(args.runs[0]) / "sweep.json").is_file():
-        print(f"wrote {build_sweep_report(Path(args.runs[0]), random)}")
-        return 0
-    if not any((Path(r) / "config.yaml").is_file() for r in args.runs):
-        missing = [r for r in args.runs if not Path(r).is_dir()]
-        what = "no such run directory" if len(missing) == len(args.runs) else "not a run directory"
-        print(f"bin/report: error: {what}: {', '.join(args.runs)}", file=sys.stderr)
+    try:
+        if len(args.runs) == 1 and (Path(args.runs[0]) / "sweep.json").is_file():
+            out = Path(args.out) if args.out else None
+            print(f"wrote {build_sweep_report(Path(args.runs[0]), random, out)}")
+            return 0
+        if not any((Path(r) / "config.yaml").is_file() for r in args.runs):
+            missing = [r for r in args.runs if not Path(r).is_dir()]
+            what = "no such" if len(missing) == len(args.runs) else "not a"
+            print(
+                f"bin/report: error: {what} run directory: {', '.join(args.runs)}", file=sys.stderr
+            )
+            return EXIT_USAGE
+        path = build_report([Path(r) for r in args.runs], Path(args.out or "report"), random)
+    except NoUsableRuns as e:
+        print(f"bin/report: error: {e}", file=sys.stderr)
         return EXIT_USAGE
-    path = build_report([Path(r) for r in args.runs], Path(args.out), random)
     print(f"wrote {path}")
     return 0

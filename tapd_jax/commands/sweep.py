@@ -143,9 +143,13 @@ def main(argv: list[str] | None = None) -> int:
         )
     failed = Driver(sweep_dir, points, args).run()
     if not args.no_report:
+        from tapd_jax.analysis.runs import NoUsableRuns
         from tapd_jax.analysis.sweep_report import build_sweep_report
 
-        print(f"report: {build_sweep_report(sweep_dir)}")
+        try:
+            print(f"report: {build_sweep_report(sweep_dir)}")
+        except NoUsableRuns as e:
+            print(f"bin/sweep: no report: {e}", file=sys.stderr)
     return 1 if failed else 0
 
 

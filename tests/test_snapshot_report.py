@@ -1,0 +1,22 @@
+"""The committed snapshot results/minatar_paired rebuilds its committed report from its own CSVs:
+sweep.md and report.md digit for digit (the bootstrap is seeded; figures are not compared)."""
+
+from pathlib import Path
+
+from tapd_jax.analysis.sweep_report import build_sweep_report
+
+ROOT = Path(__file__).resolve().parent.parent
+SNAPSHOT = Path("results") / "minatar_paired"  # relative: the reports name runs by this path
+
+
+def test_the_committed_snapshot_rebuilds_its_report(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    build_sweep_report(SNAPSHOT, out=tmp_path)
+    for name in ("sweep.md", "report.md"):
+        assert (tmp_path / name).read_text() == (SNAPSHOT / "report" / name).read_text(), name
+    md = (tmp_path / "sweep.md").read_text()
+    sections = [ln for ln in md.splitlines() if ln.startswith("## ")]
+    assert sections[0] == "## The questions"
+    asked = [ln for ln in md.splitlines() if ln.startswith("| Does ") and "not asked" not in ln]
+    assert len(asked) == 4  # every question, each over the snapshot's 3 paired seeds
+    assert all(ln.split("|")[4].strip() == "3" for ln in asked)
