@@ -44,6 +44,7 @@ def _run(
         "num_env_steps_compress": 200,
         "num_steps_fisher": 1,
         "batch_size_fisher": 32,
+        "reference_scores": [15.0, 1000.0],  # the normalisation's 1 (from-scratch A2C)
         **TODAYS_SCALE_OPTIONS,
     }
     (d / "config.yaml").write_text(yaml.safe_dump(cfg))
@@ -161,7 +162,8 @@ def test_table_arrows_bold_and_normalised(tmp_path):
     assert tapd[0] == "| *tapd-v1* | **15.00** | 500.00 |"
     assert pc[1] == "| *progress-compress* | 10.00 ↑ | 600.00 ↓ |"
     assert tapd[1] == "| *tapd-v1* | **12.00** ↓ | **1000.00** ↑ |"
-    # normalised: Pong best 15, random -20; BeamRider best 1000, random 300 -> means over visits
+    # normalised: Pong reference 15, random -20 (the run's own evaluation: the package's JSON has
+    # no Atari game); BeamRider reference 1000, random 300 -> means over visits
     pc_norm = [(-5 + 20) / 35, (10 + 20) / 35], [(700 - 300) / 700, (600 - 300) / 700]
     line = next(ln for ln in md.splitlines() if ln.startswith("| progress-compress |"))
     cells = [float(c) for c in line.strip("|").split("|")[1:]]
@@ -179,11 +181,12 @@ def test_two_methods_two_seeds_give_mean_and_spread(tmp_path):
         _run(tmp_path, "t1", "tapd", 1, {(0, "Pong"): 4.0, (0, "BeamRider"): 600.0}),
     ]
     md = build_report(runs, tmp_path / "out").read_text()
+    # mean ± the sample SD over seeds (n - 1 in its denominator: 10, 20 -> 7.07)
     assert (
         _rows(md, "progress-compress")[0]
-        == "| *progress-compress* | **15.00 ± 5.00** | 200.00 ± 100.00 |"
+        == "| *progress-compress* | **15.00 ± 7.07** | 200.00 ± 141.42 |"
     )
-    assert _rows(md, "tapd-v1")[0] == "| *tapd-v1* | 2.00 ± 2.00 | **500.00 ± 100.00** |"
+    assert _rows(md, "tapd-v1")[0] == "| *tapd-v1* | 2.00 ± 2.83 | **500.00 ± 141.42** |"
     assert "(2 seeds)" not in md  # seeds show in the figure legend, not the text
 
 
