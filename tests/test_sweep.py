@@ -290,11 +290,9 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
     ):
         assert (out / "report" / fig).stat().st_size > 10_000
     sweep_md = (out / "report" / "sweep.md").read_text()
-    assert (
-        "## Retention" in sweep_md
-        and "**finetune**" in sweep_md
-        and "## Forward transfer" in sweep_md
-    )
+    assert [ln for ln in sweep_md.splitlines() if ln.startswith("## ")][0] == "## The questions"
+    assert "| finetune | Breakout | 1: after SpaceInvaders v1 |" in sweep_md
+    assert "### Forward transfer" in sweep_md and "| tapd-v1 | " in sweep_md
     # their evaluations score their own networks (the four commands at once: each is mostly
     # start-up)
     evaluations = {
