@@ -19,10 +19,11 @@
 # MinAtar's usual shape: 64 envs x 5 steps, sticky actions 0.1.
 
 tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
-# From-scratch A2C at this budget (one visit of 200k env steps; greedy, eval_steps agent steps),
-# mean of seeds 100-102 (3.01, 5.07, 4.81 and 32.33, 27.15, 34.48; results/references_minatar):
-# the reports' normalised score is (score - random) / (reference - random).
-reference_scores: [4.295, 31.320]
+# Reference scores: from-scratch A2C at this budget (one visit of 200k env steps; greedy,
+# eval_steps agent steps), mean of seeds 100-102 (3.01, 5.07, 4.81 and 32.33, 27.15, 34.48;
+# results/references_minatar). The reports' normalised score is (score - random) / (reference -
+# random); a budget changed on the command line needs references of its own.
+reference_scores: {MinAtar/Breakout: 4.295, MinAtar/SpaceInvaders: 31.32}
 agnostic_tasks: [MinAtar/SpaceInvaders, MinAtar/Freeway]
 sticky_action_prob: 0.1
 num_processes: 64

@@ -4,7 +4,7 @@
 minatar_source: host
 tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
 # made up (these runs' scores mean nothing): the reports' normalised metrics have their ends
-reference_scores: [1.0, 3.0]
+reference_scores: {MinAtar/Breakout: 1.0, MinAtar/SpaceInvaders: 3.0}
 agnostic_tasks: [MinAtar/Breakout, MinAtar/Asterix]
 sticky_action_prob: 0.1
 num_processes: 8

@@ -91,3 +91,28 @@ def test_cli_values_parse_as_the_field_type():
     assert C.parse_cli_value("agnostic_phase", "true") is True
     with pytest.raises(C.ConfigError, match="'num_steps': expected an integer"):
         C.parse_cli_value("num_steps", "2.5")
+
+
+def test_reference_scores_are_a_mapping_of_the_runs_games():
+    from tapd_jax.experiment.config import ConfigError, from_saved, load, parse_cli_value
+
+    cfg = load(None, {"tasks": ["Pong", "BeamRider"], "reference_scores": {"BeamRider": 900}})
+    assert cfg.reference_scores == (("BeamRider", 900.0),)
+    assert cfg.to_dict()["reference_scores"] == {"BeamRider": 900.0}
+    assert from_saved(cfg.to_dict()).reference_scores == cfg.reference_scores
+    assert parse_cli_value("reference_scores", "Pong=-3,BeamRider=900") == {
+        "Pong": -3.0,
+        "BeamRider": 900.0,
+    }
+    # a run that recorded them as a list in the order of its tasks reads them so
+    saved = {"tasks": ["Pong", "BeamRider"], "reference_scores": [-3, 900]}
+    assert from_saved(saved).reference_scores == (("Pong", -3.0), ("BeamRider", 900.0))
+    for bad, message in (
+        ([1.0, 2.0], "expected a mapping of games to numbers"),
+        ({"Seaquest": 1.0}, "Seaquest is not a game of the run"),
+        ({"Pong": float("nan")}, "must be a finite number"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            load(None, {"tasks": ["Pong", "BeamRider"], "reference_scores": bad})
+    with pytest.raises(ConfigError, match="a task named twice"):
+        load(None, {"tasks": ["Pong", "Pong"]})

@@ -19,7 +19,7 @@ RANDOM, REFERENCE = {A: 1.0, B: 0.0}, {A: 5.0, B: 10.0}  # n_A(s) = (s - 1) / 4,
 NORM = metrics.Normaliser(RANDOM, REFERENCE)
 CONFIG = dict(
     tasks=[A, B],
-    reference_scores=[REFERENCE[A], REFERENCE[B]],
+    reference_scores=REFERENCE,
     num_visits=2,
     num_env_steps_progress=100,
     num_env_steps_compress=10,
@@ -98,7 +98,7 @@ def test_first_visit_switches_acc_forgetting_and_fidelity_by_hand(tmp_path):
         (A, 0, B, 0, 1.0, 0.5), (B, 0, A, 1, 0.8, 0.6), (A, 1, B, 1, 1.0, 0.75),
     ])  # fmt: skip
     # at the first switch after one visit to each task: A's only (B's first comes after A v2)
-    assert metrics.first_switch_retention(run, NORM) == pytest.approx(-0.5)
+    assert metrics.first_switches(run, NORM) == pytest.approx({A: -0.5})
     # ACC over the tasks visited so far: [1], [(0.5 + 0.8) / 2], [(1 + 0.6) / 2], [(0.75 + 0.9) / 2]
     assert [x for _, _, x in metrics.acc(run, "kb", NORM)] == pytest.approx([1, 0.65, 0.8, 0.825])
     assert [x for _, _, x in metrics.acc(run, "active", NORM)] == pytest.approx(
@@ -138,7 +138,7 @@ def test_auc_and_forward_transfer_paired_by_seed(tmp_path):
 
 def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
     runs = []
-    for seed, shift in ((0, 0.0), (1, 0.4), (2, -0.4)):
+    for seed, shift in enumerate((0.0, 0.4, -0.4, 0.2, -0.2, 0.1)):
         # P&C keeps A at 3 + shift after B (n 0.5 + shift / 4), finetune at 1 + shift (n 0 + ...)
         pc = {k: [dict(e) for e in v] for k, v in PC.items()}
         pc["kb"][1][A] = 3 + shift
@@ -152,9 +152,12 @@ def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
     a = answers[methods.QUESTIONS[0].text]
     # per seed: P&C -0.5 - ... : the same shift in both, so every paired difference is 0.5
     assert (a.method, a.baseline) == ("progress-compress", "finetune")
-    assert a.difference.n == 3 and a.difference.point == pytest.approx(0.5)
+    assert a.difference.n == 6 and a.difference.point == pytest.approx(0.5)
     assert a.difference.low == pytest.approx(0.5) and a.difference.high == pytest.approx(0.5)
-    assert a.verdict.startswith("yes")
+    # all 6 differences positive: only the all-plus and all-minus of 64 sign patterns reach it
+    assert (
+        a.p == pytest.approx(2 / 64) and a.verdict == "yes: progress-compress higher (p = 0.0312)"
+    )
     assert a.improvement.point == pytest.approx(1.0)  # every P&C run above every finetune run
     missing = [x for x in comp.answers() if isinstance(x, tuple)]
     assert {q.metric for q, _ in missing} >= {"first_visit", "transfer"}  # no tapd, no a2c runs
@@ -163,7 +166,7 @@ def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
 def test_reference_scores_and_config_mismatches_are_reported(tmp_path):
     one = load_run(make_run(tmp_path, "a", "finetune", 0, FINETUNE), [])
     other = load_run(
-        make_run(tmp_path, "b", "finetune", 1, FINETUNE, reference_scores=[6.0, 10.0],
+        make_run(tmp_path, "b", "finetune", 1, FINETUNE, reference_scores={A: 6.0, B: 10.0},
                  num_env_steps_progress=200), [],
     )  # fmt: skip
     problems = []
@@ -172,7 +175,7 @@ def test_reference_scores_and_config_mismatches_are_reported(tmp_path):
     lines = config_mismatches([one, other], {"seed", "method"})
     assert [ln.split("`")[1] for ln in lines] == ["num_env_steps_progress", "reference_scores"]
     assert config_mismatches([one, other], {"num_env_steps_progress", "reference_scores"}) == []
-    none = load_run(make_run(tmp_path, "c", "finetune", 2, FINETUNE, reference_scores=[]), [])
+    none = load_run(make_run(tmp_path, "c", "finetune", 2, FINETUNE, reference_scores={}), [])
     problems = []
     assert reference_scores([none], problems) == {}
     assert "no reference score for MinAtar/Breakout, MinAtar/SpaceInvaders" in problems[0]
@@ -211,7 +214,8 @@ def test_the_sweep_report_answers_first(tmp_path):
     row = next(ln for ln in md.splitlines() if ln.startswith("| Does P&C keep"))
     cells = [c.strip() for c in row.split("|")[1:-1]]
     assert cells[1:4] == ["first_switch", "0.50 [0.50, 0.50]", "3"]
-    assert cells[4] == "1.00 [1.00, 1.00]" and cells[5].startswith("yes")
+    assert cells[4] == "1.00 [1.00, 1.00]"
+    assert cells[5] == "not resolved (p = 0.25; 3 pairs cannot reach p < 0.05)"
     assert "not asked: no online-ewc runs" in md
     # per-switch retention of A after B v1: P&C 0.5 - 1 + shift/4 over shifts -0.4, 0, 0.4
     assert "| progress-compress | Breakout | 1: after SpaceInvaders v1 | -0.50 [" in md
@@ -242,3 +246,24 @@ def test_bad_inputs_are_one_line_each_and_the_rest_is_reported(tmp_path):
     assert any("config key `entropy_coef`" in p for p in problems)
     assert any(p.startswith("- online-ewc: 1 finished run(s), fewer than 2") for p in problems)
     assert "## The questions" in md and "| Does Online EWC" in md
+
+
+def test_a_sweep_axis_makes_arms_and_a_repeated_run_is_left_out(tmp_path):
+    from tapd_jax.analysis.sweep_report import labelled_by_axes
+
+    runs = [
+        load_run(make_run(tmp_path, f"pc_{c}_s{s}", "progress-compress", s, PC, entropy_coef=c), [])
+        for c in (0.01, 0.02)
+        for s in (0, 1)
+    ]
+    again = load_run(make_run(tmp_path / "x", "pc_0.01_s0", "progress-compress", 0, PC), [])
+    problems = []
+    arms = labelled_by_axes([*runs, again], {"method", "seed", "entropy_coef"}, problems)
+    assert sorted((r.method, r.cfg.seed) for r in arms) == [
+        ("progress-compress [entropy_coef=0.01]", 0),
+        ("progress-compress [entropy_coef=0.01]", 1),
+        ("progress-compress [entropy_coef=0.02]", 0),
+        ("progress-compress [entropy_coef=0.02]", 1),
+    ]
+    assert len(problems) == 1
+    assert "a second run of progress-compress [entropy_coef=0.01] at seed 0" in problems[0]

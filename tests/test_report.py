@@ -44,7 +44,10 @@ def _run(
         "num_env_steps_compress": 200,
         "num_steps_fisher": 1,
         "batch_size_fisher": 32,
-        "reference_scores": [15.0, 1000.0],  # the normalisation's 1 (from-scratch A2C)
+        "reference_scores": {
+            "Pong": 15.0,
+            "BeamRider": 1000.0,
+        },  # the normalisation's 1 (from-scratch A2C)
         **TODAYS_SCALE_OPTIONS,
     }
     (d / "config.yaml").write_text(yaml.safe_dump(cfg))

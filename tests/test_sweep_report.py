@@ -7,7 +7,7 @@ import math
 import pytest
 import yaml
 
-from tapd_jax.analysis import metrics
+from tapd_jax.analysis import stats
 from tapd_jax.analysis.runs import load_run
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
@@ -134,11 +134,11 @@ def pc_run(root, seed, first_a=4.0):
 
 
 def test_ci95_is_the_t_interval_of_the_mean():
-    mean, half = metrics.ci95([4.0, 6.0])
+    mean, half = stats.ci95([4.0, 6.0])
     assert mean == 5.0 and half == pytest.approx(12.706 * math.sqrt(2) / math.sqrt(2))
-    mean, half = metrics.ci95([1.0, 2.0, 3.0, float("nan")])  # nan ignored: n = 3, sd 1, t 4.303
+    mean, half = stats.ci95([1.0, 2.0, 3.0, float("nan")])  # nan ignored: n = 3, sd 1, t 4.303
     assert mean == 2.0 and half == pytest.approx(4.303 / math.sqrt(3))
-    assert metrics.ci95([7.0])[0] == 7.0 and math.isnan(metrics.ci95([7.0])[1])
+    assert stats.ci95([7.0])[0] == 7.0 and math.isnan(stats.ci95([7.0])[1])
 
 
 def test_results_table_of_a_run(tmp_path):

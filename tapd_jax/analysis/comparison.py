@@ -15,6 +15,7 @@ from tapd_jax.analysis.runs import Run, is_finished
 from tapd_jax.experiment.methods import QUESTIONS, Question, method_of
 
 NAN = float("nan")
+ALPHA = 0.05  # the questions' two-sided level
 
 
 def base_name(label: str) -> str:
@@ -30,18 +31,22 @@ class Answer:
     method: str  # the labels compared
     baseline: str
     difference: stats.Interval  # mean over shared seeds of (method - baseline)
+    p: float  # two-sided sign-flip test of the paired differences
     improvement: stats.Interval  # P(method > baseline), over the per-task values
 
     @property
     def verdict(self) -> str:
+        """From the exact sign-flip test at alpha 0.05 (the bootstrap interval of a few pairs
+        covers far less than 95%, so it decides nothing alone)."""
         d = self.difference
-        if d.n < 2 or math.isnan(d.low):
-            return "not resolved (fewer than 2 paired seeds)"
-        if d.low > 0:
-            return f"yes: {self.method} higher, the interval excludes 0"
-        if d.high < 0:
-            return f"no: {self.baseline} higher, the interval excludes 0"
-        return "not resolved: the interval holds 0"
+        if d.n == 0:
+            return "not asked: no seed with a value for both (no normalised score?)"
+        if math.isnan(self.p) or self.p >= ALPHA:
+            floor = 2.0 / 2**d.n
+            small = f"; {d.n} pairs cannot reach p < {ALPHA}" if floor >= ALPHA else ""
+            return f"not resolved (p = {self.p:.3g}{small})"
+        higher = self.method if d.point > 0 else self.baseline
+        return f"{'yes' if d.point > 0 else 'no'}: {higher} higher (p = {self.p:.3g})"
 
 
 class Comparison:
@@ -50,6 +55,7 @@ class Comparison:
     def __init__(self, runs: list[Run], norm: metrics.Normaliser):
         self.norm = norm
         self.runs = runs
+        self._cache: dict[tuple[str, str], dict[int, dict[str, float]]] = {}
         self.tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
         self.by_method: dict[str, list[Run]] = defaultdict(list)
         for run in runs:
@@ -73,7 +79,13 @@ class Comparison:
 
     # ---- per-run values: {seed: {task: value}} ----
     def per_task(self, method: str, metric: str) -> dict[int, dict[str, float]]:
-        """metric: first_visit, raw_first_visit, transfer, forgetting, first_switch."""
+        """metric: first_visit, raw_first_visit, transfer, forgetting, first_switch (computed
+        once per method and metric)."""
+        if (method, metric) not in self._cache:
+            self._cache[(method, metric)] = self._per_task(method, metric)
+        return self._cache[(method, metric)]
+
+    def _per_task(self, method: str, metric: str) -> dict[int, dict[str, float]]:
         out = {}
         for run in self.done(method):
             if metric == "first_visit":
@@ -83,11 +95,7 @@ class Comparison:
             elif metric == "forgetting":
                 out[run.cfg.seed] = metrics.forgetting(run, self.norm)
             elif metric == "first_switch":
-                out[run.cfg.seed] = {
-                    s.task: s.difference
-                    for s in metrics.switches(run, self.norm)
-                    if s.index == 0 and s.visit == 0
-                }
+                out[run.cfg.seed] = metrics.first_switches(run, self.norm)
             elif metric == "transfer":
                 scratch = self.scratch.get(run.cfg.seed)
                 out[run.cfg.seed] = (
@@ -163,11 +171,22 @@ class Comparison:
         return out
 
     def answer(self, q: Question, method: str, baseline: str) -> Answer:
-        x, y = self.per_seed(method, q.metric), self.per_seed(baseline, q.metric)
-        shared = sorted(set(x) & set(y))
-        difference = stats.paired_difference([x[s] for s in shared], [y[s] for s in shared])
+        """Per seed both ran, the mean over the tasks finite in both of (method - baseline); the
+        sign-flip test and bootstrap interval of those; P(method > baseline) over the per-task
+        values of every seed."""
+        x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
+        differences = []
+        for seed in sorted(set(x) & set(y)):
+            shared = [t for t in self.tasks if _finite(x[seed].get(t)) and _finite(y[seed].get(t))]
+            if shared:
+                differences.append(float(np.mean([x[seed][t] - y[seed][t] for t in shared])))
+        difference = stats.paired_difference(differences, np.zeros(len(differences)))
         tasks = [t for t in self.tasks if np.isfinite(self.matrix(method, q.metric, [t])).any()]
         improvement = stats.probability_of_improvement(
             self.matrix(method, q.metric, tasks), self.matrix(baseline, q.metric, tasks)
         )
-        return Answer(q, method, baseline, difference, improvement)
+        return Answer(q, method, baseline, difference, stats.sign_flip_p(differences), improvement)
+
+
+def _finite(x: float | None) -> bool:
+    return x is not None and math.isfinite(x)

@@ -10,8 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from tapd_jax.analysis.metrics import CURVE_BINS, bin_means, ci95
+from tapd_jax.analysis.metrics import CURVE_BINS, bin_means
 from tapd_jax.analysis.runs import Run, phase_starts, to_float
+from tapd_jax.analysis.stats import ci95
 
 CURVE_POINTS = 100
 

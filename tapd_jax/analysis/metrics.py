@@ -11,31 +11,10 @@ from collections import defaultdict
 
 import numpy as np
 
-from tapd_jax.analysis.runs import Run, phase_starts, to_float
-from tapd_jax.experiment.methods import method_of
+from tapd_jax.analysis.runs import Run, phase_starts, random_scores, reference_scores, to_float
+from tapd_jax.experiment.methods import method_of, phase_env_steps
 
 CURVE_BINS = 20
-
-# t_{0.975, n-1} for n = 2..30 seeds (a 95% interval of the mean); beyond, the normal 1.96
-# fmt: off
-_T975 = [
-    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
-    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045,
-]
-# fmt: on
-
-
-def ci95(xs) -> tuple[float, float]:
-    """(mean, half-width of the 95% t interval) of the finite values; half-width nan for fewer
-    than 2 (the figures' bands)."""
-    a = np.array([x for x in xs if x is not None and math.isfinite(x)], float)
-    if a.size == 0:
-        return float("nan"), float("nan")
-    if a.size == 1:
-        return float(a[0]), float("nan")
-    t = _T975[a.size - 2] if a.size - 2 < len(_T975) else 1.96
-    return float(a.mean()), float(t * a.std(ddof=1) / math.sqrt(a.size))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,6 +31,27 @@ class Normaliser:
         if low is None or high is None or high - low <= 1e-9 or not math.isfinite(score):
             return float("nan")
         return (score - low) / (high - low)
+
+
+def normaliser(runs: list[Run], random_json, problems: list[str]) -> Normaliser:
+    """The runs' Normaliser (random: `runs.random_scores`; references: their configs), with one
+    line in `problems` per game of theirs that cannot be normalised, and why."""
+    norm = Normaliser(random_scores(runs, random_json, problems), reference_scores(runs, problems))
+    tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
+    missing = [t for t in tasks if t not in norm.random]
+    if missing:
+        problems.append(
+            f"no random-policy score for {', '.join(missing)} "
+            "(`bin/evaluate --checkpoint RUN --random`): no normalised score there"
+        )
+    for task in tasks:
+        low, high = norm.random.get(task), norm.reference.get(task)
+        if low is not None and high is not None and high - low <= 1e-9:
+            problems.append(
+                f"the reference score of {task} ({high:g}) is no better than random ({low:g}): "
+                "no normalised score there"
+            )
+    return norm
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,11 +140,11 @@ def switches(run: Run, norm: Normaliser) -> list[Switch]:
     return out
 
 
-def first_switch_retention(run: Run, norm: Normaliser) -> float:
-    """The mean over tasks of the difference at each task's first switch (after one visit to each
-    task, where every method has had the same steps on the earlier tasks); nan: no switch."""
-    first = [s.difference for s in switches(run, norm) if s.index == 0 and s.visit == 0]
-    return float(np.mean(first)) if first else float("nan")
+def first_switches(run: Run, norm: Normaliser) -> dict[str, float]:
+    """task -> the difference at the task's first switch, where that switch is the other task's
+    first visit (after one visit to each task, every method has had the same steps on the
+    earlier tasks; with tasks [A, B]: A after B's first visit)."""
+    return {s.task: s.difference for s in switches(run, norm) if s.index == 0 and s.visit == 0}
 
 
 def acc(run: Run, network: str, norm: Normaliser) -> list[tuple[str, int, float]]:
@@ -171,8 +171,8 @@ def forgetting(run: Run, norm: Normaliser) -> dict[str, float]:
         if task == evals[-1].after_task:
             continue
         start = next(j for j, e in enumerate(evals) if e.after_task == task)
-        earlier = [s[task] for s in scores[start:-1] if task in s]
-        if earlier and task in scores[-1]:
+        earlier = [s[task] for s in scores[start:-1] if math.isfinite(s.get(task, math.nan))]
+        if earlier and math.isfinite(scores[-1].get(task, math.nan)):
             out[task] = max(earlier) - scores[-1][task]
     return out
 
@@ -198,7 +198,7 @@ def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
     episodes ending in each bin (empty bins carry the previous one forward; nan before the first
     episode)."""
     starts = phase_starts(run)
-    length = run.cfg.num_env_steps_progress
+    lengths = phase_env_steps(run.cfg)
     rows = [
         r
         for r in run.tables["episodes"]
@@ -208,6 +208,7 @@ def first_visit_auc(run: Run, task: str, bins: int = CURVE_BINS) -> float:
         return float("nan")
     xs = np.array([int(r["env_step"]) - starts[int(r["phase_index"])] for r in rows])
     ys = np.array([to_float(r["score"]) for r in rows])
+    length = lengths[int(rows[0]["phase_index"])]  # the phase's env steps, whole rollouts
     # an episode ending at step k*length/bins is in bin k
     curve = bin_means(xs, ys, np.linspace(0, length, bins + 1) + 0.5)
     return float(np.nanmean(curve)) if np.isfinite(curve).any() else float("nan")

@@ -16,32 +16,24 @@ from pathlib import Path
 import numpy as np
 
 from tapd_jax.analysis.figures import agnostic_figure, learning_curves, transfer_figure
-from tapd_jax.analysis.metrics import Normaliser, active_scores, normalised_means
-from tapd_jax.analysis.runs import (
-    config_mismatches,
-    load_runs,
-    random_scores,
-    reference_scores,
-)
+from tapd_jax.analysis.metrics import active_scores, normalised_means, normaliser
+from tapd_jax.analysis.runs import config_mismatches, load_runs
 from tapd_jax.analysis.tables import cell, compute_table, kb_table, transfer_table
 
 
-def build_report(run_dirs: list[Path], out: Path, random_json: Path | None = None) -> Path:
-    """Writes <out>/report.md and its figures over the runs -> the report's path."""
+def build_report(
+    run_dirs: list[Path], out: Path, random_json: Path | None = None, axes: set[str] = frozenset()
+) -> Path:
+    """Writes <out>/report.md and its figures over the runs -> the report's path. `axes`: the
+    config keys the runs may differ in besides the method and the seed (a sweep's axes)."""
     problems: list[str] = []
     runs = load_runs(run_dirs, problems)
     out.mkdir(parents=True, exist_ok=True)
-    problems += config_mismatches(runs, set())
-    norm = Normaliser(random_scores(runs, random_json, problems), reference_scores(runs, problems))
+    problems += config_mismatches(runs, set(axes))
+    norm = normaliser(runs, random_json, problems)
     tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
     visits = max((r.cfg.num_visits for r in runs), default=1)
     scores = active_scores(runs)
-    missing_random = [t for t in tasks if t not in norm.random]
-    if missing_random and scores:
-        problems.append(
-            f"no random-policy score for {', '.join(missing_random)} "
-            "(`bin/evaluate --checkpoint RUN --random`): no normalised score there"
-        )
     norm_means = normalised_means(scores, tasks, visits, norm) if scores else {}
     md = ["# tapd_jax report", "", "Runs:", ""]
     md += [

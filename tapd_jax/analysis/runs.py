@@ -185,7 +185,7 @@ def reference_scores(runs: list[Run], problems: list[str]) -> dict[str, float]:
     where runs disagree, the first run's, and a line in `problems`."""
     seen: dict[str, dict[float, list[str]]] = {}
     for run in runs:
-        for task, ref in zip(run.cfg.tasks, run.cfg.reference_scores, strict=False):
+        for task, ref in run.cfg.reference_scores:
             seen.setdefault(task, {}).setdefault(ref, []).append(run.path.name)
     out = {}
     for task, values in seen.items():
@@ -206,10 +206,14 @@ def reference_scores(runs: list[Run], problems: list[str]) -> dict[str, float]:
     return out
 
 
+# the config keys that say which run of a comparison a run is (its method and its seed)
+NAMING_KEYS = {"seed", "method", "variation", "agnostic_phase"}
+
+
 def config_mismatches(runs: list[Run], axes: set[str]) -> list[str]:
     """One line per config key, outside `axes` and the keys that name a method, on which the runs
     differ (a comparison of them is then not like with like)."""
-    allowed = set(axes) | {"seed", "method", "variation", "agnostic_phase"}
+    allowed = set(axes) | NAMING_KEYS
     allowed |= {k for m in methods_lib.METHODS.values() for k in m.label_keys}
     configs = {r.path.name: r.cfg.to_dict() for r in runs}
     lines = []

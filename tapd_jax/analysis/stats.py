@@ -142,6 +142,23 @@ def paired_difference(x, y, resamples: int = RESAMPLES, seed: int = SEED) -> Int
     return Interval(point, *_percentile(stats), d.size, method)
 
 
+def sign_flip_p(differences, resamples: int = RESAMPLES, seed: int = SEED) -> float:
+    """Two-sided p-value of the paired sign-flip (permutation) test that the mean difference is 0:
+    the share of the 2^n sign patterns of the finite differences whose |mean| is at least the
+    observed one; exact up to 2^16 patterns, else `resamples` random ones. Exact at any n (a
+    bootstrap interval of a few pairs covers far less than 95%); nan for no pair."""
+    d = np.asarray(differences, float)
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return NAN
+    if d.size <= 16:
+        signs = 1 - 2 * ((np.arange(2**d.size)[:, None] >> np.arange(d.size)) & 1)
+    else:
+        signs = np.random.default_rng(seed).choice([-1, 1], size=(resamples, d.size))
+    observed = abs(d.mean())
+    return float(np.mean(np.abs((signs * d).mean(axis=1)) >= observed - 1e-12 * (1 + observed)))
+
+
 def ratio_of_means(
     numerator, denominator, resamples: int = RESAMPLES, seed: int = SEED
 ) -> Interval:
@@ -210,3 +227,25 @@ def performance_profile(
     stats = sum(_counts(a.shape[0], resamples, rng) @ a for a in above) / total  # [R, taus]
     low, high = np.percentile(stats, _PCT, axis=0)
     return point, low, high
+
+
+# t_{0.975, n-1} for n = 2..30 (a 95% interval of the mean); beyond, the normal 1.96
+# fmt: off
+_T975 = [
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045,
+]
+# fmt: on
+
+
+def ci95(xs) -> tuple[float, float]:
+    """(mean, half-width of the 95% Student t interval) of the finite values; half-width nan for
+    fewer than 2 (the figures' bands, the scale study's table)."""
+    a = np.array([x for x in xs if x is not None and math.isfinite(x)], float)
+    if a.size == 0:
+        return NAN, NAN
+    if a.size == 1:
+        return float(a[0]), NAN
+    t = _T975[a.size - 2] if a.size - 2 < len(_T975) else 1.96
+    return float(a.mean()), float(t * a.std(ddof=1) / math.sqrt(a.size))

@@ -11,6 +11,7 @@ a rebuild from the same CSVs gives the same digits). Only finished runs count.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -23,11 +24,11 @@ from tapd_jax.analysis.comparison import Answer, Comparison
 from tapd_jax.analysis.figures import first_visit_figure
 from tapd_jax.analysis.report import build_report, problems_section
 from tapd_jax.analysis.runs import (
+    NAMING_KEYS,
     NoUsableRuns,
+    Run,
     config_mismatches,
     load_runs,
-    random_scores,
-    reference_scores,
     run_wall_s,
 )
 from tapd_jax.analysis.tables import interval_cell
@@ -48,13 +49,12 @@ def build_sweep_report(
     run_dirs = sorted(p for p in runs_dir.iterdir() if p.is_dir()) if runs_dir.is_dir() else []
     if not run_dirs:
         raise NoUsableRuns(f"{runs_dir} holds no run directory")
-    build_report(run_dirs, out, random_json)
     problems: list[str] = []
-    runs = load_runs(run_dirs, problems)
-    norm = metrics.Normaliser(
-        random_scores(runs, random_json, problems), reference_scores(runs, problems)
-    )
-    problems += config_mismatches(runs, sweep_axes(sweep_dir, problems))
+    axes = sweep_axes(sweep_dir, problems)
+    build_report(run_dirs, out, random_json, axes)
+    runs = labelled_by_axes(load_runs(run_dirs, problems), axes, problems)
+    norm = metrics.normaliser(runs, random_json, problems)
+    problems += config_mismatches(runs, axes)
     comp = Comparison(runs, norm)
     report = _Report(comp, out, problems)
     md = [f"# Sweep `{sweep_dir.name}`", "", *report.summary(), *report.questions()]
@@ -73,6 +73,29 @@ def sweep_axes(sweep_dir: Path, problems: list[str]) -> set[str]:
     except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
         problems.append(f"`{sweep_dir}/sweep.json`: unreadable, the sweep's axes unknown")
         return set()
+
+
+def labelled_by_axes(runs: list[Run], axes: set[str], problems: list[str]) -> list[Run]:
+    """The runs with the values of the sweep's axes other than method and seed added to their
+    label (two learning rates of one method are two arms); a second run of one label and seed is
+    left out, with a line in `problems`."""
+    keys = sorted(
+        k for k in axes - NAMING_KEYS if len({repr(r.cfg.to_dict()[k]) for r in runs}) > 1
+    )
+    seen: dict[tuple[str, int], Run] = {}
+    for run in runs:
+        if keys:
+            values = ", ".join(f"{k}={run.cfg.to_dict()[k]}" for k in keys)
+            run = dataclasses.replace(run, method=f"{run.method} [{values}]")
+        key = (run.method, run.cfg.seed)
+        if key in seen:
+            problems.append(
+                f"`{run.path}`: a second run of {run.method} at seed {run.cfg.seed} (after "
+                f"`{seen[key].path}`): left out of the comparison"
+            )
+            continue
+        seen[key] = run
+    return list(seen.values())
 
 
 class _Report:
@@ -101,7 +124,7 @@ class _Report:
             if mat.size == 0 or not np.isfinite(mat).any():
                 continue
             cells = [interval_cell(stats.aggregate(mat[:, j])) for j in range(mat.shape[1])]
-            lines.append(f"| {m} | " + " | ".join(cells) + f" | {mat.shape[0]} |")
+            lines.append(f"| {m} | " + " | ".join(cells) + f" | {stats.aggregate(mat).n} |")
         return lines
 
     def summary(self) -> list[str]:
@@ -157,7 +180,8 @@ class _Report:
              "over seeds."),
             ("Probability of improvement", cf.improvement_figure(self.answers, out),
              "P(method > baseline) on each question's metric, 95% stratified bootstrap interval."),
-            ("First-visit learning curves", first_visit_figure(comp.by_method, comp.tasks, out),
+            ("First-visit learning curves",
+             first_visit_figure({m: comp.done(m) for m in comp.methods}, comp.tasks, out),
              "Mean raw score of the episodes ending in each bin, mean over seeds with a 95% t "
              "band."),
             ("Performance profiles", cf.profile_figure(comp, out),

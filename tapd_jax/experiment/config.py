@@ -9,7 +9,6 @@ Validation errors raise `ConfigError` with a one-line message naming the key.
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import yaml
 
 from tapd_jax.envs.games import ATARI_GAMES, MINATAR_GAMES
+from tapd_jax.experiment import config_values
 from tapd_jax.experiment.methods import AGNOSTIC_METHOD, METHODS
 
 INTRINSIC_NORMS = ("none", "return_std", "standardise", "batch_centre", "centred_return_std")
@@ -100,10 +100,10 @@ class Config:
     tasks: tuple[str, ...] = _field(
         ATARI_GAMES, "Tasks of the progress and compress phases, in order."
     )
-    reference_scores: tuple[float, ...] = _field(
+    reference_scores: config_values.Pairs = _field(
         (),
-        "Each task's from-scratch A2C score at its budget, in the order of tasks: the reports' "
-        "normalised score is (score - random) / (reference - random) (none: raw scores only).",
+        "Game -> its from-scratch A2C score at the task's budget: the reports' normalised score "
+        "is (score - random) / (reference - random) (a game without one: raw scores only).",
     )
     # ---- choices the paper leaves open ----
     distill_temperature: float = _field(
@@ -212,10 +212,7 @@ class Config:
     )
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
-            for f in dataclasses.fields(self)
-        }
+        return {k: config_values.plain(_TYPES[k], getattr(self, k)) for k in FIELDS}
 
 
 FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -230,46 +227,19 @@ def _is_gym_id(name: str) -> bool:
 
 def _check_value(key: str, value: Any) -> Any:
     """Type-check one value (as YAML or the command-line parser gives it); returns it normalised."""
-    kind = _TYPES[key]
-    if kind in (int, float) and isinstance(value, str):
-        value = parse_cli_value(key, value)  # YAML 1.1 reads 1e-5 and 2.5e6 as strings
-    bad = ConfigError(f"config key '{key}': expected {_type_name(kind)}, got {value!r}")
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise bad
-    elif kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad
-    elif kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"config key '{key}': must be a finite number, got {value!r}")
-    elif kind is str:
-        if not isinstance(value, str):
-            raise bad
-    else:  # tuple[X, ...]
-        (item,) = {a for a in typing.get_args(kind) if a is not Ellipsis}
-        if isinstance(value, str) or not isinstance(value, (list, tuple)):
-            raise bad
-        if not value and FIELDS[key].default != ():  # empty only where that is the default
-            raise bad
-        numbers = (int, float) if item is float else item  # YAML writes 5.0 as 5 too
-        if any(isinstance(v, bool) or not isinstance(v, numbers) for v in value):
-            raise bad
-        value = tuple(float(v) if item is float else v for v in value)
-        if item is float and not all(math.isfinite(v) for v in value):
-            raise ConfigError(f"config key '{key}': must be finite numbers, got {list(value)!r}")
+    empty_ok = FIELDS[key].default in ((), "")
+    try:
+        value = config_values.check(key, _TYPES[key], value, may_be_empty=empty_ok)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     if FIELDS[key].metadata.get("positive") and value <= 0:
         raise ConfigError(f"config key '{key}': must be positive, got {value!r}")
     return value
 
 
-def _type_name(kind: Any) -> str:
-    if typing.get_origin(kind) is tuple:
-        return f"a non-empty list of {typing.get_args(kind)[0].__name__}"
-    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}[kind]
+def run_games(cfg: Config) -> tuple[str, ...]:
+    """Every game a run's networks can meet: its tasks and its task-agnostic games."""
+    return tuple(dict.fromkeys((*cfg.tasks, *cfg.agnostic_tasks)))
 
 
 def validate(cfg: Config) -> Config:
@@ -282,10 +252,13 @@ def validate(cfg: Config) -> Config:
                     f"(Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
                     f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
                 )
-    if cfg.reference_scores and len(cfg.reference_scores) != len(cfg.tasks):
+    if len(set(cfg.tasks)) < len(cfg.tasks):
+        raise ConfigError(f"config key 'tasks': a task named twice, {list(cfg.tasks)}")
+    unknown = [g for g, _ in cfg.reference_scores if g not in run_games(cfg)]
+    if unknown:
         raise ConfigError(
-            f"config key 'reference_scores': one per task ({len(cfg.tasks)}), "
-            f"got {len(cfg.reference_scores)}"
+            f"config key 'reference_scores': {', '.join(unknown)} is not a game of the run "
+            f"({', '.join(run_games(cfg))})"
         )
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
@@ -350,6 +323,11 @@ def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Conf
         )
     if known_keys_only:
         values = {k: v for k, v in values.items() if k in FIELDS}
+    refs = values.get("reference_scores")
+    if isinstance(refs, list) and all(isinstance(r, (int, float)) for r in refs):
+        # recorded as a list in the order of the run's tasks before it was a mapping
+        tasks = values.get("tasks", FIELDS["tasks"].default)
+        values = {**values, "reference_scores": dict(zip(tasks, refs, strict=False))}
     return from_dict({**PAPER_LITERAL, **values})
 
 
@@ -377,36 +355,12 @@ def load(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Co
 
 
 def parse_cli_value(key: str, text: str) -> Any:
-    """A command-line string parsed as the field's type (lists are comma-separated)."""
-    kind = _TYPES[key]
-
-    def scalar(t: Any, s: str) -> Any:
-        s = s.strip()
-        if t is bool:
-            if s.lower() in ("true", "1", "yes"):
-                return True
-            if s.lower() in ("false", "0", "no"):
-                return False
-            raise ConfigError(f"config key '{key}': expected true or false, got {s!r}")
-        if t is int:
-            try:
-                f = float(s)
-            except ValueError:
-                raise ConfigError(f"config key '{key}': expected an integer, got {s!r}") from None
-            if not f.is_integer():
-                raise ConfigError(f"config key '{key}': expected an integer, got {s!r}")
-            return int(f)
-        if t is float:
-            try:
-                return float(s)
-            except ValueError:
-                raise ConfigError(f"config key '{key}': expected a number, got {s!r}") from None
-        return s
-
-    if typing.get_origin(kind) is tuple:
-        item = typing.get_args(kind)[0]
-        return tuple(scalar(item, part) for part in text.split(",") if part.strip())
-    return scalar(kind, text)
+    """A command-line string parsed as the field's type (lists are comma-separated, mappings
+    name=number,...)."""
+    try:
+        return config_values.parse(key, _TYPES[key], text)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def field_doc(key: str) -> str:

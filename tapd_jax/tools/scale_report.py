@@ -31,12 +31,12 @@ import numpy as np
 from tapd_jax.analysis.figures import colour_map, first_visit_figure, pyplot, save_figure
 from tapd_jax.analysis.metrics import (
     bin_means,
-    ci95,
     evaluations,
     keeper_network,
     raw_first_visit,
 )
 from tapd_jax.analysis.runs import Run, load_random, load_run, phase_starts, to_float
+from tapd_jax.analysis.stats import ci95
 from tapd_jax.analysis.tables import cell
 from tapd_jax.envs.games import RANDOM_SCORES
 
