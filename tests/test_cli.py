@@ -90,13 +90,9 @@ def test_train_then_evaluate_quick(tmp_path):
     assert {r["task"] for r in rows} == {"Pong", "BeamRider"}
     assert int(rows[-1]["env_step"]) == 2000  # 5 rollouts of 10 x 20 per task
     steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
-    assert steps == [
-        600,
-        1000,
-        1200,
-        1800,
-        2000,
-    ]  # every 600 run env steps, and both phase boundaries
+    # every 600 run env steps (3 kept) and each visit's end (kept for good, at its evaluation);
+    # the second progress phase's end at 2000, rotating until its evaluation, rotated 600 out
+    assert steps == [1000, 1200, 1800, 2000]
 
     ev, mid, kb = _run_together(
         ["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"],

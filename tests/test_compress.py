@@ -126,11 +126,16 @@ def test_progress_compress_schedule_is_exact():
     assert paper[-1] == Phase("evaluate", "AirRaid", 2, 100_000, networks="active+kb")
 
 
-def test_a2c_schedule_is_progress_only():
+def test_a2c_schedule_is_progress_and_its_evaluation_only():
     cfg = Config(method="a2c", tasks=("Pong", "BeamRider"), num_visits=2, num_env_steps_progress=9)
-    assert [(p.kind, p.task, p.visit, p.steps) for p in schedule(cfg)] == [
-        ("progress", "Pong", 0, 9),
-        ("progress", "BeamRider", 0, 9),
-        ("progress", "Pong", 1, 9),
-        ("progress", "BeamRider", 1, 9),
+    e = cfg.eval_steps
+    assert [(p.kind, p.task, p.visit, p.steps, p.networks) for p in schedule(cfg)] == [
+        ("progress", "Pong", 0, 9, ""),
+        ("evaluate", "Pong", 0, e, "active"),
+        ("progress", "BeamRider", 0, 9, ""),
+        ("evaluate", "BeamRider", 0, e, "active"),
+        ("progress", "Pong", 1, 9, ""),
+        ("evaluate", "Pong", 1, e, "active"),
+        ("progress", "BeamRider", 1, 9, ""),
+        ("evaluate", "BeamRider", 1, e, "active"),
     ]
