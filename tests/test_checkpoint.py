@@ -8,7 +8,7 @@ import pytest
 from tapd_jax.core.state import networks, new_agent
 from tapd_jax.core.steps import make_a2c_steps
 from tapd_jax.envs.games import ATARI_SPEC
-from tapd_jax.experiment.config import Config
+from tapd_jax.experiment.config import Config, from_saved
 from tapd_jax.training import checkpoint as ckpt
 
 
@@ -47,10 +47,7 @@ def test_save_restore_identical_arrays_and_next_action(tmp_path):
 
     meta = ckpt.read_meta(path)
     assert meta["format_version"] == ckpt.FORMAT_VERSION and meta["env_step"] == 1234
-    assert (
-        Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()})
-        == cfg
-    )
+    assert from_saved(meta["config"]) == cfg
 
 
 def _steps(run_dir) -> list[int]:

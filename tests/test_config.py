@@ -98,6 +98,8 @@ def test_reference_scores_are_a_mapping_of_the_runs_games():
 
     cfg = load(None, {"tasks": ["Pong", "BeamRider"], "reference_scores": {"BeamRider": 900}})
     assert cfg.reference_scores == (("BeamRider", 900.0),)
+    # a game the run does not play: kept, unused (the tasks changed on the command line)
+    assert load(None, {"tasks": ["Pong"], "reference_scores": {"SpaceInvaders": 1}}).tasks == ("Pong",)
     assert cfg.to_dict()["reference_scores"] == {"BeamRider": 900.0}
     assert from_saved(cfg.to_dict()).reference_scores == cfg.reference_scores
     assert parse_cli_value("reference_scores", "Pong=-3,BeamRider=900") == {
@@ -109,7 +111,7 @@ def test_reference_scores_are_a_mapping_of_the_runs_games():
     assert from_saved(saved).reference_scores == (("Pong", -3.0), ("BeamRider", 900.0))
     for bad, message in (
         ([1.0, 2.0], "expected a mapping of games to numbers"),
-        ({"Seaquest": 1.0}, "Seaquest is not a game of the run"),
+        ({"Zork": 1.0}, "unknown game 'Zork'"),
         ({"Pong": float("nan")}, "must be a finite number"),
     ):
         with pytest.raises(ConfigError, match=message):

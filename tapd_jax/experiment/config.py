@@ -237,16 +237,15 @@ def _check_value(key: str, value: Any) -> Any:
     return value
 
 
-def run_games(cfg: Config) -> tuple[str, ...]:
-    """Every game a run's networks can meet: its tasks and its task-agnostic games."""
-    return tuple(dict.fromkeys((*cfg.tasks, *cfg.agnostic_tasks)))
+def _is_game(name: str) -> bool:
+    return name in ATARI_GAMES or name in MINATAR_GAMES or _is_gym_id(name)
 
 
 def validate(cfg: Config) -> Config:
     """Cross-field checks; raises ConfigError."""
     for key in ("tasks", "agnostic_tasks"):
         for game in getattr(cfg, key):
-            if game not in ATARI_GAMES and game not in MINATAR_GAMES and not _is_gym_id(game):
+            if not _is_game(game):
                 raise ConfigError(
                     f"config key '{key}': unknown game {game!r} "
                     f"(Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
@@ -254,12 +253,9 @@ def validate(cfg: Config) -> Config:
                 )
     if len(set(cfg.tasks)) < len(cfg.tasks):
         raise ConfigError(f"config key 'tasks': a task named twice, {list(cfg.tasks)}")
-    unknown = [g for g, _ in cfg.reference_scores if g not in run_games(cfg)]
-    if unknown:
-        raise ConfigError(
-            f"config key 'reference_scores': {', '.join(unknown)} is not a game of the run "
-            f"({', '.join(run_games(cfg))})"
-        )
+    unknown = [g for g, _ in cfg.reference_scores if not _is_game(g)]
+    if unknown:  # a game the run does not play is fine (tasks changed on the command line)
+        raise ConfigError(f"config key 'reference_scores': unknown game {unknown[0]!r}")
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     for key, allowed in CHOICES.items():
