@@ -99,7 +99,9 @@ def test_reference_scores_are_a_mapping_of_the_runs_games():
     cfg = load(None, {"tasks": ["Pong", "BeamRider"], "reference_scores": {"BeamRider": 900}})
     assert cfg.reference_scores == (("BeamRider", 900.0),)
     # a game the run does not play: kept, unused (the tasks changed on the command line)
-    assert load(None, {"tasks": ["Pong"], "reference_scores": {"SpaceInvaders": 1}}).tasks == ("Pong",)
+    assert load(None, {"tasks": ["Pong"], "reference_scores": {"SpaceInvaders": 1}}).tasks == (
+        "Pong",
+    )
     assert cfg.to_dict()["reference_scores"] == {"BeamRider": 900.0}
     assert from_saved(cfg.to_dict()).reference_scores == cfg.reference_scores
     assert parse_cli_value("reference_scores", "Pong=-3,BeamRider=900") == {
