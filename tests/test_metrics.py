@@ -267,3 +267,26 @@ def test_a_sweep_axis_makes_arms_and_a_repeated_run_is_left_out(tmp_path):
     ]
     assert len(problems) == 1
     assert "a second run of progress-compress [entropy_coef=0.01] at seed 0" in problems[0]
+    # a value one method has alone (--set online-ewc:ewc_lambda=20) makes no arm
+    ewc = [load_run(make_run(tmp_path / "e", f"ewc_s{s}", "online-ewc", s, FINETUNE,
+                             ewc_lambda=20.0), []) for s in (0, 1)]  # fmt: skip
+    labels = {r.method for r in labelled_by_axes([*runs[:2], *ewc], {"ewc_lambda"}, [])}
+    assert labels == {"progress-compress", "online-ewc"}
+
+
+def test_the_verdicts_are_holm_corrected_over_the_questions_asked(tmp_path):
+    runs = []
+    for seed, shift in enumerate((0.0, 0.4, -0.4, 0.2, -0.2, 0.1)):
+        kept = {"kb": [dict(e) for e in FINETUNE["kb"]]}
+        kept["kb"][1][A] = 3 + shift  # keeps A at n 0.5 + shift / 4 after B
+        ft = {"kb": [dict(e) for e in FINETUNE["kb"]]}
+        ft["kb"][1][A] = 1 + shift
+        for method, scores in (("progress-compress", kept), ("online-ewc", kept), ("finetune", ft)):
+            runs.append(make_run(tmp_path, f"{method}_s{seed}", method, seed, scores))
+    answers = [a for a in Comparison([load_run(p, []) for p in runs], NORM).answers()
+               if not isinstance(a, tuple)]  # fmt: skip
+    assert [a.method for a in answers] == ["progress-compress", "online-ewc"]
+    # each alone p = 2/64 < 0.05; Holm over two: 2 x 2/64 for the smaller, the larger no lower
+    for a in answers:
+        assert a.p == pytest.approx(2 / 64) and a.p_holm == pytest.approx(4 / 64)
+        assert a.verdict == "not resolved (p = 0.0312, Holm over 2: 0.0625)"

@@ -29,6 +29,7 @@ TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
         (["--seeds", ","], "empty grid"),
         (["--seeds", "a,b"], "expected comma-separated integers"),
         (["--set", "lr=-1"], "must be positive"),
+        (["--methods", "a2c", "--set", "finetune:lr=1e-3"], "'finetune' is not a method of this"),
     ],
 )
 def test_bad_grids_one_line_exit_2_nothing_written(tmp_path, capsys, args, message):
@@ -65,6 +66,19 @@ def test_grid_points_and_names():
         "lr": 1e-3,
         "num_visits": 1,
     }
+
+
+def test_a_setting_for_one_method_replaces_the_common_one_there_only():
+    points = sweep.parse_grid(
+        TINY, "finetune,online-ewc", "0",
+        ["ewc_lambda=200", "online-ewc:ewc_lambda=20", "online-ewc:lr=1e-3", "online-ewc:lr=2e-3"],
+    )  # fmt: skip
+    got = [(p.name, p.overrides["ewc_lambda"], p.overrides.get("lr")) for p in points]
+    assert got == [
+        ("finetune_s0", 200.0, None),  # its name carries no axis: it has one value of each
+        ("online-ewc_s0_lr=0.001", 20.0, 1e-3),
+        ("online-ewc_s0_lr=0.002", 20.0, 2e-3),
+    ]
 
 
 def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsys):

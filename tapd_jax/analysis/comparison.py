@@ -11,6 +11,7 @@ from collections import defaultdict
 import numpy as np
 
 from tapd_jax.analysis import metrics, stats
+from tapd_jax.analysis.power import holm
 from tapd_jax.analysis.runs import Run, is_finished
 from tapd_jax.experiment.methods import QUESTIONS, Question, method_of
 
@@ -19,8 +20,9 @@ ALPHA = 0.05  # the questions' two-sided level
 
 
 def base_name(label: str) -> str:
-    """A method label's sweep name ("progress-compress (paper-literal)" -> "progress-compress")."""
-    return label.split(" (")[0]
+    """A method label's sweep name ("progress-compress (paper-literal)" -> "progress-compress",
+    "a2c [lr=0.001]" -> "a2c")."""
+    return label.split(" (")[0].split(" [")[0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,20 +35,27 @@ class Answer:
     difference: stats.Interval  # mean over shared seeds of (method - baseline)
     p: float  # two-sided sign-flip test of the paired differences
     improvement: stats.Interval  # P(method > baseline), over the per-task values
+    p_holm: float = NAN  # p after Holm's correction over the comparison's asked questions
+    asked: int = 1  # how many questions that correction is over
 
     @property
     def verdict(self) -> str:
-        """From the exact sign-flip test at alpha 0.05 (the bootstrap interval of a few pairs
-        covers far less than 95%, so it decides nothing alone)."""
+        """From the exact sign-flip test at alpha 0.05 after Holm's correction over the asked
+        questions (the bootstrap interval of a few pairs covers far less than 95%, so it decides
+        nothing alone)."""
         d = self.difference
         if d.n == 0:
             return "not asked: no seed with a value for both (no normalised score?)"
-        if math.isnan(self.p) or self.p >= ALPHA:
+        p = self.p if math.isnan(self.p_holm) else self.p_holm
+        shown = f"p = {self.p:.3g}" + (
+            f", Holm over {self.asked}: {p:.3g}" if self.asked > 1 else ""
+        )
+        if math.isnan(p) or p >= ALPHA:
             floor = 2.0 / 2**d.n
             small = f"; {d.n} pairs cannot reach p < {ALPHA}" if floor >= ALPHA else ""
-            return f"not resolved (p = {self.p:.3g}{small})"
+            return f"not resolved ({shown}{small})"
         higher = self.method if d.point > 0 else self.baseline
-        return f"{'yes' if d.point > 0 else 'no'}: {higher} higher (p = {self.p:.3g})"
+        return f"{'yes' if d.point > 0 else 'no'}: {higher} higher ({shown})"
 
 
 class Comparison:
@@ -168,7 +177,14 @@ class Comparison:
                 out.append((q, "no finished from-scratch a2c runs (the reference of transfer)"))
                 continue
             out += [self.answer(q, m, b) for m in mine for b in theirs]
-        return out
+        asked = [a for a in out if isinstance(a, Answer) and a.difference.n > 0]
+        adjusted = dict(zip(map(id, asked), holm([a.p for a in asked]), strict=True))
+        return [
+            dataclasses.replace(a, p_holm=adjusted[id(a)], asked=len(asked))
+            if id(a) in adjusted
+            else a
+            for a in out
+        ]
 
     def answer(self, q: Question, method: str, baseline: str) -> Answer:
         """Per seed both ran, the mean over the tasks finite in both of (method - baseline); the

@@ -77,10 +77,14 @@ def sweep_axes(sweep_dir: Path, problems: list[str]) -> set[str]:
 
 def labelled_by_axes(runs: list[Run], axes: set[str], problems: list[str]) -> list[Run]:
     """The runs with the values of the sweep's axes other than method and seed added to their
-    label (two learning rates of one method are two arms); a second run of one label and seed is
+    label where a method has several (two learning rates of one method are two arms; a value set
+    for one method only, `--set METHOD:KEY=VALUE`, is not); a second run of one label and seed is
     left out, with a line in `problems`."""
-    keys = sorted(
-        k for k in axes - NAMING_KEYS if len({repr(r.cfg.to_dict()[k]) for r in runs}) > 1
+    methods = {r.method for r in runs}
+    keys = sorted(  # the axes with several values within one method (not one a method sets)
+        k
+        for k in axes - NAMING_KEYS
+        if any(len({repr(r.cfg.to_dict()[k]) for r in runs if r.method == m}) > 1 for m in methods)
     )
     seen: dict[tuple[str, int], Run] = {}
     for run in runs:
@@ -154,7 +158,8 @@ class _Report:
               "Each as the paired difference (method - baseline) over the seeds both ran, "
               "with its interval and the number of pairs n, and the probability that a run of "
               "the method scores above one of the baseline (0.5: no difference), over the "
-              "tasks. No correction for multiple questions.", "",
+              "tasks. The answer is the exact sign-flip test's at alpha 0.05, its p adjusted by "
+              "Holm's step-down correction over the questions asked here.", "",
               "| question | metric | method - baseline | n | P(method > baseline) | answer |",
               "|---|---|---|---|---|---|"]  # fmt: skip
         for a in self.answers:

@@ -57,8 +57,8 @@ def _parser() -> argparse.ArgumentParser:
         "--set",
         action="append",
         default=[],
-        metavar="KEY=VALUE",
-        help="a config override for every run; "
+        metavar="[METHOD:]KEY=VALUE",
+        help="a config override for every run (METHOD: for that method's runs only); "
         "give one key several times to make it an axis of the grid",
     )
     p.add_argument(

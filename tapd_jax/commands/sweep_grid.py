@@ -64,36 +64,59 @@ def parse_grid(
     axes = _set_axes(sets)
     if not names or not seed_list:
         raise GridError("empty grid: give at least one method (--methods) and one seed (--seeds)")
-    keys = sorted(axes)
+    strays = sorted({m for m, _ in axes if m is not None} - set(names))
+    if strays:
+        raise GridError(f"--set {strays[0]}:...: {strays[0]!r} is not a method of this sweep")
     points = []
     # seed-major: the first seed of every method comes first (a sweep cut short: whole comparisons)
-    for seed, method, values in itertools.product(
-        seed_list, names, itertools.product(*(axes[k] for k in keys))
-    ):
-        chosen = dict(zip(keys, values, strict=True))
-        suffix = "".join(f"_{k}={_slug(v)}" for k, v in chosen.items() if len(axes[k]) > 1)
-        overrides = {
-            **(config_lib.PAPER_LITERAL if paper_literal else {}),
-            **SWEEP_METHODS[method],
-            "seed": seed,
-            **chosen,
-        }
-        point = Point(f"{method}_s{seed}{suffix}", method, seed, overrides)
-        try:
-            run_spec(run_tasks(config_lib.load(config_path, overrides)))
-        except (config_lib.ConfigError, ValueError) as e:
-            raise GridError(f"point {point.name}: {e}") from None
-        points.append(point)
+    for seed, method in itertools.product(seed_list, names):
+        mine = _method_axes(axes, method)
+        keys = sorted(mine)
+        for values in itertools.product(*(mine[k] for k in keys)):
+            chosen = dict(zip(keys, values, strict=True))
+            varying = {k for k in keys if len(mine[k]) > 1}
+            points.append(_point(config_path, method, seed, chosen, varying, paper_literal))
     if len({p.name for p in points}) != len(points):
         raise GridError("the grid names two points alike (a method or seed given twice)")
     return points
 
 
-def _set_axes(sets: list[str]) -> dict[str, list[Any]]:
-    """--set KEY=VALUE items -> key -> its values (a key given twice is an axis of the grid)."""
-    axes: dict[str, list[Any]] = {}
+def _method_axes(axes: dict[tuple[str | None, str], list[Any]], method: str) -> dict[str, list]:
+    """The axes that apply to `method`: the plain --set keys, each replaced by the method's own
+    (METHOD:KEY=VALUE) where it has one."""
+    mine = {k: v for (m, k), v in axes.items() if m is None}
+    mine.update({k: v for (m, k), v in axes.items() if m == method})
+    return mine
+
+
+def _point(
+    config_path, method: str, seed: int, chosen: dict, varying: set[str], paper_literal: bool
+) -> Point:
+    """The grid point of `method` at `seed` with the axes' values `chosen`, its config checked; its
+    name carries the `varying` axes (those with several values for its method)."""
+    suffix = "".join(f"_{k}={_slug(v)}" for k, v in chosen.items() if k in varying)
+    overrides = {
+        **(config_lib.PAPER_LITERAL if paper_literal else {}),
+        **SWEEP_METHODS[method],
+        "seed": seed,
+        **chosen,
+    }
+    point = Point(f"{method}_s{seed}{suffix}", method, seed, overrides)
+    try:
+        run_spec(run_tasks(config_lib.load(config_path, overrides)))
+    except (config_lib.ConfigError, ValueError) as e:
+        raise GridError(f"point {point.name}: {e}") from None
+    return point
+
+
+def _set_axes(sets: list[str]) -> dict[tuple[str | None, str], list[Any]]:
+    """--set [METHOD:]KEY=VALUE items -> (method or None for all, key) -> its values (a key given
+    twice is an axis of the grid; METHOD: sets it for that method's points only)."""
+    axes: dict[tuple[str | None, str], list[Any]] = {}
     for item in sets:
         key, sep, text = item.partition("=")
+        method, colon, bare = key.partition(":")
+        method, key = (method.strip(), bare) if colon else (None, key)
         key = key.strip().replace("-", "_")
         if not sep:
             raise GridError(f"--set {item!r}: expected KEY=VALUE")
@@ -105,7 +128,7 @@ def _set_axes(sets: list[str]) -> dict[str, list[Any]]:
             value = config_lib.parse_cli_value(key, text)
         except config_lib.ConfigError as e:
             raise GridError(str(e)) from None
-        axes.setdefault(key, []).append(value)
+        axes.setdefault((method, key), []).append(value)
     return axes
 
 

@@ -1,0 +1,94 @@
+"""The design of a pre-registered comparison: the power of the paired sign-flip test the reports
+decide by, Holm's step-down correction over the primary questions, and the smallest difference a
+number of seeds can detect (docs/metrics.md, "Power").
+
+Power is simulated for the test itself (exact sign-flip p over 2^n patterns) on normal paired
+differences of the pilot's standard deviation; the test is scale-free, so everything is computed
+in units of that SD (d = difference / SD). A Student-t approximation sits beside it as a check."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tapd_jax.analysis import stats
+
+SIMULATIONS = 4000
+SEED = 0
+
+
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (nan stays nan and does not count): sort the m finite
+    p ascending, p'_(i) = max_{j <= i} min(1, (m - j + 1) p_(j))."""
+    p = np.asarray(pvalues, float)
+    out = np.full(p.shape, math.nan)
+    idx = [i for i in np.argsort(p, kind="stable") if math.isfinite(p[i])]
+    m, running = len(idx), 0.0
+    for rank, i in enumerate(idx):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out.tolist()
+
+
+def _sign_patterns(n: int) -> np.ndarray:
+    return 1 - 2 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)  # [2^n, n]
+
+
+def sign_flip_power(
+    d: float, n: int, alpha: float, simulations: int = SIMULATIONS, seed: int = SEED
+) -> float:
+    """P(two-sided exact sign-flip p < alpha) for n paired differences ~ N(d, 1)."""
+    if n > 16:
+        raise ValueError(f"exact sign-flip power is enumerated up to 16 pairs, got {n}")
+    z = np.random.default_rng(seed).standard_normal((simulations, n)) + d
+    means = np.abs(z @ _sign_patterns(n).T) / n  # [sims, 2^n]
+    observed = np.abs(z.mean(axis=1))[:, None]
+    p = np.mean(means >= observed - 1e-12 * (1 + observed), axis=1)
+    return float(np.mean(p < alpha))
+
+
+def detectable(n: int, alpha: float, power: float = 0.8, tol: float = 0.01) -> float:
+    """The smallest d (difference / SD of the paired differences) the sign-flip test at level
+    alpha detects with the given power from n pairs; inf where no difference can (2 / 2^n >=
+    alpha: no sign pattern is rare enough)."""
+    if 2.0 / 2**n >= alpha:
+        return math.inf
+    low, high = 0.0, 1.0
+    while sign_flip_power(high, n, alpha) < power:
+        low, high = high, high * 2
+    while high - low > tol:  # the same draws at every d: power rises with d
+        mid = (low + high) / 2
+        low, high = (mid, high) if sign_flip_power(mid, n, alpha) < power else (low, mid)
+    return high
+
+
+def t_detectable(n: int, alpha: float, power: float = 0.8) -> float:
+    """The paired t-test's (normal-theory) detectable d: t_{1-alpha/2, n-1} + t_{power, n-1},
+    over sqrt(n)."""
+    from scipy.stats import t  # scipy comes with jax
+
+    return float((t.ppf(1 - alpha / 2, n - 1) + t.ppf(power, n - 1)) / math.sqrt(n))
+
+
+def seeds_needed(d: float, alpha: float, power: float = 0.8, most: int = 16) -> int | None:
+    """The fewest pairs at which the sign-flip test detects d with the power; None beyond
+    `most`."""
+    for n in range(2, most + 1):
+        if 2.0 / 2**n < alpha and sign_flip_power(d, n, alpha) >= power:
+            return n
+    return None
+
+
+def paired_sd(x, y) -> stats.Interval:
+    """The sample SD of the paired differences x - y over the seeds where both are finite, as an
+    Interval (bootstrap over the pairs) so a design can state how well the pilot pins it."""
+    a, b = np.asarray(x, float), np.asarray(y, float)
+    d = (a - b)[np.isfinite(a) & np.isfinite(b)]
+    point = float(d.std(ddof=1)) if d.size > 1 else math.nan
+    method = "paired bootstrap over seeds, 95% percentile interval, 10,000 resamples"
+    if d.size < 3:
+        return stats.Interval(point, math.nan, math.nan, d.size, method)
+    draws = d[np.random.default_rng(SEED).integers(0, d.size, (10_000, d.size))]
+    low, high = np.percentile(draws.std(axis=1, ddof=1), (2.5, 97.5))
+    return stats.Interval(point, float(low), float(high), d.size, method)

@@ -1,0 +1,131 @@
+"""`bin/calibrate`: the calibration of a benchmark from sweeps (or run directories).
+
+    bin/calibrate a2c SWEEP... --out DIR      # single-task a2c: score at the budget per setting
+    bin/calibrate lambda SWEEP... --out DIR   # two tasks, one visit: the lambda curve
+
+`a2c` writes DIR/calibration.md and calibration.png: every setting's greedy score per game over
+seeds against AC(lambda)'s at the same frames, the setting the rule picks and the reference
+scores it gives. `lambda` writes DIR/lambda.md and lambda_curve.png: per method and lambda the
+keeper's retention of the first task against its share of the second, the first compress's
+fidelity, and the lambda the rule picks per method. Runs that cannot be used are one line each
+under "Missing or damaged inputs"; no usable run at all is exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tapd_jax.analysis import calibration, metrics, stability
+from tapd_jax.analysis.report import problems_section
+from tapd_jax.analysis.runs import NoUsableRuns, is_finished, load_runs
+
+EXIT_USAGE = 2
+
+
+def run_dirs(paths: list[Path]) -> list[Path]:
+    """Each sweep directory's runs/*, and each run directory as given."""
+    out = []
+    for p in paths:
+        runs = p / "runs"
+        if (p / "sweep.json").is_file() and runs.is_dir():
+            out += sorted(d for d in runs.iterdir() if d.is_dir())
+        else:
+            out.append(p)
+    return out
+
+
+def _finished(paths: list[Path], problems: list[str]):
+    runs = load_runs(run_dirs(paths), problems)
+    done = [r for r in runs if is_finished(r)]
+    problems += [f"`{r.path}`: not finished: left out" for r in runs if not is_finished(r)]
+    if not done:
+        raise NoUsableRuns(f"no finished run among {len(runs)} loaded")
+    return done
+
+
+def a2c_report(paths: list[Path], out: Path) -> Path:
+    problems: list[str] = []
+    pts = calibration.points(_finished(paths, problems), problems)
+    games = calibration.games_of(pts)
+    chosen = calibration.choose(pts, games)
+    md = ["# Calibration of A2C", ""]
+    if chosen is None:
+        md += ["No setting reaches AC(lambda)'s score on every game at its budget.", ""]
+    else:
+        refs = ", ".join(f"{g}: {s:g}" for g, s in calibration.reference_scores(chosen).items())
+        md += [
+            f"Chosen (smallest budget that passes every game, then the largest worst-game margin "
+            f"over the bar): **{chosen.label()}**; reference scores {{{refs}}}.",
+            "",
+        ]
+    md += [
+        "Score: greedy evaluation at the end of the budget; mean over seeds [95% interval: "
+        "bootstrap over seeds, 10,000 resamples, seed 0]. Bar: Young & Tian (2019)'s AC(lambda) "
+        "at the same frames, linear between the points read off its curve "
+        f"({_curve_points()}).",
+        "",
+        *calibration.table(pts),
+        "",
+    ]
+    figure = calibration.figure(pts, out)
+    md += [f"![calibration]({figure.name})", ""] if figure else []
+    return _write(out / "calibration.md", md + problems_section(problems))
+
+
+def _curve_points() -> str:
+    return "; ".join(
+        f"{g.split('/')[-1]} " + ", ".join(f"{f / 1e6:g}M: {s:g}" for f, s in pts)
+        for g, pts in calibration.AC_LAMBDA_CURVE.items()
+    )
+
+
+def lambda_report(paths: list[Path], out: Path, random: Path | None) -> Path:
+    problems: list[str] = []
+    runs = _finished(paths, problems)
+    norm = metrics.normaliser(runs, random, problems)
+    pts = stability.curve(runs, norm, problems)
+    md = ["# The lambda curve", "", *stability.table(pts), ""]
+    md += ["## The first compress (no EWC yet): KB over active column on task A", ""]
+    md += ["| method | compress steps | n(KB) / n(active) [95% CI] | n |", "|---|---|---|---|"]
+    for (method, steps), iv in stability.first_fidelity(pts).items():
+        md.append(f"| {method} | {steps:,} | {stability.cell(iv)} | {iv.n} |")
+    md += ["", "## Chosen lambda (largest mean keeper ACC over both tasks after B)", ""]
+    md += [f"- {m}: {p.label()} (ACC {stability.cell(p.acc())})" for m, p in
+           stability.choose(pts).items()]  # fmt: skip
+    figure = stability.figure(pts, out)
+    md += ["", f"![lambda curve]({figure.name})", ""] if figure else [""]
+    return _write(out / "lambda.md", md + problems_section(problems))
+
+
+def _write(path: Path, md: list[str]) -> Path:
+    path.write_text("\n".join(md).rstrip("\n") + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="bin/calibrate",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("what", choices=("a2c", "lambda"), help="which calibration")
+    p.add_argument("paths", nargs="+", type=Path, help="sweep or run directories")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--random", type=Path, help="random-policy scores JSON (lambda)")
+    args = p.parse_args(argv)
+    missing = [str(x) for x in args.paths if not x.is_dir()]
+    if missing:
+        print(f"bin/calibrate: error: no such directory: {', '.join(missing)}", file=sys.stderr)
+        return EXIT_USAGE
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        if args.what == "a2c":
+            path = a2c_report(args.paths, args.out)
+        else:
+            path = lambda_report(args.paths, args.out, args.random)
+    except NoUsableRuns as e:
+        print(f"bin/calibrate: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"wrote {path}")
+    return 0

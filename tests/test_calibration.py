@@ -1,0 +1,130 @@
+"""The calibration's instruments on made-up runs with hand-computed values: A2C's bar and the rule
+that picks a setting, the lambda curve and its rule, the power of the sign-flip test and Holm's
+correction, and `bin/calibrate` over a sweep directory."""
+
+import json
+import math
+
+import pytest
+from test_metrics import NORM, A, B, make_run  # n_A(s) = (s - 1) / 4, n_B(s) = s / 10
+
+from tapd_jax.analysis import calibration, power, stability
+from tapd_jax.analysis.runs import load_run
+from tapd_jax.commands import calibrate
+
+
+def test_the_bar_is_ac_lambda_between_the_points_read_off_its_curve():
+    assert calibration.ac_lambda_bar(A, 1_000_000) == 10.0
+    assert calibration.ac_lambda_bar(A, 600_000) == pytest.approx(4.5 + 0.5 * 5.5)
+    assert calibration.ac_lambda_bar(B, 500_000) == pytest.approx(17.5 + 0.375 * 32.5)
+    assert math.isnan(calibration.ac_lambda_bar(A, 100_000))  # before the first point read
+    assert math.isnan(calibration.ac_lambda_bar("MinAtar/Asterix", 1_000_000))
+
+
+# (lr, budget) -> per seed (A, B) scores; bars at 500k: A 6.5625, B 29.6875; at 1M: 10, 50
+A2C = {
+    (1e-3, 500_000): [(6, 20), (7, 25), (8, 30)],  # B fails
+    (2e-3, 500_000): [(7, 30), (7, 33), (7, 36)],  # margins 1.067, 1.112: worst 1.067
+    (4e-3, 500_000): [(8, 31), (8, 31), (8, 31)],  # 1.219, 1.044: better on average, worst 1.044
+    (2e-3, 1_000_000): [(12, 60), (12, 60), (12, 60)],  # 1.2, 1.2: passes, at a larger budget
+}
+
+
+def _a2c_runs(root):
+    for (lr, budget), per_seed in A2C.items():
+        for seed, (a, b) in enumerate(per_seed):
+            scores = {"active": [{A: a}, {B: b}]}
+            make_run(root, f"a2c_s{seed}_lr={lr}_{budget}", "a2c", seed, scores, lr=lr,
+                     num_visits=1, num_env_steps_progress=budget)  # fmt: skip
+
+
+def test_the_rule_takes_the_smallest_budget_then_the_best_worst_game(tmp_path):
+    _a2c_runs(tmp_path)
+    runs = [load_run(p, []) for p in sorted(tmp_path.iterdir())]
+    pts = calibration.points(runs, [])
+    assert [(dict(p.setting)["lr"], p.budget) for p in pts] == [
+        (1e-3, 500_000), (2e-3, 500_000), (4e-3, 500_000), (2e-3, 1_000_000),
+    ]  # fmt: skip
+    assert [p.passes([A, B]) for p in pts] == [False, True, True, True]
+    chosen = calibration.choose(pts, [A, B])
+    assert (dict(chosen.setting)["lr"], chosen.budget) == (2e-3, 500_000)
+    assert calibration.reference_scores(chosen) == {A: 7.0, B: 33.0}
+    assert pts[1].margin(B) == pytest.approx(33 / 29.6875)
+    rows = calibration.table(pts)
+    assert "| lr 0.001, 2 x 5, entropy 0.01, 500k | MinAtar/SpaceInvaders | 20.00 (s0)" in rows[3]
+    assert rows[3].endswith("| 3 | 29.7 | no |")
+
+
+def _pc(root, name, seed, lam, kb, active, method="progress-compress"):
+    make_run(root, name, method, seed, {"kb": kb, "active": active} if active else {"kb": kb},
+             ewc_lambda=lam, num_visits=1)  # fmt: skip
+
+
+def _curve_runs(root):
+    # KB after A: n_A 1.0 (seed 0), 0.75 (seed 1); the active column scores 1.0 on A and on B
+    active = [{A: 5, B: 1}, {A: 1, B: 10}]
+    _pc(root, "l2_s0", 0, 2.0, [{A: 5, B: 0}, {A: 2, B: 9}], active)  # after B: 0.25, 0.9
+    _pc(root, "l2_s1", 1, 2.0, [{A: 4, B: 0}, {A: 1, B: 8}], active)  # 0.0, 0.8
+    _pc(root, "l200_s0", 0, 200.0, [{A: 5, B: 0}, {A: 5, B: 5}], active)  # 1.0, 0.5
+    _pc(root, "l200_s1", 1, 200.0, [{A: 4, B: 0}, {A: 4, B: 4}], active)  # 0.75, 0.4
+    _pc(root, "ewc_s0", 0, 2.0, [{A: 5, B: 0}, {A: 3, B: 10}], None, "online-ewc")  # 0.5, 1.0
+
+
+def test_the_lambda_curve_and_its_rule_by_hand(tmp_path):
+    _curve_runs(tmp_path)
+    runs = [load_run(p, []) for p in sorted(tmp_path.iterdir())]
+    pts = stability.curve(runs, NORM, [])
+    assert [(p.method, p.ewc_lambda, len(p.runs)) for p in pts] == [
+        ("online-ewc", 2.0, 1), ("progress-compress", 2.0, 2), ("progress-compress", 200.0, 2),
+    ]  # fmt: skip
+    ewc, low, high = pts
+    # retention: a ratio of means, (0.25 + 0) / (1 + 0.75) (the mean of ratios would be 0.125)
+    assert low.retention().point == pytest.approx(0.25 / 1.75)
+    assert high.retention().point == pytest.approx(1.0)
+    assert low.share().point == pytest.approx(0.85) and high.share().point == pytest.approx(0.45)
+    assert low.acc().point == pytest.approx((0.575 + 0.4) / 2)
+    assert high.acc().point == pytest.approx((0.75 + 0.575) / 2)
+    assert not ewc.has_kb() and low.has_kb()
+    assert ewc.retention().point == 0.5 and ewc.kept_b().point == 1.0
+    assert stability.choose(pts)["progress-compress"] is high
+    fidelity = stability.first_fidelity(pts)
+    assert list(fidelity) == [("progress-compress", 10)]  # the one-network method has no KB
+    assert fidelity[("progress-compress", 10)].point == pytest.approx(0.875)
+
+
+def test_holm_adjusts_step_down_by_hand():
+    # sorted 0.01, 0.03, 0.04 -> 3 x 0.01, max(0.03, 2 x 0.03), max(0.06, 1 x 0.04)
+    assert power.holm([0.01, 0.04, 0.03, math.nan])[:3] == pytest.approx([0.03, 0.06, 0.06])
+    assert math.isnan(power.holm([0.01, math.nan])[1])
+    assert power.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+
+
+def test_the_sign_flip_power_has_its_size_and_matches_the_t_test():
+    # at d = 0 the exact test of 10 pairs rejects 50 of its 1024 equally likely p-values < 0.05
+    assert power.sign_flip_power(0.0, 10, 0.05) == pytest.approx(50 / 1024, abs=0.012)
+    assert power.sign_flip_power(1.0, 10, 0.05) == pytest.approx(0.8, abs=0.05)  # t: d = 0.99
+    assert power.detectable(10, 0.05) == pytest.approx(power.t_detectable(10, 0.05), rel=0.1)
+    assert power.detectable(5, 0.05) == math.inf  # 2 / 2^5 > 0.05: no pattern is rare enough
+    assert power.seeds_needed(power.detectable(10, 0.0125), 0.0125) in (9, 10)
+    sd = power.paired_sd([1.0, 2.0, 3.0, math.nan], [0.0, 0.0, 0.0, 1.0])
+    assert (sd.point, sd.n) == (1.0, 3)
+
+
+def test_bin_calibrate_writes_both_reports_and_refuses_what_is_not_there(tmp_path, capsys):
+    sweep = tmp_path / "sweep"
+    _a2c_runs(sweep / "runs")
+    (sweep / "sweep.json").write_text(json.dumps({}))
+    assert calibrate.main(["a2c", str(sweep), "--out", str(tmp_path / "out")]) == 0
+    md = (tmp_path / "out" / "calibration.md").read_text()
+    assert "**lr 0.002, 2 x 5, entropy 0.01, 500k**" in md
+    assert "MinAtar/Breakout: 7, MinAtar/SpaceInvaders: 33" in md
+    assert (tmp_path / "out" / "calibration.png").is_file()
+    _curve_runs(tmp_path / "curve")
+    runs = sorted((tmp_path / "curve").iterdir())
+    assert calibrate.main(["lambda", *map(str, runs), "--out", str(tmp_path / "out")]) == 0
+    md = (tmp_path / "out" / "lambda.md").read_text()
+    assert "- progress-compress: progress-compress, lambda 200," in md
+    assert (tmp_path / "out" / "lambda_curve.png").is_file()
+    capsys.readouterr()
+    assert calibrate.main(["a2c", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.startswith("bin/calibrate: error: no such directory")
