@@ -90,6 +90,10 @@ def test_the_lambda_curve_and_its_rule_by_hand(tmp_path):
     fidelity = stability.first_fidelity(pts)
     assert list(fidelity) == [("progress-compress", 10)]  # the one-network method has no KB
     assert fidelity[("progress-compress", 10)].point == pytest.approx(0.875)
+    # finetune has no Fisher phase: one point at lambda 0 whatever its config says
+    _pc(tmp_path / "ft", "ft_s0", 0, 200.0, [{A: 5, B: 0}, {A: 1, B: 10}], None, "finetune")
+    (ft,) = stability.curve([load_run(tmp_path / "ft" / "ft_s0", [])], NORM, [])
+    assert (ft.ewc_lambda, ft.label(), ft.retention().point) == (0.0, "finetune (no EWC)", 0.0)
 
 
 def test_holm_adjusts_step_down_by_hand():
@@ -128,3 +132,23 @@ def test_bin_calibrate_writes_both_reports_and_refuses_what_is_not_there(tmp_pat
     capsys.readouterr()
     assert calibrate.main(["a2c", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith("bin/calibrate: error: no such directory")
+
+
+def test_the_pilot_design_from_paired_differences_by_hand(tmp_path):
+    from test_metrics import FINETUNE, PC
+
+    from tapd_jax.analysis.comparison import Comparison
+
+    runs = []
+    for seed, gap in enumerate((0.0, 0.4, -0.4, 0.8)):
+        pc = {k: [dict(e) for e in v] for k, v in PC.items()}
+        pc["kb"][1][A] = 3 + gap  # first switch of A: (2 + gap) / 4 above finetune's
+        ft = {"kb": [dict(e) for e in FINETUNE["kb"]]}
+        runs.append(make_run(tmp_path, f"pc_s{seed}", "progress-compress", seed, pc))
+        runs.append(make_run(tmp_path, f"ft_s{seed}", "finetune", seed, ft))
+    comp = Comparison([load_run(p, []) for p in runs], NORM)
+    (row,) = power.design(comp, pairs=10)  # the one question these methods can answer
+    assert row["answer"].difference.point == pytest.approx(0.55)  # 0.5, 0.6, 0.4, 0.7
+    assert row["sd"].point == pytest.approx(0.129099, abs=1e-6) and row["level"] == 0.05
+    assert row["detectable"] == pytest.approx(power.detectable(10, 0.05) * 0.129099, abs=1e-5)
+    assert row["needed"] == 6  # 5 pairs cannot reach p < 0.05; 6 detect 4.3 SD_d for sure

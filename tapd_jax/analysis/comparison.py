@@ -186,16 +186,22 @@ class Comparison:
             for a in out
         ]
 
+    def differences(self, q: Question, method: str, baseline: str) -> dict[int, float]:
+        """seed -> the mean over the tasks finite in both of (method - baseline) on q's metric,
+        for each seed both ran."""
+        x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
+        out = {}
+        for seed in sorted(set(x) & set(y)):
+            shared = [t for t in self.tasks if _finite(x[seed].get(t)) and _finite(y[seed].get(t))]
+            if shared:
+                out[seed] = float(np.mean([x[seed][t] - y[seed][t] for t in shared]))
+        return out
+
     def answer(self, q: Question, method: str, baseline: str) -> Answer:
         """Per seed both ran, the mean over the tasks finite in both of (method - baseline); the
         sign-flip test and bootstrap interval of those; P(method > baseline) over the per-task
         values of every seed."""
-        x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
-        differences = []
-        for seed in sorted(set(x) & set(y)):
-            shared = [t for t in self.tasks if _finite(x[seed].get(t)) and _finite(y[seed].get(t))]
-            if shared:
-                differences.append(float(np.mean([x[seed][t] - y[seed][t] for t in shared])))
+        differences = list(self.differences(q, method, baseline).values())
         difference = stats.paired_difference(differences, np.zeros(len(differences)))
         tasks = [t for t in self.tasks if np.isfinite(self.matrix(method, q.metric, [t])).any()]
         improvement = stats.probability_of_improvement(

@@ -92,3 +92,31 @@ def paired_sd(x, y) -> stats.Interval:
     draws = d[np.random.default_rng(SEED).integers(0, d.size, (10_000, d.size))]
     low, high = np.percentile(draws.std(axis=1, ddof=1), (2.5, 97.5))
     return stats.Interval(point, float(low), float(high), d.size, method)
+
+
+def design(comp, pairs: int, alpha: float = 0.05, power: float = 0.8) -> list[dict]:
+    """Per asked question of a pilot's Comparison: the pilot's paired differences (n, mean, SD_d
+    with its interval) and what `pairs` seeds per arm detect at 80% power under Holm's correction
+    over the m asked questions (level alpha / m): the difference in SD_d units and in the metric's
+    units, and the seeds the pilot's own mean difference would need."""
+    # comp.answers(): an Answer, or (question, why not asked)
+    asked = [a for a in comp.answers() if not isinstance(a, tuple) and a.difference.n > 0]
+    level = alpha / max(len(asked), 1)
+    d_min = detectable(pairs, level, power)
+    rows = []
+    for a in asked:
+        diffs = np.array(list(comp.differences(a.question, a.method, a.baseline).values()))
+        sd = paired_sd(diffs, np.zeros(diffs.size))
+        effect = abs(diffs.mean()) / sd.point if sd.point > 0 else math.nan
+        rows.append(
+            dict(
+                answer=a,
+                sd=sd,
+                level=level,
+                d_min=d_min,
+                detectable=d_min * sd.point,
+                detectable_high=d_min * sd.high,
+                needed=seeds_needed(effect, level, power) if math.isfinite(effect) else None,
+            )
+        )
+    return rows

@@ -24,6 +24,7 @@ import numpy as np
 from tapd_jax.analysis import metrics, stats
 from tapd_jax.analysis.figures import colour_map, pyplot, save_figure
 from tapd_jax.analysis.runs import Run
+from tapd_jax.experiment.methods import schedule
 
 # what makes one point of a curve besides the method
 POINT_KEYS = ("ewc_lambda", "num_env_steps_compress", "ewc_start")
@@ -92,6 +93,8 @@ class CurvePoint:
 
     def label(self) -> str:
         s = dict(self.setting)
+        if s["ewc_lambda"] == 0:
+            return f"{self.method} (no EWC)"
         return (
             f"{self.method}, lambda {s['ewc_lambda']:g}, compress "
             f"{s['num_env_steps_compress'] / 1000:g}k (EWC from {s['ewc_start'] / 1000:g}k)"
@@ -111,6 +114,8 @@ def curve(runs: list[Run], norm: metrics.Normaliser, problems: list[str]) -> lis
             problems.append(f"`{run.path}`: not two tasks of one visit with a keeper: left out")
             continue
         setting = tuple((k, getattr(run.cfg, k)) for k in POINT_KEYS)
+        if not any(p.kind == "fisher" for p in schedule(run.cfg)):  # no EWC: lambda 0 in effect
+            setting = tuple((k, 0.0 if k == "ewc_lambda" else v) for k, v in setting)
         groups[(run.method, setting)].append(t)
     return [
         CurvePoint(m, s, tuple(sorted(groups[(m, s)], key=lambda r: r.seed)))

@@ -2,13 +2,16 @@
 
     bin/calibrate a2c SWEEP... --out DIR      # single-task a2c: score at the budget per setting
     bin/calibrate lambda SWEEP... --out DIR   # two tasks, one visit: the lambda curve
+    bin/calibrate pilot SWEEP... --out DIR --pairs 10 --keep progress-compress:ewc_lambda=200
 
 `a2c` writes DIR/calibration.md and calibration.png: every setting's greedy score per game over
 seeds against AC(lambda)'s at the same frames, the setting the rule picks and the reference
 scores it gives. `lambda` writes DIR/lambda.md and lambda_curve.png: per method and lambda the
 keeper's retention of the first task against its share of the second, the first compress's
-fidelity, and the lambda the rule picks per method. Runs that cannot be used are one line each
-under "Missing or damaged inputs"; no usable run at all is exit status 2."""
+fidelity, and the lambda the rule picks per method. `pilot` writes DIR/design.md: per question
+of `methods.QUESTIONS`, the pilot's paired differences and the difference `--pairs` seeds per arm
+can detect (80% power, two-sided 0.05, Holm over the questions asked). Runs that cannot be used
+are one line each under "Missing or damaged inputs"; no usable run at all is exit status 2."""
 
 from __future__ import annotations
 
@@ -16,9 +19,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from tapd_jax.analysis import calibration, metrics, stability
+from tapd_jax.analysis import calibration, metrics, power, stability
+from tapd_jax.analysis.comparison import Comparison, base_name
 from tapd_jax.analysis.report import problems_section
 from tapd_jax.analysis.runs import NoUsableRuns, is_finished, load_runs
+from tapd_jax.analysis.tables import interval_cell
 
 EXIT_USAGE = 2
 
@@ -98,6 +103,62 @@ def lambda_report(paths: list[Path], out: Path, random: Path | None) -> Path:
     return _write(out / "lambda.md", md + problems_section(problems))
 
 
+def _kept(run, keep: list[tuple[str, str, str]]) -> bool:
+    """False for a run of a method --keep names at another value of the key."""
+    values = run.cfg.to_dict()
+    return all(
+        base_name(run.method) != m or str(values[k]) == v or _same_number(values[k], v)
+        for m, k, v in keep
+    )
+
+
+def _same_number(value, text: str) -> bool:
+    try:
+        return float(value) == float(text)
+    except (TypeError, ValueError):
+        return False
+
+
+def pilot_report(
+    paths: list[Path], out: Path, random: Path | None, pairs: int, keep: list[str]
+) -> Path:
+    problems: list[str] = []
+    rules = []
+    for item in keep:
+        method, _, rest = item.partition(":")
+        key, sep, value = rest.partition("=")
+        if not sep:
+            raise NoUsableRuns(f"--keep {item!r}: expected METHOD:KEY=VALUE")
+        rules.append((method, key.replace("-", "_"), value))
+    runs = [r for r in _finished(paths, problems) if _kept(r, rules)]
+    norm = metrics.normaliser(runs, random, problems)
+    rows = power.design(Comparison(runs, norm), pairs)
+    md = [
+        "# The design from the pilot",
+        "",
+        f"Seeds per arm: {pairs}. Test: the exact two-sided sign-flip test of the paired "
+        "differences, alpha 0.05, Holm's correction over the questions asked "
+        f"({len(rows)}: each is sized at alpha / {len(rows)} = "
+        f"{rows[0]['level'] if rows else float('nan'):.4f}), power 0.8 (simulated for that test, "
+        "docs/metrics.md). SD_d: the sample SD of the pilot's paired differences [95% bootstrap "
+        "interval].",
+        "",
+        "| question | metric | pilot n | pilot mean difference [95% CI] | SD_d [95% CI] | "
+        "detectable d (SD_d units) | detectable difference (at SD_d's upper end) | "
+        "seeds the pilot's difference needs |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        a = r["answer"]
+        needed = r["needed"] if r["needed"] is not None else "more than 16"
+        md.append(
+            f"| {a.question.text} ({a.method} vs {a.baseline}) | {a.question.metric} | "
+            f"{a.difference.n} | {interval_cell(a.difference)} | {interval_cell(r['sd'])} | "
+            f"{r['d_min']:.2f} | {r['detectable']:.3f} ({r['detectable_high']:.3f}) | {needed} |"
+        )
+    return _write(out / "design.md", md + [""] + problems_section(problems))
+
+
 def _write(path: Path, md: list[str]) -> Path:
     path.write_text("\n".join(md).rstrip("\n") + "\n")
     return path
@@ -109,10 +170,18 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("what", choices=("a2c", "lambda"), help="which calibration")
+    p.add_argument("what", choices=("a2c", "lambda", "pilot"), help="which calibration")
     p.add_argument("paths", nargs="+", type=Path, help="sweep or run directories")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--random", type=Path, help="random-policy scores JSON (lambda)")
+    p.add_argument("--random", type=Path, help="random-policy scores JSON (lambda, pilot)")
+    p.add_argument("--pairs", type=int, default=10, help="pilot: seeds per arm of the design")
+    p.add_argument(
+        "--keep",
+        action="append",
+        default=[],
+        metavar="METHOD:KEY=VALUE",
+        help="pilot: of METHOD's runs, only those at this value (the lambda the curve chose)",
+    )
     args = p.parse_args(argv)
     missing = [str(x) for x in args.paths if not x.is_dir()]
     if missing:
@@ -122,8 +191,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.what == "a2c":
             path = a2c_report(args.paths, args.out)
-        else:
+        elif args.what == "lambda":
             path = lambda_report(args.paths, args.out, args.random)
+        else:
+            path = pilot_report(args.paths, args.out, args.random, args.pairs, args.keep)
     except NoUsableRuns as e:
         print(f"bin/calibrate: error: {e}", file=sys.stderr)
         return EXIT_USAGE
