@@ -118,7 +118,7 @@ def test_bin_calibrate_writes_both_reports_and_refuses_what_is_not_there(tmp_pat
     sweep = tmp_path / "sweep"
     _a2c_runs(sweep / "runs")
     (sweep / "sweep.json").write_text(json.dumps({}))
-    assert calibrate.main(["a2c", str(sweep), "--out", str(tmp_path / "out")]) == 0
+    assert calibrate.main(["learner", str(sweep), "--out", str(tmp_path / "out")]) == 0
     md = (tmp_path / "out" / "calibration.md").read_text()
     assert "**lr 0.002, 2 x 5, entropy 0.01, 500k**" in md
     assert "MinAtar/Breakout: 7, MinAtar/SpaceInvaders: 33" in md
@@ -130,7 +130,7 @@ def test_bin_calibrate_writes_both_reports_and_refuses_what_is_not_there(tmp_pat
     assert "- progress-compress: progress-compress, lambda 200," in md
     assert (tmp_path / "out" / "lambda_curve.png").is_file()
     capsys.readouterr()
-    assert calibrate.main(["a2c", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
+    assert calibrate.main(["learner", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith("bin/calibrate: error: no such directory")
 
 

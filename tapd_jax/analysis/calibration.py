@@ -15,6 +15,7 @@ import numpy as np
 from tapd_jax.analysis import metrics, stats
 from tapd_jax.analysis.figures import colour_map, pyplot, save_figure
 from tapd_jax.analysis.runs import Run
+from tapd_jax.experiment.methods import method_of
 
 # Young & Tian (2019), MinAtar, AC(lambda = 0.8) over 30 runs: points read off its learning-curve
 # figure (../shared/anchors/MINATAR.md), (frames, score); MinAtar counts one frame per agent step.
@@ -68,12 +69,12 @@ class Point:
 
 
 def points(runs: list[Run], problems: list[str]) -> list[Point]:
-    """The runs' settings (plain `a2c` runs only, one visit), each with its games' first-visit
+    """The runs' settings (from-scratch A2C runs only), each with its games' first-visit
     greedy scores by seed, in the order of the settings' values."""
     by_setting: dict[tuple, dict[str, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
     for run in runs:
-        if run.cfg.method != "a2c":
-            problems.append(f"`{run.path}`: method {run.cfg.method}, not a2c: left out")
+        if not method_of(run.cfg).transfer_reference:
+            problems.append(f"`{run.path}`: {run.method} is not from-scratch A2C: left out")
             continue
         setting = tuple((k, getattr(run.cfg, k)) for k in SETTING_KEYS)
         for game, score in metrics.raw_first_visit(run).items():

@@ -1,10 +1,10 @@
 """`bin/calibrate`: the calibration of a benchmark from sweeps (or run directories).
 
-    bin/calibrate a2c SWEEP... --out DIR      # single-task a2c: score at the budget per setting
+    bin/calibrate learner SWEEP... --out DIR  # from-scratch A2C: score at the budget per setting
     bin/calibrate lambda SWEEP... --out DIR   # two tasks, one visit: the lambda curve
     bin/calibrate pilot SWEEP... --out DIR --pairs 10 --keep progress-compress:ewc_lambda=200
 
-`a2c` writes DIR/calibration.md and calibration.png: every setting's greedy score per game over
+`learner` writes DIR/calibration.md and calibration.png: every setting's greedy score per game over
 seeds against AC(lambda)'s at the same frames, the setting the rule picks and the reference
 scores it gives. `lambda` writes DIR/lambda.md and lambda_curve.png: per method and lambda the
 keeper's retention of the first task against its share of the second, the first compress's
@@ -49,7 +49,7 @@ def _finished(paths: list[Path], problems: list[str]):
     return done
 
 
-def a2c_report(paths: list[Path], out: Path) -> Path:
+def learner_report(paths: list[Path], out: Path) -> Path:
     problems: list[str] = []
     pts = calibration.points(_finished(paths, problems), problems)
     games = calibration.games_of(pts)
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("what", choices=("a2c", "lambda", "pilot"), help="which calibration")
+    p.add_argument("what", choices=("learner", "lambda", "pilot"), help="which calibration")
     p.add_argument("paths", nargs="+", type=Path, help="sweep or run directories")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--random", type=Path, help="random-policy scores JSON (lambda, pilot)")
@@ -189,8 +189,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     args.out.mkdir(parents=True, exist_ok=True)
     try:
-        if args.what == "a2c":
-            path = a2c_report(args.paths, args.out)
+        if args.what == "learner":
+            path = learner_report(args.paths, args.out)
         elif args.what == "lambda":
             path = lambda_report(args.paths, args.out, args.random)
         else:
