@@ -160,8 +160,13 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
     made = new_agent(
         old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)
     )  # what that code saved (same seed, same init)
-    np.testing.assert_array_equal(
-        back.kb.params["params"]["actor"]["kernel"], made.kb.params["params"]["actor"]["kernel"]
+    # equal to float32 rounding, not bit for bit: the init's arithmetic differs in the last bit
+    # between CPUs (a kernel drawn from another key differs in every element, by ~1e-2)
+    np.testing.assert_allclose(
+        back.kb.params["params"]["actor"]["kernel"],
+        made.kb.params["params"]["actor"]["kernel"],
+        rtol=1e-6,
+        atol=1e-9,
     )
 
 
