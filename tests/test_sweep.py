@@ -366,3 +366,26 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     rows = _phase_rows(run)
     assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
     _no_row_twice(run)
+
+
+def test_a_snapshot_copied_back_is_a_sweep_whose_finished_runs_are_kept(tmp_path):
+    """bin/snapshot keeps no checkpoints: a run whose (gzipped) phases.csv holds every phase of
+    its schedule is finished; one that lacks a phase starts again."""
+    import gzip
+    import shutil
+
+    from test_metrics import PC, make_run
+
+    from tapd_jax.commands.sweep_runs import run_state
+
+    done = make_run(tmp_path, "pc_s0", "progress-compress", 0, PC)
+    assert run_state(done) == ("finished", 0)
+    with (done / "phases.csv").open("rb") as f, gzip.open(done / "phases.csv.gz", "wb") as g:
+        shutil.copyfileobj(f, g)
+    (done / "phases.csv").unlink()
+    assert run_state(done)[0] == "finished"  # as the snapshot keeps it
+    cut = make_run(tmp_path, "pc_s1", "progress-compress", 1, PC)
+    rows = (cut / "phases.csv").read_text().splitlines()
+    (cut / "phases.csv").write_text("\n".join(rows[:-1]) + "\n")  # its last phase not done
+    assert run_state(cut) == ("new", 0)
+    assert run_state(tmp_path / "nothing") == ("new", 0)

@@ -9,22 +9,38 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.runfiles import ATTEMPT_FIELDS, PHASES, CsvWriter, read_rows
 
 
 def run_state(run_dir: Path) -> tuple[str, int]:
-    """("new" | "partial" | "finished", env step of the newest checkpoint) of a run directory."""
+    """("new" | "partial" | "finished", env step of the newest checkpoint) of a run directory. A
+    run without checkpoints whose phases.csv holds every phase of its schedule is finished: a
+    results snapshot (bin/snapshot keeps no checkpoints) copied back as the sweep directory goes
+    on with the runs it did not finish."""
     from tapd_jax.training import checkpoint as ckpt
     from tapd_jax.training.checkpoint import CheckpointError
 
     try:
         meta = ckpt.read_meta(ckpt.resolve(run_dir))
     except CheckpointError:
-        return "new", 0
+        return ("finished", run_env_steps(run_dir)) if _all_phases_done(run_dir) else ("new", 0)
     pos = meta["position"]
     finished = pos["phase_complete"] and pos["phase_index"] == len(meta["schedule"]) - 1
     return ("finished" if finished else "partial"), int(pos["env_step"])
+
+
+def _all_phases_done(run_dir: Path) -> bool:
+    from tapd_jax.experiment.methods import schedule
+
+    try:
+        cfg = config_lib.from_saved(yaml.safe_load((run_dir / "config.yaml").read_text()))
+    except (OSError, yaml.YAMLError, config_lib.ConfigError):
+        return False
+    done = {int(r["phase_index"]) for r in PHASES.read(run_dir) or []}
+    return done >= set(range(len(schedule(cfg))))
 
 
 def run_point(sweep_dir: str, name: str, overrides: dict[str, Any]) -> dict[str, Any]:
