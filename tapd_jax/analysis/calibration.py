@@ -126,7 +126,7 @@ def table(pts: list[Point]) -> list[str]:
 
 def figure(pts: list[Point], out: Path) -> Path | None:
     """One panel a game: mean score over seeds (95% interval) against the learning rate, one line
-    a setting of the other keys; AC(lambda)'s bar at each budget dashed in the line's colour."""
+    a setting of the other keys; AC(lambda)'s bar at each budget dashed."""
     games = games_of(pts)
     if not games:
         return None
@@ -150,13 +150,16 @@ def figure(pts: list[Point], out: Path) -> Path | None:
             c = colours[names[key]]
             ax.errorbar(lrs, ys, yerr=np.nan_to_num(err), marker="o", capsize=3, color=c,
                         label=names[key])  # fmt: skip
-            bar = ac_lambda_bar(game, group[0].budget)
+        for budget in sorted({p.budget for p in pts if game in p.scores}):
+            bar = ac_lambda_bar(game, budget)
             if math.isfinite(bar):
-                ax.axhline(bar, color=c, ls="--", lw=0.8)
+                ax.axhline(bar, color="grey", ls="--", lw=0.8)
+                ax.annotate(f"AC(lambda) at {budget // 1000}k", (0.01, bar), fontsize=7,
+                            xycoords=("axes fraction", "data"), va="bottom")  # fmt: skip
         ax.set_xscale("log")
         ax.set_xlabel("learning rate")
         ax.set_ylabel("greedy score at the budget's end")
-        ax.set_title(f"{game.split('/')[-1]} (dashed: AC(lambda) at the budget)")
+        ax.set_title(game.split("/")[-1])
     axes[0][0].legend(fontsize=7)
     return save_figure(plt, fig, out / "calibration.png")
 
