@@ -34,8 +34,8 @@ lr: 0.002
 entropy_coef: 0.01
 num_visits: 2
 num_env_steps_progress: 300000
-num_env_steps_compress: 200000
-ewc_start: 100000
+num_env_steps_compress: 100000
+ewc_start: 50000
 ewc_lambda: 200
 num_env_steps_agnostic: 40000
 num_env_steps_agnostic_compress: 20000
