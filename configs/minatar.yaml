@@ -25,7 +25,7 @@ tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
 # eval_steps agent steps), mean of seeds 100-102 of the calibration's chosen setting. The reports'
 # normalised score is (score - random) / (reference - random); a budget changed on the command line
 # needs references of its own.
-reference_scores: {MinAtar/Breakout: 8.203, MinAtar/SpaceInvaders: 34.15}
+reference_scores: {MinAtar/Breakout: 8.204, MinAtar/SpaceInvaders: 34.15}
 agnostic_tasks: [MinAtar/SpaceInvaders, MinAtar/Freeway]
 sticky_action_prob: 0.1
 num_processes: 16
