@@ -90,6 +90,7 @@ def test_the_lambda_curve_and_its_rule_by_hand(tmp_path):
     fidelity = stability.first_fidelity(pts)
     assert list(fidelity) == [("progress-compress", 10)]  # the one-network method has no KB
     assert fidelity[("progress-compress", 10)].point == pytest.approx(0.875)
+    assert fidelity[("progress-compress", 10)].n == 2  # one a seed, not one a lambda and seed
     # finetune has no Fisher phase: one point at lambda 0 whatever its config says
     _pc(tmp_path / "ft", "ft_s0", 0, 200.0, [{A: 5, B: 0}, {A: 1, B: 10}], None, "finetune")
     (ft,) = stability.curve([load_run(tmp_path / "ft" / "ft_s0", [])], NORM, [])

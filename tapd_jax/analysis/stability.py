@@ -124,16 +124,17 @@ def curve(runs: list[Run], norm: metrics.Normaliser, problems: list[str]) -> lis
 
 
 def first_fidelity(pts: list[CurvePoint]) -> dict[tuple, stats.Interval]:
-    """(method, compress steps) -> the first compress's fidelity over every run of that compress
-    length (the first compress has no EWC, so lambda does not touch it): the ratio of the means
-    of n(KB on A) and n(active on A) after A."""
-    pooled: dict[tuple, list[TwoTasks]] = defaultdict(list)
+    """(method, compress steps) -> the first compress's fidelity over the seeds with a run of that
+    compress length (the first compress has no EWC, so lambda does not touch it and one run a
+    seed counts): the ratio of the means of n(KB on A) and n(active on A) after A."""
+    pooled: dict[tuple, dict[int, TwoTasks]] = defaultdict(dict)
     for p in pts:
-        if p.has_kb():
-            pooled[(p.method, dict(p.setting)["num_env_steps_compress"])] += p.runs
+        if p.has_kb():  # one run a seed: at one seed the first compress is the same at every lambda
+            for r in p.runs:
+                pooled[(p.method, dict(p.setting)["num_env_steps_compress"])].setdefault(r.seed, r)
     out = {}
-    for key, rs in pooled.items():
-        before, active_a = np.array([[r.before, r.active_a] for r in rs]).T
+    for key, by_seed in pooled.items():
+        before, active_a = np.array([[r.before, r.active_a] for r in by_seed.values()]).T
         out[key] = stats.ratio_of_means(before, active_a)
     return out
 
