@@ -254,6 +254,9 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
     assert "resumed from its checkpoint" in text and "report:" in text
     runs = {p.name.split("_s")[0]: p for p in (out / "runs").iterdir()}
     assert len(runs) == 8
+    # each run in a worker process of its own (max_calls=1), not two workers reused for eight
+    first_pids = {sweep.read_attempts(out, r.name)[0]["pid"] for r in runs.values()}
+    assert len(first_pids) == 8
     for run in runs.values():
         assert sweep.run_state(run)[0] == "finished", run
         rows = _phase_rows(run)

@@ -95,6 +95,8 @@ class CurvePoint:
         s = dict(self.setting)
         if s["ewc_lambda"] == 0:
             return f"{self.method} (no EWC)"
+        if not self.has_kb():  # one network: no compress phase
+            return f"{self.method}, lambda {s['ewc_lambda']:g}"
         return (
             f"{self.method}, lambda {s['ewc_lambda']:g}, compress "
             f"{s['num_env_steps_compress'] / 1000:g}k (EWC from {s['ewc_start'] / 1000:g}k)"

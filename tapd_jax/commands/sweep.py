@@ -224,6 +224,9 @@ class Driver:
             num_gpus=self.args.gpus_per_run,
             max_retries=self.args.max_retries,
             retry_exceptions=False,
+            # a fresh worker process a run: a worker reused for ten runs died in LLVM's "Cannot
+            # allocate memory" while loading a compiled program (each run's programs stay mapped)
+            max_calls=1,
             runtime_env={"env_vars": _worker_env(self.args)},
         )
         refs = {task.remote(str(self.sweep_dir.resolve()), p.name, p.overrides): p for p in todo}
