@@ -219,14 +219,13 @@ class Driver:
                 ray.shutdown()
 
     def _watch(self, ray, todo: list[Point], done_before: int) -> list[str]:
-        task = ray.remote(run_point).options(
+        # a fresh worker process a run (max_calls=1): a worker reused for ten runs died in
+        # LLVM's "Cannot allocate memory" loading a compiled program (each run's stay mapped)
+        task = ray.remote(max_calls=1)(run_point).options(
             num_cpus=self.args.cpus_per_run,
             num_gpus=self.args.gpus_per_run,
             max_retries=self.args.max_retries,
             retry_exceptions=False,
-            # a fresh worker process a run: a worker reused for ten runs died in LLVM's "Cannot
-            # allocate memory" while loading a compiled program (each run's programs stay mapped)
-            max_calls=1,
             runtime_env={"env_vars": _worker_env(self.args)},
         )
         refs = {task.remote(str(self.sweep_dir.resolve()), p.name, p.overrides): p for p in todo}
