@@ -113,6 +113,8 @@ def test_the_sign_flip_power_has_its_size_and_matches_the_t_test():
     assert power.seeds_needed(power.detectable(10, 0.0125), 0.0125) in (9, 10)
     sd = power.paired_sd([1.0, 2.0, 3.0, math.nan], [0.0, 0.0, 0.0, 1.0])
     assert (sd.point, sd.n) == (1.0, 3)
+    # chi-square interval of 2 degrees of freedom: sqrt(2 / 7.3778), sqrt(2 / 0.050636)
+    assert (sd.low, sd.high) == pytest.approx((0.52066, 6.28467), abs=1e-4)
 
 
 def test_bin_calibrate_writes_both_reports_and_refuses_what_is_not_there(tmp_path, capsys):

@@ -81,16 +81,20 @@ def seeds_needed(d: float, alpha: float, power: float = 0.8, most: int = 16) -> 
 
 
 def paired_sd(x, y) -> stats.Interval:
-    """The sample SD of the paired differences x - y over the seeds where both are finite, as an
-    Interval (bootstrap over the pairs) so a design can state how well the pilot pins it."""
+    """The sample SD of the paired differences x - y over the seeds where both are finite, with
+    its normal-theory 95% interval s * sqrt((n - 1) / chi2_{0.975 or 0.025, n - 1}), so a design
+    can state how loosely a pilot of a few seeds pins it (at n = 3 the upper end is 6.3 s)."""
+    from scipy.stats import chi2  # scipy comes with jax
+
     a, b = np.asarray(x, float), np.asarray(y, float)
     d = (a - b)[np.isfinite(a) & np.isfinite(b)]
     point = float(d.std(ddof=1)) if d.size > 1 else math.nan
-    method = "paired bootstrap over seeds, 95% percentile interval, 10,000 resamples"
-    if d.size < 3:
+    method = "normal-theory (chi-square) 95% interval"
+    if d.size < 2:
         return stats.Interval(point, math.nan, math.nan, d.size, method)
-    draws = d[np.random.default_rng(SEED).integers(0, d.size, (10_000, d.size))]
-    low, high = np.percentile(draws.std(axis=1, ddof=1), (2.5, 97.5))
+    k = d.size - 1
+    low = point * math.sqrt(k / chi2.ppf(0.975, k))
+    high = point * math.sqrt(k / chi2.ppf(0.025, k))
     return stats.Interval(point, float(low), float(high), d.size, method)
 
 

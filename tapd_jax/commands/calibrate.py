@@ -140,8 +140,8 @@ def pilot_report(
         "differences, alpha 0.05, Holm's correction over the questions asked "
         f"({len(rows)}: each is sized at alpha / {len(rows)} = "
         f"{rows[0]['level'] if rows else float('nan'):.4f}), power 0.8 (simulated for that test, "
-        "docs/metrics.md). SD_d: the sample SD of the pilot's paired differences [95% bootstrap "
-        "interval].",
+        "docs/metrics.md). SD_d: the sample SD of the pilot's paired differences [its "
+        "normal-theory (chi-square) 95% interval: a pilot of a few seeds pins it loosely].",
         "",
         "| question | metric | pilot n | pilot mean difference [95% CI] | SD_d [95% CI] | "
         "detectable d (SD_d units) | detectable difference (at SD_d's upper end) | "
