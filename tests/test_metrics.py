@@ -290,3 +290,26 @@ def test_the_verdicts_are_holm_corrected_over_the_questions_asked(tmp_path):
     for a in answers:
         assert a.p == pytest.approx(2 / 64) and a.p_holm == pytest.approx(4 / 64)
         assert a.verdict == "not resolved (p = 0.0312, Holm over 2: 0.0625)"
+
+
+def test_the_questions_use_only_the_seeds_where_every_compared_method_finished(tmp_path):
+    # seed 3 has finetune and Online EWC but no P&C (a comparison stopped inside seed 3): it is
+    # out of every question, Online EWC's too, though that pair could use it
+    runs = []
+    for seed, shift in enumerate((0.0, 0.4, -0.4, 0.2)):
+        kept = {"kb": [dict(e) for e in FINETUNE["kb"]]}
+        kept["kb"][1][A] = 3 + shift
+        ft = {"kb": [dict(e) for e in FINETUNE["kb"]]}
+        ft["kb"][1][A] = 1 + (10.0 if seed == 3 else shift)  # seed 3 would flip the sign
+        arms = (("online-ewc", kept), ("finetune", ft)) + (
+            (("progress-compress", kept),) * (seed < 3)
+        )
+        for method, scores in arms:
+            runs.append(make_run(tmp_path, f"{method}_s{seed}", method, seed, scores))
+    comp = Comparison([load_run(p, []) for p in runs], NORM)
+    assert comp.question_seeds() == {0, 1, 2}
+    answers = [a for a in comp.answers() if not isinstance(a, tuple)]
+    assert [a.method for a in answers] == ["progress-compress", "online-ewc"]
+    for a in answers:
+        assert a.difference.n == 3 and a.difference.point == pytest.approx(0.5)
+        assert a.improvement.point == pytest.approx(1.0)  # over seeds 0-2 only

@@ -114,13 +114,17 @@ class Comparison:
                 raise ValueError(f"unknown metric {metric!r}")
         return out
 
-    def matrix(self, method: str, metric: str, tasks: list[str] | None = None) -> np.ndarray:
-        """[seeds, tasks] of a per-task metric (nan where a run has none)."""
+    def matrix(
+        self, method: str, metric: str, tasks: list[str] | None = None, seeds=None
+    ) -> np.ndarray:
+        """[seeds, tasks] of a per-task metric (nan where a run has none); `seeds` keeps only
+        those."""
         tasks = self.tasks if tasks is None else tasks
         values = self.per_task(method, metric)
-        return np.array(
-            [[values[s].get(t, NAN) for t in tasks] for s in sorted(values)], float
-        ).reshape(len(values), len(tasks))
+        rows = [s for s in sorted(values) if seeds is None or s in seeds]
+        return np.array([[values[s].get(t, NAN) for t in tasks] for s in rows], float).reshape(
+            len(rows), len(tasks)
+        )
 
     def per_seed(self, method: str, metric: str) -> dict[int, float]:
         """seed -> the mean over tasks of a per-task metric (nan where a run has none)."""
@@ -160,9 +164,19 @@ class Comparison:
         ]
 
     # ---- the questions ----
+    def question_seeds(self) -> set[int]:
+        """The seeds at which every label the questions compare finished, and from-scratch A2C
+        (transfer's reference) where it ran: every question is answered over these, so a
+        comparison stopped inside a seed (sweeps go seed-major) leaves that seed out of all of
+        them rather than pairing some questions over more seeds than others."""
+        involved = {m for m in self.methods if base_name(m) in _QUESTION_METHODS}
+        involved |= {r.method for r in self.scratch.values()}
+        seeds = [set(self.seeds(m)) for m in involved]
+        return set.intersection(*seeds) if seeds else set()
+
     def answers(self) -> list[Answer | tuple[Question, str]]:
-        """Each question for every pair of labels of its two methods: an Answer, or (question,
-        why it cannot be asked)."""
+        """Each question for every pair of labels of its two methods, over `question_seeds`: an
+        Answer, or (question, why it cannot be asked)."""
         out: list[Answer | tuple[Question, str]] = []
         for q in QUESTIONS:
             mine = [m for m in self.methods if base_name(m) == q.method]
@@ -188,26 +202,33 @@ class Comparison:
 
     def differences(self, q: Question, method: str, baseline: str) -> dict[int, float]:
         """seed -> the mean over the tasks finite in both of (method - baseline) on q's metric,
-        for each seed both ran."""
+        for each of `question_seeds`."""
         x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
         out = {}
-        for seed in sorted(set(x) & set(y)):
+        for seed in sorted(set(x) & set(y) & self.question_seeds()):
             shared = [t for t in self.tasks if _finite(x[seed].get(t)) and _finite(y[seed].get(t))]
             if shared:
                 out[seed] = float(np.mean([x[seed][t] - y[seed][t] for t in shared]))
         return out
 
     def answer(self, q: Question, method: str, baseline: str) -> Answer:
-        """Per seed both ran, the mean over the tasks finite in both of (method - baseline); the
-        sign-flip test and bootstrap interval of those; P(method > baseline) over the per-task
-        values of every seed."""
+        """Per seed of `question_seeds`, the mean over the tasks finite in both of (method -
+        baseline); the sign-flip test and bootstrap interval of those; P(method > baseline) over
+        the per-task values of those seeds."""
         differences = list(self.differences(q, method, baseline).values())
         difference = stats.paired_difference(differences, np.zeros(len(differences)))
-        tasks = [t for t in self.tasks if np.isfinite(self.matrix(method, q.metric, [t])).any()]
+        seeds = self.question_seeds()
+        tasks = [
+            t for t in self.tasks if np.isfinite(self.matrix(method, q.metric, [t], seeds)).any()
+        ]
         improvement = stats.probability_of_improvement(
-            self.matrix(method, q.metric, tasks), self.matrix(baseline, q.metric, tasks)
+            self.matrix(method, q.metric, tasks, seeds),
+            self.matrix(baseline, q.metric, tasks, seeds),
         )
         return Answer(q, method, baseline, difference, stats.sign_flip_p(differences), improvement)
+
+
+_QUESTION_METHODS = {n for q in QUESTIONS for n in (q.method, q.baseline)}
 
 
 def _finite(x: float | None) -> bool:
