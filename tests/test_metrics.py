@@ -307,7 +307,7 @@ def test_the_questions_use_only_the_seeds_where_every_compared_method_finished(t
         for method, scores in arms:
             runs.append(make_run(tmp_path, f"{method}_s{seed}", method, seed, scores))
     comp = Comparison([load_run(p, []) for p in runs], NORM)
-    assert comp.question_seeds() == {0, 1, 2}
+    assert comp.question_seeds == {0, 1, 2}
     answers = [a for a in comp.answers() if not isinstance(a, tuple)]
     assert [a.method for a in answers] == ["progress-compress", "online-ewc"]
     for a in answers:

@@ -5,6 +5,7 @@ differences over the seeds two methods share."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections import defaultdict
 
@@ -164,11 +165,13 @@ class Comparison:
         ]
 
     # ---- the questions ----
+    @functools.cached_property
     def question_seeds(self) -> set[int]:
         """The seeds at which every label the questions compare finished, and from-scratch A2C
         (transfer's reference) where it ran: every question is answered over these, so a
         comparison stopped inside a seed (sweeps go seed-major) leaves that seed out of all of
-        them rather than pairing some questions over more seeds than others."""
+        them rather than pairing some questions over more seeds than others (computed once: the
+        runs are fixed at construction)."""
         involved = {m for m in self.methods if base_name(m) in _QUESTION_METHODS}
         involved |= {r.method for r in self.scratch.values()}
         seeds = [set(self.seeds(m)) for m in involved]
@@ -205,7 +208,7 @@ class Comparison:
         for each of `question_seeds`."""
         x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
         out = {}
-        for seed in sorted(set(x) & set(y) & self.question_seeds()):
+        for seed in sorted(set(x) & set(y) & self.question_seeds):
             shared = [t for t in self.tasks if _finite(x[seed].get(t)) and _finite(y[seed].get(t))]
             if shared:
                 out[seed] = float(np.mean([x[seed][t] - y[seed][t] for t in shared]))
@@ -217,7 +220,7 @@ class Comparison:
         the per-task values of those seeds."""
         differences = list(self.differences(q, method, baseline).values())
         difference = stats.paired_difference(differences, np.zeros(len(differences)))
-        seeds = self.question_seeds()
+        seeds = self.question_seeds
         tasks = [
             t for t in self.tasks if np.isfinite(self.matrix(method, q.metric, [t], seeds)).any()
         ]

@@ -207,7 +207,7 @@ class _Report:
             + self.forgetting_table()
             + self.fidelity_table()
             + self.transfer_table()
-            + self.wall_time()
+            + wall_time_table(self.comp)
         )
 
     def first_visit_tables(self) -> list[str]:
@@ -294,12 +294,14 @@ class _Report:
                *self.header(), *self.task_rows("transfer", skip_scratch=True), ""]  # fmt: skip
         return md
 
-    def wall_time(self) -> list[str]:
-        md = ["### Wall time", "",
-              "Sum of the run's phase wall times (a resumed run: its last attempt's phases and "
-              "the earlier ones it kept), minutes.", "", "| method | wall time per run | n |",
-              "|---|---|---|"]  # fmt: skip
-        for m in self.comp.methods:
-            walls = [run_wall_s(r) / 60 for r in self.comp.done(m)]
-            md.append(f"| {m} | {interval_cell(stats.aggregate(walls), digits=1)} | {len(walls)} |")
-        return md + [""]
+
+def wall_time_table(comp: Comparison) -> list[str]:
+    """Each method's wall time per run (sum of its phases), as a markdown table."""
+    md = ["### Wall time", "",
+          "Sum of the run's phase wall times (a resumed run: its last attempt's phases and "
+          "the earlier ones it kept), minutes.", "", "| method | wall time per run | n |",
+          "|---|---|---|"]  # fmt: skip
+    for m in comp.methods:
+        walls = [run_wall_s(r) / 60 for r in comp.done(m)]
+        md.append(f"| {m} | {interval_cell(stats.aggregate(walls), digits=1)} | {len(walls)} |")
+    return md + [""]
