@@ -4,6 +4,7 @@ and the comparison's questions answered from them."""
 import csv
 import json
 import math
+import shutil
 
 import pytest
 import yaml
@@ -226,6 +227,17 @@ def test_the_sweep_report_answers_first(tmp_path):
     # the same CSVs, the same digits (the bootstrap is seeded)
     again = build_sweep_report(sweep, random, out=tmp_path / "again").read_text()
     assert again == md
+
+
+def test_a_sweep_without_a_kb_says_so_under_kb_fidelity(tmp_path):
+    from tapd_jax.analysis.sweep_report import build_sweep_report
+
+    sweep, random = _sweep(tmp_path)
+    for seed in (0, 1, 2):
+        shutil.rmtree(sweep / "runs" / f"pc_s{seed}")
+    md = build_sweep_report(sweep, random).read_text()
+    section = md.split("### KB fidelity")[1].split("###")[0].strip().splitlines()
+    assert section == ["(no method here has a KB)"]
 
 
 def test_bad_inputs_are_one_line_each_and_the_rest_is_reported(tmp_path):

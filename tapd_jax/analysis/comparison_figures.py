@@ -5,6 +5,7 @@ of the first-visit scores (three tasks or more); PNG files through matplotlib's 
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +66,8 @@ def retention_heatmap(comp: Comparison, out: Path) -> Path | None:
         width = min((len(x[0]) for x in mats), default=0)
         if width:
             labels = [f"{short(e.after_task)} v{e.visit + 1}" for e in evals[:width]]
-            with np.errstate(all="ignore"):
+            with warnings.catch_warnings(action="ignore", category=RuntimeWarning):
+                # a task not yet visited is nan at every seed: a blank cell, not a warning
                 mean = np.nanmean(np.array([np.array(x)[:, :width] for x in mats]), axis=0)
             panels.append((m, labels, mean, len(mats)))
     if not panels:

@@ -279,10 +279,12 @@ class _Report:
               "active column's: the ratio of the means over seeds (1: the KB keeps what the "
               "column learned).", "",
               "| method | after | n(KB) / n(active) | n |", "|---|---|---|---|"]  # fmt: skip
-        for m in self.comp.methods:
-            for task, visit, iv in self.comp.fidelity(m):
-                md.append(f"| {m} | {cf.short(task)} v{visit + 1} | {interval_cell(iv)} | {iv.n} |")
-        return md + [""]
+        rows = [
+            f"| {m} | {cf.short(task)} v{visit + 1} | {interval_cell(iv)} | {iv.n} |"
+            for m in self.comp.methods
+            for task, visit, iv in self.comp.fidelity(m)
+        ]
+        return md + rows + [""] if rows else md[:2] + ["(no method here has a KB)", ""]
 
     def transfer_table(self) -> list[str]:
         md = ["### Forward transfer", ""]
