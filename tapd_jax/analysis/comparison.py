@@ -116,7 +116,11 @@ class Comparison:
         return out
 
     def matrix(
-        self, method: str, metric: str, tasks: list[str] | None = None, seeds=None
+        self,
+        method: str,
+        metric: str,
+        tasks: list[str] | None = None,
+        seeds: set[int] | None = None,
     ) -> np.ndarray:
         """[seeds, tasks] of a per-task metric (nan where a run has none); `seeds` keeps only
         those."""
@@ -220,14 +224,10 @@ class Comparison:
         the per-task values of those seeds."""
         differences = list(self.differences(q, method, baseline).values())
         difference = stats.paired_difference(differences, np.zeros(len(differences)))
-        seeds = self.question_seeds
-        tasks = [
-            t for t in self.tasks if np.isfinite(self.matrix(method, q.metric, [t], seeds)).any()
-        ]
-        improvement = stats.probability_of_improvement(
-            self.matrix(method, q.metric, tasks, seeds),
-            self.matrix(baseline, q.metric, tasks, seeds),
-        )
+        mine = self.matrix(method, q.metric, seeds=self.question_seeds)
+        theirs = self.matrix(baseline, q.metric, seeds=self.question_seeds)
+        asked = np.isfinite(mine).any(axis=0)  # the tasks the method has a value on
+        improvement = stats.probability_of_improvement(mine[:, asked], theirs[:, asked])
         return Answer(q, method, baseline, difference, stats.sign_flip_p(differences), improvement)
 
 

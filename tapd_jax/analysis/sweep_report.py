@@ -274,17 +274,19 @@ class _Report:
                 *self.header(), *self.task_rows("forgetting"), ""]  # fmt: skip
 
     def fidelity_table(self) -> list[str]:
-        md = ["### KB fidelity", "",
-              "At each visit's end, the KB's normalised score on the task just visited over the "
-              "active column's: the ratio of the means over seeds (1: the KB keeps what the "
-              "column learned).", "",
-              "| method | after | n(KB) / n(active) | n |", "|---|---|---|---|"]  # fmt: skip
+        md = ["### KB fidelity", ""]
         rows = [
             f"| {m} | {cf.short(task)} v{visit + 1} | {interval_cell(iv)} | {iv.n} |"
             for m in self.comp.methods
             for task, visit, iv in self.comp.fidelity(m)
         ]
-        return md + rows + [""] if rows else md[:2] + ["(no method here has a KB)", ""]
+        if not rows:
+            return md + ["(no method here has a KB)", ""]
+        md += ["At each visit's end, the KB's normalised score on the task just visited over the "
+               "active column's: the ratio of the means over seeds (1: the KB keeps what the "
+               "column learned).", "",
+               "| method | after | n(KB) / n(active) | n |", "|---|---|---|---|"]  # fmt: skip
+        return md + rows + [""]
 
     def transfer_table(self) -> list[str]:
         md = ["### Forward transfer", ""]
