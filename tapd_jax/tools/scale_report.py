@@ -23,6 +23,7 @@ import argparse
 import json
 import math
 import sys
+import warnings
 from collections import defaultdict
 from pathlib import Path
 
@@ -233,7 +234,7 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
                 )
                 for rows in explore
             ]
-            ax_explore.plot(grid[1:], np.nanmean(curves, axis=0), color=colours[label], label=label)
+            ax_explore.plot(grid[1:], _mean_curve(curves), color=colours[label], label=label)
         progress = [(r, first_progress_rows(r, task)) for r in runs]
         progress = [(r, rows) for r, rows in progress if rows]
         if progress:
@@ -248,9 +249,7 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
                         grid,
                     )
                 )
-            ax_progress.plot(
-                grid[1:], np.nanmean(curves, axis=0), color=colours[label], label=label
-            )
+            ax_progress.plot(grid[1:], _mean_curve(curves), color=colours[label], label=label)
     ax_explore.set(
         title="explore policy entropy, task-agnostic phase", xlabel="env steps", ylabel="entropy"
     )
@@ -261,6 +260,13 @@ def _figure(groups: dict[str, list[Run]], task: str | None, out: Path) -> Path |
         ax.axhline(math.log(6), color="grey", lw=0.5, ls=":")
     ax_progress.legend(fontsize=7)
     return save_figure(plt, fig, out / "scale.png")
+
+
+def _mean_curve(curves: list[np.ndarray]) -> np.ndarray:
+    """The mean over runs of binned curves; a bin empty in every run stays nan (a gap in the
+    line) without numpy's "Mean of empty slice" warning."""
+    with warnings.catch_warnings(action="ignore", category=RuntimeWarning):
+        return np.nanmean(curves, axis=0)
 
 
 def main(argv: list[str] | None = None) -> int:
