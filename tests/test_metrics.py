@@ -156,9 +156,9 @@ def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
     assert a.difference.n == 6 and a.difference.point == pytest.approx(0.5)
     assert a.difference.low == pytest.approx(0.5) and a.difference.high == pytest.approx(0.5)
     # all 6 differences positive: only the all-plus and all-minus of 64 sign patterns reach it
-    assert (
-        a.p == pytest.approx(2 / 64) and a.verdict == "yes: progress-compress higher (p = 0.0312)"
-    )
+    assert a.p == pytest.approx(2 / 64)
+    assert a.registered == "yes: progress-compress higher (p = 0.0312)"
+    assert a.verdict == "higher: progress-compress above finetune (p = 0.0312)"
     assert a.improvement.point == pytest.approx(1.0)  # every P&C run above every finetune run
     missing = [x for x in comp.answers() if isinstance(x, tuple)]
     assert {q.metric for q, _ in missing} >= {"first_visit", "transfer"}  # no tapd, no a2c runs
@@ -214,14 +214,18 @@ def test_the_sweep_report_answers_first(tmp_path):
     assert sections[0] == "## The questions"
     row = next(ln for ln in md.splitlines() if ln.startswith("| Does P&C keep"))
     cells = [c.strip() for c in row.split("|")[1:-1]]
-    assert cells[1:4] == ["first_switch", "0.50 [0.50, 0.50]", "3"]
-    assert cells[4] == "1.00 [1.00, 1.00]"
-    assert cells[5] == "not resolved (p = 0.25; 3 pairs cannot reach p < 0.05)"
+    # 3 pairs: the sign-flip interval is everything (no value can be rejected at 95%)
+    assert cells[1:5] == ["first_switch", "3", "0.50 [-inf, inf]", "[0.50, 0.50]"]
+    assert cells[5] == "1.00 [1.00, 1.00]"
+    assert cells[6] == "not resolved (p = 0.25; 3 pairs cannot reach p < 0.05)"
+    assert cells[7] == (
+        "inconclusive (p = 0.25; against ±0.1: p = 1; 3 pairs cannot reach p < 0.05)"
+    )
     assert "not asked: no online-ewc runs" in md
     # per-switch retention of A after B v1: P&C 0.5 - 1 + shift/4 over shifts -0.4, 0, 0.4
     assert "| progress-compress | Breakout | 1: after SpaceInvaders v1 | -0.50 [" in md
     assert "| 3 |" in md and "10,000 resamples, seed 0" in md
-    for png in ("retention.png", "retention_matrix.png", "improvement.png"):
+    for png in ("retention.png", "retention_matrix.png", "differences.png", "improvement.png"):
         assert (sweep / "report" / png).exists(), png
     assert "## Missing or damaged inputs" not in md
     # the same CSVs, the same digits (the bootstrap is seeded)
@@ -301,7 +305,11 @@ def test_the_verdicts_are_holm_corrected_over_the_questions_asked(tmp_path):
     # each alone p = 2/64 < 0.05; Holm over two: 2 x 2/64 for the smaller, the larger no lower
     for a in answers:
         assert a.p == pytest.approx(2 / 64) and a.p_holm == pytest.approx(4 / 64)
-        assert a.verdict == "not resolved (p = 0.0312, Holm over 2: 0.0625)"
+        assert a.registered == "not resolved (p = 0.0312, Holm over 2: 0.0625)"
+        # every difference is 0.5, far outside +-0.1: no equivalence either
+        assert a.verdict == (
+            "inconclusive (p = 0.0312, Holm over 2: 0.0625; against ±0.1: p = 1, Holm over 2: 1)"
+        )
 
 
 def test_the_questions_use_only_the_seeds_where_every_compared_method_finished(tmp_path):

@@ -20,4 +20,4 @@ def test_the_committed_snapshot_rebuilds_its_report(tmp_path, monkeypatch):
     asked = [ln for ln in md.splitlines() if ln.startswith("| Does ") and "not asked" not in ln]
     # every question of its methods (it has no Online EWC runs), each over its 3 paired seeds
     assert len(asked) == 3 and "not asked: no online-ewc runs in the comparison" in md
-    assert all(ln.split("|")[4].strip() == "3" for ln in asked)
+    assert all(ln.split("|")[3].strip() == "3" for ln in asked)

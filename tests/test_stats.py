@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from tapd_jax.analysis import stats
+from tapd_jax.analysis import sign_flip, stats
 
 NAN = float("nan")
 
@@ -268,12 +268,12 @@ def test_the_percentile_interval_of_the_mean_covers_about_95_percent():
 
 def test_sign_flip_p_counts_the_sign_patterns_by_hand():
     # [1, 2, 3]: of the 8 sign patterns only +++ and --- reach |mean| 2
-    assert stats.sign_flip_p([1.0, 2.0, 3.0]) == 0.25
+    assert sign_flip.p_value([1.0, 2.0, 3.0]) == 0.25
     # [1, -1, 2]: |mean| 2/3; patterns (+-+ , -+-) give 2/3, (+++, ---) 4/3, (++-, --+) 0,
     # (-++, +--) 2/3: 6 of 8
-    assert stats.sign_flip_p([1.0, -1.0, 2.0]) == 0.75
-    assert stats.sign_flip_p([0.5] * 10) == 2 / 2**10
-    assert stats.sign_flip_p([float("nan"), 1.0]) == 1.0  # one pair: both patterns reach it
-    assert math.isnan(stats.sign_flip_p([]))
+    assert sign_flip.p_value([1.0, -1.0, 2.0]) == 0.75
+    assert sign_flip.p_value([0.5] * 10) == 2 / 2**10
+    assert sign_flip.p_value([float("nan"), 1.0]) == 1.0  # one pair: both patterns reach it
+    assert math.isnan(sign_flip.p_value([]))
     # beyond 16 pairs, random patterns: close to the normal approximation's p of a clear effect
-    assert stats.sign_flip_p(np.r_[np.ones(15), -np.ones(5)]) == pytest.approx(0.04, abs=0.02)
+    assert sign_flip.p_value(np.r_[np.ones(15), -np.ones(5)]) == pytest.approx(0.04, abs=0.02)

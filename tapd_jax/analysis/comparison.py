@@ -11,7 +11,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from tapd_jax.analysis import metrics, stats
+from tapd_jax.analysis import metrics, sign_flip, stats
 from tapd_jax.analysis.power import holm
 from tapd_jax.analysis.runs import Run, is_finished
 from tapd_jax.experiment.methods import QUESTIONS, Question, method_of
@@ -33,30 +33,95 @@ class Answer:
     question: Question
     method: str  # the labels compared
     baseline: str
-    difference: stats.Interval  # mean over shared seeds of (method - baseline)
+    # mean over shared seeds of (method - baseline), with the inverted sign-flip test's 95%
+    # interval (it covers at any n); `bootstrap` is the same mean with the percentile bootstrap
+    # interval the earlier pre-registrations named (it under-covers at a few pairs)
+    difference: stats.Interval
+    bootstrap: stats.Interval
     p: float  # two-sided sign-flip test of the paired differences
+    p_equivalence: float  # two one-sided sign-flip tests against +-question.margin
     improvement: stats.Interval  # P(method > baseline), over the per-task values
     p_holm: float = NAN  # p after Holm's correction over the comparison's asked questions
+    p_equivalence_holm: float = NAN  # p_equivalence after Holm's correction over them
     asked: int = 1  # how many questions that correction is over
+
+    def _adjusted(self, p: float, p_holm: float) -> tuple[float, str]:
+        adjusted = p if math.isnan(p_holm) else p_holm
+        holm = f", Holm over {self.asked}: {adjusted:.3g}" if self.asked > 1 else ""
+        return adjusted, f"p = {p:.3g}{holm}"
+
+    @property
+    def kind(self) -> str:
+        """The reading: higher or lower (the two-sided sign-flip test rejects at alpha after Holm),
+        else equivalent (both one-sided tests against +-margin reject, after Holm), else
+        inconclusive; "not asked" without a pair."""
+        if self.difference.n == 0:
+            return "not asked"
+        p, _ = self._adjusted(self.p, self.p_holm)
+        if p < ALPHA:
+            return "higher" if self.difference.point > 0 else "lower"
+        p_eq, _ = self._adjusted(self.p_equivalence, self.p_equivalence_holm)
+        return "equivalent" if p_eq < ALPHA else "inconclusive"
 
     @property
     def verdict(self) -> str:
-        """From the exact sign-flip test at alpha 0.05 after Holm's correction over the asked
-        questions (the bootstrap interval of a few pairs covers far less than 95%, so it decides
-        nothing alone)."""
+        """`kind` with the test that gave it."""
+        kind, m = self.kind, self.question.margin
+        if kind == "not asked":
+            return "not asked: no seed with a value for both (no normalised score?)"
+        _, shown = self._adjusted(self.p, self.p_holm)
+        _, shown_eq = self._adjusted(self.p_equivalence, self.p_equivalence_holm)
+        if kind in ("higher", "lower"):
+            side = "above" if kind == "higher" else "below"
+            return f"{kind}: {self.method} {side} {self.baseline} ({shown})"
+        if kind == "equivalent":
+            return f"equivalent within ±{m:g} (two one-sided tests: {shown_eq})"
+        floor = 2.0 / 2**self.difference.n
+        small = f"; {self.difference.n} pairs cannot reach p < {ALPHA}" if floor >= ALPHA else ""
+        return f"inconclusive ({shown}; against ±{m:g}: {shown_eq}{small})"
+
+    @property
+    def registered(self) -> str:
+        """The answer as the earlier pre-registrations worded it: the two-sided sign-flip test at
+        alpha after Holm, "yes"/"no" where it rejects, "not resolved" otherwise."""
         d = self.difference
         if d.n == 0:
             return "not asked: no seed with a value for both (no normalised score?)"
-        p = self.p if math.isnan(self.p_holm) else self.p_holm
-        shown = f"p = {self.p:.3g}" + (
-            f", Holm over {self.asked}: {p:.3g}" if self.asked > 1 else ""
-        )
+        p, shown = self._adjusted(self.p, self.p_holm)
         if math.isnan(p) or p >= ALPHA:
             floor = 2.0 / 2**d.n
             small = f"; {d.n} pairs cannot reach p < {ALPHA}" if floor >= ALPHA else ""
             return f"not resolved ({shown}{small})"
         higher = self.method if d.point > 0 else self.baseline
         return f"{'yes' if d.point > 0 else 'no'}: {higher} higher ({shown})"
+
+
+def primary_interval(differences) -> stats.Interval:
+    """The mean of paired differences with the interval a question's answer gives first: the
+    inverted sign-flip test's 95% (it covers at any n, docs/metrics.md "Coverage")."""
+    return sign_flip.interval(differences)
+
+
+def read(
+    q: Question,
+    method: str,
+    baseline: str,
+    differences: list[float],
+    improvement: stats.Interval | None = None,
+) -> Answer:
+    """The Answer to q from the paired differences (method - baseline, one a seed): both
+    intervals, the two-sided sign-flip test and the equivalence test against q.margin (no Holm
+    correction yet: `Comparison.answers` adds it)."""
+    return Answer(
+        q,
+        method,
+        baseline,
+        difference=primary_interval(differences),
+        bootstrap=stats.paired_difference(differences, np.zeros(len(differences))),
+        p=sign_flip.p_value(differences),
+        p_equivalence=sign_flip.equivalence_p(differences, q.margin),
+        improvement=improvement or stats.Interval(NAN, NAN, NAN, 0, "not computed"),
+    )
 
 
 class Comparison:
@@ -199,10 +264,13 @@ class Comparison:
                 continue
             out += [self.answer(q, m, b) for m in mine for b in theirs]
         asked = [a for a in out if isinstance(a, Answer) and a.difference.n > 0]
-        adjusted = dict(zip(map(id, asked), holm([a.p for a in asked]), strict=True))
+        p_holm = dict(zip(map(id, asked), holm([a.p for a in asked]), strict=True))
+        eq_holm = dict(zip(map(id, asked), holm([a.p_equivalence for a in asked]), strict=True))
         return [
-            dataclasses.replace(a, p_holm=adjusted[id(a)], asked=len(asked))
-            if id(a) in adjusted
+            dataclasses.replace(
+                a, p_holm=p_holm[id(a)], p_equivalence_holm=eq_holm[id(a)], asked=len(asked)
+            )
+            if id(a) in p_holm
             else a
             for a in out
         ]
@@ -220,15 +288,14 @@ class Comparison:
 
     def answer(self, q: Question, method: str, baseline: str) -> Answer:
         """Per seed of `question_seeds`, the mean over the tasks finite in both of (method -
-        baseline); the sign-flip test and bootstrap interval of those; P(method > baseline) over
-        the per-task values of those seeds."""
+        baseline); the sign-flip tests and intervals of those; P(method > baseline) over the
+        per-task values of those seeds."""
         differences = list(self.differences(q, method, baseline).values())
-        difference = stats.paired_difference(differences, np.zeros(len(differences)))
         mine = self.matrix(method, q.metric, seeds=self.question_seeds)
         theirs = self.matrix(baseline, q.metric, seeds=self.question_seeds)
         asked = np.isfinite(mine).any(axis=0)  # the tasks the method has a value on
         improvement = stats.probability_of_improvement(mine[:, asked], theirs[:, asked])
-        return Answer(q, method, baseline, difference, stats.sign_flip_p(differences), improvement)
+        return read(q, method, baseline, differences, improvement)
 
 
 _QUESTION_METHODS = {n for q in QUESTIONS for n in (q.method, q.baseline)}

@@ -85,6 +85,32 @@ def retention_heatmap(comp: Comparison, out: Path) -> Path | None:
     return save_figure(plt, fig, out / "retention_matrix.png")
 
 
+def difference_figure(answers: list[Answer], out: Path) -> Path | None:
+    """One row per question and pair: the paired difference with its inverted sign-flip 95%
+    interval (thick) and its percentile bootstrap interval (thin), over the band +-margin."""
+    rows = [a for a in answers if isinstance(a, Answer) and math.isfinite(a.difference.point)]
+    if not rows:
+        return None
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 0.6 + 0.5 * len(rows)))
+    for y, a in enumerate(rows):
+        m = a.question.margin
+        ax.fill_between([-m, m], y - 0.35, y + 0.35, color="grey", alpha=0.15, lw=0)
+        exact, boot = a.difference, a.bootstrap
+        if math.isfinite(exact.low) and math.isfinite(exact.high):
+            ax.plot([exact.low, exact.high], [y, y], color="C0", lw=4, alpha=0.6)
+        if math.isfinite(boot.low):
+            ax.plot([boot.low, boot.high], [y + 0.18, y + 0.18], color="C1", lw=1.2)
+        ax.plot(exact.point, y, "o", color="C0")
+    ax.axvline(0, color="grey", ls="--", lw=0.8)
+    ax.set_yticks(range(len(rows)), [f"{a.method} - {a.baseline} ({a.question.metric}): "
+                                     f"{a.kind}" for a in rows], fontsize=7)  # fmt: skip
+    ax.set_xlabel("paired difference (normalised scale)", fontsize=8)
+    ax.set_title("thick: sign-flip 95% interval; thin: bootstrap 95%; grey: the margin",
+                 fontsize=8)  # fmt: skip
+    return save_figure(plt, fig, out / "differences.png")
+
+
 def improvement_figure(answers: list[Answer], out: Path) -> Path | None:
     """One row per question and pair: P(method > baseline) with its 95% interval."""
     rows = [a for a in answers if isinstance(a, Answer) and math.isfinite(a.improvement.point)]

@@ -1,6 +1,7 @@
 """The design of a pre-registered comparison: the power of the paired sign-flip test the reports
-decide by, Holm's step-down correction over the primary questions, and the smallest difference a
-number of seeds can detect (docs/metrics.md, "Power").
+decide by, Holm's step-down correction over the primary questions, the smallest difference a
+number of seeds can detect, and how often an interval of n paired differences covers their true
+mean (docs/metrics.md, "Power" and "Coverage").
 
 Power is simulated for the test itself (exact sign-flip p over 2^n patterns) on normal paired
 differences of the pilot's standard deviation; the test is scale-free, so everything is computed
@@ -9,10 +10,11 @@ in units of that SD (d = difference / SD). A Student-t approximation sits beside
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
-from tapd_jax.analysis import stats
+from tapd_jax.analysis import sign_flip, stats
 
 SIMULATIONS = 4000
 SEED = 0
@@ -31,10 +33,6 @@ def holm(pvalues: list[float]) -> list[float]:
     return out.tolist()
 
 
-def _sign_patterns(n: int) -> np.ndarray:
-    return 1 - 2 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)  # [2^n, n]
-
-
 def sign_flip_power(
     d: float, n: int, alpha: float, simulations: int = SIMULATIONS, seed: int = SEED
 ) -> float:
@@ -42,7 +40,7 @@ def sign_flip_power(
     if n > 16:
         raise ValueError(f"exact sign-flip power is enumerated up to 16 pairs, got {n}")
     z = np.random.default_rng(seed).standard_normal((simulations, n)) + d
-    means = np.abs(z @ _sign_patterns(n).T) / n  # [sims, 2^n]
+    means = np.abs(z @ sign_flip.patterns(n).T) / n  # [sims, 2^n]
     observed = np.abs(z.mean(axis=1))[:, None]
     p = np.mean(means >= observed - 1e-12 * (1 + observed), axis=1)
     return float(np.mean(p < alpha))
@@ -124,3 +122,39 @@ def design(comp, pairs: int, alpha: float = 0.05, power: float = 0.8) -> list[di
             )
         )
     return rows
+
+
+# shapes of paired differences with true mean 0, each drawn as draw(rng, n)
+SHAPES: dict[str, Callable[[np.random.Generator, int], np.ndarray]] = {
+    "normal": lambda rng, n: rng.standard_normal(n),
+    "Student t, 3 df (heavy tails)": lambda rng, n: rng.standard_t(3, n),
+    "lognormal, sigma 1, centred (skewed)": lambda rng, n: (
+        rng.lognormal(0.0, 1.0, n) - math.exp(0.5)
+    ),
+}
+
+
+def empirical_shape(differences) -> Callable[[np.random.Generator, int], np.ndarray]:
+    """Paired differences resampled with replacement from observed ones, centred on their mean
+    (true mean 0): the shape a comparison's own data give."""
+    d = np.asarray(differences, float)
+    d = d[np.isfinite(d)]
+    centred = d - d.mean()
+    return lambda rng, n: rng.choice(centred, n)
+
+
+def coverage(
+    interval: Callable[[np.ndarray], stats.Interval],
+    draw: Callable[[np.random.Generator, int], np.ndarray],
+    n: int,
+    simulations: int = SIMULATIONS,
+    seed: int = SEED,
+) -> float:
+    """The share of `simulations` sets of n differences from draw (true mean 0) whose
+    interval(differences) contains 0."""
+    rng = np.random.default_rng(seed)
+    hits = 0
+    for _ in range(simulations):
+        iv = interval(draw(rng, n))
+        hits += bool(iv.low <= 0.0 <= iv.high)
+    return hits / simulations

@@ -142,23 +142,6 @@ def paired_difference(x, y, resamples: int = RESAMPLES, seed: int = SEED) -> Int
     return Interval(point, *_percentile(stats), d.size, method)
 
 
-def sign_flip_p(differences, resamples: int = RESAMPLES, seed: int = SEED) -> float:
-    """Two-sided p-value of the paired sign-flip (permutation) test that the mean difference is 0:
-    the share of the 2^n sign patterns of the finite differences whose |mean| is at least the
-    observed one; exact up to 2^16 patterns, else `resamples` random ones. Exact at any n (a
-    bootstrap interval of a few pairs covers far less than 95%); nan for no pair."""
-    d = np.asarray(differences, float)
-    d = d[np.isfinite(d)]
-    if d.size == 0:
-        return NAN
-    if d.size <= 16:
-        signs = 1 - 2 * ((np.arange(2**d.size)[:, None] >> np.arange(d.size)) & 1)
-    else:
-        signs = np.random.default_rng(seed).choice([-1, 1], size=(resamples, d.size))
-    observed = abs(d.mean())
-    return float(np.mean(np.abs((signs * d).mean(axis=1)) >= observed - 1e-12 * (1 + observed)))
-
-
 def ratio_of_means(
     numerator, denominator, resamples: int = RESAMPLES, seed: int = SEED
 ) -> Interval:

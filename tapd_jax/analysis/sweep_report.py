@@ -155,22 +155,31 @@ class _Report:
 
     def questions(self) -> list[str]:
         md = ["## The questions", "",
-              "Each as the paired difference (method - baseline) over the seeds both ran, "
-              "with its interval and the number of pairs n, and the probability that a run of "
-              "the method scores above one of the baseline (0.5: no difference), over the "
-              "tasks. The answer is the exact sign-flip test's at alpha 0.05, its p adjusted by "
-              "Holm's step-down correction over the questions asked here.", "",
-              "| question | metric | method - baseline | n | P(method > baseline) | answer |",
-              "|---|---|---|---|---|---|"]  # fmt: skip
+              "Each as the paired difference (method - baseline) over the seeds both ran, with "
+              "the number of pairs n and two intervals: the inverted sign-flip test's (95%, "
+              "equal-tailed; it covers at any n) and the percentile bootstrap's (it under-covers "
+              "at a few pairs: 90% at n = 10); and the probability that a run of the method "
+              "scores above one of the baseline (0.5: no difference), over the tasks. "
+              "*Registered*: the exact two-sided sign-flip test at alpha 0.05, Holm's step-down "
+              "correction over the questions asked here (yes / no / not resolved). *Reading*: "
+              "higher or lower where that test rejects; else equivalent where two one-sided "
+              "sign-flip tests against the "
+              "question's margin ±m both reject (Holm over the questions); else inconclusive "
+              "(docs/metrics.md, \"The questions\").", "",
+              "| question | metric | n | method - baseline [sign-flip 95%] | [bootstrap 95%] | "
+              "P(method > baseline) | registered answer | reading (margin ±m) |",
+              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for a in self.answers:
             if not isinstance(a, Answer):
                 q, why = a
-                md.append(f"| {q.text} | {q.metric} | - | 0 | - | not asked: {why} |")
+                md.append(f"| {q.text} | {q.metric} | 0 | - | - | - | not asked: {why} | - |")
                 continue
+            boot = a.bootstrap
+            boot_cell = f"[{boot.low:.2f}, {boot.high:.2f}]" if math.isfinite(boot.low) else "-"
             md.append(
                 f"| {a.question.text} ({a.method} vs {a.baseline}) | {a.question.metric} | "
-                f"{interval_cell(a.difference)} | {a.difference.n} | "
-                f"{interval_cell(a.improvement)} | {a.verdict} |"
+                f"{a.difference.n} | {interval_cell(a.difference)} | {boot_cell} | "
+                f"{interval_cell(a.improvement)} | {a.registered} | {a.verdict} |"
             )
         return md + [""]
 
@@ -183,6 +192,10 @@ class _Report:
             ("Retention matrix", cf.retention_heatmap(comp, out),
              "The keeper's normalised score on each task (rows) after each visit (columns), mean "
              "over seeds."),
+            ("Paired differences", cf.difference_figure(self.answers, out),
+             "Each question's paired difference (method - baseline) with its inverted sign-flip "
+             "95% interval (thick) and its percentile bootstrap interval (thin); grey: the "
+             "question's equivalence margin; the label gives the reading."),
             ("Probability of improvement", cf.improvement_figure(self.answers, out),
              "P(method > baseline) on each question's metric, 95% stratified bootstrap interval."),
             ("First-visit learning curves",

@@ -3,6 +3,7 @@
     bin/calibrate learner SWEEP... --out DIR  # from-scratch A2C: score at the budget per setting
     bin/calibrate lambda SWEEP... --out DIR   # two tasks, one visit: the lambda curve
     bin/calibrate pilot SWEEP... --out DIR --pairs 10 --keep progress-compress:ewc_lambda=200
+    bin/calibrate coverage SWEEP... --out DIR --pairs 10  # how often the intervals cover
 
 `learner` writes DIR/calibration.md and calibration.png: every setting's greedy score per game over
 seeds against AC(lambda)'s at the same frames, the setting the rule picks and the reference
@@ -10,7 +11,11 @@ scores it gives. `lambda` writes DIR/lambda.md and lambda_curve.png: per method 
 keeper's retention of the first task against its share of the second, the first compress's
 fidelity, and the lambda the rule picks per method. `pilot` writes DIR/design.md: per question
 of `methods.QUESTIONS`, the pilot's paired differences and the difference `--pairs` seeds per arm
-can detect (80% power, two-sided 0.05, Holm over the questions asked). Runs that cannot be used
+can detect (80% power, two-sided 0.05, Holm over the questions asked). `coverage` writes
+DIR/coverage.md: the simulated coverage of the report's two 95% intervals of a paired mean (the
+inverted sign-flip test's and the percentile bootstrap's) at 6 and `--pairs` pairs, on normal,
+heavy-tailed and skewed differences and on each question's own differences, centred and
+resampled. Runs that cannot be used
 are one line each under "Missing or damaged inputs"; no usable run at all is exit status 2."""
 
 from __future__ import annotations
@@ -19,13 +24,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from tapd_jax.analysis import calibration, metrics, power, stability
+import numpy as np
+
+from tapd_jax.analysis import calibration, metrics, power, sign_flip, stability, stats
 from tapd_jax.analysis.comparison import Comparison, base_name
 from tapd_jax.analysis.report import problems_section
 from tapd_jax.analysis.runs import NoUsableRuns, is_finished, load_runs
 from tapd_jax.analysis.tables import interval_cell
 
 EXIT_USAGE = 2
+COVERAGE_RESAMPLES = 2000  # the percentile bootstrap's resamples in the coverage simulation
 
 
 def run_dirs(paths: list[Path]) -> list[Path]:
@@ -143,7 +151,8 @@ def pilot_report(
         "docs/metrics.md). SD_d: the sample SD of the pilot's paired differences [its "
         "normal-theory (chi-square) 95% interval: a pilot of a few seeds pins it loosely].",
         "",
-        "| question | metric | pilot n | pilot mean difference [95% CI] | SD_d [95% CI] | "
+        "| question | metric | pilot n | pilot mean difference [95% sign-flip interval] | "
+        "SD_d [95% CI] | "
         "detectable d (SD_d units) | detectable difference (at SD_d's upper end) | "
         "seeds the pilot's difference needs |",
         "|---|---|---|---|---|---|---|---|",
@@ -159,6 +168,40 @@ def pilot_report(
     return _write(out / "design.md", md + [""] + problems_section(problems))
 
 
+def coverage_report(paths: list[Path], out: Path, random: Path | None, pairs: int) -> Path:
+    problems: list[str] = []
+    runs = _finished(paths, problems)
+    comp = Comparison(runs, metrics.normaliser(runs, random, problems))
+    shapes = dict(power.SHAPES)
+    for a in comp.answers():
+        if not isinstance(a, tuple) and a.difference.n > 1:
+            observed = list(comp.differences(a.question, a.method, a.baseline).values())
+            label = f"{a.method} - {a.baseline}, {a.question.metric} (n = {len(observed)})"
+            shapes[f"resampled: {label}"] = power.empirical_shape(observed)
+    sizes = sorted({6, pairs})  # 6: a tuning grid's seeds a point
+    bootstrap = lambda d: stats.paired_difference(d, np.zeros(d.size), COVERAGE_RESAMPLES)  # noqa: E731
+    md = [
+        "# Coverage of the 95% intervals of a paired mean",
+        "",
+        f"The share of {power.SIMULATIONS:,} simulated sets of n paired differences (true mean 0; "
+        f"seed {power.SEED}) whose interval contains 0. *Sign-flip*: the inverted exact sign-flip "
+        "test, equal-tailed (the reports' primary interval; exact under symmetry: "
+        "1 - 2 floor(2^n 0.025) / 2^n). *Bootstrap*: the percentile bootstrap over the pairs "
+        f"({COVERAGE_RESAMPLES:,} resamples). *Resampled*: a question's own paired differences, "
+        "centred on their mean and drawn with replacement (a shape the data give).",
+        "",
+        "| shape | " + " | ".join(f"sign-flip, n = {n} | bootstrap, n = {n}" for n in sizes) + " |",
+        "|---|" + "---|---|" * len(sizes),
+    ]
+    for name, draw in shapes.items():
+        cells = []
+        for n in sizes:
+            cells += [f"{power.coverage(sign_flip.interval, draw, n):.3f}",
+                      f"{power.coverage(bootstrap, draw, n):.3f}"]  # fmt: skip
+        md.append(f"| {name} | " + " | ".join(cells) + " |")
+    return _write(out / "coverage.md", md + [""] + problems_section(problems))
+
+
 def _write(path: Path, md: list[str]) -> Path:
     path.write_text("\n".join(md).rstrip("\n") + "\n")
     return path
@@ -170,11 +213,15 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("what", choices=("learner", "lambda", "pilot"), help="which calibration")
+    p.add_argument(
+        "what", choices=("learner", "lambda", "pilot", "coverage"), help="which calibration"
+    )
     p.add_argument("paths", nargs="+", type=Path, help="sweep or run directories")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--random", type=Path, help="random-policy scores JSON (lambda, pilot)")
-    p.add_argument("--pairs", type=int, default=10, help="pilot: seeds per arm of the design")
+    p.add_argument(
+        "--pairs", type=int, default=10, help="pilot, coverage: seeds per arm of the design"
+    )
     p.add_argument(
         "--keep",
         action="append",
@@ -193,8 +240,10 @@ def main(argv: list[str] | None = None) -> int:
             path = learner_report(args.paths, args.out)
         elif args.what == "lambda":
             path = lambda_report(args.paths, args.out, args.random)
-        else:
+        elif args.what == "pilot":
             path = pilot_report(args.paths, args.out, args.random, args.pairs, args.keep)
+        else:
+            path = coverage_report(args.paths, args.out, args.random, args.pairs)
     except NoUsableRuns as e:
         print(f"bin/calibrate: error: {e}", file=sys.stderr)
         return EXIT_USAGE

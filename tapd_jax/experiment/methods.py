@@ -259,24 +259,27 @@ class Question:
     # first_switch: the keeper's retention (difference) at each task's first switch, mean over
     # tasks; first_visit: the normalised first-visit score; transfer: forward transfer
     metric: str
+    # the equivalence margin, in units of the normalised scale: a difference inside +-margin is
+    # too small to matter (docs/metrics.md, "The questions")
+    margin: float
 
 
 QUESTIONS = (
     Question(
         "Does P&C keep old tasks better than finetune?", "progress-compress", "finetune",
-        "first_switch",
+        "first_switch", 0.1,
     ),
     Question(
         "Does Online EWC keep old tasks better than finetune?", "online-ewc", "finetune",
-        "first_switch",
+        "first_switch", 0.1,
     ),
     Question(
         "Does TAPD's task-agnostic phase raise the first-visit scores?", "tapd-v1",
-        "progress-compress", "first_visit",
+        "progress-compress", "first_visit", 0.1,
     ),
     Question(
         "Does TAPD's task-agnostic phase speed up the first visits?", "tapd-v1",
-        "progress-compress", "transfer",
+        "progress-compress", "transfer", 0.1,
     ),
 )  # fmt: skip
 
