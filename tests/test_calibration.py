@@ -97,6 +97,23 @@ def test_the_lambda_curve_and_its_rule_by_hand(tmp_path):
     assert (ft.ewc_lambda, ft.label(), ft.retention().point) == (0.0, "finetune (no EWC)", 0.0)
 
 
+def _point(lam, onset, accs):
+    runs = tuple(stability.TwoTasks(i, 1.0, 1.0, 1.0, 1.0, 1.0, a) for i, a in enumerate(accs))
+    setting = (("ewc_lambda", lam), ("num_env_steps_compress", 300), ("ewc_start", onset))
+    return stability.CurvePoint("progress-compress", setting, runs)
+
+
+def test_the_rule_skips_a_point_short_of_seeds_and_breaks_two_decimal_ties_early():
+    first = _point(200.0, 0, [0.600, 0.604])  # mean 0.602
+    later_onset = _point(200.0, 150, [0.602, 0.602])  # 0.602: the same, a later onset
+    larger = _point(2000.0, 0, [0.604, 0.604])  # 0.604: higher, but 0.60 to two decimals
+    short = _point(20000.0, 0, [0.9])  # the best mean, one seed of two: out
+    pts = [first, later_onset, larger, short]  # curve's order: lambda, compress, onset
+    assert stability.choose(pts)["progress-compress"] is first
+    clear = _point(2000.0, 150, [0.62, 0.62])
+    assert stability.choose([*pts, clear])["progress-compress"] is clear
+
+
 def test_holm_adjusts_step_down_by_hand():
     # sorted 0.01, 0.03, 0.04 -> 3 x 0.01, max(0.03, 2 x 0.03), max(0.06, 1 x 0.04)
     assert power.holm([0.01, 0.04, 0.03, math.nan])[:3] == pytest.approx([0.03, 0.06, 0.06])

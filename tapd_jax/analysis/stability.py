@@ -143,12 +143,19 @@ def first_fidelity(pts: list[CurvePoint]) -> dict[tuple, stats.Interval]:
 
 def choose(pts: list[CurvePoint]) -> dict[str, CurvePoint]:
     """method -> the point of its curve with the largest mean keeper ACC after B (the mean n over
-    both tasks); a tie goes to the smaller lambda."""
+    both tasks), among its points with the most seeds (a point that lacks a seed the others have
+    is out); means equal to two decimals go to the earlier point in `curve`'s order: the smaller
+    lambda, then the shorter compress, then the earlier onset."""
     best: dict[str, CurvePoint] = {}
+    most = defaultdict(int)
+    for p in pts:
+        most[p.method] = max(most[p.method], len(p.runs))
     for p in pts:
         a = p.acc().point
         b = best.get(p.method)
-        if math.isfinite(a) and (b is None or a > b.acc().point + 1e-12):
+        if len(p.runs) < most[p.method] or not math.isfinite(a):
+            continue
+        if b is None or round(a, 2) > round(b.acc().point, 2):
             best[p.method] = p
     return best
 
@@ -173,36 +180,42 @@ def table(pts: list[CurvePoint]) -> list[str]:
 
 
 def figure(pts: list[CurvePoint], out: Path) -> Path | None:
-    """One panel for the methods with a KB (retention of A against the share of B) and one for the
-    one-network methods (retention of A against B's normalised score); each point a lambda, with
-    its 95% intervals both ways, joined in order of lambda."""
-    panels = [
-        ("share", "KB's share of the active column's task B", [p for p in pts if p.has_kb()]),
-        ("kept_b", "task B, normalised score", [p for p in pts if not p.has_kb()]),
-    ]
-    panels = [x for x in panels if x[2]]
-    if not panels:
+    """The stability-plasticity curve: one panel a method, the keeper's retention of A against its
+    normalised score on B, one line for each setting of the keys besides lambda (the onset and the
+    compress), each point a lambda with its 95% intervals both ways, joined in order of lambda."""
+    methods = list(dict.fromkeys(p.method for p in pts))
+    if not methods:
         return None
-    colours = colour_map(list(dict.fromkeys(p.method for p in pts)))
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
-    for ax, (x_name, x_label, group) in zip(axes[0], panels, strict=True):
-        for method in dict.fromkeys(p.method for p in group):
-            line = [p for p in group if p.method == method]
-            xs = [getattr(p, x_name)() for p in line]
-            ys = [p.retention() for p in line]
+    fig, axes = plt.subplots(1, len(methods), figsize=(5.5 * len(methods), 4.2), squeeze=False)
+    for ax, method in zip(axes[0], methods, strict=True):
+        lines: dict[str, list[CurvePoint]] = defaultdict(list)
+        for p in pts:
+            if p.method == method:
+                lines[_line_label(p)].append(p)
+        colours = colour_map(list(lines))
+        for name, line in lines.items():
+            xs, ys = [p.kept_b() for p in line], [p.retention() for p in line]
             px, py = [x.point for x in xs], [y.point for y in ys]
             ax.errorbar(px, py, xerr=_err(xs), yerr=_err(ys), marker="o", capsize=3,
-                        color=colours[method], label=method)  # fmt: skip
+                        color=colours[name], label=name)  # fmt: skip
             for p, x, y in zip(line, px, py, strict=True):
                 ax.annotate(f"{p.ewc_lambda:g}", (x, y), textcoords="offset points",
                             xytext=(4, 4), fontsize=7)  # fmt: skip
         ax.axhline(1.0, color="grey", lw=0.6, ls=":")
-        ax.set_xlabel(x_label)
+        ax.set_xlabel("keeper's normalised score on task B after B (mean)")
         ax.set_ylabel("retention of task A (after B / before)")
-        ax.set_title("points: ewc_lambda")
+        ax.set_title(f"{method} (points: ewc_lambda)", fontsize=9)
         ax.legend(fontsize=7)
     return save_figure(plt, fig, out / "lambda_curve.png")
+
+
+def _line_label(p: CurvePoint) -> str:
+    s = dict(p.setting)
+    if s["ewc_lambda"] == 0:
+        return "no EWC"
+    onset = f"EWC from {s['ewc_start'] / 1000:g}k"
+    return f"compress {s['num_env_steps_compress'] / 1000:g}k, {onset}" if p.has_kb() else onset
 
 
 def _err(ivs: list[stats.Interval]) -> np.ndarray:
