@@ -233,6 +233,34 @@ def test_the_sweep_report_answers_first(tmp_path):
     assert again == md
 
 
+def test_a_sweep_report_borrows_a_baseline_from_another_sweep(tmp_path):
+    from tapd_jax.analysis.sweep_report import build_sweep_report
+    from tapd_jax.commands.report import main as report_main
+
+    other, random = _sweep(tmp_path)  # P&C, finetune, a2c at seeds 0-2
+    method = {"pc": "progress-compress", "ft": "finetune", "a2c": "a2c"}
+    points = [{"name": d.name, "method": method[d.name.split("_")[0]], "overrides": {"seed": 0}}
+              for d in sorted((other / "runs").iterdir())]  # fmt: skip
+    mine = tmp_path / "mine"
+    (mine / "runs").mkdir(parents=True)
+    for p in points:
+        if p["method"] == "progress-compress":  # P&C moves to a sweep of its own
+            shutil.move(other / "runs" / p["name"], mine / "runs" / p["name"])
+    (other / "sweep.json").write_text(json.dumps({"points": points}))
+    (mine / "sweep.json").write_text(
+        json.dumps({"points": [p for p in points if p["method"] == "progress-compress"]})
+    )
+    alone = build_sweep_report(mine, random).read_text()
+    assert "not asked: no finetune runs in the comparison" in alone
+    md = build_sweep_report(mine, random, borrowed=[(other, "finetune")]).read_text()
+    assert f"Borrowed from other sweeps: finetune: 3 runs of `{other}`." in md
+    row = next(ln for ln in md.splitlines() if ln.startswith("| Does P&C keep"))
+    assert [c.strip() for c in row.split("|")[2:5]] == ["first_switch", "3", "0.50 [-inf, inf]"]
+    assert "a2c" not in row and "online-ewc runs" in md  # only the borrowed method joins
+    assert report_main([str(mine), "--with", f"{other}:nope"]) == 2  # no run of that method
+    assert report_main([str(mine), "--with", "no-colon"]) == 2
+
+
 def test_a_sweep_without_a_kb_says_so_under_kb_fidelity(tmp_path):
     from tapd_jax.analysis.sweep_report import build_sweep_report
 

@@ -3,10 +3,12 @@
 Writes <out>/sweep.md (out: <sweep>/report unless given; beside it `bin/report`'s report.md over
 the same runs). It answers first: each question of `methods.QUESTIONS` as a paired difference over
 shared seeds with its interval and n, and the probability of improvement; then the figures
-(per-switch retention, the retention matrix, the probabilities of improvement, the first-visit
-curves, performance profiles from three tasks on), then the tables of every metric of
-docs/metrics.md. Every interval is a 95% bootstrap percentile interval (`analysis.stats`, seeded:
-a rebuild from the same CSVs gives the same digits). Only finished runs count.
+(the paired differences, per-switch retention, the retention matrix, the probabilities of
+improvement, the first-visit curves, performance profiles from three tasks on), then the tables of
+every metric of docs/metrics.md. A question's primary interval is the inverted sign-flip test's;
+every other interval is a 95% bootstrap percentile interval (`analysis.stats`, seeded: a rebuild
+from the same CSVs gives the same digits). Only finished runs count. `borrowed` adds one method's
+runs of another sweep (a baseline that common random numbers make reusable at the same seeds).
 """
 
 from __future__ import annotations
@@ -40,9 +42,13 @@ STATS = (
 
 
 def build_sweep_report(
-    sweep_dir: Path, random_json: Path | None = None, out: Path | None = None
+    sweep_dir: Path,
+    random_json: Path | None = None,
+    out: Path | None = None,
+    borrowed: list[tuple[Path, str]] = (),
 ) -> Path:
-    """Writes <out>/sweep.md (and bin/report's report.md over the same runs) -> its path."""
+    """Writes <out>/sweep.md (and bin/report's report.md over the same runs) -> its path.
+    borrowed: (another sweep, a method of it) whose runs join the comparison."""
     sweep_dir = Path(sweep_dir)
     out = sweep_dir / "report" if out is None else Path(out)
     runs_dir = sweep_dir / "runs"
@@ -51,18 +57,45 @@ def build_sweep_report(
         raise NoUsableRuns(f"{runs_dir} holds no run directory")
     problems: list[str] = []
     axes = sweep_axes(sweep_dir, problems)
+    lent = []
+    for other, method in borrowed:
+        dirs = borrowed_runs(Path(other), method)
+        lent.append(f"{method}: {len(dirs)} runs of `{other}`")
+        run_dirs += dirs
+        axes |= sweep_axes(Path(other), problems)
     build_report(run_dirs, out, random_json, axes)
     runs = labelled_by_axes(load_runs(run_dirs, problems), axes, problems)
     norm = metrics.normaliser(runs, random_json, problems)
     problems += config_mismatches(runs, axes)
     comp = Comparison(runs, norm)
     report = _Report(comp, out, problems)
-    md = [f"# Sweep `{sweep_dir.name}`", "", *report.summary(), *report.questions()]
+    md = [f"# Sweep `{sweep_dir.name}`", ""]
+    md += [f"Borrowed from other sweeps: {'; '.join(lent)}.", ""] if lent else []
+    md += [*report.summary(), *report.questions()]
     md += report.figures() + report.tables()
     md += problems_section(problems)
     path = out / "sweep.md"
     path.write_text("\n".join(md).rstrip("\n") + "\n")
     return path
+
+
+def borrowed_runs(sweep_dir: Path, method: str) -> list[Path]:
+    """The run directories of `method`'s points in a sweep's sweep.json; raises NoUsableRuns for
+    a directory that is not a sweep or a method with no run there."""
+    try:
+        points = json.loads((sweep_dir / "sweep.json").read_text())["points"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        raise NoUsableRuns(f"{sweep_dir}: not a sweep directory (no readable sweep.json)") from None
+    dirs = [sweep_dir / "runs" / p["name"] for p in points if _point_method(p) == method]
+    dirs = [d for d in dirs if d.is_dir()]
+    if not dirs:
+        raise NoUsableRuns(f"{sweep_dir} holds no run of {method!r}")
+    return sorted(dirs)
+
+
+def _point_method(point: dict) -> str | None:
+    """A sweep.json point's sweep method (tapd-v1, ...), else its config's method."""
+    return point.get("method", point.get("overrides", {}).get("method"))
 
 
 def sweep_axes(sweep_dir: Path, problems: list[str]) -> set[str]:

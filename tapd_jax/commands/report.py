@@ -31,6 +31,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--random", help="JSON of `bin/evaluate --random` (random-policy scores for normalisation)"
     )
+    p.add_argument(
+        "--with",
+        dest="borrowed",
+        action="append",
+        default=[],
+        metavar="SWEEP:METHOD",
+        help="a sweep's report only: METHOD's runs of another sweep join the comparison (a "
+        "baseline reused at the same seeds)",
+    )
     return p
 
 
@@ -38,10 +47,18 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     random = Path(args.random) if args.random else None
     try:
+        borrowed = [tuple(b.rsplit(":", 1)) for b in args.borrowed]
+        if any(len(b) != 2 or not b[0] or not b[1] for b in borrowed):
+            print("bin/report: error: --with: expected SWEEP:METHOD", file=sys.stderr)
+            return EXIT_USAGE
         if len(args.runs) == 1 and (Path(args.runs[0]) / "sweep.json").is_file():
             out = Path(args.out) if args.out else None
-            print(f"wrote {build_sweep_report(Path(args.runs[0]), random, out)}")
+            lent = [(Path(d), m) for d, m in borrowed]
+            print(f"wrote {build_sweep_report(Path(args.runs[0]), random, out, lent)}")
             return 0
+        if borrowed:
+            print("bin/report: error: --with needs one sweep directory", file=sys.stderr)
+            return EXIT_USAGE
         if not any((Path(r) / "config.yaml").is_file() for r in args.runs):
             missing = [r for r in args.runs if not Path(r).is_dir()]
             what = "no such" if len(missing) == len(args.runs) else "not a"
