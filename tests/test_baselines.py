@@ -18,7 +18,7 @@ CART = env_spec("CartPole-v1")
 
 
 def _batch():
-    from conftest import rollout
+    from helpers import rollout
 
     return rollout(3, 2, (4,), num_actions=2, rewards=np.ones((3, 2)), terminals=np.zeros((3, 2)))
 
@@ -93,7 +93,7 @@ def test_gradients_reach_only_the_current_column(three_columns):
     )
     # and the update step moves column 3 only
     steps = make_progressive_steps(4, cfg)
-    from conftest import rollout
+    from helpers import rollout
 
     batch = rollout(2, 2).replace(obs=np.stack([obs[:2]] * 3))
     new, _ = steps.update(cols[2], (cols[0].params, cols[1].params), batch)

@@ -6,7 +6,7 @@ import json
 import math
 
 import pytest
-from test_metrics import NORM, A, B, make_run  # n_A(s) = (s - 1) / 4, n_B(s) = s / 10
+from helpers import FINETUNE, NORM, PC, A, B, make_run  # n_A(s) = (s - 1) / 4, n_B(s) = s / 10
 
 from tapd_jax.analysis import calibration, power, stability
 from tapd_jax.analysis.runs import load_run
@@ -155,8 +155,6 @@ def test_bin_calibrate_writes_both_reports_and_refuses_what_is_not_there(tmp_pat
 
 
 def test_the_pilot_design_from_paired_differences_by_hand(tmp_path):
-    from test_metrics import FINETUNE, PC
-
     from tapd_jax.analysis.comparison import Comparison
 
     runs = []

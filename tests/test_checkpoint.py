@@ -14,7 +14,7 @@ from tapd_jax.training import checkpoint as ckpt
 
 def _trained_agent(cfg, steps):
     agent = new_agent(cfg, ATARI_SPEC)
-    from conftest import rollout
+    from helpers import rollout
 
     batch = rollout(2, 2, rewards=np.ones((2, 2)), terminals=np.zeros((2, 2)))
     active, _ = steps.update(agent.active, agent.kb.params, batch, laterals=True)

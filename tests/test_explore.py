@@ -19,7 +19,7 @@ from tapd_jax.experiment.methods import agnostic_draws, schedule
 
 def _batch(T=3, N=2, seed=0, rewards=None):
     """A rollout whose env 0 starts a new game after step 1 (a reset: left out of L_forward)."""
-    from conftest import rollout
+    from helpers import rollout
 
     resets = np.zeros((T, N), bool)
     resets[1, 0] = True

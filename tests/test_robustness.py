@@ -322,6 +322,14 @@ def test_resume_refuses_overrides_and_missing_dirs(saved_run, tmp_path, capsys):
     )
 
 
+def test_evaluate_an_unknown_game_is_one_line_exit_2(saved_run, capsys):
+    _one_line_exit_2(
+        ["evaluate", "--checkpoint", str(saved_run), "--games", "MinAtar/Nope"],
+        capsys,
+        "--games: unknown game 'MinAtar/Nope' (Atari games: ",
+    )
+
+
 def test_existing_run_dir_needs_resume_or_overwrite(saved_run, capsys):
     _one_line_exit_2(
         ["train", "--runs-dir", str(saved_run.parent), "--name", "r"],

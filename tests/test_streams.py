@@ -21,8 +21,13 @@ from tapd_jax.training.runner import Runner
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
-# the methods whose first phase is a progress phase on the first task
-FIRST_PROGRESS = ("progress-compress", "finetune", "online-ewc", "progressive-nets", "a2c")
+# the registry's methods whose first phase is a progress phase on the first task (TAPD's is its
+# task-agnostic phase)
+FIRST_PROGRESS = tuple(
+    name
+    for name in methods.METHODS
+    if methods.schedule(load(TINY, {"method": name}))[0].label == "progress"
+)
 # timing, and the norm of every parameter (P&C's and A2C's active column also carries adaptors,
 # unused before the KB holds a compress)
 NOT_COMPARED = {"steps_per_s", "wall_s", "param_norm"}

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import PC, make_run
 
 from tapd_jax.commands import sweep
 
@@ -230,7 +231,7 @@ def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
     out = tmp_path / "sweep"
     grid = (
         "--methods",
-        "tapd-v1,tapd-v2,tapd-v3,progress-compress,online-ewc,progressive-nets,finetune,a2c",
+        ",".join(sweep.SWEEP_METHODS),
         "--seeds",
         "0",
         "--set",
@@ -376,8 +377,6 @@ def test_a_snapshot_copied_back_is_a_sweep_whose_finished_runs_are_kept(tmp_path
     its schedule is finished; one that lacks a phase starts again."""
     import gzip
     import shutil
-
-    from test_metrics import PC, make_run
 
     from tapd_jax.commands.sweep_runs import run_state
 

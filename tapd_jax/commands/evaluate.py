@@ -169,6 +169,11 @@ def _evaluation_target(args):
         else tuple(cfg.tasks)
     )
     try:
+        for game in games:
+            config_lib.check_game(game, "--games")
+    except config_lib.ConfigError as e:
+        raise UsageError(str(e)) from None
+    try:
         spec = run_spec(run_tasks(cfg) if path else games)
         for game in games:
             if run_spec((game,)) != spec:

@@ -241,16 +241,20 @@ def _is_game(name: str) -> bool:
     return name in ATARI_GAMES or name in MINATAR_GAMES or _is_gym_id(name)
 
 
+def check_game(game: str, where: str) -> None:
+    """Raises ConfigError, naming `where` (a config key, a flag), for a name that is no game."""
+    if not _is_game(game):
+        raise ConfigError(
+            f"{where}: unknown game {game!r} (Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
+            f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
+        )
+
+
 def validate(cfg: Config) -> Config:
     """Cross-field checks; raises ConfigError."""
     for key in ("tasks", "agnostic_tasks"):
         for game in getattr(cfg, key):
-            if not _is_game(game):
-                raise ConfigError(
-                    f"config key '{key}': unknown game {game!r} "
-                    f"(Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
-                    f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
-                )
+            check_game(game, f"config key '{key}'")
     if len(set(cfg.tasks)) < len(cfg.tasks):
         raise ConfigError(f"config key 'tasks': a task named twice, {list(cfg.tasks)}")
     unknown = [g for g, _ in cfg.reference_scores if not _is_game(g)]

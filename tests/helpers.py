@@ -1,0 +1,107 @@
+"""What several test files share: made-up rollouts, and made-up finished runs with their CSVs
+(the continual-learning metrics' fixtures). Test files import from here, never from each other."""
+
+import csv
+
+import numpy as np
+import yaml
+
+from tapd_jax.analysis import metrics
+from tapd_jax.core.batch import Rollout
+from tapd_jax.experiment import methods
+from tapd_jax.experiment.config import PAPER_LITERAL, Config
+
+
+def rollout(
+    T=4,
+    N=3,
+    obs_shape=(4, 84, 84),
+    *,
+    seed=0,
+    num_actions=4,
+    rewards=None,
+    terminals=None,
+    resets=None,
+) -> Rollout:
+    """A made-up rollout: uint8 frames for image shapes, normal floats for vectors; sign rewards and
+    20% terminals unless given; no truncations."""
+    rng = np.random.default_rng(seed)
+    if len(obs_shape) == 3:
+        obs = rng.integers(0, 256, (T + 1, N, *obs_shape), dtype=np.uint8)
+    else:
+        obs = rng.normal(size=(T + 1, N, *obs_shape)).astype(np.float32)
+    return Rollout(
+        obs=obs,
+        actions=rng.integers(0, num_actions, (T, N)).astype(np.int32),
+        rewards=np.sign(rng.normal(size=(T, N))).astype(np.float32)
+        if rewards is None
+        else np.asarray(rewards, np.float32),
+        terminals=(rng.random((T, N)) < 0.2) if terminals is None else np.asarray(terminals, bool),
+        truncations=np.zeros((T, N), bool),
+        truncation_values=np.zeros((T, N), np.float32),
+        resets=np.zeros((T, N), bool) if resets is None else np.asarray(resets, bool),
+    )
+
+
+# ---- made-up runs: two MinAtar tasks, normalised by hand ----
+A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
+RANDOM, REFERENCE = {A: 1.0, B: 0.0}, {A: 5.0, B: 10.0}  # n_A(s) = (s - 1) / 4, n_B(s) = s / 10
+NORM = metrics.Normaliser(RANDOM, REFERENCE)
+CONFIG = dict(
+    tasks=[A, B],
+    reference_scores=REFERENCE,
+    num_visits=2,
+    num_env_steps_progress=100,
+    num_env_steps_compress=10,
+    num_processes=2,
+    num_steps=5,
+    num_steps_fisher=1,
+    batch_size_fisher=4,
+    eval_steps=10,
+    **{k: getattr(Config(), k) for k in PAPER_LITERAL},  # as today's runs record them
+)
+# raw scores after each visit (A v1, B v1, A v2, B v2): network -> [{task: score}] per evaluation
+PC = {
+    "kb": [{A: 5, B: 0}, {A: 3, B: 8}, {A: 5, B: 6}, {A: 4, B: 9}],
+    "active": [{A: 5, B: 1}, {A: 1, B: 10}, {A: 6, B: 0}, {A: 1, B: 10}],
+}
+FINETUNE = {"kb": [{A: 5, B: 0}, {A: 1, B: 10}, {A: 5, B: 2}, {A: 2, B: 9}]}
+
+
+def write_csv(path, name, rows):
+    with (path / f"{name}.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, list(rows[0]) if rows else ["phase_index"])
+        w.writeheader()
+        w.writerows(rows)
+
+
+def make_run(root, name, method, seed, scores, episodes=(), **config):
+    """A finished run of `method`: its schedule's phases.csv, results.csv from `scores` (the k-th
+    evaluation of the schedule gets scores[network][k]), episodes [(phase_index, env_step, task,
+    score)]."""
+    path = root / name
+    path.mkdir(parents=True)
+    values = {**CONFIG, **config, "method": method, "seed": seed}
+    (path / "config.yaml").write_text(yaml.safe_dump(values))
+    schedule = methods.schedule(Config(**{k: tuple(v) if isinstance(v, list) else v
+                                          for k, v in values.items()}))  # fmt: skip
+    evaluations = [(i, p) for i, p in enumerate(schedule) if p.kind == "evaluate"]
+    results = [
+        dict(env_step=0, phase_index=i, after_task=p.task, visit=p.visit, eval_task=t,
+             network=network, score=s, episodes=1, agent_steps=10)
+        for network, per_eval in scores.items()
+        for (i, p), cells in zip(evaluations, per_eval, strict=False)
+        for t, s in cells.items()
+    ]  # fmt: skip
+    write_csv(path, "results", results)
+    write_csv(path, "phases", [
+        dict(phase_index=i, env_step=0, kind=p.kind, label=p.label, task=p.task, visit=p.visit,
+             env_steps=0, wall_s=30.0, resumed=0)
+        for i, p in enumerate(schedule)
+    ])  # fmt: skip
+    write_csv(path, "episodes", [
+        dict(phase_index=i, env_step=k, phase="progress", task=t, visit=0, score=s, length=5)
+        for i, k, t, s in episodes
+    ])  # fmt: skip
+    write_csv(path, "train_progress", [])
+    return path
