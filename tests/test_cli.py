@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from tapd_jax.commands import evaluate as evaluate_command
+from tapd_jax.commands import train as train_command
+
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(
     ROOT / "tests" / "minatar_tiny.yaml"
@@ -212,9 +215,17 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
 # TAPD's variations and every method end to end: tests/test_sweep.py (one sweep of all of them)
 
 
-def test_variation_flag_conflicts_with_another_method(tmp_path):
-    r = _run(["bin/train", "--variation", "2", "--method", "a2c", "--runs-dir", str(tmp_path)])
-    assert r.returncode == 2 and "--variation needs --method tapd" in r.stderr
+def _usage_error(main, args, capsys) -> str:
+    """main(args) in this process: exit status 2 and one line on stderr -> that line."""
+    code = main(args)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    return err
+
+
+def test_variation_flag_conflicts_with_another_method(tmp_path, capsys):
+    args = ["--variation", "2", "--method", "a2c", "--runs-dir", str(tmp_path)]
+    assert "--variation needs --method tapd" in _usage_error(train_command.main, args, capsys)
     assert not any(tmp_path.iterdir())
 
 
@@ -233,23 +244,34 @@ def test_variation_flag_conflicts_with_another_method(tmp_path):
         ("", ["--tasks", "Pendulum-v1"], "config key 'tasks'"),
     ],
 )
-def test_bad_config_one_line_exit_2_nothing_written(tmp_path, yaml_text, args, message):
+def test_bad_config_one_line_exit_2_nothing_written(tmp_path, capsys, yaml_text, args, message):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(yaml_text)
     runs = tmp_path / "runs"
-    r = _run(["bin/train", "--config", str(cfg), "--runs-dir", str(runs), *args])
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], r.stderr
+    err = _usage_error(
+        train_command.main, ["--config", str(cfg), "--runs-dir", str(runs), *args], capsys
+    )
+    assert message in err
     assert not runs.exists()
 
 
-def test_existing_run_dir_is_refused(tmp_path):
+def test_the_real_command_turns_a_bad_key_into_one_line_and_exit_2(tmp_path):
+    # the scripts in bin/ end in the same main(); one of them started as a user starts it
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("colour: red\n")
+    r = _run(["bin/train", "--config", str(cfg), "--runs-dir", str(tmp_path / "runs")])
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert "config key 'colour': unknown key" in lines[0]
+    assert not (tmp_path / "runs").exists()
+
+
+def test_existing_run_dir_is_refused(tmp_path, capsys):
     (tmp_path / "x").mkdir()
-    r = _run(["bin/train", "--runs-dir", str(tmp_path), "--name", "x"])
-    assert r.returncode == 2 and "exists" in r.stderr
+    args = ["--runs-dir", str(tmp_path), "--name", "x"]
+    assert "exists" in _usage_error(train_command.main, args, capsys)
 
 
-def test_evaluate_missing_checkpoint(tmp_path):
-    r = _run(["bin/evaluate", "--checkpoint", str(tmp_path)])
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no checkpoint found" in r.stderr
+def test_evaluate_missing_checkpoint(tmp_path, capsys):
+    args = ["--checkpoint", str(tmp_path)]
+    assert "no checkpoint found" in _usage_error(evaluate_command.main, args, capsys)
