@@ -97,15 +97,24 @@ def _newest_checkpoint(run: Path) -> int:
 
 
 @pytest.mark.slow
-def test_sigkill_at_random_moments_then_resume(tmp_path):
+@pytest.mark.parametrize(
+    "windows",
+    [
+        ((0.05, 0.25), (0.45, 0.7)),
+        pytest.param(((0.05, 0.25), (0.3, 0.5), (0.55, 0.7)), marks=pytest.mark.more),
+    ],
+    ids=["2-moments", "3-moments"],
+)
+def test_sigkill_at_random_moments_then_resume(tmp_path, windows):
     # Kill moments are placed by the run's progress (its newest checkpoint), not by wall-clock time,
-    # so that a faster or slower machine cannot finish the run before the kills: three
-    # kills at random points of the schedule, a random delay after each (mid-update, mid-phase),
-    # and, second, one while Orbax is writing (its temporary directory exists).
+    # so that a faster or slower machine cannot finish the run before the kills: a kill at a
+    # random point of each window of the schedule, a random delay after each (mid-update,
+    # mid-phase), and, second, one while Orbax is writing (its temporary directory exists). The
+    # default suite kills at two moments; `-m more` at three.
     rng = random.Random(1234)
     run = tmp_path / "k"
     total = sum(phase_env_steps(CFG))
-    targets = [rng.uniform(lo, hi) * total for lo, hi in ((0.05, 0.25), (0.3, 0.5), (0.55, 0.7))]
+    targets = [rng.uniform(lo, hi) * total for lo, hi in windows]
     proc = _start([*RUN_ARGS, "--runs-dir", str(tmp_path), "--name", "k"])
     kills = 0
     for target in [targets[0], "checkpoint-write", *targets[1:]]:
@@ -132,7 +141,7 @@ def test_sigkill_at_random_moments_then_resume(tmp_path):
             proc = _start(["--resume", str(run)])
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err[-3000:]
-    assert kills == 4
+    assert kills == len(targets) + 1
     assert_ran_exactly_once(run, CFG)
     ev = subprocess.run(
         [
