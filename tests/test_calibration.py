@@ -2,6 +2,7 @@
 that picks a setting, the lambda curve and its rule, the power of the sign-flip test and Holm's
 correction, and `bin/calibrate` over a sweep directory."""
 
+import dataclasses
 import json
 import math
 
@@ -112,6 +113,15 @@ def test_the_rule_skips_a_point_short_of_seeds_and_breaks_two_decimal_ties_early
     assert stability.choose(pts)["progress-compress"] is first
     clear = _point(2000.0, 150, [0.62, 0.62])
     assert stability.choose([*pts, clear])["progress-compress"] is clear
+
+
+def test_each_alternative_against_the_chosen_point_is_paired_by_seed():
+    chosen = _point(200.0, 0, [0.6, 0.5, 0.7])
+    other = _point(2000.0, 0, [0.4, 0.6, 0.7])  # -0.2, +0.1, 0.0 at seeds 0, 1, 2
+    elsewhere = dataclasses.replace(_point(20.0, 0, [0.1]), method="online-ewc")
+    ((point, iv),) = stability.against_chosen([chosen, other, elsewhere], chosen)
+    assert point is other and iv.n == 3 and iv.point == pytest.approx(-0.1 / 3)
+    assert iv.method.startswith("inverted sign-flip test")
 
 
 def test_holm_adjusts_step_down_by_hand():

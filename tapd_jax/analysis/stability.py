@@ -21,9 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from tapd_jax.analysis import metrics, stats
+from tapd_jax.analysis import metrics, sign_flip, stats
 from tapd_jax.analysis.figures import colour_map, pyplot, save_figure
 from tapd_jax.analysis.runs import Run
+from tapd_jax.analysis.stats import Interval
 from tapd_jax.experiment.methods import schedule
 
 # what makes one point of a curve besides the method
@@ -158,6 +159,19 @@ def choose(pts: list[CurvePoint]) -> dict[str, CurvePoint]:
         if b is None or round(a, 2) > round(b.acc().point, 2):
             best[p.method] = p
     return best
+
+
+def against_chosen(pts: list[CurvePoint], chosen: CurvePoint) -> list[tuple[CurvePoint, Interval]]:
+    """Each other point of the chosen one's method: the mean over the seeds both ran of (its keeper
+    ACC - the chosen point's), paired by seed (common random numbers), with the inverted sign-flip
+    test's 95% interval: how clearly the rule's choice beats each alternative."""
+    mine = {r.seed: r.acc for r in chosen.runs}
+    out = []
+    for p in pts:
+        if p.method == chosen.method and p is not chosen:
+            d = [r.acc - mine[r.seed] for r in p.runs if r.seed in mine]
+            out.append((p, sign_flip.interval(d)))
+    return out
 
 
 def cell(iv: stats.Interval) -> str:

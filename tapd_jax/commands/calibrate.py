@@ -103,9 +103,27 @@ def lambda_report(paths: list[Path], out: Path, random: Path | None) -> Path:
     md += ["| method | compress steps | n(KB) / n(active) [95% CI] | n |", "|---|---|---|---|"]
     for (method, steps), iv in stability.first_fidelity(pts).items():
         md.append(f"| {method} | {steps:,} | {stability.cell(iv)} | {iv.n} |")
-    md += ["", "## Chosen lambda (largest mean keeper ACC over both tasks after B)", ""]
-    md += [f"- {m}: {p.label()} (ACC {stability.cell(p.acc())})" for m, p in
-           stability.choose(pts).items()]  # fmt: skip
+    md += [
+        "",
+        "## Chosen setting",
+        "",
+        "The largest mean keeper ACC over both tasks after B, among the points with every seed; "
+        "means equal to two decimals go to the smaller lambda, then the earlier onset.",
+        "",
+    ]
+    chosen = stability.choose(pts)
+    md += [f"- {m}: {p.label()} (ACC {stability.cell(p.acc())})" for m, p in chosen.items()]
+    md += [
+        "",
+        "Each other point's keeper ACC minus the chosen one's, paired by seed [inverted "
+        "sign-flip 95% interval]:",
+        "",
+        "| point | n | ACC - chosen's ACC |",
+        "|---|---|---|",
+    ]
+    for p in chosen.values():
+        md += [f"| {q.label()} | {iv.n} | {interval_cell(iv)} |"
+               for q, iv in stability.against_chosen(pts, p)]  # fmt: skip
     figure = stability.figure(pts, out)
     md += ["", f"![lambda curve]({figure.name})", ""] if figure else [""]
     return _write(out / "lambda.md", md + problems_section(problems))
