@@ -25,6 +25,11 @@ from tapd_jax.envs.games import derive_seed
 from tapd_jax.experiment.methods import Phase
 
 STREAMS = ("init", "kb_value", "act", "env")
+# How the streams are derived: a checkpoint records it, and one written under another derivation
+# resumes into numbers that neither derivation's uninterrupted run draws (Runner.resume warns).
+# 1: keyed by the phase's index in the schedule (checkpoints before the stamp existed); 2: keyed
+# by what the phase is, as above.
+STREAMS_VERSION = 2
 
 
 def _code(name: str) -> int:

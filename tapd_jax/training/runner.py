@@ -23,6 +23,7 @@ from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import methods
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.experiment.runfiles import PHASES, RESULTS, CsvWriter, rewrite_rows
+from tapd_jax.experiment.streams import STREAMS_VERSION
 from tapd_jax.training import checkpoint as ckpt_lib
 from tapd_jax.training.checkpoint import Checkpointer, CheckpointError
 from tapd_jax.training.learners import Record
@@ -44,6 +45,19 @@ class Stopped(Exception):
 
 def _schedule_json(schedule: list[Phase]) -> list[dict]:
     return json.loads(json.dumps([p.to_dict() for p in schedule]))
+
+
+def streams_warning(meta: dict[str, Any], path: Path | str) -> str | None:
+    """The line to warn with when a checkpoint's random streams are not this code's (a checkpoint
+    without the stamp predates it: version 1); None when they are."""
+    version = meta.get("streams_version", 1)
+    if version == STREAMS_VERSION:
+        return None
+    return (
+        f"warning: checkpoint {path} was written with random streams version {version}, this code "
+        f"draws version {STREAMS_VERSION}: the phases after it are neither run's uninterrupted "
+        "numbers (start the run anew to compare it with runs of this code)"
+    )
 
 
 class Runner:
@@ -115,6 +129,9 @@ class Runner:
             else position
         )
         runner.last_checkpoint = path
+        warning = streams_warning(meta, path)
+        if warning:
+            print(warning, file=sys.stderr)
         if not complete and meta.get("env_task"):
             runner._env_checkpoint = (path, meta["env_task"])
         if runner.position.phase_index >= runner.num_phases:
@@ -187,6 +204,7 @@ class Runner:
             "phase": phase.to_dict(),
             "progressive_columns": len(agent.columns),
             "schedule": _schedule_json(self.schedule),
+            "streams_version": STREAMS_VERSION,
         }
         if env is not None:
             meta["env_task"] = phase.task
