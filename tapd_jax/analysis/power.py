@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from scipy.stats import chi2, t  # scipy comes with jax
 
 from tapd_jax.analysis import sign_flip, stats
 
@@ -64,8 +65,6 @@ def detectable(n: int, alpha: float, power: float = 0.8, tol: float = 0.01) -> f
 def t_detectable(n: int, alpha: float, power: float = 0.8) -> float:
     """The paired t-test's (normal-theory) detectable d: t_{1-alpha/2, n-1} + t_{power, n-1},
     over sqrt(n)."""
-    from scipy.stats import t  # scipy comes with jax
-
     return float((t.ppf(1 - alpha / 2, n - 1) + t.ppf(power, n - 1)) / math.sqrt(n))
 
 
@@ -82,8 +81,6 @@ def paired_sd(x, y) -> stats.Interval:
     """The sample SD of the paired differences x - y over the seeds where both are finite, with
     its normal-theory 95% interval s * sqrt((n - 1) / chi2_{0.975 or 0.025, n - 1}), so a design
     can state how loosely a pilot of a few seeds pins it (at n = 3 the upper end is 6.3 s)."""
-    from scipy.stats import chi2  # scipy comes with jax
-
     a, b = np.asarray(x, float), np.asarray(y, float)
     d = (a - b)[np.isfinite(a) & np.isfinite(b)]
     point = float(d.std(ddof=1)) if d.size > 1 else math.nan

@@ -23,14 +23,14 @@ import sys
 from pathlib import Path
 
 from tapd_jax.commands.common import EXIT_USAGE
+from tapd_jax.core import xla_cache
 from tapd_jax.envs.games import ATARI_GAMES, MINATAR_GAMES
+from tapd_jax.envs.gymnax import is_jax_native
 from tapd_jax.tools.bench_setup import bench_config
 from tapd_jax.tools.measure import MEASURES, REFERENCE_MEASURE, TORCH_MEASURES, run_bench
 
 
 def _jax_native(game: str) -> bool:
-    from tapd_jax.envs.gymnax import is_jax_native
-
     return is_jax_native(game)
 
 
@@ -130,8 +130,6 @@ def main(argv: list[str] | None = None) -> int:
     if error:
         print(f"bin/bench: error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    from tapd_jax.core import xla_cache
-
     xla_cache.enable()  # the warm-up phases compile; the timed phases never did
     cfg = bench_config(args.game)
     unfused = not args.no_unfused and _jax_native(args.game) and cfg.minatar_source == "auto"

@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from tapd_jax.core import xla_cache
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.training.checkpoint import CheckpointError
 
@@ -30,8 +31,6 @@ class Parser(argparse.ArgumentParser):
 
 def run_command(main: Callable[[list[str] | None], int], prog: str, argv: list[str] | None) -> int:
     """main(argv) with the compilation cache on; a user error -> one line on stderr, exit 2."""
-    from tapd_jax.core import xla_cache
-
     xla_cache.enable()
     try:
         return main(argv)

@@ -5,10 +5,20 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 from pathlib import Path
 
+import numpy as np
+
 from tapd_jax.commands.common import Parser, UsageError, run_command
+from tapd_jax.commands.video import record
+from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.steps import make_a2c_steps, make_progressive_steps
+from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.methods import evaluated_networks, run_tasks
+from tapd_jax.training import checkpoint as ckpt
+from tapd_jax.training.evaluation import evaluate, make_act
 
 
 def _evaluate_parser() -> argparse.ArgumentParser:
@@ -78,12 +88,8 @@ def _evaluate(argv: list[str] | None) -> int:
         raise UsageError("--checkpoint is required (or --random with --games)")
     cfg, games, path, meta, act_for = _evaluation_target(args)
     seed = cfg.seed if args.seed is None else args.seed
-    from tapd_jax.experiment.methods import evaluated_networks
-
     nets = ("random",) if args.random else _networks(args.network, evaluated_networks(cfg))
     if args.video:
-        from tapd_jax.commands.video import record
-
         for net in nets:
             files = record(
                 cfg,
@@ -116,8 +122,6 @@ def _evaluate(argv: list[str] | None) -> int:
 
 def _score_table(args, cfg, games, nets, act_for, budget: dict, seed: int, path, meta) -> list:
     """Evaluates every (game, network), printing a table as it goes -> the rows of the JSON."""
-    from tapd_jax.training.evaluation import evaluate
-
     what = f"{budget['episodes']} episodes" if "episodes" in budget else f"{args.steps} agent steps"
     source = "random policy" if args.random else f"checkpoint {path} (env step {meta['env_step']})"
     policy = "" if args.random else f", {'sampled' if args.sample else 'greedy'}"
@@ -143,13 +147,6 @@ def _score_table(args, cfg, games, nets, act_for, budget: dict, seed: int, path,
 
 def _evaluation_target(args):
     """(cfg, games, checkpoint path, meta, act_for(game, network) -> act) of a bin/evaluate call."""
-    from tapd_jax.core.state import networks, new_agent
-    from tapd_jax.core.steps import make_a2c_steps, make_progressive_steps
-    from tapd_jax.envs.games import run_spec
-    from tapd_jax.experiment.methods import run_tasks
-    from tapd_jax.training import checkpoint as ckpt
-    from tapd_jax.training.evaluation import make_act
-
     meta, path = {"env_step": None, "position": {"laterals": False}}, None
     if args.checkpoint is not None:
         if args.config:
@@ -207,8 +204,6 @@ def _evaluation_target(args):
 
 def _write_evaluation(args, path: Path | None, out: dict) -> None:
     """--json, or <run>/evaluations/<what>-<time>.json for a checkpoint's evaluation."""
-    import json
-
     if args.json:
         target = Path(args.json)
     elif path is not None:
@@ -241,8 +236,6 @@ def _networks(asked: str | None, evaluated: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def _stats(scores: list[float]) -> dict[str, float]:
-    import numpy as np
-
     a = np.asarray(scores, np.float64)
     if a.size == 0:  # no episode completed within the step budget
         return {"mean": float("nan"), "std": float("nan"), "min": float("nan"), "max": float("nan")}

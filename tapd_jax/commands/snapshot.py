@@ -17,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 import yaml
+from tqdm import tqdm
 
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment import methods as methods_lib
@@ -197,8 +198,6 @@ def _write(plans: list[list[tuple[Path, Path]]], out: Path, bar: bool) -> tuple[
     """Write the plans' files (one plan a run, or the sweep's own files) into a folder beside
     `out`, then move them into `out`, replacing what an earlier snapshot wrote there -> (files,
     bytes, gzipped files)."""
-    from tqdm import tqdm
-
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     files = size = zipped = 0

@@ -21,10 +21,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
+from tapd_jax.analysis.runs import NoUsableRuns
+from tapd_jax.analysis.sweep_report import build_sweep_report
 from tapd_jax.commands.common import EXIT_USAGE
 from tapd_jax.commands.sweep_grid import (
     GridError,
@@ -143,9 +148,6 @@ def main(argv: list[str] | None = None) -> int:
         )
     failed = Driver(sweep_dir, points, args).run()
     if not args.no_report:
-        from tapd_jax.analysis.runs import NoUsableRuns
-        from tapd_jax.analysis.sweep_report import build_sweep_report
-
         try:
             print(f"report: {build_sweep_report(sweep_dir)}")
         except NoUsableRuns as e:
@@ -181,9 +183,7 @@ class Driver:
             )
         for p in todo:
             self.seen_attempts[p.name] = len(read_attempts(self.sweep_dir, p.name))
-        import signal
-
-        import ray
+        import ray  # heavy: only a sweep that runs imports it, not a grid refused in one line
 
         started_here = not (self.args.address or ray.is_initialized())
         if started_here:
@@ -271,8 +271,6 @@ class Driver:
         return True
 
     def _progress_bar(self, done_before: int):
-        from tqdm import tqdm
-
         config = self.sweep_dir / "config.yaml"
         total = sum(scheduled_env_steps(config_lib.load(config, p.overrides)) for p in self.points)
         return tqdm(

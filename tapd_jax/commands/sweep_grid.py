@@ -11,7 +11,7 @@ from typing import Any
 
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
-from tapd_jax.experiment.methods import SWEEP_METHODS, run_tasks
+from tapd_jax.experiment.methods import SWEEP_METHODS, phase_env_steps, run_tasks
 
 GRID_KEYS = (
     "method",
@@ -139,8 +139,6 @@ def _slug(value: Any) -> str:
 
 def scheduled_env_steps(cfg) -> int:
     """The env steps a finished run has taken."""
-    from tapd_jax.experiment.methods import phase_env_steps
-
     return sum(phase_env_steps(cfg))
 
 

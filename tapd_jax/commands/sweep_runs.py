@@ -5,14 +5,21 @@ from __future__ import annotations
 
 import fcntl
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from tapd_jax.commands.common import remove_run_dir
+from tapd_jax.core import xla_cache
 from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.methods import schedule
 from tapd_jax.experiment.runfiles import ATTEMPT_FIELDS, PHASES, CsvWriter, read_rows
+from tapd_jax.training import checkpoint as ckpt
+from tapd_jax.training.checkpoint import CheckpointError
+from tapd_jax.training.runner import Runner
 
 
 def run_state(run_dir: Path) -> tuple[str, int]:
@@ -20,9 +27,6 @@ def run_state(run_dir: Path) -> tuple[str, int]:
     run without checkpoints whose phases.csv holds every phase of its schedule is finished: a
     results snapshot (bin/snapshot keeps no checkpoints) copied back as the sweep directory goes
     on with the runs it did not finish."""
-    from tapd_jax.training import checkpoint as ckpt
-    from tapd_jax.training.checkpoint import CheckpointError
-
     try:
         meta = ckpt.read_meta(ckpt.resolve(run_dir))
     except CheckpointError:
@@ -33,8 +37,6 @@ def run_state(run_dir: Path) -> tuple[str, int]:
 
 
 def _all_phases_done(run_dir: Path) -> bool:
-    from tapd_jax.experiment.methods import schedule
-
     try:
         cfg = config_lib.from_saved(yaml.safe_load((run_dir / "config.yaml").read_text()))
     except (OSError, yaml.YAMLError, config_lib.ConfigError):
@@ -45,10 +47,6 @@ def _all_phases_done(run_dir: Path) -> bool:
 
 def run_point(sweep_dir: str, name: str, overrides: dict[str, Any]) -> dict[str, Any]:
     """Train one point to the end, from its newest checkpoint when it has one -> summary."""
-    from tapd_jax.commands.common import remove_run_dir
-    from tapd_jax.core import xla_cache
-    from tapd_jax.training.runner import Runner
-
     _exit_when_orphaned()
     xla_cache.enable()  # every seed of a config compiles the same programs: once per machine
     sweep = Path(sweep_dir)
@@ -77,8 +75,6 @@ def run_point(sweep_dir: str, name: str, overrides: dict[str, Any]) -> dict[str,
 def _exit_when_orphaned(every_s: float = 2.0) -> None:
     """A Ray worker outlives its raylet when the driver is killed while it trains (no Ray call
     notices); exit as soon as the worker's parent process changes, so no orphan keeps training."""
-    import threading
-
     parent = os.getppid()
 
     def watch() -> None:

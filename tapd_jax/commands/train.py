@@ -16,8 +16,10 @@ from pathlib import Path
 
 from tapd_jax.analysis.tables import results_table
 from tapd_jax.commands.common import Parser, UsageError, remove_run_dir, run_command
+from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
-from tapd_jax.experiment.methods import AGNOSTIC_METHOD
+from tapd_jax.experiment.methods import AGNOSTIC_METHOD, run_tasks
+from tapd_jax.training.runner import NumericalError, Runner, Stopped
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -61,8 +63,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _resumed_runner(args, kw: dict):
-    from tapd_jax.training.runner import Runner
-
     if args.config or overrides(args) or args.name or args.overwrite:
         raise UsageError(
             "--resume takes the run's own config: "
@@ -83,10 +83,6 @@ def _resumed_runner(args, kw: dict):
 
 
 def _new_runner(args, kw: dict):
-    from tapd_jax.envs.games import run_spec
-    from tapd_jax.experiment.methods import run_tasks
-    from tapd_jax.training.runner import Runner
-
     cfg = config_lib.load(args.config, overrides(args))
     try:
         run_spec(run_tasks(cfg))
@@ -106,8 +102,6 @@ def _new_runner(args, kw: dict):
 
 
 def _train(argv: list[str] | None) -> int:
-    from tapd_jax.training.runner import NumericalError, Stopped
-
     args = _parser().parse_args(argv)
     kw = dict(progress_bar=not args.no_progress, tensorboard=not args.no_tensorboard)
     runner, run_dir = (_resumed_runner if args.resume else _new_runner)(args, kw)

@@ -15,6 +15,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import jax
+
 ENV_VAR = "TAPD_JAX_COMPILATION_CACHE"
 
 
@@ -28,8 +30,6 @@ def cache_dir() -> Path | None:
 def enable() -> Path | None:
     """Point JAX at the cache directory (every compiled program is kept, however quick to
     compile)."""
-    import jax
-
     path = cache_dir()
     if path is None:
         return None

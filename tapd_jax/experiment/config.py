@@ -13,6 +13,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
+import gymnasium
 import yaml
 
 from tapd_jax.envs.games import ATARI_GAMES, MINATAR_GAMES
@@ -220,8 +221,6 @@ _TYPES = typing.get_type_hints(Config)
 
 
 def _is_gym_id(name: str) -> bool:
-    import gymnasium
-
     return name in gymnasium.registry
 
 

@@ -31,6 +31,8 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
+from tapd_jax.core.state import AgentState, AgentStateV2
+
 # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic;
 # 4: + the item `env` (a JAX-native phase's env snapshot) in a checkpoint inside such a phase
 FORMAT_VERSION = 4
@@ -205,8 +207,6 @@ def restore(path: str | Path, target: Any) -> Any:
     """The `state` item restored into the structure, shapes and dtypes of `target` (an AgentState
     from a version-2 checkpoint: with the target's own intrinsic-reward statistics, fresh ones)."""
     path = Path(path).absolute()
-    from tapd_jax.core.state import AgentState, AgentStateV2
-
     if isinstance(target, AgentState) and read_meta(path)["format_version"] == 2:
         return _restore(path, AgentStateV2.of(target)).upgraded(target.intrinsic)
     return _restore(path, target)

@@ -10,7 +10,9 @@ import platform
 from pathlib import Path
 from typing import Any
 
+import jax
 import yaml
+from tensorboardX import SummaryWriter
 
 from tapd_jax.experiment.runfiles import EPISODES, TRAIN_KEYS, CsvWriter, train_file
 
@@ -25,8 +27,6 @@ class RunLogger:
         self._train: dict[str, CsvWriter] = {}  # one file per phase label: their metrics differ
         self._tb = None
         if tensorboard:
-            from tensorboardX import SummaryWriter
-
             self._tb = SummaryWriter(str(self.run_dir / "tb"))
             self._tb.add_text(
                 "hyperparameters", "\n".join(f"    {k}: {v}" for k, v in config.items())
@@ -80,8 +80,6 @@ class RunLogger:
 
 def machine_info() -> dict[str, Any]:
     """What the compute table needs to say where a run's wall times come from."""
-    import jax
-
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

@@ -20,6 +20,7 @@ from typing import Any
 
 from tapd_jax.core.state import AgentState, RunPosition, new_agent
 from tapd_jax.envs.games import run_spec
+from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment import methods
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.experiment.runfiles import PHASES, RESULTS, CsvWriter, rewrite_rows
@@ -98,8 +99,6 @@ class Runner:
     @classmethod
     def resume(cls, run_dir: str | Path, **kw) -> Runner:
         """A runner positioned at the newest complete checkpoint of run_dir, logs cut back to it."""
-        from tapd_jax.experiment import config as config_lib
-
         path = ckpt_lib.resolve(run_dir)
         meta = ckpt_lib.read_meta(path)
         try:
