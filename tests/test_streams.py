@@ -66,7 +66,7 @@ def _trained_network(carry):
     }
 
 
-def test_each_method_begins_its_first_phase_from_the_same_column_and_key():
+def test_each_method_begins_its_first_phase_from_the_same_column_and_key(tmp_path):
     cfg0 = load(TINY)
     steps = RunSteps.build(cfg0, run_spec(cfg0.tasks))
     starts = {}
@@ -75,7 +75,7 @@ def test_each_method_begins_its_first_phase_from_the_same_column_and_key():
         phase = methods.schedule(cfg)[0]
         assert (phase.label, phase.task, phase.visit) == ("progress", cfg.tasks[0], 0)
         learner = PHASE_KINDS[phase.kind](RunSteps(**{**vars(steps), "cfg": cfg}))
-        runner = Runner(cfg, "/nonexistent", progress_bar=False, tensorboard=False)
+        runner = Runner(cfg, tmp_path / name, progress_bar=False, tensorboard=False)
         agent, position = begin_phase(learner, phase, runner.agent, runner.position, cfg.seed)
         carry = learner.init(agent, position, phase)
         assert not position.laterals
@@ -124,7 +124,7 @@ def test_the_methods_first_progress_phase_logs_and_scores_the_same(tmp_path):
         assert scores[name] == scores[first], name
 
 
-def test_a_phase_envs_are_seeded_by_what_it_is_not_where_it_falls(monkeypatch):
+def test_a_phase_envs_are_seeded_by_what_it_is_not_where_it_falls(monkeypatch, tmp_path):
     """The collector of P&C's first visit to the second task (phase 4 of its schedule) gets the
     seed finetune's (phase 2) gets: that of (progress, task, visit), never the phase's index."""
     import tapd_jax.training.loop as loop
@@ -144,7 +144,7 @@ def test_a_phase_envs_are_seeded_by_what_it_is_not_where_it_falls(monkeypatch):
         index, phase = next(
             (i, p) for i, p in enumerate(methods.schedule(cfg)) if p.task == cfg.tasks[1]
         )
-        runner = Runner(cfg, "/nonexistent", progress_bar=False, tensorboard=False)
+        runner = Runner(cfg, tmp_path / name, progress_bar=False, tensorboard=False)
         position = runner.position.replace(phase_index=index, phase_steps_done=40)
         with pytest.raises(Seen):
             loop.run_rollouts(runner.learners[phase.kind], phase, None, None, position, runner)
