@@ -148,7 +148,12 @@ class Checkpointer:
         """Fault injection: where the environment sets HOLD to this env step, the process stops
         here for good, as if killed right after this checkpoint but killable by whoever runs it,
         so that a test kills a run (or its sweep's driver) at an exact point of the run rather
-        than at a moment. Never returns then: after HOLD_S it SIGKILLs itself."""
+        than at a moment. Never returns then: after HOLD_S it SIGKILLs itself.
+
+        An environment variable rather than a setter: the one test that needs it
+        (tests/test_sweep.py, a killed driver) holds a run that trains in a Ray worker process,
+        which the test cannot reach but which inherits the driver's environment. Unset, this is a
+        dictionary lookup per checkpoint."""
         if os.environ.get(HOLD) == str(env_step):
             time.sleep(HOLD_S)
             os.kill(os.getpid(), signal.SIGKILL)
