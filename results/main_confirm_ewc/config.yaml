@@ -1,0 +1,52 @@
+# TAPD at MinAtar scale, calibrated (docs/results.md, "The calibrated comparison"): every phase of
+# the method and every baseline learns on a CPU in minutes, with tasks learned well enough that
+# forgetting shows. `bin/train --variation 1 --config configs/minatar.yaml`; the other methods run
+# on the same file (`--method progress-compress` ..., or `bin/sweep --config configs/minatar.yaml`).
+#
+# Tasks: MinAtar Breakout then SpaceInvaders, visited twice each (the paper visits 3 times; two
+# visits keep the comparison of 10 paired seeds inside 3 hours on 2 cores). Task-agnostic games:
+# SpaceInvaders (a downstream task, as the paper's SpaceInvaders and BeamRider were) and Freeway
+# (never a task: A2C does not learn it from its sparse reward at this budget). All three step as
+# gymnax ports under lax.scan (minatar_source auto).
+#
+# Why these settings differ from configs/paper.yaml's Atari table: they were chosen by a
+# calibration sweep of from-scratch A2C (results/calibration: lr 1e-3/2e-3/4e-3 x 300k/500k env
+# steps at 16 envs x 20 steps, then entropy 0.03 and 32 envs x 10 steps; seeds 100-102). The rule
+# (bin/calibrate learner): the smallest budget at which one setting reaches, on every game, the
+# MinAtar paper's AC(lambda) score at the same frames; there the setting with the largest worst-game
+# margin. At the paper's lr 7e-4 and 64 envs x 5 steps A2C plateaus near 5 on Breakout by 400k.
+#
+# The compress (T_kb): 300k env steps, EWC on after half of it as in the paper. The first compress
+# keeps 0.99 of Breakout at 100k already (results/compress); the second, under EWC, needs the
+# longer one: on P&C's lambda curve (results/lambda) a 300k compress lifts the KB's mean score over
+# both tasks from 0.66 to 0.92 at lambda 200. ewc_lambda 200 is the point of that curve with the
+# largest mean KB score over both tasks (the rule, applied to Online EWC too, picks 20 for it:
+# `--set online-ewc:ewc_lambda=20` in the comparison's sweep).
+
+tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
+# Reference scores: from-scratch A2C at this budget (one visit of 300k env steps; greedy,
+# eval_steps agent steps), mean of seeds 100-102 of the calibration's chosen setting. The reports'
+# normalised score is (score - random) / (reference - random); a budget changed on the command line
+# needs references of its own.
+reference_scores: {MinAtar/Breakout: 8.204, MinAtar/SpaceInvaders: 34.15}
+agnostic_tasks: [MinAtar/SpaceInvaders, MinAtar/Freeway]
+sticky_action_prob: 0.1
+num_processes: 16
+num_steps: 20
+lr: 0.002
+entropy_coef: 0.01
+num_visits: 2
+num_env_steps_progress: 300000
+num_env_steps_compress: 300000
+ewc_start: 150000
+ewc_lambda: 200
+num_env_steps_agnostic: 40000
+num_env_steps_agnostic_compress: 20000
+num_samples_drawn: 4
+num_steps_fisher: 100
+batch_size_fisher: 32
+eval_envs: 16
+eval_steps: 24000
+eval_episodes: 20
+checkpoint_every: 100000
+log_every: 10
