@@ -16,12 +16,15 @@
 # MinAtar paper's AC(lambda) score at the same frames; there the setting with the largest worst-game
 # margin. At the paper's lr 7e-4 and 64 envs x 5 steps A2C plateaus near 5 on Breakout by 400k.
 #
-# The compress (T_kb): 300k env steps, EWC on after half of it as in the paper. The first compress
-# keeps 0.99 of Breakout at 100k already (results/compress); the second, under EWC, needs the
-# longer one: on P&C's lambda curve (results/lambda) a 300k compress lifts the KB's mean score over
-# both tasks from 0.66 to 0.92 at lambda 200. ewc_lambda 200 is the point of that curve with the
-# largest mean KB score over both tasks (the rule, applied to Online EWC too, picks 20 for it:
-# `--set online-ewc:ewc_lambda=20` in the comparison's sweep).
+# The compress (T_kb): 300k env steps (results/compress, results/lambda: the first compress keeps
+# 0.99 of Breakout at 100k already; the second, under EWC, needs the longer one). EWC's lambda and
+# onset were chosen on held-out seeds 200-205 (results/tuning; docs/results.md, "Settings on
+# held-out seeds"): lambda 200 with the penalty on from the compress's start (ewc_start 0), the
+# largest mean KB score over both tasks of a grid whose points the seeds could not tell apart. The
+# same rule picks lambda 60 for Online EWC (its onset: half of each progress phase,
+# `--set online-ewc:ewc_lambda=60 --set online-ewc:ewc_start=150000`). The main comparison
+# (results/main) ran this file with ewc_start 150000 and Online EWC at lambda 20; its sweep.json
+# keeps every run's full config.
 
 tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
 # Reference scores: from-scratch A2C at this budget (one visit of 300k env steps; greedy,
@@ -38,7 +41,7 @@ entropy_coef: 0.01
 num_visits: 2
 num_env_steps_progress: 300000
 num_env_steps_compress: 300000
-ewc_start: 150000
+ewc_start: 0
 ewc_lambda: 200
 num_env_steps_agnostic: 40000
 num_env_steps_agnostic_compress: 20000
