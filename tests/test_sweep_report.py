@@ -6,27 +6,16 @@ import math
 
 import pytest
 import yaml
+from helpers import CONFIG as TWO_TASKS
+from helpers import A, B
 
 from tapd_jax.analysis import stats
 from tapd_jax.analysis.runs import load_run
-from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
-A, B = "MinAtar/Breakout", "MinAtar/SpaceInvaders"
 # progress 100 env steps (10 updates of 2 envs x 5 steps), compress 10, Fisher 4 samples (one
 # 10-step rollout): P&C phases 0 progress A, 1 compress, 2 fisher, 3 evaluate, 4 progress B
 # (starts at env step 120), ..., 7 evaluate
-CONFIG = dict(
-    tasks=[A, B],
-    num_visits=1,
-    num_env_steps_progress=100,
-    num_env_steps_compress=10,
-    num_processes=2,
-    num_steps=5,
-    num_steps_fisher=1,
-    batch_size_fisher=4,
-    eval_steps=10,
-    **{k: getattr(Config(), k) for k in PAPER_LITERAL},
-)  # as today's runs record them
+CONFIG = {k: v for k, v in TWO_TASKS.items() if k != "reference_scores"} | {"num_visits": 1}
 RANDOM = {A: 1.0, B: 0.0}
 
 
