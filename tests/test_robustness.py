@@ -5,6 +5,7 @@ import dataclasses
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -339,36 +340,32 @@ def test_evaluate_an_unknown_game_is_one_line_exit_2(saved_run, capsys):
     )
 
 
-@pytest.mark.parametrize("stamp", [None, 2])
-def test_a_checkpoint_of_other_random_streams_resumes_with_a_warning(tmp_path, capsys, stamp):
+def test_a_checkpoint_of_other_random_streams_resumes_with_a_warning(tmp_path, capsys):
     from tapd_jax.experiment.streams import STREAMS_VERSION
 
     args = ["--runs-dir", str(tmp_path), "--name", "r", "--no-progress", "--no-tensorboard",
             "--method", "a2c", "--tasks", "CartPole-v1", "--num-visits", "2",
             "--num-env-steps-progress", "400"]  # fmt: skip
     assert train_command.main(args) == 0
-    run = tmp_path / "r"
-    import shutil
-
-    shutil.rmtree(run / "checkpoints" / "800")  # back to the end of the first visit
-    metadata = run / "checkpoints" / "400" / "meta" / "metadata"
-    meta = json.loads(metadata.read_text())
-    assert meta["streams_version"] == STREAMS_VERSION  # what this code writes
-    if stamp is None:
-        del meta["streams_version"]  # written before the stamp: version 1
-    metadata.write_text(json.dumps(meta))
-    capsys.readouterr()
-    assert train_command.main(["--resume", str(run), "--no-progress"]) == 0
-    warned = [ln for ln in capsys.readouterr().err.splitlines() if "random streams" in ln]
-    if stamp == STREAMS_VERSION:
-        assert warned == []
-    else:
-        assert warned == [
-            f"warning: checkpoint {run / 'checkpoints' / '400'} was written with random streams "
-            f"version 1, this code draws version {STREAMS_VERSION}: the phases after it are "
-            "neither run's uninterrupted numbers (start the run anew to compare it with runs of "
-            "this code)"
-        ]
+    shutil.rmtree(tmp_path / "r" / "checkpoints" / "800")  # back to the end of the first visit
+    for stamp in (STREAMS_VERSION, None):  # this code's; none: written before the stamp (1)
+        run = _copy(tmp_path / "r", tmp_path / f"stamp-{stamp}")
+        metadata = run / "checkpoints" / "400" / "meta" / "metadata"
+        meta = json.loads(metadata.read_text())
+        assert meta["streams_version"] == STREAMS_VERSION  # what this code writes
+        if stamp is None:
+            del meta["streams_version"]
+        metadata.write_text(json.dumps(meta))
+        capsys.readouterr()
+        assert train_command.main(["--resume", str(run), "--no-progress"]) == 0
+        warned = [ln for ln in capsys.readouterr().err.splitlines() if "random streams" in ln]
+        expected = (
+            f"warning: checkpoint {run / 'checkpoints' / '400'} was written with random "
+            f"streams version 1, this code draws version {STREAMS_VERSION}: the phases after it "
+            "are neither run's uninterrupted numbers (start the run anew to compare it with runs "
+            "of this code)"
+        )
+        assert warned == ([] if stamp else [expected])
 
 
 def test_existing_run_dir_needs_resume_or_overwrite(saved_run, capsys):
