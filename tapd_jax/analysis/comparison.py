@@ -18,6 +18,7 @@ from tapd_jax.experiment.methods import QUESTIONS, Question, method_of
 
 NAN = float("nan")
 ALPHA = 0.05  # the questions' two-sided level
+NOT_ASKED = "not asked: no seed with a value for both (no normalised score?)"
 
 
 def base_name(label: str) -> str:
@@ -68,7 +69,7 @@ class Answer:
         """`kind` with the test that gave it."""
         kind, m = self.kind, self.question.margin
         if kind == "not asked":
-            return "not asked: no seed with a value for both (no normalised score?)"
+            return NOT_ASKED
         _, shown = self._adjusted(self.p, self.p_holm)
         _, shown_eq = self._adjusted(self.p_equivalence, self.p_equivalence_holm)
         if kind in ("higher", "lower"):
@@ -76,9 +77,12 @@ class Answer:
             return f"{kind}: {self.method} {side} {self.baseline} ({shown})"
         if kind == "equivalent":
             return f"equivalent within ±{m:g} (two one-sided tests: {shown_eq})"
-        floor = 2.0 / 2**self.difference.n
-        small = f"; {self.difference.n} pairs cannot reach p < {ALPHA}" if floor >= ALPHA else ""
-        return f"inconclusive ({shown}; against ±{m:g}: {shown_eq}{small})"
+        return f"inconclusive ({shown}; against ±{m:g}: {shown_eq}{self._too_few()})"
+
+    def _too_few(self) -> str:
+        """ "; n pairs cannot reach p < alpha" where the smallest two-sided p, 2 / 2^n, cannot."""
+        n = self.difference.n
+        return f"; {n} pairs cannot reach p < {ALPHA}" if 2.0 / 2**n >= ALPHA else ""
 
     @property
     def registered(self) -> str:
@@ -86,12 +90,10 @@ class Answer:
         alpha after Holm, "yes"/"no" where it rejects, "not resolved" otherwise."""
         d = self.difference
         if d.n == 0:
-            return "not asked: no seed with a value for both (no normalised score?)"
+            return NOT_ASKED
         p, shown = self._adjusted(self.p, self.p_holm)
         if math.isnan(p) or p >= ALPHA:
-            floor = 2.0 / 2**d.n
-            small = f"; {d.n} pairs cannot reach p < {ALPHA}" if floor >= ALPHA else ""
-            return f"not resolved ({shown}{small})"
+            return f"not resolved ({shown}{self._too_few()})"
         higher = self.method if d.point > 0 else self.baseline
         return f"{'yes' if d.point > 0 else 'no'}: {higher} higher ({shown})"
 

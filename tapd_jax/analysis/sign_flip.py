@@ -38,9 +38,14 @@ def _finite(differences) -> np.ndarray:
     return d[np.isfinite(d)]
 
 
+def _subsets(n: int) -> np.ndarray:
+    """[2^n, n] of 0/1: row i holds the bits of i (row 0 the empty subset)."""
+    return (np.arange(2**n)[:, None] >> np.arange(n)) & 1
+
+
 def patterns(n: int) -> np.ndarray:
     """[2^n, n] of +-1: every sign pattern of n pairs (the first one all +1)."""
-    return 1 - 2 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)
+    return 1 - 2 * _subsets(n)
 
 
 def _subset_means(d: np.ndarray, resamples: int, seed: int) -> tuple[np.ndarray, int]:
@@ -48,7 +53,7 @@ def _subset_means(d: np.ndarray, resamples: int, seed: int) -> tuple[np.ndarray,
     for (2^n when enumerated; the number of random subsets plus one otherwise)."""
     n = d.size
     if n <= EXACT_PAIRS:
-        members = (np.arange(1, 2**n)[:, None] >> np.arange(n)) & 1
+        members = _subsets(n)[1:]  # every nonempty subset
     else:
         members = np.random.default_rng(seed).integers(0, 2, size=(resamples, n))
         members = members[members.any(axis=1)]

@@ -79,6 +79,37 @@ def build_sweep_report(
     return path
 
 
+def questions_table(answers: list) -> list[str]:
+    """The questions section: each Answer (or (question, why not asked)) a row."""
+    md = ["## The questions", "",
+          "Each as the paired difference (method - baseline) over the seeds both ran, with the "
+          "number of pairs n and two intervals: the inverted sign-flip test's (95%, equal-tailed; "
+          "it covers at any n) and the percentile bootstrap's (it under-covers at a few pairs: 90% "
+          "at n = 10); and the probability that a run of the method scores above one of the "
+          "baseline (0.5: no difference), over the tasks. *Registered*: the exact two-sided "
+          "sign-flip test at alpha 0.05, Holm's step-down correction over the questions asked "
+          "here (yes / no / not resolved). *Reading*: higher or lower where that test rejects; "
+          "else equivalent where two one-sided sign-flip tests against the question's margin ±m "
+          "both reject (Holm over the questions); else inconclusive (docs/metrics.md, \"The "
+          "questions\").", "",
+          "| question | metric | n | method - baseline [sign-flip 95%] | [bootstrap 95%] | "
+          "P(method > baseline) | registered answer | reading (margin ±m) |",
+          "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for a in answers:
+        if not isinstance(a, Answer):
+            q, why = a
+            md.append(f"| {q.text} | {q.metric} | 0 | - | - | - | not asked: {why} | - |")
+            continue
+        boot = a.bootstrap
+        boot_cell = f"[{boot.low:.2f}, {boot.high:.2f}]" if math.isfinite(boot.low) else "-"
+        md.append(
+            f"| {a.question.text} ({a.method} vs {a.baseline}) | {a.question.metric} | "
+            f"{a.difference.n} | {interval_cell(a.difference)} | {boot_cell} | "
+            f"{interval_cell(a.improvement)} | {a.registered} | {a.verdict} |"
+        )
+    return md + [""]
+
+
 def borrowed_runs(sweep_dir: Path, method: str) -> list[Path]:
     """The run directories of `method`'s points in a sweep's sweep.json; raises NoUsableRuns for
     a directory that is not a sweep or a method with no run there."""
@@ -187,34 +218,7 @@ class _Report:
         ]
 
     def questions(self) -> list[str]:
-        md = ["## The questions", "",
-              "Each as the paired difference (method - baseline) over the seeds both ran, with "
-              "the number of pairs n and two intervals: the inverted sign-flip test's (95%, "
-              "equal-tailed; it covers at any n) and the percentile bootstrap's (it under-covers "
-              "at a few pairs: 90% at n = 10); and the probability that a run of the method "
-              "scores above one of the baseline (0.5: no difference), over the tasks. "
-              "*Registered*: the exact two-sided sign-flip test at alpha 0.05, Holm's step-down "
-              "correction over the questions asked here (yes / no / not resolved). *Reading*: "
-              "higher or lower where that test rejects; else equivalent where two one-sided "
-              "sign-flip tests against the "
-              "question's margin ±m both reject (Holm over the questions); else inconclusive "
-              "(docs/metrics.md, \"The questions\").", "",
-              "| question | metric | n | method - baseline [sign-flip 95%] | [bootstrap 95%] | "
-              "P(method > baseline) | registered answer | reading (margin ±m) |",
-              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-        for a in self.answers:
-            if not isinstance(a, Answer):
-                q, why = a
-                md.append(f"| {q.text} | {q.metric} | 0 | - | - | - | not asked: {why} | - |")
-                continue
-            boot = a.bootstrap
-            boot_cell = f"[{boot.low:.2f}, {boot.high:.2f}]" if math.isfinite(boot.low) else "-"
-            md.append(
-                f"| {a.question.text} ({a.method} vs {a.baseline}) | {a.question.metric} | "
-                f"{a.difference.n} | {interval_cell(a.difference)} | {boot_cell} | "
-                f"{interval_cell(a.improvement)} | {a.registered} | {a.verdict} |"
-            )
-        return md + [""]
+        return questions_table(self.answers)
 
     def figures(self) -> list[str]:
         comp, out = self.comp, self.out

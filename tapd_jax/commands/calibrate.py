@@ -186,6 +186,11 @@ def pilot_report(
     return _write(out / "design.md", md + [""] + problems_section(problems))
 
 
+def _bootstrap(d: np.ndarray) -> stats.Interval:
+    """The percentile bootstrap interval of the paired mean, as the reports print it."""
+    return stats.paired_difference(d, np.zeros(d.size), COVERAGE_RESAMPLES)
+
+
 def coverage_report(paths: list[Path], out: Path, random: Path | None, pairs: int) -> Path:
     problems: list[str] = []
     runs = _finished(paths, problems)
@@ -197,7 +202,6 @@ def coverage_report(paths: list[Path], out: Path, random: Path | None, pairs: in
             label = f"{a.method} - {a.baseline}, {a.question.metric} (n = {len(observed)})"
             shapes[f"resampled: {label}"] = power.empirical_shape(observed)
     sizes = sorted({6, pairs})  # 6: a tuning grid's seeds a point
-    bootstrap = lambda d: stats.paired_difference(d, np.zeros(d.size), COVERAGE_RESAMPLES)  # noqa: E731
     md = [
         "# Coverage of the 95% intervals of a paired mean",
         "",
@@ -215,7 +219,7 @@ def coverage_report(paths: list[Path], out: Path, random: Path | None, pairs: in
         cells = []
         for n in sizes:
             cells += [f"{power.coverage(sign_flip.interval, draw, n):.3f}",
-                      f"{power.coverage(bootstrap, draw, n):.3f}"]  # fmt: skip
+                      f"{power.coverage(_bootstrap, draw, n):.3f}"]  # fmt: skip
         md.append(f"| {name} | " + " | ".join(cells) + " |")
     return _write(out / "coverage.md", md + [""] + problems_section(problems))
 
