@@ -1,14 +1,18 @@
 import os
-import tempfile
+from pathlib import Path
 
 # Tests run on the CPU, one XLA thread pool shared with the emulator.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# One compilation cache for the whole session, in-process and in every command a test starts: the
-# end-to-end runs compile the same programs (tapd_jax/core/xla_cache.py); kept out of ~/.cache.
-os.environ.setdefault("TAPD_JAX_COMPILATION_CACHE", tempfile.mkdtemp(prefix="tapd-jax-xla-"))
+# One compilation cache for the suite, in-process and in every command a test starts (the
+# end-to-end runs compile the same programs: tapd_jax/core/xla_cache.py), kept between runs of the
+# suite in the checkout's .cache/ (ignored by git; out of ~/.cache): a clean clone starts cold, a
+# second run is warm, `rm -r .cache` makes it cold again. JAX keys every entry by the program and
+# its own version, so a changed program compiles anew.
+CACHE = Path(__file__).resolve().parent.parent / ".cache" / "xla"
+os.environ.setdefault("TAPD_JAX_COMPILATION_CACHE", str(CACHE))
 
 import pytest  # noqa: E402
-from helpers import rollout  # noqa: E402
+from helpers import rollout, sweep_of_every_method  # noqa: E402
 
 from tapd_jax.core import xla_cache  # noqa: E402
 
@@ -19,3 +23,10 @@ xla_cache.enable()
 def make_rollout():
     """The one builder of made-up rollouts: `make_rollout(T, N, obs_shape, seed=..., ...)`."""
     return rollout
+
+
+@pytest.fixture(scope="session")
+def every_method(tmp_path_factory):
+    """Every method of the registry trained once on the tiny config, for every test that reads a
+    real finished run: (sweep dir, {sweep name: run dir}) (helpers.sweep_of_every_method)."""
+    return sweep_of_every_method(tmp_path_factory.mktemp("every-method") / "sweep")

@@ -2,6 +2,7 @@
 (the continual-learning metrics' fixtures). Test files import from here, never from each other."""
 
 import csv
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -105,3 +106,24 @@ def make_run(root, name, method, seed, scores, episodes=(), **config):
     ])  # fmt: skip
     write_csv(path, "train_progress", [])
     return path
+
+
+# ---- real runs: every method of the registry on the tiny MinAtar config ----
+TINY = Path(__file__).resolve().parent / "minatar_tiny.yaml"
+
+
+def sweep_of_every_method(out: Path) -> tuple[Path, dict[str, Path]]:
+    """A sweep directory of every method bin/sweep runs by default, on the tiny config (seed 0,
+    one visit), each run trained in this process by the body of the sweep's Ray task
+    (commands.sweep_runs.run_point), then the sweep's report -> (out, {sweep name: run dir})."""
+    from tapd_jax.analysis.sweep_report import build_sweep_report
+    from tapd_jax.commands import sweep
+
+    points = sweep.parse_grid(str(TINY), sweep._parser().get_default("methods"), "0",
+                              ["num_visits=1"])  # fmt: skip
+    out.mkdir(parents=True)
+    (out / "config.yaml").write_text(TINY.read_text())
+    for point in points:
+        sweep.run_point(str(out), point.name, point.overrides)
+    build_sweep_report(out)
+    return out, {p.name.split("_s")[0]: out / "runs" / p.name for p in points}

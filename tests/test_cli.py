@@ -1,4 +1,5 @@
-"""The real commands, end to end, in subprocesses."""
+"""The commands end to end: in a subprocess where the process is what is tested (exit codes and
+streams of the real scripts, Atari), in this process on the shared tiny runs otherwise."""
 
 import csv
 import json
@@ -11,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from tapd_jax.commands import evaluate as evaluate_command
+from tapd_jax.commands import report as report_command
 from tapd_jax.commands import train as train_command
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -124,68 +126,36 @@ def test_train_then_evaluate_quick(tmp_path):
     assert kb.returncode == 2 and "this run's evaluations score active" in kb.stderr
 
 
-@pytest.mark.slow
-def test_progress_compress_then_evaluate_a_boundary(tmp_path):
-    train = _run(
-        [
-            "bin/train",
-            "--config",
-            TINY,
-            "--runs-dir",
-            str(tmp_path),
-            "--name",
-            "pc",
-            "--method",
-            "progress-compress",
-            "--minatar-source",
-            "auto",
-        ]
-    )  # Breakout and SpaceInvaders under lax.scan
-    assert train.returncode == 0, train.stderr[-3000:]
-    run = tmp_path / "pc"
+def test_progress_compress_logs_then_evaluate_a_boundary_and_report(every_method, tmp_path, capsys):
+    """The tiny P&C run (conftest's every_method: two tasks, one visit): what it logged, then
+    bin/evaluate at a mid-run boundary and bin/report over it."""
+    run = every_method[1]["progress-compress"]
     results = list(csv.DictReader((run / "results.csv").open()))
     seen = {(r["after_task"], r["visit"], r["eval_task"], r["network"]) for r in results}
-    assert seen == {
-        (a, v, e, n) for a in TASKS for v in ("0", "1") for e in TASKS for n in ("active", "kb")
-    }
-    assert len(results) == 16
+    assert seen == {(a, "0", e, n) for a in TASKS for e in TASKS for n in ("active", "kb")}
+    assert len(results) == 8
     for r in results:
         assert int(r["agent_steps"]) == 80
         if int(r["episodes"]):
             assert math.isfinite(float(r["score"])), r  # finite where an episode completed
 
     compress = list(csv.DictReader((run / "train_compress.csv").open()))
-    assert len(compress) == 4 * 5  # 4 compresses of 5 rollouts of 8 x 5 env steps
-    first, later = compress[:5], compress[5:]
+    assert len(compress) == 2 * 5  # 2 compresses of 5 rollouts of 8 x 5 env steps
+    first, second = compress[:5], compress[5:]
     assert all(float(r["ewc_on"]) == 0.0 and float(r["ewc"]) == 0.0 for r in first)
-    for i, r in enumerate(later):
-        on = i % 5 >= 2  # the phase has passed ewc_start=80 env steps from its third rollout on
+    for i, r in enumerate(second):
+        on = i >= 2  # the phase has passed ewc_start=80 env steps from its third rollout on
         assert float(r["ewc_on"]) == float(on)
         assert (float(r["ewc"]) > 0.0) == on
-    assert len(list(csv.DictReader((run / "train_fisher_estimate.csv").open()))) == 4
+    assert len(list(csv.DictReader((run / "train_fisher_estimate.csv").open()))) == 2
 
     # a mid-run boundary: the end of the first task visit: 400 + 200 + 80 (64 Fisher samples,
     # 2 rollouts) env steps.
     # bin/evaluate with the run's seed and eval steps gives exactly the in-training evaluation.
     boundary = run / "checkpoints" / "680"
     out = tmp_path / "eval.json"
-    ev, rep = _run_together(
-        [
-            "bin/evaluate",
-            "--checkpoint",
-            str(boundary),
-            "--steps",
-            "80",
-            "--games",
-            ",".join(TASKS),
-            "--network",
-            "both",
-            "--json",
-            str(out),
-        ],
-        ["bin/report", str(run), "--out", str(tmp_path / "report")],
-    )
-    assert ev.returncode == 0, ev.stderr[-3000:]
+    args = ["--checkpoint", str(boundary), "--steps", "80", "--games", ",".join(TASKS)]
+    assert evaluate_command.main([*args, "--network", "both", "--json", str(out)]) == 0
     got = {
         (r["game"], r["network"]): (r["episodes"], r["mean"])
         for r in json.loads(out.read_text())["results"]
@@ -203,7 +173,7 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
             want[k],
         )
 
-    assert rep.returncode == 0, rep.stderr[-3000:]
+    assert report_command.main([str(run), "--out", str(tmp_path / "report")]) == 0
     md = (tmp_path / "report" / "report.md").read_text()
     assert (
         "| *progress-compress* |" in md and "KB after each task visit" in md and "## Compute" in md
@@ -212,7 +182,7 @@ def test_progress_compress_then_evaluate_a_boundary(tmp_path):
         assert (tmp_path / "report" / fig).stat().st_size > 10_000
 
 
-# TAPD's variations and every method end to end: tests/test_sweep.py (one sweep of all of them)
+# TAPD's variations and every method end to end: tests/test_sweep.py (conftest's every_method)
 
 
 def _usage_error(main, args, capsys) -> str:

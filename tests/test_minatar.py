@@ -246,16 +246,25 @@ def test_reset_state_has_the_step_states_types(task):
     assert signature(state) == signature(stepped)
 
 
-def test_minatar_envs_start_without_their_rendering_imports_which_still_work_when_read():
+def test_a_training_process_starts_without_imports_it_never_uses_which_still_work_when_read():
     """minatar and gymnax import matplotlib.pyplot and seaborn for rendering (1.1 s a process
     each); a training process never renders, so they wait until read
-    (envs.rendering_imports_held_back). Both sources, in a fresh interpreter."""
+    (envs.rendering_imports_held_back). Both sources, in a fresh interpreter. The logger's
+    TensorBoard writer comes without torch (1.5 s), boto3 and google.cloud, which tensorboardX
+    imports only for other callers."""
     import subprocess
     import sys
 
     code = """
-import sys
+import pathlib, sys, tempfile
 import jax.numpy as jnp
+from tapd_jax.training.logger import RunLogger
+log = RunLogger(pathlib.Path(tempfile.mkdtemp()), {"seed": 0})
+log.episode(0, 5, "progress", "MinAtar/Breakout", 0, 1.5, 10)
+log.close()
+assert [p.name.startswith("events.out.tfevents") for p in (log.run_dir / "tb").iterdir()] == [True]
+for never in ("torch", "boto3", "google.cloud"):
+    assert never not in sys.modules, never
 from tapd_jax.envs.meta import MetaEnv
 from tapd_jax.envs.gymnax import JaxMinAtar
 env = MetaEnv("MinAtar/SpaceInvaders", 2, seed=0, sticky_action_prob=0.1)
@@ -271,6 +280,8 @@ assert plt is sys.modules["matplotlib.pyplot"] and hasattr(plt, "subplots")
 assert type(seaborn).__name__ == "module"
 import gymnax.environments.misc.pong as pong
 assert pong.plt.subplots is plt.subplots
+import torch
+assert torch.ones(2).sum().item() == 2.0  # importable after the logger's writer
 print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -14,7 +14,11 @@ from pathlib import Path
 import pytest
 from helpers import PC, make_run
 
+from tapd_jax.commands import evaluate as evaluate_command
 from tapd_jax.commands import sweep
+from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.methods import METHODS, SWEEP_METHODS, phase_env_steps
+from tapd_jax.training import checkpoint as ckpt
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
@@ -83,8 +87,6 @@ def test_a_setting_for_one_method_replaces_the_common_one_there_only():
 
 
 def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsys):
-    from tapd_jax.experiment import config as config_lib
-
     (point,) = sweep.parse_grid(
         TINY, "tapd-v1", "0", ["intrinsic_reward_norm=return_std"], paper_literal=True
     )
@@ -129,6 +131,95 @@ def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsy
     assert "some of its runs have not started" in capsys.readouterr().err
 
 
+# ---- every method end to end, in this process (the sweep's task body), and its report ----
+
+
+def _csv(path):
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def _phase_rows(run):
+    return _csv(run / "phases.csv")
+
+
+def _no_row_twice(run):
+    for log in run.glob("train_*.csv"):
+        keys = [(r["phase_index"], r["env_step"]) for r in _csv(log)]
+        assert len(keys) == len(set(keys)), log
+
+
+def _every_phase_once(run):
+    rows = _phase_rows(run)
+    assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
+    _no_row_twice(run)
+
+
+def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_method, capsys):
+    """bin/sweep's default grid holds every method of the registry (TAPD once per variation), and
+    each trains to its end on the tiny MinAtar config (one visit) and into the sweep's report."""
+    out, runs = every_method
+    assert {keys["method"] for keys in SWEEP_METHODS.values()} == set(METHODS)
+    assert sorted(runs) == sorted(v for m in METHODS.values() for v in m.sweep_variants())
+    for run in runs.values():
+        assert sweep.run_state(run)[0] == "finished", run
+        _every_phase_once(run)
+
+    # the task-agnostic phase of each variation (tiny: agnostic games Breakout and Asterix, 2 draws)
+    explore = _csv(runs["tapd-v1"] / "train_agnostic_explore.csv")
+    assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
+    assert len({(r["task"], r["visit"]) for r in explore}) == 2
+    assert all(
+        math.isfinite(float(r["intrinsic_reward"])) and float(r["feature_std"]) >= 0
+        for r in explore
+    )
+    assert len({r["visit"] for r in _csv(runs["tapd-v1"] / "train_agnostic_compress.csv")}) == 2
+    for variation, draws in (("tapd-v2", 2), ("tapd-v3", 1)):
+        explore = _csv(runs[variation] / "train_agnostic_explore.csv")
+        assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len(
+            {r["visit"] for r in explore}
+        ) == draws
+    # each task visit x each task x (active, KB)
+    assert len(_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2
+    assert len(_csv(runs["progressive-nets"] / "columns.csv")) == 2
+    fine = _csv(runs["finetune"] / "train_progress.csv")
+    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"}
+    assert {r["ewc_on"] for r in fine} == {"0.0"}
+
+    md = (out / "report" / "report.md").read_text()
+    for label in runs:
+        if label != "a2c":  # plain A2C keeps no network across tasks: no row of the table
+            assert f"| *{label}* |" in md and f"| {label} | progress |" in md, label
+    for fig in (
+        "learning_curves.png",
+        "forward_transfer.png",
+        "agnostic_phase.png",
+        "first_visit_curves.png",
+    ):
+        assert (out / "report" / fig).stat().st_size > 10_000
+    sweep_md = (out / "report" / "sweep.md").read_text()
+    assert [ln for ln in sweep_md.splitlines() if ln.startswith("## ")][0] == "## The questions"
+    assert "| finetune | Breakout | 1: after SpaceInvaders v1 |" in sweep_md
+    assert "### Forward transfer" in sweep_md and "| tapd-v1 | " in sweep_md
+
+    # their evaluations score their own networks: the KB, or the columns, or the KB and the active
+    both = ("MinAtar/Breakout", "MinAtar/SpaceInvaders")
+    for method, games, networks in (
+        ("online-ewc", both, {"kb"}),
+        ("progressive-nets", both, {"column"}),  # each task scored by its own column
+        ("finetune", both, {"kb"}),
+        ("tapd-v3", ("MinAtar/SpaceInvaders",), {"active", "kb"}),
+    ):
+        args = ["--checkpoint", str(runs[method]), "--episodes", "1", "--games", ",".join(games)]
+        assert evaluate_command.main(args) == 0, method
+        rows = [ln.split()[:2] for ln in capsys.readouterr().out.splitlines()]
+        assert sorted(tuple(r) for r in rows if r[0].startswith("MinAtar/")) == sorted(
+            (g, n) for g in games for n in networks
+        ), method
+
+
+# ---- through a real local Ray instance: a killed worker, a killed driver ----
+
 _STARTED: list[subprocess.Popen] = []
 
 
@@ -151,8 +242,6 @@ def _sweep(out, *extra, **kw):
         "--sweep-dir",
         str(out),
         "--no-progress",
-        "--num-cpus",
-        "2",
         *extra,
     ]
     proc = subprocess.Popen(
@@ -160,18 +249,6 @@ def _sweep(out, *extra, **kw):
     )
     _STARTED.append(proc)
     return proc
-
-
-def _phase_rows(run):
-    with (run / "phases.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
-def _no_row_twice(run):
-    for log in run.glob("train_*.csv"):
-        with log.open() as f:
-            keys = [(r["phase_index"], r["env_step"]) for r in csv.DictReader(f)]
-        assert len(keys) == len(set(keys)), log
 
 
 def _wait_for(predicate, timeout):
@@ -183,6 +260,13 @@ def _wait_for(predicate, timeout):
     return False
 
 
+def _kept_from_before_the_kill(run, before, from_env_step):
+    """The rows of phases.csv up to the checkpoint the run resumed from are the first attempt's own
+    (wall times and all): a run restarted from scratch would have written them anew."""
+    kept = [r for r in before if int(r["env_step"]) <= from_env_step]
+    assert kept and _phase_rows(run)[: len(kept)] == kept
+
+
 def _past_first_phase(run):
     """The run has finished its first phase and written that phase's end checkpoint, and is not
     done."""
@@ -192,144 +276,43 @@ def _past_first_phase(run):
     return state == "partial" and step >= int(_phase_rows(run)[0]["env_step"])
 
 
-def _kept_from_before_the_kill(run, before, from_env_step):
-    """The rows of phases.csv up to the checkpoint the run resumed from are the first attempt's own
-    (wall times and all): a run restarted from scratch would have written them anew."""
-    kept = [r for r in before if int(r["env_step"]) <= from_env_step]
-    assert kept and _phase_rows(run)[: len(kept)] == kept
-
-
-def _csv(path):
-    with path.open() as f:
-        return list(csv.DictReader(f))
-
-
-def _evaluate_started(run, *args):
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            str(ROOT / "bin" / "evaluate"),
-            "--checkpoint",
-            str(run),
-            "--episodes",
-            "1",
-            *args,
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    _STARTED.append(proc)
-    return proc
-
-
 @pytest.mark.slow
-def test_every_method_in_one_sweep_survives_a_killed_worker(tmp_path):
-    """Every method end to end on the tiny MinAtar config, as one sweep through a real local Ray
-    instance (two runs at a time); the worker of the P&C run is SIGKILLed after its first phase."""
+def test_a_sweep_survives_a_killed_worker(tmp_path, capsys):
+    """Two runs through a real local Ray instance, one at a time (2 CPUs, 2 a run); the worker of
+    the P&C run is SIGKILLed after its first phase: Ray runs the task again, which resumes from the
+    run's newest checkpoint, keeping the rows written before the kill. Every attempt has a worker
+    process of its own (one at a time, a reused worker would show its pid twice)."""
     out = tmp_path / "sweep"
-    grid = (
-        "--methods",
-        ",".join(sweep.SWEEP_METHODS),
-        "--seeds",
-        "0",
-        "--set",
-        "num_visits=1",
-    )
-    proc = _sweep(out, *grid)
+    grid = ("--methods", "progress-compress,finetune", "--seeds", "0", "--set", "num_visits=1")
+    proc = _sweep(out, *grid, "--num-cpus", "2", "--cpus-per-run", "2")
     victim = out / "runs" / "progress-compress_s0"
     assert _wait_for(
         lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 600
     )
-    pid = int(sweep.read_attempts(out, victim.name)[0]["pid"])
-    os.kill(pid, signal.SIGKILL)  # the Ray worker training the run
+    os.kill(int(sweep.read_attempts(out, victim.name)[0]["pid"]), signal.SIGKILL)
     before = _phase_rows(victim)
-    text, _ = proc.communicate(timeout=1200)
+    text, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, text[-3000:]
     attempts = sweep.read_attempts(out, victim.name)
-    assert [a["from_state"] for a in attempts] == ["new", "partial"] and int(
-        attempts[1]["from_env_step"]
-    ) > 0
+    assert [a["from_state"] for a in attempts] == ["new", "partial"]
+    assert int(attempts[1]["from_env_step"]) > 0
     _kept_from_before_the_kill(victim, before, int(attempts[1]["from_env_step"]))
     assert "resumed from its checkpoint" in text and "report:" in text
-    runs = {p.name.split("_s")[0]: p for p in (out / "runs").iterdir()}
-    assert len(runs) == 8
-    # each run in a worker process of its own (max_calls=1), not two workers reused for eight
-    first_pids = {sweep.read_attempts(out, r.name)[0]["pid"] for r in runs.values()}
-    assert len(first_pids) == 8
-    for run in runs.values():
+    other = sweep.read_attempts(out, "finetune_s0")
+    assert len(other) == 1 and len({a["pid"] for a in attempts + other}) == 3
+    for run in (out / "runs").iterdir():
         assert sweep.run_state(run)[0] == "finished", run
-        rows = _phase_rows(run)
-        assert [int(r["phase_index"]) for r in rows] == list(
-            range(len(rows))
-        )  # every phase exactly once
-        _no_row_twice(run)
-
-    # the task-agnostic phase of each variation (tiny: agnostic games Breakout and Asterix, 2 draws)
-    explore = _csv(runs["tapd-v1"] / "train_agnostic_explore.csv")
-    assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
-    assert len({(r["task"], r["visit"]) for r in explore}) == 2
-    assert all(
-        math.isfinite(float(r["intrinsic_reward"])) and float(r["feature_std"]) >= 0
-        for r in explore
-    )
-    assert len({r["visit"] for r in _csv(runs["tapd-v1"] / "train_agnostic_compress.csv")}) == 2
-    for variation, draws in (("tapd-v2", 2), ("tapd-v3", 1)):
-        explore = _csv(runs[variation] / "train_agnostic_explore.csv")
-        assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len(
-            {r["visit"] for r in explore}
-        ) == draws
-    assert (
-        len(_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2
-    )  # each task visit x each task x (active, KB)
-    assert len(_csv(runs["progressive-nets"] / "columns.csv")) == 2
-    fine = _csv(runs["finetune"] / "train_progress.csv")
-    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"} and {
-        r["ewc_on"] for r in fine
-    } == {"0.0"}
-
+        _every_phase_once(run)
     md = (out / "report" / "report.md").read_text()
-    for label in (
-        "tapd-v1",
-        "tapd-v2",
-        "tapd-v3",
-        "progress-compress",
-        "online-ewc",
-        "progressive-nets",
-        "finetune",
-    ):
-        assert f"| *{label}* |" in md and f"| {label} | progress |" in md
-    for fig in (
-        "learning_curves.png",
-        "forward_transfer.png",
-        "agnostic_phase.png",
-        "first_visit_curves.png",
-    ):
-        assert (out / "report" / fig).stat().st_size > 10_000
-    sweep_md = (out / "report" / "sweep.md").read_text()
-    assert [ln for ln in sweep_md.splitlines() if ln.startswith("## ")][0] == "## The questions"
-    assert "| finetune | Breakout | 1: after SpaceInvaders v1 |" in sweep_md
-    assert "### Forward transfer" in sweep_md and "| tapd-v1 | " in sweep_md
-    # their evaluations score their own networks (the four commands at once: each is mostly
-    # start-up)
-    evaluations = {
-        m: _evaluate_started(runs[m]) for m in ("online-ewc", "progressive-nets", "finetune")
-    }
-    evaluations["tapd-v3"] = _evaluate_started(runs["tapd-v3"], "--games", "MinAtar/SpaceInvaders")
-    for method, started in evaluations.items():
-        stdout, stderr = started.communicate(timeout=600)
-        assert started.returncode == 0, (method, stderr[-3000:])
-        if method != "tapd-v3":
-            assert sum(ln.startswith("MinAtar/") for ln in stdout.splitlines()) == 2
+    assert "| *progress-compress* |" in md and "| *finetune* |" in md
 
-    again = _sweep(out, *grid, "--no-report")
-    text, _ = again.communicate(timeout=120)
-    assert again.returncode == 0 and "nothing to run: all 8 runs" in text
+    # the same command again runs nothing; another grid in the same directory is refused
+    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *grid, "--no-report"]) == 0
+    assert "nothing to run: all 2 runs" in capsys.readouterr().out
     assert len(sweep.read_attempts(out, victim.name)) == 2  # no new attempt
-    changed = _sweep(out, "--methods", "progress-compress", "--seeds", "0", "--set", "num_visits=1")
-    text, _ = changed.communicate(timeout=120)
-    assert changed.returncode == 2 and "holds a different sweep" in text
+    changed = ["--methods", "progress-compress", "--seeds", "0", "--set", "num_visits=1"]
+    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *changed]) == 2
+    assert "holds a different sweep" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -338,16 +321,12 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     the worker holds right after the checkpoint at the end of the run's first phase (the
     checkpointer's fault hook), so nothing is written after it; the same command then resumes
     from that checkpoint, and the rows written before the kill are kept as they were."""
-    from tapd_jax.experiment import config as config_lib
-    from tapd_jax.experiment.methods import phase_env_steps
-    from tapd_jax.training import checkpoint as ckpt
-
     out = tmp_path / "sweep"
-    args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=2", "--no-report")
-    (point,) = sweep.parse_grid(TINY, "finetune", "0", ["num_visits=2"])
+    args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=1", "--no-report")
+    (point,) = sweep.parse_grid(TINY, "finetune", "0", ["num_visits=1"])
     first_end = phase_env_steps(config_lib.load(TINY, point.overrides))[0]
     held = {**os.environ, ckpt.HOLD: str(first_end)}
-    proc = _sweep(out, *args, start_new_session=True, env=held)
+    proc = _sweep(out, *args, "--num-cpus", "2", start_new_session=True, env=held)
     run = out / "runs" / "finetune_s0"
     assert _wait_for(lambda: sweep.run_state(run) == ("partial", first_end), 240)
     os.killpg(
@@ -357,7 +336,7 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     before = _phase_rows(run)
     assert [int(r["phase_index"]) for r in before] == [0], before
     assert sweep.run_state(run) == ("partial", first_end)
-    again = _sweep(out, *args)
+    again = _sweep(out, *args, "--num-cpus", "2")
     text, _ = again.communicate(timeout=600)
     assert again.returncode == 0, text[-3000:]
     assert sweep.run_state(run)[0] == "finished"
@@ -367,9 +346,7 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
         ("partial", first_end),
     ]
     _kept_from_before_the_kill(run, before, first_end)
-    rows = _phase_rows(run)
-    assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
-    _no_row_twice(run)
+    _every_phase_once(run)
 
 
 def test_a_snapshot_copied_back_is_a_sweep_whose_finished_runs_are_kept(tmp_path):

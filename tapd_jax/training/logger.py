@@ -7,14 +7,32 @@ import json
 import math
 import os
 import platform
+import sys
 from pathlib import Path
 from typing import Any
 
 import jax
 import yaml
-from tensorboardX import SummaryWriter
 
 from tapd_jax.experiment.runfiles import EPISODES, TRAIN_KEYS, CsvWriter, train_file
+
+# What tensorboardX imports only for other callers: torch (to accept its tensors; 1.5 s of every
+# run's start where it is installed), boto3 and google.cloud (s3:// and gs:// log directories).
+# The logger writes floats to a local directory.
+_NOT_FOR_TENSORBOARD = ("torch", "boto3", "google.cloud")
+
+
+def summary_writer(log_dir: Path):
+    """tensorboardX's SummaryWriter, imported on first use without the modules it would only
+    import for others (those already imported stay as they are)."""
+    blocked = [m for m in _NOT_FOR_TENSORBOARD if m not in sys.modules]
+    sys.modules.update(dict.fromkeys(blocked))  # None: `import m` raises ImportError
+    try:
+        from tensorboardX import SummaryWriter
+    finally:
+        for m in blocked:
+            del sys.modules[m]
+    return SummaryWriter(str(log_dir))
 
 
 class RunLogger:
@@ -27,7 +45,7 @@ class RunLogger:
         self._train: dict[str, CsvWriter] = {}  # one file per phase label: their metrics differ
         self._tb = None
         if tensorboard:
-            self._tb = SummaryWriter(str(self.run_dir / "tb"))
+            self._tb = summary_writer(self.run_dir / "tb")
             self._tb.add_text(
                 "hyperparameters", "\n".join(f"    {k}: {v}" for k, v in config.items())
             )
