@@ -1,5 +1,5 @@
-"""The commands end to end: in a subprocess where the process is what is tested (exit codes and
-streams of the real scripts, Atari), in this process on the shared tiny runs otherwise."""
+"""The commands end to end, in this process (their main()), and one real script in a subprocess
+(the scripts in bin/ end in the same main())."""
 
 import csv
 import json
@@ -16,9 +16,7 @@ from tapd_jax.commands import report as report_command
 from tapd_jax.commands import train as train_command
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = str(
-    ROOT / "tests" / "minatar_tiny.yaml"
-)  # every method end to end on MinAtar; Pong is the one Atari smoke run
+# every method end to end on MinAtar: conftest's every_method; Pong is the one Atari smoke run
 TASKS = ("MinAtar/Breakout", "MinAtar/SpaceInvaders")
 
 
@@ -37,58 +35,14 @@ def _run(args, **kw):
     )
 
 
-def _run_together(*commands):
-    """Several commands at once (each mostly process start-up on one core); their
-    CompletedProcesses."""
-    procs = [
-        subprocess.Popen(
-            [sys.executable, *args],
-            cwd=ROOT,
-            env=ENV,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for args in commands
-    ]
-    done = []
-    try:
-        for proc in procs:
-            stdout, stderr = proc.communicate(timeout=1800)
-            done.append(subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr))
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-    return done
-
-
 @pytest.mark.slow
-def test_train_then_evaluate_quick(tmp_path):
-    train = _run(
-        [
-            "bin/train",
-            "--config",
-            "configs/quick.yaml",
-            "--runs-dir",
-            str(tmp_path),
-            "--name",
-            "q",
-            "--method",
-            "a2c",
-            "--tasks",
-            "Pong,BeamRider",
-            "--num-visits",
-            "1",
-            "--num-env-steps-progress",
-            "1000",
-            "--checkpoint-every",
-            "600",
-            "--log-every",
-            "1",
-        ]
-    )
-    assert train.returncode == 0, train.stderr[-3000:]
+def test_train_then_evaluate_quick(tmp_path, capsys):
+    """The Atari smoke run: plain A2C on Pong and BeamRider, then bin/evaluate three ways."""
+    args = ["--config", "configs/quick.yaml", "--runs-dir", str(tmp_path), "--name", "q"]
+    args += ["--method", "a2c", "--tasks", "Pong,BeamRider", "--num-visits", "1", "--no-progress"]
+    args += ["--num-env-steps-progress", "1000", "--checkpoint-every", "600", "--log-every", "1"]
+    assert train_command.main(args) == 0
+    capsys.readouterr()
     run = tmp_path / "q"
     assert (run / "config.yaml").exists() and any((run / "tb").iterdir())
     rows = list(csv.DictReader((run / "train_progress.csv").open()))
@@ -99,31 +53,17 @@ def test_train_then_evaluate_quick(tmp_path):
     # the second progress phase's end at 2000, rotating until its evaluation, rotated 600 out
     assert steps == [1000, 1200, 1800, 2000]
 
-    ev, mid, kb = _run_together(
-        ["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--games", "Pong"],
-        [
-            "bin/evaluate",
-            "--checkpoint",
-            str(run / "checkpoints" / "1000"),
-            "--episodes",
-            "1",
-            "--games",
-            "Pong",
-            "--network",
-            "both",
-            "--sample",
-        ],
-        ["bin/evaluate", "--checkpoint", str(run), "--episodes", "1", "--network", "kb"],
-    )
-    assert ev.returncode == 0, ev.stderr[-3000:]
-    line = next(ln for ln in ev.stdout.splitlines() if ln.startswith("Pong"))
-    score = float(line.split()[2])
-    assert -21 <= score <= 21
-    assert mid.returncode == 0, mid.stderr[-3000:]
-    assert (
-        sum(ln.startswith("Pong") for ln in mid.stdout.splitlines()) == 1
-    )  # plain A2C trains no KB
-    assert kb.returncode == 2 and "this run's evaluations score active" in kb.stderr
+    ev = ["--checkpoint", str(run), "--episodes", "1", "--games", "Pong"]
+    assert evaluate_command.main(ev) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("Pong"))
+    game, network, episodes, mean = line.split()[:4]
+    assert (network, episodes) == ("active", "1") and -21 <= float(mean) <= 21
+    mid = ["--checkpoint", str(run / "checkpoints" / "1000"), "--episodes", "1", "--games", "Pong"]
+    assert evaluate_command.main([*mid, "--network", "both", "--sample"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert sum(ln.startswith("Pong") for ln in printed) == 1  # plain A2C trains no KB
+    kb = ["--checkpoint", str(run), "--episodes", "1", "--network", "kb"]
+    assert "this run's evaluations score active" in _usage_error(evaluate_command.main, kb, capsys)
 
 
 def test_progress_compress_logs_then_evaluate_a_boundary_and_report(every_method, tmp_path, capsys):

@@ -255,11 +255,11 @@ def test_an_env_snapshot_survives_a_checkpoint(tmp_path):
 
 # ---- end to end: a run killed inside a phase and resumed prints the same results ----
 
-# Progressive Nets' one column on Breakout, then its evaluation: the chunk program is the one the
-# progress_column case above compiled (the same config), so the compilation cache holds it
+# P&C on Breakout alone, under lax.scan end to end: progress, compress, Fisher and evaluation in
+# fused chunks, on the env snapshot of a checkpoint inside the progress phase
 ARGS = [
-    *("--config", TINY, "--method", "progressive-nets", "--tasks", TASK, "--num-visits", "1"),
-    *("--minatar-source", "auto", "--log-every", "4", "--num-env-steps-progress", "2000"),
+    *("--config", TINY, "--method", "progress-compress", "--tasks", TASK, "--num-visits", "1"),
+    *("--minatar-source", "auto", "--log-every", "4", "--num-env-steps-progress", "1200"),
     *("--checkpoint-every", "400", "--no-progress"),
 ]
 

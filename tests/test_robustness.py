@@ -106,7 +106,7 @@ def _newest_checkpoint(run: Path) -> int:
     ],
     ids=["2-moments", "3-moments"],
 )
-def test_sigkill_at_random_moments_then_resume(tmp_path, windows):
+def test_sigkill_at_random_moments_then_resume(tmp_path, windows, capsys):
     # Kill moments are placed by the run's progress (its newest checkpoint), not by wall-clock time,
     # so that a faster or slower machine cannot finish the run before the kills: a kill at a
     # random point of each window of the schedule, a random delay after each (mid-update,
@@ -144,24 +144,8 @@ def test_sigkill_at_random_moments_then_resume(tmp_path, windows):
     assert proc.returncode == 0, err[-3000:]
     assert kills == len(targets) + 1
     assert_ran_exactly_once(run, CFG)
-    ev = subprocess.run(
-        [
-            sys.executable,
-            "bin/evaluate",
-            "--checkpoint",
-            str(run),
-            "--episodes",
-            "1",
-            "--games",
-            "MinAtar/Breakout",
-        ],
-        cwd=ROOT,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert ev.returncode == 0, ev.stderr
+    ev = ["--checkpoint", str(run), "--episodes", "1", "--games", "MinAtar/Breakout"]
+    assert evaluate_command.main(ev) == 0
 
 
 @pytest.mark.slow
