@@ -12,7 +12,7 @@ CACHE = Path(__file__).resolve().parent.parent / ".cache" / "xla"
 os.environ.setdefault("TAPD_JAX_COMPILATION_CACHE", str(CACHE))
 
 import pytest  # noqa: E402
-from helpers import rollout, sweep_of_every_method  # noqa: E402
+from helpers import rollout  # noqa: E402
 
 from tapd_jax.core import xla_cache  # noqa: E402
 
@@ -23,10 +23,3 @@ xla_cache.enable()
 def make_rollout():
     """The one builder of made-up rollouts: `make_rollout(T, N, obs_shape, seed=..., ...)`."""
     return rollout
-
-
-@pytest.fixture(scope="session")
-def every_method(tmp_path_factory):
-    """Every method of the registry trained once on the tiny config, for every test that reads a
-    real finished run: (sweep dir, {sweep name: run dir}) (helpers.sweep_of_every_method)."""
-    return sweep_of_every_method(tmp_path_factory.mktemp("every-method") / "sweep")

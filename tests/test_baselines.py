@@ -83,7 +83,7 @@ def test_gradients_reach_only_the_current_column(three_columns):
         logits, value, _ = progressive_forward(modules, all_params, obs)
         return jnp.sum(logits) + jnp.sum(value)
 
-    grads = jax.grad(out)([c.params for c in cols])
+    grads = jax.jit(jax.grad(out))([c.params for c in cols])  # one program: op by op is slower
     for k in (0, 1):
         assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree.leaves(grads[k]))
     adaptor = grads[2]["params"]["lat0_value"]["kernel"]

@@ -2,8 +2,6 @@
 (the scripts in bin/ end in the same main())."""
 
 import csv
-import json
-import math
 import os
 import subprocess
 import sys
@@ -12,11 +10,10 @@ from pathlib import Path
 import pytest
 
 from tapd_jax.commands import evaluate as evaluate_command
-from tapd_jax.commands import report as report_command
 from tapd_jax.commands import train as train_command
 
 ROOT = Path(__file__).resolve().parent.parent
-# every method end to end on MinAtar: conftest's every_method; Pong is the one Atari smoke run
+# every method end to end on MinAtar: tests/test_every_method.py; Pong is the one Atari smoke run
 TASKS = ("MinAtar/Breakout", "MinAtar/SpaceInvaders")
 
 
@@ -66,63 +63,7 @@ def test_train_then_evaluate_quick(tmp_path, capsys):
     assert "this run's evaluations score active" in _usage_error(evaluate_command.main, kb, capsys)
 
 
-def test_progress_compress_logs_then_evaluate_a_boundary_and_report(every_method, tmp_path, capsys):
-    """The tiny P&C run (conftest's every_method: two tasks, one visit): what it logged, then
-    bin/evaluate at a mid-run boundary and bin/report over it."""
-    run = every_method[1]["progress-compress"]
-    results = list(csv.DictReader((run / "results.csv").open()))
-    seen = {(r["after_task"], r["visit"], r["eval_task"], r["network"]) for r in results}
-    assert seen == {(a, "0", e, n) for a in TASKS for e in TASKS for n in ("active", "kb")}
-    assert len(results) == 8
-    for r in results:
-        assert int(r["agent_steps"]) == 80
-        if int(r["episodes"]):
-            assert math.isfinite(float(r["score"])), r  # finite where an episode completed
-
-    compress = list(csv.DictReader((run / "train_compress.csv").open()))
-    assert len(compress) == 2 * 5  # 2 compresses of 5 rollouts of 8 x 5 env steps
-    first, second = compress[:5], compress[5:]
-    assert all(float(r["ewc_on"]) == 0.0 and float(r["ewc"]) == 0.0 for r in first)
-    for i, r in enumerate(second):
-        on = i >= 2  # the phase has passed ewc_start=80 env steps from its third rollout on
-        assert float(r["ewc_on"]) == float(on)
-        assert (float(r["ewc"]) > 0.0) == on
-    assert len(list(csv.DictReader((run / "train_fisher_estimate.csv").open()))) == 2
-
-    # a mid-run boundary: the end of the first task visit: 400 + 200 + 80 (64 Fisher samples,
-    # 2 rollouts) env steps.
-    # bin/evaluate with the run's seed and eval steps gives exactly the in-training evaluation.
-    boundary = run / "checkpoints" / "680"
-    out = tmp_path / "eval.json"
-    args = ["--checkpoint", str(boundary), "--steps", "80", "--games", ",".join(TASKS)]
-    assert evaluate_command.main([*args, "--network", "both", "--json", str(out)]) == 0
-    got = {
-        (r["game"], r["network"]): (r["episodes"], r["mean"])
-        for r in json.loads(out.read_text())["results"]
-    }
-    want = {
-        (r["eval_task"], r["network"]): (int(r["episodes"]), float(r["score"]))
-        for r in results
-        if r["phase_index"] == "3"
-    }
-    assert got.keys() == want.keys()
-    for k in want:
-        assert got[k][0] == want[k][0] and (got[k][1] == want[k][1] or math.isnan(want[k][1])), (
-            k,
-            got[k],
-            want[k],
-        )
-
-    assert report_command.main([str(run), "--out", str(tmp_path / "report")]) == 0
-    md = (tmp_path / "report" / "report.md").read_text()
-    assert (
-        "| *progress-compress* |" in md and "KB after each task visit" in md and "## Compute" in md
-    )
-    for fig in ("learning_curves.png", "forward_transfer.png"):
-        assert (tmp_path / "report" / fig).stat().st_size > 10_000
-
-
-# TAPD's variations and every method end to end: tests/test_sweep.py (conftest's every_method)
+# every method end to end, and P&C's boundary evaluation and report: tests/test_every_method.py
 
 
 def _usage_error(main, args, capsys) -> str:

@@ -94,12 +94,13 @@ def test_mlp_column_for_vector_obs():
 
 def test_forward_model_gives_288_features():
     model = ForwardModel(4)
-    params = model.init(jax.random.PRNGKey(0), _obs(1), jnp.zeros((1,), jnp.int32))
-    phi, pred = model.apply(params, _obs(), jnp.array([0, 1, 3]))
+    apply = jax.jit(model.apply)  # one program (op by op, the convolutions compile 3x slower)
+    params = jax.jit(model.init)(jax.random.PRNGKey(0), _obs(1), jnp.zeros((1,), jnp.int32))
+    phi, pred = apply(params, _obs(), jnp.array([0, 1, 3]))
     chex.assert_shape([phi, pred], [(3, FEATURES), (3, FEATURES)])
     assert FEATURES == 288
     # the prediction depends on the action
-    _, pred2 = model.apply(params, _obs(), jnp.array([1, 1, 3]))
+    _, pred2 = apply(params, _obs(), jnp.array([1, 1, 3]))
     assert not np.allclose(pred[0], pred2[0]) and np.allclose(pred[1:], pred2[1:])
 
 

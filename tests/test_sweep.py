@@ -3,7 +3,6 @@ of the driver, and the same command given again)."""
 
 import csv
 import json
-import math
 import os
 import signal
 import subprocess
@@ -14,10 +13,9 @@ from pathlib import Path
 import pytest
 from helpers import PC, make_run
 
-from tapd_jax.commands import evaluate as evaluate_command
 from tapd_jax.commands import sweep
 from tapd_jax.experiment import config as config_lib
-from tapd_jax.experiment.methods import METHODS, SWEEP_METHODS, phase_env_steps
+from tapd_jax.experiment.methods import phase_env_steps
 from tapd_jax.training import checkpoint as ckpt
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -131,7 +129,7 @@ def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsy
     assert "some of its runs have not started" in capsys.readouterr().err
 
 
-# ---- every method end to end, in this process (the sweep's task body), and its report ----
+# ---- what the runs of a sweep wrote ----
 
 
 def _csv(path):
@@ -153,69 +151,6 @@ def _every_phase_once(run):
     rows = _phase_rows(run)
     assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
     _no_row_twice(run)
-
-
-def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_method, capsys):
-    """bin/sweep's default grid holds every method of the registry (TAPD once per variation), and
-    each trains to its end on the tiny MinAtar config (one visit) and into the sweep's report."""
-    out, runs = every_method
-    assert {keys["method"] for keys in SWEEP_METHODS.values()} == set(METHODS)
-    assert sorted(runs) == sorted(v for m in METHODS.values() for v in m.sweep_variants())
-    for run in runs.values():
-        assert sweep.run_state(run)[0] == "finished", run
-        _every_phase_once(run)
-
-    # the task-agnostic phase of each variation (tiny: agnostic games Breakout and Asterix, 2 draws)
-    explore = _csv(runs["tapd-v1"] / "train_agnostic_explore.csv")
-    assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
-    assert len({(r["task"], r["visit"]) for r in explore}) == 2
-    assert all(
-        math.isfinite(float(r["intrinsic_reward"])) and float(r["feature_std"]) >= 0
-        for r in explore
-    )
-    assert len({r["visit"] for r in _csv(runs["tapd-v1"] / "train_agnostic_compress.csv")}) == 2
-    for variation, draws in (("tapd-v2", 2), ("tapd-v3", 1)):
-        explore = _csv(runs[variation] / "train_agnostic_explore.csv")
-        assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len(
-            {r["visit"] for r in explore}
-        ) == draws
-    # each task visit x each task x (active, KB)
-    assert len(_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2
-    assert len(_csv(runs["progressive-nets"] / "columns.csv")) == 2
-    fine = _csv(runs["finetune"] / "train_progress.csv")
-    assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"}
-    assert {r["ewc_on"] for r in fine} == {"0.0"}
-
-    md = (out / "report" / "report.md").read_text()
-    for label in runs:
-        if label != "a2c":  # plain A2C keeps no network across tasks: no row of the table
-            assert f"| *{label}* |" in md and f"| {label} | progress |" in md, label
-    for fig in (
-        "learning_curves.png",
-        "forward_transfer.png",
-        "agnostic_phase.png",
-        "first_visit_curves.png",
-    ):
-        assert (out / "report" / fig).stat().st_size > 10_000
-    sweep_md = (out / "report" / "sweep.md").read_text()
-    assert [ln for ln in sweep_md.splitlines() if ln.startswith("## ")][0] == "## The questions"
-    assert "| finetune | Breakout | 1: after SpaceInvaders v1 |" in sweep_md
-    assert "### Forward transfer" in sweep_md and "| tapd-v1 | " in sweep_md
-
-    # their evaluations score their own networks: the KB, or the columns, or the KB and the active
-    both = ("MinAtar/Breakout", "MinAtar/SpaceInvaders")
-    for method, games, networks in (
-        ("online-ewc", both, {"kb"}),
-        ("progressive-nets", both, {"column"}),  # each task scored by its own column
-        ("finetune", both, {"kb"}),
-        ("tapd-v3", ("MinAtar/SpaceInvaders",), {"active", "kb"}),
-    ):
-        args = ["--checkpoint", str(runs[method]), "--episodes", "1", "--games", ",".join(games)]
-        assert evaluate_command.main(args) == 0, method
-        rows = [ln.split()[:2] for ln in capsys.readouterr().out.splitlines()]
-        assert sorted(tuple(r) for r in rows if r[0].startswith("MinAtar/")) == sorted(
-            (g, n) for g in games for n in networks
-        ), method
 
 
 # ---- through a real local Ray instance: a killed worker, a killed driver ----
