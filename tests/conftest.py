@@ -23,3 +23,10 @@ xla_cache.enable()
 def make_rollout():
     """The one builder of made-up rollouts: `make_rollout(T, N, obs_shape, seed=..., ...)`."""
     return rollout
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files with end-to-end (`slow`) tests first: the two processes take whole files in this
+    order as they come free, so the longest go first and neither waits alone at the end."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)  # stable: each file's order kept

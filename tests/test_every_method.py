@@ -36,6 +36,7 @@ def _every_phase_once(run):
         assert len(keys) == len(set(keys)), log
 
 
+@pytest.mark.slow
 def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_method, capsys):
     """bin/sweep's default grid holds every method of the registry (TAPD once per variation), and
     each trains to its end on the tiny MinAtar config (one visit) and into the sweep's report."""
@@ -99,6 +100,7 @@ def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_meth
         ), method
 
 
+@pytest.mark.slow
 def test_progress_compress_logs_then_evaluate_a_boundary_and_report(every_method, tmp_path, capsys):
     """The tiny P&C run (conftest's every_method: two tasks, one visit): what it logged, then
     bin/evaluate at a mid-run boundary and bin/report over it."""

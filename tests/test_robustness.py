@@ -23,8 +23,8 @@ from tapd_jax.experiment.methods import phase_env_steps, schedule
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
 
-# Two MinAtar tasks, one visit: progress 2000, compress 800, Fisher 64 samples (2 rollouts),
-# evaluate; a checkpoint every 400 env steps (10 rollouts of 8 x 5).
+# Two MinAtar tasks, one visit: progress 1200, compress 400, Fisher 64 samples (2 rollouts),
+# evaluate; a checkpoint every 200 env steps (5 rollouts of 8 x 5).
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
 RUN_ARGS = [
     "--config",
@@ -34,20 +34,20 @@ RUN_ARGS = [
     "--num-visits",
     "1",
     "--num-env-steps-progress",
-    "2000",
+    "1200",
     "--num-env-steps-compress",
-    "800",
-    "--checkpoint-every",
     "400",
+    "--checkpoint-every",
+    "200",
 ]
 CFG = load(
     TINY,
     {
         "method": "progress-compress",
         "num_visits": 1,
-        "num_env_steps_progress": 2000,
-        "num_env_steps_compress": 800,
-        "checkpoint_every": 400,
+        "num_env_steps_progress": 1200,
+        "num_env_steps_compress": 400,
+        "checkpoint_every": 200,
     },
 )
 
