@@ -26,7 +26,9 @@ def make_rollout():
 
 
 def pytest_collection_modifyitems(config, items):
-    """The files with end-to-end (`slow`) tests first: the two processes take whole files in this
-    order as they come free, so the longest go first and neither waits alone at the end."""
+    """The order the two processes take whole files in, as they come free: first the file that
+    trains every method's tiny runs (the programs it compiles fill the cache that the end-to-end
+    commands of later files read), then the other files with end-to-end (`slow`) tests, then the
+    rest, each file's tests in their order."""
     slow = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.path not in slow)  # stable: each file's order kept
+    items.sort(key=lambda item: (item.path.name != "test_every_method.py", item.path not in slow))
