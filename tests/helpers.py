@@ -1,5 +1,6 @@
-"""What several test files share: made-up rollouts, and made-up finished runs with their CSVs
-(the continual-learning metrics' fixtures). Test files import from here, never from each other."""
+"""What several test files share: made-up rollouts; made-up finished runs with their CSVs (the
+continual-learning metrics' fixtures); every method's real tiny runs; reading what runs wrote. Test
+files import from here, never from each other."""
 
 import csv
 from pathlib import Path
@@ -74,6 +75,20 @@ def write_csv(path, name, rows):
         w = csv.DictWriter(f, list(rows[0]) if rows else ["phase_index"])
         w.writeheader()
         w.writerows(rows)
+
+
+def read_csv(path) -> list[dict[str, str]]:
+    with Path(path).open() as f:
+        return list(csv.DictReader(f))
+
+
+def assert_every_phase_once(run) -> None:
+    """phases.csv holds each phase of the schedule once, in order, and no train log a row twice."""
+    rows = read_csv(run / "phases.csv")
+    assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
+    for log in run.glob("train_*.csv"):
+        keys = [(r["phase_index"], r["env_step"]) for r in read_csv(log)]
+        assert len(keys) == len(set(keys)), log
 
 
 def make_run(root, name, method, seed, scores, episodes=(), **config):

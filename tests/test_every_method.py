@@ -2,12 +2,11 @@
 this process, by the body of the sweep's Ray task: what each run wrote, the sweep's report, and
 bin/evaluate and bin/report over the runs."""
 
-import csv
 import json
 import math
 
 import pytest
-from helpers import sweep_of_every_method
+from helpers import assert_every_phase_once, read_csv, sweep_of_every_method
 
 from tapd_jax.commands import evaluate as evaluate_command
 from tapd_jax.commands import report as report_command
@@ -23,19 +22,6 @@ def every_method(tmp_path_factory):
     return sweep_of_every_method(tmp_path_factory.mktemp("every-method") / "sweep")
 
 
-def _csv(path):
-    with path.open() as f:
-        return list(csv.DictReader(f))
-
-
-def _every_phase_once(run):
-    rows = _csv(run / "phases.csv")
-    assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
-    for log in run.glob("train_*.csv"):
-        keys = [(r["phase_index"], r["env_step"]) for r in _csv(log)]
-        assert len(keys) == len(set(keys)), log
-
-
 @pytest.mark.slow
 def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_method, capsys):
     """bin/sweep's default grid holds every method of the registry (TAPD once per variation), and
@@ -45,26 +31,26 @@ def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_meth
     assert sorted(runs) == sorted(v for m in METHODS.values() for v in m.sweep_variants())
     for run in runs.values():
         assert sweep.run_state(run)[0] == "finished", run
-        _every_phase_once(run)
+        assert_every_phase_once(run)
 
     # the task-agnostic phase of each variation (tiny: agnostic games Breakout and Asterix, 2 draws)
-    explore = _csv(runs["tapd-v1"] / "train_agnostic_explore.csv")
+    explore = read_csv(runs["tapd-v1"] / "train_agnostic_explore.csv")
     assert {r["task"] for r in explore} <= {"MinAtar/Breakout", "MinAtar/Asterix"}
     assert len({(r["task"], r["visit"]) for r in explore}) == 2
     assert all(
         math.isfinite(float(r["intrinsic_reward"])) and float(r["feature_std"]) >= 0
         for r in explore
     )
-    assert len({r["visit"] for r in _csv(runs["tapd-v1"] / "train_agnostic_compress.csv")}) == 2
+    assert len({r["visit"] for r in read_csv(runs["tapd-v1"] / "train_agnostic_compress.csv")}) == 2
     for variation, draws in (("tapd-v2", 2), ("tapd-v3", 1)):
-        explore = _csv(runs[variation] / "train_agnostic_explore.csv")
+        explore = read_csv(runs[variation] / "train_agnostic_explore.csv")
         assert {r["task"] for r in explore} == {"MinAtar/Breakout"} and len(
             {r["visit"] for r in explore}
         ) == draws
     # each task visit x each task x (active, KB)
-    assert len(_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2
-    assert len(_csv(runs["progressive-nets"] / "columns.csv")) == 2
-    fine = _csv(runs["finetune"] / "train_progress.csv")
+    assert len(read_csv(runs["tapd-v1"] / "results.csv")) == 2 * 2 * 2
+    assert len(read_csv(runs["progressive-nets"] / "columns.csv")) == 2
+    fine = read_csv(runs["finetune"] / "train_progress.csv")
     assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"}
     assert {r["ewc_on"] for r in fine} == {"0.0"}
 
@@ -105,7 +91,7 @@ def test_progress_compress_logs_then_evaluate_a_boundary_and_report(every_method
     """The tiny P&C run (conftest's every_method: two tasks, one visit): what it logged, then
     bin/evaluate at a mid-run boundary and bin/report over it."""
     run = every_method[1]["progress-compress"]
-    results = list(csv.DictReader((run / "results.csv").open()))
+    results = read_csv(run / "results.csv")
     seen = {(r["after_task"], r["visit"], r["eval_task"], r["network"]) for r in results}
     assert seen == {(a, "0", e, n) for a in TASKS for e in TASKS for n in ("active", "kb")}
     assert len(results) == 8
@@ -114,7 +100,7 @@ def test_progress_compress_logs_then_evaluate_a_boundary_and_report(every_method
         if int(r["episodes"]):
             assert math.isfinite(float(r["score"])), r  # finite where an episode completed
 
-    compress = list(csv.DictReader((run / "train_compress.csv").open()))
+    compress = read_csv(run / "train_compress.csv")
     assert len(compress) == 2 * 5  # 2 compresses of 5 rollouts of 8 x 5 env steps
     first, second = compress[:5], compress[5:]
     assert all(float(r["ewc_on"]) == 0.0 and float(r["ewc"]) == 0.0 for r in first)
@@ -122,7 +108,7 @@ def test_progress_compress_logs_then_evaluate_a_boundary_and_report(every_method
         on = i >= 2  # the phase has passed ewc_start=80 env steps from its third rollout on
         assert float(r["ewc_on"]) == float(on)
         assert (float(r["ewc"]) > 0.0) == on
-    assert len(list(csv.DictReader((run / "train_fisher_estimate.csv").open()))) == 2
+    assert len(read_csv(run / "train_fisher_estimate.csv")) == 2
 
     # a mid-run boundary: the end of the first task visit: 400 + 200 + 80 (64 Fisher samples,
     # 2 rollouts) env steps.

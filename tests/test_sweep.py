@@ -1,7 +1,6 @@
 """bin/sweep: the grid's checks, and sweeps through a real local Ray instance (a kill of a worker,
 of the driver, and the same command given again)."""
 
-import csv
 import json
 import os
 import signal
@@ -11,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import PC, make_run
+from helpers import PC, assert_every_phase_once, make_run, read_csv
 
 from tapd_jax.commands import sweep
 from tapd_jax.experiment import config as config_lib
@@ -129,28 +128,8 @@ def test_paper_literal_points_and_a_rerun_under_changed_defaults(tmp_path, capsy
     assert "some of its runs have not started" in capsys.readouterr().err
 
 
-# ---- what the runs of a sweep wrote ----
-
-
-def _csv(path):
-    with path.open() as f:
-        return list(csv.DictReader(f))
-
-
 def _phase_rows(run):
-    return _csv(run / "phases.csv")
-
-
-def _no_row_twice(run):
-    for log in run.glob("train_*.csv"):
-        keys = [(r["phase_index"], r["env_step"]) for r in _csv(log)]
-        assert len(keys) == len(set(keys)), log
-
-
-def _every_phase_once(run):
-    rows = _phase_rows(run)
-    assert [int(r["phase_index"]) for r in rows] == list(range(len(rows)))
-    _no_row_twice(run)
+    return read_csv(run / "phases.csv")
 
 
 # ---- through a real local Ray instance: a killed worker, a killed driver ----
@@ -177,6 +156,8 @@ def _sweep(out, *extra, **kw):
         "--sweep-dir",
         str(out),
         "--no-progress",
+        "--num-cpus",
+        "2",
         *extra,
     ]
     proc = subprocess.Popen(
@@ -219,7 +200,7 @@ def test_a_sweep_survives_a_killed_worker(tmp_path, capsys):
     process of its own (one at a time, a reused worker would show its pid twice)."""
     out = tmp_path / "sweep"
     grid = ("--methods", "progress-compress,finetune", "--seeds", "0", "--set", "num_visits=1")
-    proc = _sweep(out, *grid, "--num-cpus", "2", "--cpus-per-run", "2")
+    proc = _sweep(out, *grid, "--cpus-per-run", "2")
     victim = out / "runs" / "progress-compress_s0"
     assert _wait_for(
         lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 600
@@ -237,7 +218,7 @@ def test_a_sweep_survives_a_killed_worker(tmp_path, capsys):
     assert len(other) == 1 and len({a["pid"] for a in attempts + other}) == 3
     for run in (out / "runs").iterdir():
         assert sweep.run_state(run)[0] == "finished", run
-        _every_phase_once(run)
+        assert_every_phase_once(run)
     md = (out / "report" / "report.md").read_text()
     assert "| *progress-compress* |" in md and "| *finetune* |" in md
 
@@ -261,7 +242,7 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     (point,) = sweep.parse_grid(TINY, "finetune", "0", ["num_visits=1"])
     first_end = phase_env_steps(config_lib.load(TINY, point.overrides))[0]
     held = {**os.environ, ckpt.HOLD: str(first_end)}
-    proc = _sweep(out, *args, "--num-cpus", "2", start_new_session=True, env=held)
+    proc = _sweep(out, *args, start_new_session=True, env=held)
     run = out / "runs" / "finetune_s0"
     assert _wait_for(lambda: sweep.run_state(run) == ("partial", first_end), 240)
     os.killpg(
@@ -271,7 +252,7 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     before = _phase_rows(run)
     assert [int(r["phase_index"]) for r in before] == [0], before
     assert sweep.run_state(run) == ("partial", first_end)
-    again = _sweep(out, *args, "--num-cpus", "2")
+    again = _sweep(out, *args)
     text, _ = again.communicate(timeout=600)
     assert again.returncode == 0, text[-3000:]
     assert sweep.run_state(run)[0] == "finished"
@@ -281,7 +262,7 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
         ("partial", first_end),
     ]
     _kept_from_before_the_kill(run, before, first_end)
-    _every_phase_once(run)
+    assert_every_phase_once(run)
 
 
 def test_a_snapshot_copied_back_is_a_sweep_whose_finished_runs_are_kept(tmp_path):
