@@ -25,10 +25,30 @@ def make_rollout():
     return rollout
 
 
+# The files the two processes take first, in turn (pyproject's addopts keep this order:
+# --no-loadscope-reorder): the file that trains every method's tiny runs in-process, whose compiled
+# programs the later files' commands read from the cache, beside the fused (gymnax) programs,
+# which share nothing with it; then the files whose commands read the first file's programs, and
+# the other files with end-to-end tests. The rest follow in their order.
+FIRST = (
+    "test_every_method.py",
+    "test_fused.py",
+    "test_robustness.py",
+    "test_learning.py",
+    "test_sweep.py",
+    "test_minatar.py",
+    "test_cli.py",
+    "test_bench.py",
+)
+
+
 def pytest_collection_modifyitems(config, items):
-    """The order the two processes take whole files in, as they come free: first the file that
-    trains every method's tiny runs (the programs it compiles fill the cache that the end-to-end
-    commands of later files read), then the other files with end-to-end (`slow`) tests, then the
-    rest, each file's tests in their order."""
+    """Whole files in FIRST's order, then the other files with `slow` tests, then the rest, each
+    file's tests in their order."""
     slow = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: (item.path.name != "test_every_method.py", item.path not in slow))
+
+    def rank(item):
+        name = item.path.name
+        return (FIRST.index(name) if name in FIRST else len(FIRST), item.path not in slow)
+
+    items.sort(key=rank)

@@ -283,12 +283,13 @@ def _finished(proc) -> str:
 
 @pytest.mark.slow
 def test_a_run_killed_inside_a_phase_and_resumed_gives_the_uninterrupted_results(tmp_path):
-    whole = _train([*ARGS, "--runs-dir", str(tmp_path), "--name", "whole"])
+    # one command at a time: the first compiles the programs, the later ones read them from the
+    # compilation cache (two at once each compiled them, on the cores the other tests use)
+    _finished(_train([*ARGS, "--runs-dir", str(tmp_path), "--name", "whole"]))
     # held right after its checkpoint at 800 env steps, inside the progress phase, then killed
     killed = _train(
         [*ARGS, "--runs-dir", str(tmp_path), "--name", "killed"], **{ckpt_lib.HOLD: "800"}
     )
-    _finished(whole)
     held = tmp_path / "killed" / "checkpoints" / "800"
     deadline = time.time() + 300
     while not (held / "meta").is_dir() and killed.poll() is None and time.time() < deadline:

@@ -238,7 +238,10 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     checkpointer's fault hook), so nothing is written after it; the same command then resumes
     from that checkpoint, and the rows written before the kill are kept as they were."""
     out = tmp_path / "sweep"
-    args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=1", "--no-report")
+    # --cpus-per-run 2: the worker's XLA keeps its thread pool, so it compiles the programs the
+    # every-method file compiled and reads them from the cache (XLA's flags key its entries)
+    args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=1", "--no-report",
+            "--cpus-per-run", "2")  # fmt: skip
     (point,) = sweep.parse_grid(TINY, "finetune", "0", ["num_visits=1"])
     first_end = phase_env_steps(config_lib.load(TINY, point.overrides))[0]
     held = {**os.environ, ckpt.HOLD: str(first_end)}
@@ -284,3 +287,14 @@ def test_a_snapshot_copied_back_is_a_sweep_whose_finished_runs_are_kept(tmp_path
     (cut / "phases.csv").write_text("\n".join(rows[:-1]) + "\n")  # its last phase not done
     assert run_state(cut) == ("new", 0)
     assert run_state(tmp_path / "nothing") == ("new", 0)
+
+
+def test_a_worker_of_one_core_runs_xla_single_threaded(monkeypatch):
+    """A run given one core gets XLA's matmuls on one thread (no contention with the run on the
+    other core), added to the flags the driver has; a run given more keeps XLA's thread pool."""
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nowhere")
+    one = sweep._worker_env(sweep._parser().parse_args(["--cpus-per-run", "1"]))
+    assert one["XLA_FLAGS"] == "--xla_dump_to=/nowhere --xla_cpu_multi_thread_eigen=false"
+    two = sweep._worker_env(sweep._parser().parse_args(["--cpus-per-run", "2"]))
+    assert "XLA_FLAGS" not in two
+    assert str(ROOT) in two["PYTHONPATH"].split(os.pathsep)

@@ -101,7 +101,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _worker_env(args) -> dict[str, str]:
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])  # the folder that holds the tapd_jax package
     env = {"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
     # one core's worth: XLA's matmuls single-threaded (as fast per core, and no contention between
     # the runs sharing the cores)
