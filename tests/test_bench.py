@@ -4,9 +4,11 @@ import json
 
 import numpy as np
 import pytest
+from helpers import TINY
 
+from tapd_jax.bench import bench_setup, measure
 from tapd_jax.commands import bench
-from tapd_jax.tools import bench_setup, measure
+from tapd_jax.experiment.config import Config
 
 
 def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
@@ -18,8 +20,8 @@ def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
     assert (
         bench.main(
             [
-                "--game",
-                "MinAtar/Breakout",
+                "--config",  # its first task, MinAtar/Breakout, at its 8 envs x 5 steps
+                str(TINY),
                 "--steps",
                 "640",
                 "--only",
@@ -38,6 +40,7 @@ def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
     data = json.loads(out.read_text())
     res = data["results"]
     assert set(res) == {"emulator", "progress", "fisher"} and data["repeats"] == 2
+    assert (data["game"], data["num_processes"], data["num_steps"]) == ("MinAtar/Breakout", 8, 5)
     for name, key in (
         ("emulator", "env_steps_per_s"),
         ("progress", "env_steps_per_s"),
@@ -54,8 +57,19 @@ def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
         4.0e-3 * res["progress"]["env_steps_per_s"]
     )
     assert "gflop_per_s" not in res["emulator"]
-    assert res["fisher"]["samples"] == 3200  # the paper's 100 batches of 32
+    assert res["fisher"]["samples"] == 64  # the tiny config's 2 batches of 32
     assert 0 < data["peak_rss_gib"] < 24
+
+
+def test_bench_times_a_configs_shape_by_default_minatars():
+    """A MinAtar game at configs/minatar.yaml's 16 x 20 and learner unless --config says
+    otherwise; an Atari game at the paper's; the game is the config's one task."""
+    minatar = bench_setup.bench_config("MinAtar/SpaceInvaders")
+    assert (minatar.num_processes, minatar.num_steps, minatar.lr) == (16, 20, 0.002)
+    assert minatar.tasks == minatar.agnostic_tasks == ("MinAtar/SpaceInvaders",)
+    assert bench_setup.bench_config("Pong") == Config()
+    tiny = bench_setup.bench_config("MinAtar/Freeway", TINY)
+    assert (tiny.num_processes, tiny.num_steps, tiny.tasks) == (8, 5, ("MinAtar/Freeway",))
 
 
 def test_bench_rejects_bad_arguments(capsys):
@@ -72,7 +86,7 @@ def test_bench_rejects_bad_arguments(capsys):
 def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, capsys):
     """--torch adds the PyTorch loop's two measures to every repeat; each phase's ratio divides the
     medians (made-up timings here, so the ratios are known)."""
-    from tapd_jax.tools import torch_baseline
+    from tapd_jax.bench import torch_baseline
 
     phases = iter(
         [
@@ -87,12 +101,14 @@ def test_bench_torch_ratios_are_of_medians_of_the_same_repeats(monkeypatch, caps
         torch_baseline, "run", lambda cfg, game, steps, *, laterals: next(torch_sps)
     )
     monkeypatch.setattr(bench, "_has_torch", lambda: True)
-    from tapd_jax.tools import (
+    from tapd_jax.bench import (
         fused_reference,
     )  # --reference: the fused loop, against the loop without laterals
 
     fused_sps = iter([700.0, 2000.0, 1500.0])
-    monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda game, steps: next(fused_sps))
+    monkeypatch.setattr(
+        fused_reference, "env_steps_per_s", lambda cfg, game, steps: next(fused_sps)
+    )
     out = measure.run_bench(
         "MinAtar/Breakout",
         320,
@@ -123,14 +139,14 @@ def test_bench_unfused_ratios_are_of_medians_of_the_same_repeats(monkeypatch):
     """With unfused, every repeat also times the phases through the unfused loop (the config's
     fused false); "x unfused" divides the medians (the Fisher's: its seconds, the other way
     round), and progress is also given against the fused reference."""
-    from tapd_jax.tools import fused_reference
+    from tapd_jax.bench import fused_reference
 
     fused = iter([{"progress": 900.0, "fisher": 1.0}, {"progress": 1100.0, "fisher": 2.0}])
     loop = iter([{"progress": 500.0, "fisher": 4.0}, {"progress": 300.0, "fisher": 2.0}])
     monkeypatch.setattr(
         measure, "_timed_phases", lambda cfg, schedule: next(fused if cfg.fused else loop)
     )
-    monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda game, steps: 2000.0)
+    monkeypatch.setattr(fused_reference, "env_steps_per_s", lambda cfg, game, steps: 2000.0)
     monkeypatch.setattr(measure, "flops_per_env_step", lambda cfg, game, *, laterals: {"total": 1})
     out = measure.run_bench(
         "MinAtar/Breakout",
@@ -184,11 +200,11 @@ def test_the_torch_baseline_is_the_jax_column_with_and_without_laterals():
     torch = pytest.importorskip("torch")
     import jax
 
+    from tapd_jax.bench import torch_baseline
     from tapd_jax.core.networks import column_forward, init_column
     from tapd_jax.core.state import make_column
     from tapd_jax.envs.games import MINATAR_SPEC
     from tapd_jax.envs.minatar import minatar_frames
-    from tapd_jax.tools import torch_baseline
 
     _, TorchColumn = torch_baseline._modules()
     torch.manual_seed(0)
@@ -229,11 +245,11 @@ def test_the_torch_baseline_loop_takes_the_jax_a2c_step(monkeypatch):
     import jax
     import jax.numpy as jnp
 
+    from tapd_jax.bench import torch_baseline
     from tapd_jax.core.batch import Rollout
     from tapd_jax.core.state import TrainState, make_column, make_optimizer
     from tapd_jax.core.steps import make_a2c_steps
     from tapd_jax.envs.games import MINATAR_SPEC
-    from tapd_jax.tools import torch_baseline
 
     real_modules, real_vector_env = torch_baseline._modules, torch_baseline._vector_env
     columns, forwards, env_steps = [], [], []
@@ -327,11 +343,11 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     import jax
     import jax.numpy as jnp
 
+    from tapd_jax.bench import fused_reference
     from tapd_jax.core.state import TrainState, make_column, new_column_state
     from tapd_jax.core.steps import make_a2c_steps
     from tapd_jax.envs.games import MINATAR_SPEC
     from tapd_jax.envs.gymnax import JaxMinAtar
-    from tapd_jax.tools import fused_reference
     from tapd_jax.training.rollout import DeviceCollector
 
     cfg = bench_setup.bench_config("MinAtar/Breakout")
@@ -342,7 +358,7 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     want_logits, want_values, _ = column.apply(params, frames)
     np.testing.assert_allclose(logits, want_logits, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(values, want_values, rtol=1e-5, atol=1e-6)
-    init, run, per_cycle = fused_reference.make_cycles("MinAtar/Breakout", 2)
+    init, run, per_cycle = fused_reference.make_cycles(cfg, "MinAtar/Breakout", 2)
     assert per_cycle == cfg.num_processes * cfg.num_steps == 320
     start = init(0)
     params, opt_state, env_state, obs, key = start

@@ -21,6 +21,23 @@ def _trained_agent(cfg, steps):
     return agent.replace(active=active)  # optimiser state is non-trivial now
 
 
+def test_a_restored_state_calls_the_programs_a_fresh_one_compiled(tmp_path):
+    """Restored arrays are not committed to a device, as fresh ones are not: a jitted function
+    called on a fresh state and then on the restored one compiles once (a committed argument is
+    another signature: every program of a resumed run compiled again)."""
+    cfg = Config(num_processes=2)
+    fresh = new_agent(cfg, ATARI_SPEC)
+    saver = ckpt.Checkpointer(tmp_path)
+    saver.save(8, fresh, {"config": cfg.to_dict()}, permanent=True)
+    saver.close()
+    restored = ckpt.restore(ckpt.resolve(tmp_path), fresh)
+    total = jax.jit(lambda agent: sum(x.sum() for x in jax.tree.leaves(agent.active.params)))
+    total(fresh)
+    total(restored)
+    assert total._cache_size() == 1
+    assert not any(x.committed for x in jax.tree.leaves(restored))
+
+
 def test_save_restore_identical_arrays_and_next_action(tmp_path):
     cfg = Config(num_processes=2, seed=3)
     steps = make_a2c_steps(networks(cfg, ATARI_SPEC)[0], cfg)

@@ -68,7 +68,10 @@ def test_train_then_evaluate_quick(tmp_path, capsys):
 
 def _usage_error(main, args, capsys) -> str:
     """main(args) in this process: exit status 2 and one line on stderr -> that line."""
-    code = main(args)
+    try:
+        code = main(args)
+    except SystemExit as e:  # argparse's own exit, usage lines and all: a failure below
+        code = e.code
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1, err
     return err
@@ -115,6 +118,45 @@ def test_the_real_command_turns_a_bad_key_into_one_line_and_exit_2(tmp_path):
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert "config key 'colour': unknown key" in lines[0]
     assert not (tmp_path / "runs").exists()
+
+
+# every command's game, method and path arguments: (command, its arguments with OUT for a path it
+# would write, what the line says)
+BAD_ARGUMENTS = [
+    ("train", ["--tasks", "MinAtar/Nope", "--runs-dir", "OUT"], "unknown game 'MinAtar/Nope'"),
+    ("train", ["--method", "nope", "--runs-dir", "OUT"], "'nope'"),
+    ("train", ["--config", "/nope.yaml", "--runs-dir", "OUT"], "/nope.yaml"),
+    ("evaluate", ["--checkpoint", "/nope", "--json", "OUT"], "/nope"),
+    ("evaluate", ["--random", "--games", "MinAtar/Nope", "--json", "OUT"],
+     "unknown game 'MinAtar/Nope'"),
+    ("evaluate", ["--checkpoint", "/nope", "--network", "nope"], "'nope'"),
+    ("report", ["/nope", "--out", "OUT"], "no such run directory: /nope"),
+    ("report", ["/nope", "--random", "/nope.json", "--out", "OUT"], "/nope"),
+    ("snapshot", ["/nope", "--out", "OUT"], "/nope"),
+    ("calibrate", ["learner", "/nope", "--out", "OUT"], "no such directory: /nope"),
+    ("calibrate", ["nope", "/nope", "--out", "OUT"], "'nope'"),
+    ("sweep", ["--methods", "nope", "--sweep-dir", "OUT"], "nope"),
+    ("sweep", ["--config", "/nope.yaml", "--sweep-dir", "OUT"], "/nope.yaml"),
+    ("sweep", ["--set", "colour=red", "--sweep-dir", "OUT"], "colour"),
+    ("bench", ["--game", "Nope", "--json", "OUT"], "'Nope'"),
+    ("bench", ["--config", "/nope.yaml", "--json", "OUT"], "/nope.yaml"),
+    ("report", ["--out", "OUT"], "required: runs"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "command, args, message", BAD_ARGUMENTS, ids=[f"{c} {a[0]} {a[1]}" for c, a, _ in BAD_ARGUMENTS]
+)
+def test_every_command_refuses_a_bad_argument_in_one_line_and_writes_nothing(
+    tmp_path, capsys, command, args, message
+):
+    import importlib
+
+    main = importlib.import_module(f"tapd_jax.commands.{command}").main
+    out = tmp_path / "out"
+    err = _usage_error(main, [str(out) if a == "OUT" else a for a in args], capsys)
+    assert message in err and err.startswith(f"bin/{command}: error: "), err
+    assert not out.exists()
 
 
 def test_existing_run_dir_is_refused(tmp_path, capsys):

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from tapd_jax.envs.games import ACTION_MAPS, ATARI_GAMES, UNIFIED_ACTIONS, env_spec
+from tapd_jax.envs.games import ALE, GAMES, UNIFIED_ACTIONS, env_spec, games
 from tapd_jax.envs.meta import MetaEnv, TaskSampler
 
 
-@pytest.mark.parametrize("game", ATARI_GAMES)
+@pytest.mark.parametrize("game", games(ALE))
 def test_action_map_gives_noop_fire_right_left(game):
     import ale_py
     import gymnasium
@@ -14,13 +14,13 @@ def test_action_map_gives_noop_fire_right_left(game):
     env = gymnasium.make(f"ALE/{game}-v5")
     meanings = env.unwrapped.get_action_meanings()
     env.close()
-    assert tuple(meanings[i] for i in ACTION_MAPS[game]) == UNIFIED_ACTIONS
+    assert tuple(meanings[i] for i in GAMES[game].action_map) == UNIFIED_ACTIONS
     assert env_spec(game).num_actions == 4
 
 
 def test_beamrider_map_is_the_papers():
-    assert ACTION_MAPS["BeamRider"] == (0, 1, 3, 4)
-    assert ACTION_MAPS["AirRaid"] == (0, 1, 2, 3)
+    assert GAMES["BeamRider"].action_map == (0, 1, 3, 4)
+    assert GAMES["AirRaid"].action_map == (0, 1, 2, 3)
 
 
 def test_atari_observations():

@@ -1,6 +1,8 @@
 """The package's import rules (README, Layout): each folder imports only the folders below it, no
 module imports itself back through others (no cycle), and no module imports another's private
-name. Every import counts, also one inside a function."""
+name; the studies (studies/) import the package's public names, and the package never imports a
+study. Every import counts, also one inside a function; the one exception is the config's type
+(`Config`), which any module may import for its annotations alone, under `if TYPE_CHECKING:`."""
 
 import ast
 from pathlib import Path
@@ -8,6 +10,8 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "tapd_jax"
+STUDIES = PACKAGE.parent / "studies"
+CONFIG = "tapd_jax.experiment.config"  # the one module any folder may import under TYPE_CHECKING
 # each folder, and the folders it may import (besides itself), from the bottom up
 MAY_IMPORT = {
     "core": set(),
@@ -15,8 +19,8 @@ MAY_IMPORT = {
     "experiment": {"core", "envs"},
     "training": {"core", "envs", "experiment"},
     "analysis": {"core", "envs", "experiment"},
-    "tools": {"core", "envs", "experiment", "training", "analysis"},
-    "commands": {"core", "envs", "experiment", "training", "analysis", "tools"},
+    "bench": {"core", "envs", "experiment", "training"},
+    "commands": {"core", "envs", "experiment", "training", "analysis", "bench"},
 }
 
 
@@ -29,14 +33,14 @@ def modules(root: Path = PACKAGE) -> dict[str, Path]:
     return {module_name(p, root): p for p in sorted(root.rglob("*.py"))}
 
 
-def imports(path: Path, known: set[str]) -> list[tuple[str, list[str], int]]:
-    """(imported module, names taken from it, line) of every tapd_jax import in the file; `from
-    package import submodule` counts as importing the submodule."""
+def imports(path: Path, known: set[str], top: str = "tapd_jax") -> list[tuple[str, list[str], int]]:
+    """(imported module, names taken from it, line) of every import of `top` (the package, or the
+    studies) in the file; `from package import submodule` counts as importing the submodule."""
     out = []
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
-            out += [(a.name, [], node.lineno) for a in node.names if a.name.startswith("tapd_jax")]
-        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("tapd_jax"):
+            out += [(a.name, [], node.lineno) for a in node.names if a.name.split(".")[0] == top]
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == top:
             names = []
             for alias in node.names:
                 sub = f"{node.module}.{alias.name}"
@@ -49,24 +53,57 @@ def imports(path: Path, known: set[str]) -> list[tuple[str, list[str], int]]:
     return out
 
 
+def type_only_lines(path: Path) -> set[int]:
+    """The lines of the imports under `if TYPE_CHECKING:` (for annotations only: never run)."""
+    lines = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.If) and ast.unparse(node.test) in (
+            "TYPE_CHECKING",
+            "typing.TYPE_CHECKING",
+        ):
+            for inner in node.body:
+                if isinstance(inner, (ast.Import, ast.ImportFrom)):
+                    lines.add(inner.lineno)
+    return lines
+
+
 def folder(module: str) -> str | None:
     parts = module.split(".")
     return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in MAY_IMPORT) else None
 
 
-def layout_violations(root: Path = PACKAGE) -> list[str]:
-    """Every import that breaks a folder rule or takes a private name, and every import cycle."""
+def layout_violations(root: Path = PACKAGE, studies: Path = STUDIES) -> list[str]:
+    """Every import that breaks a folder rule or takes a private name, and every import cycle;
+    every package import a study makes of a private or missing name, and every import of a study
+    by the package."""
     found = modules(root)
     known = set(found)
     bad, graph = [], {}
+    for path in sorted(studies.rglob("*.py")) if studies.is_dir() else []:
+        where = path.relative_to(studies.parent)
+        for target, names, line in imports(path, known):
+            if target not in known:
+                bad.append(
+                    f"{where}:{line}: imports {target}, which is not a module of the package"
+                )
+            elif private := [n for n in names if n.startswith("_")]:
+                bad.append(f"{where}:{line}: imports private {', '.join(private)} from {target}")
+        bad += private_attributes(path, studies, known)
     for name, path in found.items():
+        bad += [
+            f"{path.relative_to(root.parent)}:{line}: the package imports the study {target}"
+            for target, _, line in imports(path, set(), top=studies.name)
+        ]
         graph[name] = set()
         here = folder(name)
+        type_only = type_only_lines(path)
         for target, names, line in imports(path, known):
             where = f"{path.relative_to(root.parent)}:{line}"
             if target not in known:
                 bad.append(f"{where}: imports {target}, which is not a module of the package")
                 continue
+            if line in type_only and target == CONFIG and names == ["Config"]:
+                continue  # the config's type, for annotations: no import at run time
             graph[name].add(target)
             there = folder(target)
             if here is None and there is not None:
@@ -158,18 +195,30 @@ def test_every_folder_of_the_package_has_a_rule():
           "core/b.py": "from tapd_jax.core.a import f\n"}, "import cycle"),
         ({"envs/a.py": "import tapd_jax.training.b as b\n", "training/b.py": ""},
          "envs/ may not import training/"),
+        ({"analysis/a.py": "from studies.one import study\n", "studies/one/study.py": ""},
+         "the package imports the study studies.one"),
+        ({"studies/one/study.py": "from tapd_jax.core.b import _hidden\n", "core/b.py": ""},
+         "imports private _hidden"),
+        ({"studies/one/study.py": "from tapd_jax.core import b\nb._hidden\n", "core/b.py": ""},
+         "reads private _hidden"),
+        ({"studies/one/study.py": "import tapd_jax.tools.gone\n"}, "not a module of the package"),
+        # under TYPE_CHECKING only the config's type is exempt
+        ({"core/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                       "    from tapd_jax.training.b import Loop\n", "training/b.py": ""},
+         "core/ may not import training/"),
     ],
 )  # fmt: skip
 def test_the_checker_finds_each_kind_of_violation(tmp_path, files, expected):
-    root = tmp_path / "tapd_jax"
+    root, studies = tmp_path / "tapd_jax", tmp_path / "studies"
+    (studies / "one").mkdir(parents=True)
     for sub in MAY_IMPORT:
         (root / sub).mkdir(parents=True)
         (root / sub / "__init__.py").write_text("")
     (root / "__init__.py").write_text("")
     for name, text in files.items():
-        (root / name).write_text(text)
-    found = layout_violations(root)
+        (tmp_path / name if name.startswith("studies/") else root / name).write_text(text)
+    found = layout_violations(root, studies)
     assert any(expected in v for v in found), found
     for name in files:  # the same files without the offending lines break nothing
-        (root / name).write_text("")
-    assert layout_violations(root) == []
+        (tmp_path / name if name.startswith("studies/") else root / name).write_text("")
+    assert layout_violations(root, studies) == []

@@ -42,7 +42,7 @@ MINATAR_BUDGET = 150_000
 def test_a2c_learns_minatar_breakout(tmp_path):
     """A2C at MinAtar scale (64 envs x 5 steps, sticky actions 0.1, gymnax under lax.scan) beats the
     random policy on MinAtar Breakout (0.44 +- 0.64 over 100 episodes,
-    tapd_jax/envs/random_scores.json) by far within the budget: the mean raw score of the last 100
+    its game record's random_score) by far within the budget: the mean raw score of the last 100
     episodes is at least 2.0."""
     cfg = Config(
         method="a2c",

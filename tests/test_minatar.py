@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tapd_jax.core.state import networks, new_agent
-from tapd_jax.envs.games import MINATAR_GAMES, MINATAR_SPEC, derive_seed, run_spec
+from tapd_jax.envs.games import MINATAR, MINATAR_SPEC, derive_seed, games, run_spec
 from tapd_jax.envs.meta import MetaEnv
 from tapd_jax.experiment.config import Config, ConfigError, from_dict
 from tapd_jax.training.rollout import HostCollector
@@ -21,7 +21,7 @@ CHANNELS = {
 }
 
 
-@pytest.mark.parametrize("task", MINATAR_GAMES)
+@pytest.mark.parametrize("task", games(MINATAR))
 def test_every_game_steps_with_one_shape_and_its_channels_where_they_were(task):
     from minatar import Environment
 
@@ -30,6 +30,7 @@ def test_every_game_steps_with_one_shape_and_its_channels_where_they_were(task):
     obs = env.reset()
     assert obs.shape == (3, 10, 10, 10) and obs.dtype == bool
     # the same game, seeded as MetaEnv seeds its env 0, stepped by hand with the same actions
+    # written out here, not read from the registry: the game record's module is what is tested
     module = {"MinAtar/SpaceInvaders": "space_invaders"}.get(task, task.split("/")[1].lower())
     ref = Environment(module, sticky_action_prob=0.0)
     ref.seed(derive_seed(7, 0))

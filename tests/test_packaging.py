@@ -47,6 +47,8 @@ def test_a_non_editable_install_has_every_module_and_runs_a_command(tmp_path):
         text=True,
     )  # fmt: skip
     assert int(out.stdout.split()[-1]) > 40  # the modules of every subpackage
+    installed = {p.name for p in Path(site).iterdir()}
+    assert "tapd_jax" in installed and "studies" not in installed  # the wheel holds no study
     random = subprocess.run(
         [venv / "bin" / "tapd-evaluate", "--random", "--games", "MinAtar/Breakout",
          "--episodes", "2", "--envs", "2", "--config", str(ROOT / "configs" / "minatar.yaml"),

@@ -1,9 +1,9 @@
 """What keeps the intrinsic reward's scale out of the task-agnostic phase's products.
 
-The normalisations against hand-computed numbers, their statistics through a checkpoint, the two
-scale experiments (tapd_jax/tools/scale_checks.py) under the defaults and the paper-literal
-settings, the Fisher's advantage normalisation against a plain loop, the KB value options, eq. 10's
-gamma.
+The normalisations against hand-computed numbers, their statistics through a checkpoint, the
+Fisher's advantage normalisation against a plain loop, the KB value options, eq. 10's gamma. (The
+two scale experiments, run under the defaults and the paper-literal settings, are the study
+studies/scale_leak/, with its tests.)
 """
 
 import dataclasses
@@ -21,7 +21,6 @@ from tapd_jax.core.state import RunPosition, make_column, new_agent
 from tapd_jax.experiment import methods
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 from tapd_jax.experiment.methods import Phase
-from tapd_jax.tools import scale_checks
 from tapd_jax.training import checkpoint as ckpt
 from tapd_jax.training.learners import (
     CompressLearner,
@@ -168,35 +167,6 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
         rtol=1e-6,
         atol=1e-9,
     )
-
-
-def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
-    """Reward -5 + N(0, 0.5^2), non-episodic, 25 updates: rewards over the running std of the
-    discounted return (the default) keep the policy's entropy above 1.0 (ln 6 = 1.79 is uniform;
-    this test takes seed 0; seed 1 dips lower and recovers: docs/results.md, The two experiments);
-    the raw ones drive it to one action. The centred normalisations keep it near 1.79 for every
-    seed."""
-    kept = scale_checks.offset_experiment(Config())
-    assert min(kept["entropy"]) > 1.0, kept["entropy"]
-    centred = scale_checks.offset_experiment(
-        Config(intrinsic_reward_norm="centred_return_std"), seed=1
-    )
-    assert min(centred["entropy"]) > 1.5, centred["entropy"]
-    collapsed = scale_checks.offset_experiment(Config(**PAPER_LITERAL))
-    assert collapsed["entropy"][-1] < 0.1, collapsed["entropy"]
-    assert collapsed["value_mean"][-1] < -100  # the value chasing -5 / (1 - gamma)
-
-
-def test_fresh_column_reading_a_kb_of_value_minus_300():
-    """Default (value adaptor at zero): |V| of fresh columns below 5 and the zero-reward progress
-    keeps its entropy; orthogonal (+-1): |V| about 300 and the policy collapses within 10
-    updates."""
-    default = scale_checks.kb_value_experiment(Config())
-    assert max(default["start_abs_value_max"]) < 5.0, default
-    assert min(default["entropy"]) > 1.5, default["entropy"]
-    literal = scale_checks.kb_value_experiment(Config(**PAPER_LITERAL))
-    assert min(literal["start_abs_value_max"]) > 250.0, literal
-    assert literal["entropy"][-1] < 0.5, literal["entropy"]
 
 
 # ---------------------------------------------------------------- the Fisher, the KB value, eq. 10

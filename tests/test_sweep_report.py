@@ -146,20 +146,6 @@ def test_results_table_of_a_run(tmp_path):
     assert results_table(tmp_path / "empty") is None  # no evaluations (plain A2C): no table
 
 
-def test_calibration_window_means_and_bar(tmp_path):
-    """The calibration table: per budget, the mean of the episodes ending in the window before
-    it."""
-    import numpy as np
-
-    from tapd_jax.tools import calibration
-
-    steps, scores = np.array([10, 40, 60, 100]), np.array([1.0, 3.0, 5.0, 7.0])
-    assert calibration.window_mean(steps, scores, 100, 50) == 6.0  # (50, 100]: 60 and 100
-    assert calibration.window_mean(steps, scores, 50, 50) == 2.0  # (0, 50]: 10 and 40
-    assert np.isnan(calibration.window_mean(steps, scores, 30, 10))
-    assert calibration.bar(0.56, 0.65) == 0.56 + 3 * 0.65 and calibration.bar(1.0, 0.1) == 3.0
-
-
 def test_a_gzipped_csv_reads_as_the_csv(tmp_path):
     import gzip
     import shutil

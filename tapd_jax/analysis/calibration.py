@@ -15,23 +15,19 @@ import numpy as np
 from tapd_jax.analysis import metrics, stats
 from tapd_jax.analysis.figures import colour_map, pyplot, save_figure
 from tapd_jax.analysis.runs import Run
+from tapd_jax.envs.games import game as game_record
 from tapd_jax.experiment.methods import method_of
-
-# Young & Tian (2019), MinAtar, AC(lambda = 0.8) over 30 runs: points read off its learning-curve
-# figure (../shared/anchors/MINATAR.md), (frames, score); MinAtar counts one frame per agent step.
-AC_LAMBDA_CURVE: dict[str, tuple[tuple[int, float], ...]] = {
-    "MinAtar/Breakout": ((200_000, 4.5), (1_000_000, 10.0), (5_000_000, 17.5)),
-    "MinAtar/SpaceInvaders": ((200_000, 17.5), (1_000_000, 50.0), (5_000_000, 185.0)),
-}
 
 # the config keys a calibration point is made of, in the order its tables show them
 SETTING_KEYS = ("lr", "num_processes", "num_steps", "entropy_coef", "num_env_steps_progress")
 
 
 def ac_lambda_bar(game: str, frames: int) -> float:
-    """AC(lambda)'s score at `frames`, linear between the points read off its curve (the curve is
-    concave there, so this lies at or below it); nan outside them or for a game not read."""
-    points = AC_LAMBDA_CURVE.get(game)
+    """AC(lambda)'s score at `frames` (Young & Tian 2019, over 30 runs; the game record's
+    `ac_lambda_curve`), linear between the points read off its curve (the curve is concave there,
+    so this lies at or below it); nan outside them or for a game not read."""
+    record = game_record(game)
+    points = record.ac_lambda_curve if record else ()
     if not points or not points[0][0] <= frames <= points[-1][0]:
         return math.nan
     xs, ys = zip(*points, strict=True)

@@ -18,7 +18,7 @@ CURVE_POINTS = 100
 
 
 def pyplot():
-    import matplotlib
+    import matplotlib  # heavy (about 1 s): imported by the reports that draw, on first figure
 
     matplotlib.use("Agg")  # files only, no display
     import matplotlib.pyplot as plt
@@ -34,7 +34,7 @@ def save_figure(plt, fig, path: Path) -> Path:
 
 
 def colour_map(names: list[str]) -> dict[str, Any]:
-    import matplotlib
+    import matplotlib  # heavy: as in pyplot()
 
     cmap = matplotlib.colormaps["tab10"]
     return {n: cmap(i % 10) for i, n in enumerate(names)}

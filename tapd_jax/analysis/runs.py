@@ -10,7 +10,7 @@ from typing import Any
 
 import yaml
 
-from tapd_jax.envs.games import RANDOM_SCORES
+from tapd_jax.envs import games
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment import methods as methods_lib
 from tapd_jax.experiment.runfiles import EPISODES, PHASES, RESULTS, read_rows, train_file
@@ -34,15 +34,15 @@ class Run:
 def run_label(config: dict) -> str:
     """The group a run's rows and lines go under: its method's sweep name (TAPD with its
     variation), then "(paper-literal)" when the scale options it depends on are all at the paper's
-    settings (as every run made before they existed), else "(key=value, ...)" for those of its
-    method's label keys off today's defaults."""
+    settings (as every run whose config lacks them), else "(key=value, ...)" for those of its
+    method's label keys off the code's defaults."""
     name = config.get("method", "?")
     method = methods_lib.METHODS.get(name)
     if method is None:
         return name
     defaults = config_lib.Config().to_dict()
-    # keys a run lacks: the scale options at the paper's settings (it ran before they existed),
-    # the others at today's defaults
+    # keys a run lacks: the scale options at the paper's settings (a config without them ran so),
+    # the others at the code's defaults
     full = {**defaults, **config_lib.PAPER_LITERAL, **config}
     label = method.variant_of(full)
     keys = method.label_keys
@@ -127,11 +127,13 @@ def phase_starts(run: Run) -> dict[int, int]:
 
 
 def load_random(path: Path | None = None) -> dict[str, float]:
-    """game -> random-policy score of a `bin/evaluate --random` JSON (default: the package's)."""
-    path = RANDOM_SCORES if path is None else Path(path)
-    if not path.exists():
+    """game -> random-policy score of a `bin/evaluate --random` JSON (default: the game records'
+    `random_score`)."""
+    if path is None:
+        return games.random_scores()
+    if not Path(path).exists():
         return {}
-    return {r["game"]: float(r["mean"]) for r in json.loads(path.read_text())["results"]}
+    return {r["game"]: float(r["mean"]) for r in json.loads(Path(path).read_text())["results"]}
 
 
 def is_finished(run: Run) -> bool:
@@ -162,18 +164,17 @@ def load_runs(run_dirs: list[Path], problems: list[str]) -> list[Run]:
 
 
 def random_scores(runs: list[Run], path: Path | None, problems: list[str]) -> dict[str, float]:
-    """game -> random-policy score: the JSON at `path` (`--random`, else the package's
-    random_scores.json), one fixed number a game for every run; a run's own evaluations
-    (`bin/evaluate --random` into its evaluations/) only for games the JSON lacks."""
+    """game -> random-policy score: the JSON at `path` (`--random`, else the game records'
+    `random_score`), one fixed number a game for every run; a run's own evaluations
+    (`bin/evaluate --random` into its evaluations/) only for games without one."""
     fixed: dict[str, float] = {}
     if path is not None and not Path(path).is_file():
         problems.append(f"`{path}`: no such random-policy scores file")
-    elif path is not None or RANDOM_SCORES.exists():
+    else:
         try:
             fixed = load_random(path)
         except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-            where = path or RANDOM_SCORES
-            problems.append(f"`{where}`: unreadable random-policy scores ({type(e).__name__})")
+            problems.append(f"`{path}`: unreadable random-policy scores ({type(e).__name__})")
     own: dict[str, float] = {}
     for run in runs:
         own.update(run.random)

@@ -1,5 +1,7 @@
 """`bin/bench`: env steps/s of each phase, through the training code itself (the runner, the loop
-and the learners of a real run; `tools/measure.py`).
+and the learners of a real run; `tapd_jax/bench/measure.py`), at a config's rollout shape and
+learner settings (`--config`; by default the paper's for an Atari game and configs/minatar.yaml,
+16 envs x 20 steps, for a MinAtar game: the shape every shipped MinAtar config trains at).
 
 Each measurement runs a short warm-up phase first (compilation), then times one whole phase of
 `--steps` env steps, env start included (the wall time phases.csv records). The emulator alone
@@ -16,36 +18,32 @@ call a rollout and one an update); "x unfused" is the ratio (`--no-unfused` skip
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import json
-import sys
 from pathlib import Path
 
-from tapd_jax.commands.common import EXIT_USAGE
-from tapd_jax.core import xla_cache
-from tapd_jax.envs.games import ATARI_GAMES, MINATAR_GAMES
-from tapd_jax.envs.gymnax import is_jax_native
-from tapd_jax.tools.bench_setup import bench_config
-from tapd_jax.tools.measure import MEASURES, REFERENCE_MEASURE, TORCH_MEASURES, run_bench
-
-
-def _jax_native(game: str) -> bool:
-    return is_jax_native(game)
+from tapd_jax.bench.bench_setup import bench_config
+from tapd_jax.bench.measure import MEASURES, REFERENCE_MEASURE, TORCH_MEASURES, run_bench
+from tapd_jax.commands.common import Parser, UsageError, run_command
+from tapd_jax.envs.games import GAMES, is_jax_native, is_minatar
+from tapd_jax.experiment import config as config_lib
 
 
 def _has_torch() -> bool:
     return importlib.util.find_spec("torch") is not None
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="bin/bench", description=__doc__)
+def _parser() -> Parser:
+    p = Parser(prog="bin/bench", description=__doc__)
+    p.add_argument(
+        "--config",
+        help="the config whose rollout shape and learner settings are timed (default: the "
+        "paper's for an Atari game, configs/minatar.yaml for a MinAtar one)",
+    )
     p.add_argument(
         "--game",
-        default="Pong",
-        choices=ATARI_GAMES + MINATAR_GAMES,
-        help="an Atari game (the paper's config) or a MinAtar one (64 envs x 5 steps); "
-        "default Pong",
+        choices=list(GAMES),
+        help="the game timed (default: the config's first task; Pong without --config)",
     )
     p.add_argument(
         "--steps", type=int, default=20_000, help="env steps per measurement (default 20000)"
@@ -63,14 +61,14 @@ def _parser() -> argparse.ArgumentParser:
         "--torch",
         action="store_true",
         help="MinAtar games: also time the PyTorch reference loop "
-        "(tapd_jax/tools/torch_baseline.py, needs torch) without and with laterals, in each "
+        "(tapd_jax/bench/torch_baseline.py, needs torch) without and with laterals, in each "
         "repeat, and give each phase's ratio to it",
     )
     p.add_argument(
         "--reference",
         action="store_true",
         help="JAX-native MinAtar games: also time the same A2C fused into one jitted scan of many "
-        "cycles (tapd_jax/tools/fused_reference.py, no laterals), in each repeat: the bound of "
+        "cycles (tapd_jax/bench/fused_reference.py, no laterals), in each repeat: the bound of "
         "restructuring the learner",
     )
     p.add_argument(
@@ -89,10 +87,10 @@ def _usage_error(args, only: tuple[str, ...]) -> str | None:
         (args.steps <= 0, "--steps must be positive"),
         (args.repeats <= 0, "--repeats must be positive"),
         (not only, "no measures given"),
-        (args.torch and args.game not in MINATAR_GAMES,
+        (args.torch and not is_minatar(args.game),
          "--torch: the PyTorch loop runs MinAtar games only"),
         (args.torch and not _has_torch(), "--torch needs torch: pip install -e '.[torch]'"),
-        (REFERENCE_MEASURE in only and not _jax_native(args.game),
+        (REFERENCE_MEASURE in only and not is_jax_native(args.game),
          "--reference: the fused reference runs JAX-native MinAtar games only"),
     )  # fmt: skip
     return next((message for failed, message in checks if failed), None)
@@ -120,7 +118,13 @@ def _print_table(args, out: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    return run_command(_bench, "bin/bench", argv)
+
+
+def _bench(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
+    if args.game is None:
+        args.game = config_lib.load(args.config).tasks[0] if args.config else "Pong"
     only = (
         tuple(s.strip() for s in args.only.split(",") if s.strip())
         + (tuple(TORCH_MEASURES) if args.torch else ())
@@ -128,11 +132,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     error = _usage_error(args, only)
     if error:
-        print(f"bin/bench: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
-    xla_cache.enable()  # the warm-up phases compile; the timed phases never did
-    cfg = bench_config(args.game)
-    unfused = not args.no_unfused and _jax_native(args.game) and cfg.minatar_source == "auto"
+        raise UsageError(error)
+    cfg = bench_config(args.game, args.config)  # the compilation cache is on (run_command): the
+    # warm-up phases compile, the timed phases never did
+    unfused = not args.no_unfused and is_jax_native(args.game) and cfg.minatar_source == "auto"
     out = run_bench(args.game, args.steps, only, cfg, args.repeats, unfused=unfused)
     _print_table(args, out)
     if args.json:

@@ -31,6 +31,8 @@ from tapd_jax.analysis.comparison import Comparison, base_name
 from tapd_jax.analysis.report import problems_section
 from tapd_jax.analysis.runs import NoUsableRuns, is_finished, load_runs
 from tapd_jax.analysis.tables import interval_cell
+from tapd_jax.commands.common import Parser, run_command
+from tapd_jax.envs.games import GAMES
 
 EXIT_USAGE = 2
 COVERAGE_RESAMPLES = 2000  # the percentile bootstrap's resamples in the coverage simulation
@@ -88,8 +90,9 @@ def learner_report(paths: list[Path], out: Path) -> Path:
 
 def _curve_points() -> str:
     return "; ".join(
-        f"{g.split('/')[-1]} " + ", ".join(f"{f / 1e6:g}M: {s:g}" for f, s in pts)
-        for g, pts in calibration.AC_LAMBDA_CURVE.items()
+        f"{name.split('/')[-1]} " + ", ".join(f"{f / 1e6:g}M: {s:g}" for f, s in g.ac_lambda_curve)
+        for name, g in GAMES.items()
+        if g.ac_lambda_curve
     )
 
 
@@ -230,7 +233,11 @@ def _write(path: Path, md: list[str]) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    return run_command(_calibrate, "bin/calibrate", argv)
+
+
+def _calibrate(argv: list[str] | None) -> int:
+    p = Parser(
         prog="bin/calibrate",
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -16,6 +16,7 @@ from tapd_jax.core.state import networks, new_agent
 from tapd_jax.core.steps import make_a2c_steps, make_progressive_steps
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import evaluated_networks, run_tasks
 from tapd_jax.training import checkpoint as ckpt
 from tapd_jax.training.evaluation import evaluate, make_act
@@ -120,7 +121,9 @@ def _evaluate(argv: list[str] | None) -> int:
     return 0
 
 
-def _score_table(args, cfg, games, nets, act_for, budget: dict, seed: int, path, meta) -> list:
+def _score_table(
+    args, cfg: Config, games, nets, act_for, budget: dict, seed: int, path, meta
+) -> list:
     """Evaluates every (game, network), printing a table as it goes -> the rows of the JSON."""
     what = f"{budget['episodes']} episodes" if "episodes" in budget else f"{args.steps} agent steps"
     source = "random policy" if args.random else f"checkpoint {path} (env step {meta['env_step']})"

@@ -3,19 +3,17 @@ over seeds). A directory that is not a run is one line on stderr and exit status
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from tapd_jax.analysis.report import build_report
 from tapd_jax.analysis.runs import NoUsableRuns
 from tapd_jax.analysis.sweep_report import build_sweep_report
+from tapd_jax.commands.common import EXIT_USAGE, Parser, run_command
 
-EXIT_USAGE = 2
 
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+def _parser() -> Parser:
+    p = Parser(
         prog="bin/report", description="Tables and figures of the paper from run directories."
     )
     p.add_argument(
@@ -44,6 +42,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    return run_command(_report, "bin/report", argv)
+
+
+def _report(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     random = Path(args.random) if args.random else None
     try:

@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from tapd_jax.analysis.runs import NoUsableRuns
 from tapd_jax.analysis.sweep_report import build_sweep_report
-from tapd_jax.commands.common import EXIT_USAGE
+from tapd_jax.commands.common import EXIT_USAGE, Parser, run_command
 from tapd_jax.commands.sweep_grid import (
     GridError,
     Point,
@@ -43,8 +43,8 @@ from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.methods import SWEEP_METHODS
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+def _parser() -> Parser:
+    p = Parser(
         prog="bin/sweep",
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -115,6 +115,10 @@ def _worker_env(args) -> dict[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    return run_command(_sweep, "bin/sweep", argv)
+
+
+def _sweep(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.cpus_per_run <= 0 or args.gpus_per_run < 0 or args.max_retries < 0:

@@ -11,6 +11,7 @@ from typing import Any
 
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import SWEEP_METHODS, phase_env_steps, run_tasks
 
 GRID_KEYS = (
@@ -137,7 +138,7 @@ def _slug(value: Any) -> str:
     return text.replace("/", "-").replace(" ", "")
 
 
-def scheduled_env_steps(cfg) -> int:
+def scheduled_env_steps(cfg: Config) -> int:
     """The env steps a finished run has taken."""
     return sum(phase_env_steps(cfg))
 
@@ -175,8 +176,8 @@ def check_sweep_dir(sweep_dir: Path, grid: dict[str, Any]) -> None:
         ):
             raise GridError(
                 f"{sweep_dir} was made before sweeps recorded their runs' full configs, and some "
-                "of its runs have not started: they would take today's defaults; finish it with "
-                "the code that began it, or give a new --sweep-dir"
+                "of its runs have not started: they would take this code's defaults; finish it "
+                "with the code that began it, or give a new --sweep-dir"
             )
     elif sweep_dir.exists() and not sweep_dir.is_dir():
         raise GridError(f"{sweep_dir} is a file, not a sweep directory")

@@ -16,17 +16,19 @@ import gymnasium
 import jax
 import numpy as np
 
-from tapd_jax.envs.games import ACTION_MAPS, MINATAR_SPEC, derive_seed, is_atari, is_minatar
+from tapd_jax.envs.games import derive_seed, is_atari, is_minatar
+from tapd_jax.envs.games import game as game_record
 from tapd_jax.envs.minatar import make_minatar_gym, minatar_frames
+from tapd_jax.experiment.config import Config
 
 
 def record(
-    cfg, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int
+    cfg: Config, act, game: str, out_dir: Path, *, name: str, episodes: int, seed: int
 ) -> list[Path]:
     """Play `episodes` episodes of `game` with `act` (evaluation.make_act; None: random); returns
     the MP4 files."""
     try:
-        import moviepy  # noqa: F401
+        import moviepy  # noqa: F401  (an optional extra, '.[video]': checked where it is needed)
     except ImportError:
         raise RuntimeError("--video needs moviepy: pip install -e '.[video]'") from None
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -56,11 +58,11 @@ def record(
     return sorted(out_dir.glob(f"{prefix}*.mp4"))
 
 
-def rendering_env(cfg, game: str):
+def rendering_env(cfg: Config, game: str):
     """A single rgb_array env of `game` -> (env, agent action -> env action, env obs -> network
     frame)."""
     if is_atari(game):
-        import ale_py
+        import ale_py  # the emulator: imported by Atari runs only (as envs/meta.py does)
 
         gymnasium.register_envs(ale_py)
         env = gymnasium.make(
@@ -74,7 +76,7 @@ def rendering_env(cfg, game: str):
             env, noop_max=cfg.noop_max, frame_skip=4, screen_size=84
         )
         env = gymnasium.wrappers.FrameStackObservation(env, 4)
-        return env, np.asarray(ACTION_MAPS[game]), np.asarray
+        return env, np.asarray(game_record(game).action_map), np.asarray
     if is_minatar(game):
         env = make_minatar_gym(
             game,
@@ -83,7 +85,7 @@ def rendering_env(cfg, game: str):
             max_episode_steps=cfg.max_episode_frames,
         )  # the training envs' cut
         frame = lambda obs: minatar_frames(np.asarray(obs)[None])[0]  # noqa: E731
-        return _MinAtarPixels(env), np.arange(MINATAR_SPEC.num_actions), frame
+        return _MinAtarPixels(env), np.asarray(game_record(game).action_map), frame
     env = gymnasium.make(game, render_mode="rgb_array")
     return env, np.arange(env.action_space.n), np.asarray
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -21,8 +21,11 @@ from tapd_jax.core.networks import Column, ForwardModel, init_column
 from tapd_jax.core.reward_norm import RewardStats, init_stats
 from tapd_jax.core.spec import EnvSpec
 
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
-def make_optimizer(cfg) -> optax.GradientTransformation:
+
+def make_optimizer(cfg: Config) -> optax.GradientTransformation:
     """Global-norm clip, then RMSprop with PyTorch semantics.
 
     PyTorch: v <- alpha v + (1 - alpha) g^2, v_0 = 0; theta <- theta - lr g / (sqrt(v) + eps).
@@ -130,7 +133,7 @@ class RunPosition:
         return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
 
 
-def make_column(cfg, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
+def make_column(cfg: Config, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
     """The column of this config (active column, KB with lateral_columns=0, a Progressive
     column)."""
     actions = spec_or_actions if isinstance(spec_or_actions, int) else spec_or_actions.num_actions
@@ -142,7 +145,7 @@ def make_column(cfg, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -
     )
 
 
-def networks(cfg, spec: EnvSpec) -> tuple[Column, ForwardModel]:
+def networks(cfg: Config, spec: EnvSpec) -> tuple[Column, ForwardModel]:
     return make_column(cfg, spec), ForwardModel(spec.num_actions, tuple(cfg.mlp_hidden))
 
 
@@ -160,7 +163,9 @@ def _jitted_init(module: Column | ForwardModel, spec: EnvSpec):
     return jax.jit(lambda key: init_column(module, key, _dummy_obs(spec)))
 
 
-def new_column_state(cfg, spec: EnvSpec, key: jax.Array, *, adaptors: bool = True) -> TrainState:
+def new_column_state(
+    cfg: Config, spec: EnvSpec, key: jax.Array, *, adaptors: bool = True
+) -> TrainState:
     """A freshly initialised column with a fresh optimiser state: the active column with its
     adaptors reading the KB, or (adaptors=False) a plain column, as the KB is."""
     column, _ = networks(cfg, spec)
@@ -169,12 +174,12 @@ def new_column_state(cfg, spec: EnvSpec, key: jax.Array, *, adaptors: bool = Tru
     return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
 
 
-def new_forward_state(cfg, spec: EnvSpec, key: jax.Array) -> TrainState:
+def new_forward_state(cfg: Config, spec: EnvSpec, key: jax.Array) -> TrainState:
     _, model = networks(cfg, spec)
     return TrainState.create(_jitted_init(model, spec)(key), make_optimizer(cfg))
 
 
-def new_progressive_column(cfg, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
+def new_progressive_column(cfg: Config, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
     """Column k of Progressive Nets: the column architecture with adaptors from k earlier
     columns."""
     column = make_column(cfg, spec, lateral_columns=k)
@@ -185,7 +190,7 @@ def param_count(tree: Any) -> int:
     return int(sum(x.size for x in jax.tree.leaves(tree)))
 
 
-def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
+def new_agent(cfg: Config, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
     """A fresh agent; `progressive_columns` > 0 builds that many columns (a restore target)."""
     key = jax.random.PRNGKey(cfg.seed)
     key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
@@ -206,7 +211,9 @@ def new_agent(cfg, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
     )
 
 
-def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState, key: jax.Array) -> AgentState:
+def reset_kb_value_head(
+    cfg: Config, spec: EnvSpec, agent: AgentState, key: jax.Array
+) -> AgentState:
     """The KB's critic re-initialised from `key` (kernel and bias as a fresh column's), its
     optimiser state for it zeroed; the rest of the KB as it is (agnostic_kb_value: reset)."""
     fresh = new_column_state(cfg, spec, key, adaptors=False)
@@ -223,7 +230,7 @@ def reset_kb_value_head(cfg, spec: EnvSpec, agent: AgentState, key: jax.Array) -
     return agent.replace(kb=kb)
 
 
-def reinit_active(cfg, spec: EnvSpec, agent: AgentState, key: jax.Array) -> AgentState:
+def reinit_active(cfg: Config, spec: EnvSpec, agent: AgentState, key: jax.Array) -> AgentState:
     """New active column, adaptors and optimiser state, from `key` (every task visit starts
     so)."""
     return agent.replace(active=new_column_state(cfg, spec, key))

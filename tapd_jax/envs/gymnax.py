@@ -1,41 +1,32 @@
 """JAX-native MinAtar: gymnax's ports, vmapped over the envs, for rollouts under `lax.scan`.
 
-Which games (docs/fidelity.md, MinAtar; the speeds in docs/benchmarks.md, MinAtar sources):
-Breakout, SpaceInvaders and Freeway step here, their trajectories being identical to the reference
-implementation's for the same actions (checked step by step), and faster in the training loop than
-the reference stepped from the host; Asterix (gymnax's spawn sampling can overwrite an entity when
-7 of 8 rows are full) and Seaquest (100-row entity buffers, slower than the reference on the host)
-stay on the host path (`envs.minatar.MinAtarVector`). Made to match the reference: the full 6
-actions, sticky actions at `sticky_action_prob`, no time limit but `max_episode_steps`
-(a truncation), Freeway's 2500-step timer a terminal; observations as the host path gives them,
-bool [N, 10, 10, 10] channels first, padded with zeros.
+Which games: those whose `Game` record names a gymnax port (`gymnax_id`, envs/games.py), their
+trajectories identical to the reference implementation's for the same actions (checked step by
+step: docs/fidelity.md, MinAtar) and faster in the training loop than the reference stepped from the
+host (docs/benchmarks.md, MinAtar sources); the others step on the host (`envs.minatar`). Made to
+match the reference: the full 6 actions, sticky actions at `sticky_action_prob`, no time limit but
+`max_episode_steps` (a truncation), a game's own timer (`own_timer`: Freeway's 2500 steps) a
+terminal; observations as the host path gives them, bool [N, 10, 10, 10] channels first, padded
+with zeros.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from tapd_jax.envs.games import MINATAR_CHANNELS, MINATAR_SPEC
+from tapd_jax.envs.games import GAMES, MINATAR_CHANNELS, MINATAR_SPEC, game, is_jax_native
 from tapd_jax.envs.minatar import rendering_imports_held_back
 
-GYMNAX_IDS = {
-    "MinAtar/Breakout": "Breakout-MinAtar",
-    "MinAtar/SpaceInvaders": "SpaceInvaders-MinAtar",
-    "MinAtar/Freeway": "Freeway-MinAtar",
-}
-FREEWAY_STEPS = 2500  # Freeway's own game timer (the reference ends the game there as a terminal)
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
 
-def is_jax_native(task: str) -> bool:
-    return task in GYMNAX_IDS
-
-
-def make_jax_env(cfg, task: str, num_envs: int | None = None) -> JaxMinAtar:
+def make_jax_env(cfg: Config, task: str, num_envs: int | None = None) -> JaxMinAtar:
     """`task`'s JAX-native vector env as a config sets it up: num_envs (default
     cfg.num_processes) games, the config's sticky actions and episode cut."""
     return JaxMinAtar(
@@ -75,25 +66,21 @@ class JaxMinAtar:
 
     def __post_init__(self):
         if not is_jax_native(self.task):
-            raise ValueError(
-                f"{self.task} has no JAX-native source here (those are {', '.join(GYMNAX_IDS)})"
-            )
+            native = ", ".join(name for name in GAMES if is_jax_native(name))
+            raise ValueError(f"{self.task} has no JAX-native source here (those are {native})")
 
     @property
     def spec(self):
         return MINATAR_SPEC
 
     def _env(self):
-        with rendering_imports_held_back():
+        with rendering_imports_held_back():  # a host-only run never imports gymnax (slow)
             import gymnax
             from gymnax.wrappers.purerl import StickyActionWrapper
 
-        env, params = gymnax.make(GYMNAX_IDS[self.task], use_minimal_action_set=False)
-        steps = (
-            min(self.max_episode_steps, FREEWAY_STEPS)
-            if self.task == "MinAtar/Freeway"
-            else self.max_episode_steps
-        )
+        record = game(self.task)
+        env, params = gymnax.make(record.gymnax_id, use_minimal_action_set=False)
+        steps = min(self.max_episode_steps, record.own_timer or self.max_episode_steps)
         return StickyActionWrapper(env, self.sticky_action_prob), params.replace(
             max_steps_in_episode=steps
         )
@@ -125,11 +112,10 @@ class JaxMinAtar:
         obs, inner, reward, terminated, truncated, info = jax.vmap(
             env.step, in_axes=(0, 0, 0, None)
         )(jax.random.split(sub, self.num_envs), state.inner, actions, params)
-        if self.task == "MinAtar/Freeway" and self.max_episode_steps >= FREEWAY_STEPS:
-            terminated, truncated = (
-                terminated | truncated,
-                jnp.zeros_like(truncated),
-            )  # the game's own end
+        timer = game(self.task).own_timer
+        if timer is not None and self.max_episode_steps >= timer:
+            # the game's own end: a terminal, as the reference has it
+            terminated, truncated = terminated | truncated, jnp.zeros_like(truncated)
         truncated = truncated & ~terminated
         ended = terminated | truncated
         reward = reward.astype(jnp.float32)

@@ -15,19 +15,16 @@ truncation), so a lost life never cuts a logged score.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import gymnasium
 import numpy as np
 
-from tapd_jax.envs.games import (
-    ACTION_MAPS,
-    MINATAR_SPEC,
-    derive_seed,
-    env_spec,
-    is_atari,
-    is_minatar,
-)
+from tapd_jax.envs.games import derive_seed, env_spec, game, is_atari, is_minatar
 from tapd_jax.envs.minatar import MinAtarVector
+
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass
@@ -63,6 +60,8 @@ class MetaEnv:
         self.task, self.num_envs, self.training = task, num_envs, training
         self.atari = is_atari(task)
         if self.atari:
+            # the emulator and its ROMs: a MinAtar or gymnasium run never imports them
+            # (tests/test_minatar.py, the imports a training process starts without)
             import ale_py
 
             gymnasium.register_envs(ale_py)
@@ -79,7 +78,7 @@ class MetaEnv:
                 reward_clipping=False,
                 use_fire_reset=training,
             )
-            self._action_map = np.asarray(ACTION_MAPS[task], dtype=np.int64)
+            self._action_map = np.asarray(game(task).action_map, dtype=np.int64)
         elif is_minatar(task):
             self._env = MinAtarVector(
                 task,
@@ -87,7 +86,7 @@ class MetaEnv:
                 sticky_action_prob=sticky_action_prob,
                 max_episode_steps=max_episode_frames,
             )
-            self._action_map = np.arange(MINATAR_SPEC.num_actions, dtype=np.int64)
+            self._action_map = np.asarray(game(task).action_map, dtype=np.int64)
         else:
             self._env = gymnasium.make_vec(
                 task,
@@ -154,7 +153,7 @@ class MetaEnv:
 
 
 def make_env(
-    cfg, task: str, seed: int, *, training: bool = True, num_envs: int | None = None
+    cfg: Config, task: str, seed: int, *, training: bool = True, num_envs: int | None = None
 ) -> MetaEnv:
     return MetaEnv(
         task,

@@ -12,7 +12,7 @@ import types
 import gymnasium
 import numpy as np
 
-from tapd_jax.envs.games import MINATAR_SPEC, derive_seed
+from tapd_jax.envs.games import MINATAR_SPEC, derive_seed, game
 
 
 class _ImportedOnFirstUse(types.ModuleType):
@@ -40,23 +40,21 @@ def rendering_imports_held_back():
 
 
 def import_minatar():
-    """The reference `minatar` package (its gym module too), without its rendering imports."""
+    """The reference `minatar` package (its gym module too), without its rendering imports:
+    imported on first use, so that a run of device (gymnax) or Atari games never imports it."""
     with rendering_imports_held_back():
         import minatar
-        import minatar.gym  # noqa: F401  (registers nothing until register_envs())
+        import minatar.gym  # noqa: F401  (its BaseEnv: make_minatar_gym)
     return minatar
 
 
-def make_minatar_gym(task: str, **kwargs) -> gymnasium.Env:
-    """The reference game's single gymnasium env, `MinAtar/<Game>-v0` (the full action set)."""
-    import warnings
-
-    minatar = import_minatar()
-    with warnings.catch_warnings():  # register_envs registers every id again; v0 "is out of date"
-        warnings.simplefilter("ignore")
-        if f"{task}-v0" not in gymnasium.registry:
-            minatar.gym.register_envs()
-        return gymnasium.make(f"{task}-v0", **kwargs)
+def make_minatar_gym(task: str, *, max_episode_steps: int | None = None, **kwargs) -> gymnasium.Env:
+    """The reference game's single gymnasium env (minatar's `BaseEnv`, the full action set), cut
+    at `max_episode_steps` where given; kwargs go to it (sticky_action_prob, render_mode)."""
+    env = import_minatar().gym.BaseEnv(game(task).host_module, **kwargs)
+    if max_episode_steps is not None:
+        env = gymnasium.wrappers.TimeLimit(env, max_episode_steps)
+    return env
 
 
 def minatar_frames(states: np.ndarray) -> np.ndarray:
@@ -80,9 +78,7 @@ class MinAtarVector:
     ):
         Environment = import_minatar().Environment
 
-        module = {"SpaceInvaders": "space_invaders"}.get(
-            task.split("/")[1], task.split("/")[1].lower()
-        )
+        module = game(task).host_module
         self.num_envs, self.max_episode_steps = num_envs, max_episode_steps
         self.envs = [
             Environment(module, sticky_action_prob=sticky_action_prob) for _ in range(num_envs)

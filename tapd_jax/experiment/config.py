@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium
 import yaml
 
-from tapd_jax.envs.games import ATARI_GAMES, MINATAR_GAMES
+from tapd_jax.envs import games as games_lib
 from tapd_jax.experiment import config_values
 from tapd_jax.experiment.methods import AGNOSTIC_METHOD, METHODS
 
@@ -34,8 +34,9 @@ CHOICES = {
     "minatar_source": ("auto", "host"),
 }
 # The options that keep the intrinsic reward's scale out of the task-agnostic phase's products,
-# at the paper's (and this code's before them) settings: `--paper-literal`. Their defaults were
-# chosen by measurement (docs/results.md, "The task-agnostic phase without scale leaks").
+# at the paper's settings: `--paper-literal` (also what a run config without these keys means).
+# Their defaults are measured choices (docs/results.md, "The task-agnostic phase without scale
+# leaks").
 PAPER_LITERAL = {
     "intrinsic_reward_norm": "none",
     "agnostic_kb_value": "regress",
@@ -99,7 +100,7 @@ class Config:
         ("SpaceInvaders", "BeamRider"), "Games of the task-agnostic phase."
     )
     tasks: tuple[str, ...] = _field(
-        ATARI_GAMES, "Tasks of the progress and compress phases, in order."
+        games_lib.PAPER_TASKS, "Tasks of the progress and compress phases, in order."
     )
     reference_scores: config_values.Pairs = _field(
         (),
@@ -180,9 +181,9 @@ class Config:
     )
     minatar_source: str = _field(
         "auto",
-        "MinAtar games: auto (gymnax under lax.scan for Breakout, SpaceInvaders, Freeway, faster "
-        "in the training loop here; the reference on the host for the others) or host (the "
-        "reference minatar for every game).",
+        "MinAtar games: auto (gymnax under lax.scan for the games whose record in envs/games.py "
+        "names a gymnax port, faster in the training loop here; the reference on the host for "
+        "the others) or host (the reference minatar for every game).",
     )
     fused: bool = _field(
         True,
@@ -237,15 +238,16 @@ def _check_value(key: str, value: Any) -> Any:
 
 
 def _is_game(name: str) -> bool:
-    return name in ATARI_GAMES or name in MINATAR_GAMES or _is_gym_id(name)
+    return name in games_lib.GAMES or _is_gym_id(name)
 
 
 def check_game(game: str, where: str) -> None:
     """Raises ConfigError, naming `where` (a config key, a flag), for a name that is no game."""
     if not _is_game(game):
         raise ConfigError(
-            f"{where}: unknown game {game!r} (Atari games: {', '.join(ATARI_GAMES)}; MinAtar: "
-            f"{', '.join(MINATAR_GAMES)}; or a registered gymnasium id)"
+            f"{where}: unknown game {game!r} (Atari games: "
+            f"{', '.join(games_lib.games(games_lib.ALE))}; MinAtar: "
+            f"{', '.join(games_lib.games(games_lib.MINATAR))}; or a registered gymnasium id)"
         )
 
 
@@ -313,8 +315,8 @@ def _check_method(name: str) -> None:
 
 def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Config:
     """The config a run saved (its config.yaml, a checkpoint's meta): keys it lacks take the values
-    the code had when it was written, not today's defaults (a run from before PAPER_LITERAL's keys
-    ran so).
+    the code had when it was written, not the code's defaults (a config without PAPER_LITERAL's
+    keys ran at their paper settings).
     `known_keys_only` drops keys this code no longer has (reports) instead of raising (resuming)."""
     if not isinstance(values, dict):
         raise ConfigError(
@@ -324,7 +326,7 @@ def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Conf
         values = {k: v for k, v in values.items() if k in FIELDS}
     refs = values.get("reference_scores")
     if isinstance(refs, list) and all(isinstance(r, (int, float)) for r in refs):
-        # recorded as a list in the order of the run's tasks before it was a mapping
+        # a list in the order of the run's tasks: the format of a config without the mapping
         tasks = values.get("tasks", FIELDS["tasks"].default)
         values = {**values, "reference_scores": dict(zip(tasks, refs, strict=False))}
     return from_dict({**PAPER_LITERAL, **values})

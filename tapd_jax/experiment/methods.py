@@ -24,9 +24,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tapd_jax.envs.meta import TaskSampler
+
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,8 +44,8 @@ class Phase:
     after_agnostic: bool = False  # the first phase after the task-agnostic phase
 
     def to_dict(self) -> dict:
-        """The phase as a checkpoint records it (after_agnostic only where set, as before it
-        was)."""
+        """The phase as a checkpoint records it (after_agnostic only where set, so that the phases
+        of methods without a task-agnostic phase record what checkpoints without the key hold)."""
         out = dataclasses.asdict(self)
         if not self.after_agnostic:
             del out["after_agnostic"]
@@ -56,7 +59,7 @@ class Phase:
         return f"agnostic_{name}" if self.agnostic else name
 
 
-def a2c_schedule(cfg) -> list[Phase]:
+def a2c_schedule(cfg: Config) -> list[Phase]:
     """Plain A2C: a fresh active column learns each task in turn, on every visit, and is evaluated
     on every task after it (the from-scratch score of a task at its budget); no KB, no
     laterals."""
@@ -71,15 +74,15 @@ def a2c_schedule(cfg) -> list[Phase]:
     ]
 
 
-def fisher_samples(cfg) -> int:
+def fisher_samples(cfg: Config) -> int:
     return cfg.num_steps_fisher * cfg.batch_size_fisher
 
 
-def evaluation(cfg, task: str, visit: int, networks: str) -> Phase:
+def evaluation(cfg: Config, task: str, visit: int, networks: str) -> Phase:
     return Phase("evaluate", task, visit, cfg.eval_steps, networks=networks)
 
 
-def task_visit(cfg, task: str, visit: int) -> list[Phase]:
+def task_visit(cfg: Config, task: str, visit: int) -> list[Phase]:
     """One task visit of Progress & Compress (paper Algorithm 2), then the end-of-visit
     evaluation."""
     return [
@@ -90,7 +93,7 @@ def task_visit(cfg, task: str, visit: int) -> list[Phase]:
     ]
 
 
-def progress_compress_schedule(cfg) -> list[Phase]:
+def progress_compress_schedule(cfg: Config) -> list[Phase]:
     """Progress & Compress (Schwarz et al. 2018): every task in order, num_visits times."""
     return [
         p
@@ -100,7 +103,7 @@ def progress_compress_schedule(cfg) -> list[Phase]:
     ]
 
 
-def agnostic_draws(cfg) -> list[str]:
+def agnostic_draws(cfg: Config) -> list[str]:
     """The games of the task-agnostic phase (paper Section 4.2), reproducible from the seed.
 
     1: num_samples_drawn uniform draws from agnostic_tasks; 2: num_samples_drawn times the first
@@ -115,7 +118,7 @@ def agnostic_draws(cfg) -> list[str]:
     return [cfg.agnostic_tasks[0]]
 
 
-def tapd_schedule(cfg) -> list[Phase]:
+def tapd_schedule(cfg: Config) -> list[Phase]:
     """TAPD: explore / compress (/ Fisher) per draw (paper eq. alterning), then Progress &
     Compress."""
     agnostic = []
@@ -129,7 +132,7 @@ def tapd_schedule(cfg) -> list[Phase]:
     return [*agnostic, dataclasses.replace(first, after_agnostic=True), *rest]
 
 
-def online_ewc_schedule(cfg) -> list[Phase]:
+def online_ewc_schedule(cfg: Config) -> list[Phase]:
     """Online EWC (Kirkpatrick et al. 2017, online Fisher of Schwarz et al. 2018): one network,
     never re-initialised, held where the KB is (the network that keeps every task under EWC);
     progress on each task (EWC penalty from the second task on), a Fisher of that network after
@@ -146,7 +149,7 @@ def online_ewc_schedule(cfg) -> list[Phase]:
     ]
 
 
-def finetune_schedule(cfg) -> list[Phase]:
+def finetune_schedule(cfg: Config) -> list[Phase]:
     """Fine-tuning, the lower bound of forgetting: one network (held as the KB, as Online EWC's),
     never re-initialised, trained on each task in turn with no KB, no laterals and no EWC (its
     progress_ewc phases never see a Fisher, so their penalty is never on), evaluated after each
@@ -162,7 +165,7 @@ def finetune_schedule(cfg) -> list[Phase]:
     ]
 
 
-def progressive_nets_schedule(cfg) -> list[Phase]:
+def progressive_nets_schedule(cfg: Config) -> list[Phase]:
     """Progressive Nets (Rusu et al. 2016): a new column on the first visit to each task, the
     task's own column trained again on later visits; no compress, no Fisher."""
     return [
@@ -284,11 +287,11 @@ QUESTIONS = (
 )  # fmt: skip
 
 
-def method_of(cfg) -> Method:
+def method_of(cfg: Config) -> Method:
     return METHODS[cfg.method]
 
 
-def run_tasks(cfg) -> tuple[str, ...]:
+def run_tasks(cfg: Config) -> tuple[str, ...]:
     """Every game a run's networks meet: the tasks, and the agnostic games where the method
     runs the task-agnostic phase."""
     agnostic = method_of(cfg).agnostic_phase
@@ -296,7 +299,7 @@ def run_tasks(cfg) -> tuple[str, ...]:
     return tuple(cfg.tasks) + extra
 
 
-def schedule(cfg) -> list[Phase]:
+def schedule(cfg: Config) -> list[Phase]:
     return method_of(cfg).schedule(cfg)
 
 
@@ -309,7 +312,7 @@ def schedule_matches(saved: list[dict[str, Any]], phases: list[Phase]) -> bool:
     )
 
 
-def phase_env_steps(cfg) -> list[int]:
+def phase_env_steps(cfg: Config) -> list[int]:
     """The env steps each phase of the schedule takes: rollout phases (Fisher samples too) rounded
     up to whole rollouts of num_steps x num_processes, evaluations none (their envs are their
     own)."""
@@ -319,7 +322,7 @@ def phase_env_steps(cfg) -> list[int]:
     ]
 
 
-def evaluated_networks(cfg) -> tuple[str, ...]:
+def evaluated_networks(cfg: Config) -> tuple[str, ...]:
     """The networks a run's evaluations score (a run without evaluations: its active column)."""
     names = [n for p in schedule(cfg) if p.kind == "evaluate" for n in p.networks.split("+")]
     return tuple(dict.fromkeys(names)) or ("active",)

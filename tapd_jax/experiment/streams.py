@@ -27,8 +27,8 @@ from tapd_jax.experiment.methods import Phase
 STREAMS = ("init", "kb_value", "act", "env")
 # How the streams are derived: a checkpoint records it, and one written under another derivation
 # resumes into numbers that neither derivation's uninterrupted run draws (Runner.resume warns).
-# 1: keyed by the phase's index in the schedule (checkpoints before the stamp existed); 2: keyed
-# by what the phase is, as above.
+# 1: keyed by the phase's index in the schedule (what a checkpoint without the stamp holds);
+# 2: keyed by what the phase is, as above.
 STREAMS_VERSION = 2
 
 

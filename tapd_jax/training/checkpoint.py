@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 from tapd_jax.core.state import AgentState, AgentStateV2
@@ -137,7 +138,9 @@ class Checkpointer:
             if step not in self._permanent:  # one saved before this process (a resumed run)
                 try:
                     self._permanent[step] = bool(read_meta(path).get("permanent"))
-                except CheckpointError:  # half-deleted by a version before the trash: prunable
+                except (
+                    CheckpointError
+                ):  # half-deleted (a delete without the trash rename): prunable
                     self._permanent[step] = False
         periodic = [s for s in steps if not self._permanent[s]]
         for step in sorted(periodic)[: -self.keep]:
@@ -228,9 +231,17 @@ def _restore(path: Path, target: Any, item: str = "state") -> Any:
     if not (path / item).is_dir():
         raise CheckpointError(f"checkpoint {path}: no item {item!r}")
     try:
-        return ocp.StandardCheckpointer().restore(path / item, abstract)
+        restored = ocp.StandardCheckpointer().restore(path / item, abstract)
     except Exception as e:
         first = str(e).splitlines()[0][:200]
         raise CheckpointError(
             f"checkpoint {path}: {item} does not restore ({type(e).__name__}: {first})"
         ) from None
+    return jax.tree.map(_uncommitted, restored)
+
+
+def _uncommitted(x: Any) -> Any:
+    """An array as a fresh one is: not committed to a device. Orbax restores committed arrays,
+    and a jitted function compiles one program for committed arguments and another for fresh
+    ones: without this a resumed run compiled each of its programs again."""
+    return jax.device_put(np.asarray(x)) if isinstance(x, jax.Array) else x

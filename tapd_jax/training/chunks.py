@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from tapd_jax.envs.gymnax import JaxMinAtar
+from tapd_jax.experiment.config import Config
 from tapd_jax.training.learners import Learner
 from tapd_jax.training.rollout import (
     Act,
@@ -49,7 +50,7 @@ class ChunkOut:
         ]
 
 
-def chunk_length(cfg, collector: HostCollector | DeviceCollector, learner: Learner) -> int:
+def chunk_length(cfg: Config, collector: HostCollector | DeviceCollector, learner: Learner) -> int:
     """Updates a chunk holds: log_every where the collector and the learner fuse them (so every
     training-log row ends a chunk), else 1."""
     fuses = isinstance(collector, DeviceCollector) and cfg.fused and learner.fuses

@@ -31,9 +31,10 @@ import numpy as np
 
 from tapd_jax.core.state import AgentState
 from tapd_jax.core.steps import A2CSteps, ProgressiveSteps
-from tapd_jax.envs.games import derive_seed
-from tapd_jax.envs.gymnax import JaxMinAtar, is_jax_native, make_jax_env
+from tapd_jax.envs.games import derive_seed, is_jax_native
+from tapd_jax.envs.gymnax import JaxMinAtar, make_jax_env
 from tapd_jax.envs.meta import make_env
+from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,7 +111,7 @@ def make_act(
     return Policy(PolicyFn(a2c, use_laterals, greedy), (params, kb_params))
 
 
-def on_device(cfg, act: Act | None, task: str, agent_steps: int | None) -> bool:
+def on_device(cfg: Config, act: Act | None, task: str, agent_steps: int | None) -> bool:
     """Whether `evaluate` runs as one jitted program: a `Policy` on a JAX-native game under
     `minatar_source: auto`, for an agent-step budget."""
     return (
@@ -122,7 +123,7 @@ def on_device(cfg, act: Act | None, task: str, agent_steps: int | None) -> bool:
 
 
 def evaluate(
-    cfg,
+    cfg: Config,
     act: Act | None,
     task: str,
     *,
@@ -146,7 +147,7 @@ def evaluate(
 
 
 def _evaluate_on_host(
-    cfg, act: Act | None, task: str, episodes, agent_steps, num_envs: int, seed: int
+    cfg: Config, act: Act | None, task: str, episodes, agent_steps, num_envs: int, seed: int
 ) -> EvalResult:
     if episodes is not None:
         num_envs = min(num_envs, episodes)

@@ -7,6 +7,7 @@ A new kind of phase is a learner in training/learners/ and one row here.
 from __future__ import annotations
 
 from tapd_jax.core.spec import EnvSpec
+from tapd_jax.experiment.config import Config
 from tapd_jax.training.learners import (
     ColumnLearner,
     CompressLearner,
@@ -30,7 +31,7 @@ PHASE_KINDS: dict[str, type[Learner] | type[Evaluator]] = {
 }
 
 
-def build_learners(cfg, spec: EnvSpec, kinds: set[str]) -> dict[str, Learner | Evaluator]:
+def build_learners(cfg: Config, spec: EnvSpec, kinds: set[str]) -> dict[str, Learner | Evaluator]:
     """One learner for each kind a schedule uses, sharing one set of jitted steps."""
     unknown = sorted(kinds - set(PHASE_KINDS))
     if unknown:

@@ -26,8 +26,10 @@ import numpy as np
 from flax import struct
 
 from tapd_jax.core.batch import Rollout
-from tapd_jax.envs.gymnax import EnvState, JaxMinAtar, is_jax_native, make_jax_env
+from tapd_jax.envs.games import is_jax_native
+from tapd_jax.envs.gymnax import EnvState, JaxMinAtar, make_jax_env
 from tapd_jax.envs.meta import make_env
+from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass
@@ -138,7 +140,7 @@ class EnvSnapshot:
     obs: jax.Array
 
 
-def snapshot_target(cfg, task: str) -> EnvSnapshot:
+def snapshot_target(cfg: Config, task: str) -> EnvSnapshot:
     """A snapshot of the shapes and dtypes a run's collector on `task` holds (a restore target)."""
     state, obs = _reset_fn(make_jax_env(cfg, task))(0)
     return EnvSnapshot(state, obs)
@@ -211,7 +213,7 @@ def _rollout_fn(env: JaxMinAtar, num_steps: int, clip_rewards: bool, act: Act, v
 
 
 def make_collector(
-    cfg, task: str, seed: int, snapshot: EnvSnapshot | None = None
+    cfg: Config, task: str, seed: int, snapshot: EnvSnapshot | None = None
 ) -> HostCollector | DeviceCollector:
     """The device collector for JAX-native tasks when cfg.minatar_source allows (going on from
     `snapshot` where one is given), else the host one."""

@@ -22,6 +22,7 @@ from tapd_jax.core.state import AgentState, RunPosition, new_agent
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment import methods
+from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.experiment.runfiles import PHASES, RESULTS, CsvWriter, rewrite_rows
 from tapd_jax.experiment.streams import STREAMS_VERSION
@@ -70,7 +71,7 @@ class Runner:
 
     def __init__(
         self,
-        cfg,
+        cfg: Config,
         run_dir: str | Path,
         *,
         progress_bar: bool = True,

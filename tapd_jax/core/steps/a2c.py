@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +21,9 @@ from tapd_jax.core.batch import Rollout
 from tapd_jax.core.losses import a2c_loss, ewc_penalty, nstep_returns
 from tapd_jax.core.networks import Column, column_forward
 from tapd_jax.core.state import TrainState, make_optimizer
+
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,7 +41,12 @@ class A2CSteps:
 
 
 def a2c_step(
-    forward: Callable, state: TrainState, batch: Rollout, tx, cfg, penalty: Callable | None = None
+    forward: Callable,
+    state: TrainState,
+    batch: Rollout,
+    tx,
+    cfg: Config,
+    penalty: Callable | None = None,
 ):
     """One A2C step (un-jitted, to compose): `forward(params, obs) -> (logits, values)` is the
     network being trained; `penalty(params)` an extra loss term (online EWC).
@@ -78,7 +86,7 @@ def a2c_step(
     return state, metrics
 
 
-def make_a2c_steps(column: Column, cfg) -> A2CSteps:
+def make_a2c_steps(column: Column, cfg: Config) -> A2CSteps:
     """The functions below, each bound to `column` (and the config's gamma and optimiser) and
     jitted here, once: every call of a returned step runs the same compiled program."""
     tx = make_optimizer(cfg)
@@ -166,7 +174,14 @@ def forward_reading_kb(
 
 
 def update(
-    column: Column, tx, cfg, state: TrainState, kb_params: Any, batch: Rollout, *, laterals: bool
+    column: Column,
+    tx,
+    cfg: Config,
+    state: TrainState,
+    kb_params: Any,
+    batch: Rollout,
+    *,
+    laterals: bool,
 ):
     """One A2C step on a rollout; the KB is read (under stop_gradient) but never moved."""
     return a2c_step(
@@ -181,7 +196,7 @@ def update(
 def update_ewc(
     column: Column,
     tx,
-    cfg,
+    cfg: Config,
     state: TrainState,
     batch: Rollout,
     fisher: Any,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from functools import partial
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -12,8 +13,11 @@ from tapd_jax.core.losses import distill_kl, ewc_penalty
 from tapd_jax.core.networks import Column, column_forward
 from tapd_jax.core.state import TrainState, make_optimizer
 
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
-def make_distill_step(column: Column, cfg):
+
+def make_distill_step(column: Column, cfg: Config):
     """Jitted compress step on the KB: KL(pi_active || pi_kb) + c (V_kb - V_active)^2 + EWC.
 
     `update(kb, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, value_coef, *,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +19,9 @@ from tapd_jax.core.networks import Column, ForwardModel
 from tapd_jax.core.reward_norm import RewardStats
 from tapd_jax.core.state import TrainState, make_optimizer
 from tapd_jax.core.steps.a2c import A2CSteps
+
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
 FORWARD_TARGETS = ("stop_gradient", "gradient", "frozen")
 
@@ -37,7 +40,7 @@ class ExploreSteps:
 
 
 def make_explore_steps(
-    column: Column, forward_model: ForwardModel, cfg, a2c: A2CSteps
+    column: Column, forward_model: ForwardModel, cfg: Config, a2c: A2CSteps
 ) -> ExploreSteps:
     """A2C of the active column on r_i = log(L_forward + eps) alone, and the forward model's step.
 
@@ -140,7 +143,7 @@ def update(
     loss_fn: Callable,
     a2c: A2CSteps,
     tx,
-    cfg,
+    cfg: Config,
     active: TrainState,
     forward: TrainState,
     stats: RewardStats,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from functools import partial
+from typing import TYPE_CHECKING
 
 import jax
 
@@ -13,6 +14,9 @@ from tapd_jax.core.batch import Rollout
 from tapd_jax.core.networks import Column, progressive_forward
 from tapd_jax.core.state import TrainState, make_column, make_optimizer
 from tapd_jax.core.steps.a2c import a2c_step, choose_action
+
+if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
+    from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,7 +29,7 @@ class ProgressiveSteps:
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
 
 
-def make_progressive_steps(num_actions: int, cfg) -> ProgressiveSteps:
+def make_progressive_steps(num_actions: int, cfg: Config) -> ProgressiveSteps:
     """Column k (0-based) has adaptors from the k columns before it; `params` tuples hold columns
     0..k. The tuple length fixes the architecture, so each column count compiles once."""
     tx = make_optimizer(cfg)

@@ -23,6 +23,7 @@ from tapd_jax.core.steps import (
     make_explore_steps,
     make_progressive_steps,
 )
+from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.experiment.runfiles import RunFile
 
@@ -40,7 +41,7 @@ class RunSteps:
     progressive: Any
 
     @classmethod
-    def build(cls, cfg, spec: EnvSpec) -> RunSteps:
+    def build(cls, cfg: Config, spec: EnvSpec) -> RunSteps:
         column, forward_model = networks(cfg, spec)
         a2c = make_a2c_steps(column, cfg)
         return cls(
@@ -64,7 +65,9 @@ def count_env_steps(carry_steps: jax.Array, batch: Rollout) -> jax.Array:
     return carry_steps + batch.actions.size  # env steps: T x N
 
 
-def ewc_switch(cfg, ewc_possible: jax.Array, steps_done: jax.Array) -> tuple[jax.Array, jax.Array]:
+def ewc_switch(
+    cfg: Config, ewc_possible: jax.Array, steps_done: jax.Array
+) -> tuple[jax.Array, jax.Array]:
     """Online EWC is on once a Fisher exists, after ewc_start env steps of the phase -> (on, the
     penalty's factor: lambda, or lambda * ewc_gamma as the paper's eq. 10 has it)."""
     on = ewc_possible & (steps_done >= cfg.ewc_start)

@@ -8,8 +8,8 @@
   everywhere: |V| of the fresh column at init, then a zero-reward progress phase reading that KB
   (the entropy after each update).
 
-`python -m tapd_jax.tools.scale_checks` prints both for the paper-literal and the default settings
-(config.PAPER_LITERAL); tests/test_scale.py asserts them.
+`python -m studies.scale_leak.scale_checks` prints both for the paper-literal and the default
+settings (config.PAPER_LITERAL); test_scale_checks.py asserts them.
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ SETTINGS = {
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m tapd_jax.tools.scale_checks", description=__doc__.splitlines()[0]
+        prog="python -m studies.scale_leak.scale_checks", description=__doc__.splitlines()[0]
     )
     p.add_argument("--seeds", type=int, default=3, help="seeds of each experiment (default 3)")
     args = p.parse_args(argv)

@@ -3,19 +3,19 @@
 What it is: the MinAtar column without laterals (conv 16 3x3 -> conv 32 3x3 -> dense 128 -> actor
 and critic, the convolutions conv.py's matmul formulation), written as plain functions of the
 column's own parameter tree; the learner's own JAX-native env (`envs.gymnax.JaxMinAtar`:
-gymnax, sticky actions, episode scores) stepped under `lax.scan`, 64 envs x 5 steps (bench's
-config); the learner's n-step returns and A2C loss (`losses.py`) and `state.make_optimizer`'s
-clipped RMSprop; and K whole cycles (rollout + update) in one jitted `lax.scan`, so nothing
-returns to Python between updates (PureJaxRL's shape). None of the learner's structure: no
-laterals, logs, NaN checks, checkpoints or schedule.
+gymnax, sticky actions, episode scores) stepped under `lax.scan` at the rollout shape of bench's
+config (configs/minatar.yaml's 16 envs x 20 steps by default); the learner's n-step returns and
+A2C loss (`losses.py`) and `state.make_optimizer`'s clipped RMSprop; and K whole cycles (rollout
++ update) in one jitted `lax.scan`, so nothing returns to Python between updates (PureJaxRL's
+shape). None of the learner's structure: no laterals, logs, NaN checks, checkpoints or schedule.
 
 Why: it bounds what restructuring the learner could gain on this machine. If bench's `progress`
 is near it, the remaining gap to a speed target is XLA:CPU's arithmetic on these small matmuls,
 not this code (docs/benchmarks.md, "The fused reference"). `tests/test_bench.py` checks it is the
 same network as `networks.Column` (same outputs from the same parameters).
 
-    python -m tapd_jax.tools.fused_reference [--game MinAtar/Breakout] [--steps 64000] [--repeats 3]
-    bin/bench --game MinAtar/Breakout --torch --reference --repeats 3   (timed beside the learner)
+    python -m tapd_jax.bench.fused_reference [--config FILE] [--game GAME] [--repeats 3]
+    bin/bench --config configs/minatar.yaml --torch --reference --repeats 3   (beside the learner)
 """
 
 from __future__ import annotations
@@ -29,12 +29,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tapd_jax.bench.bench_setup import MINATAR_CONFIG, bench_config
+from tapd_jax.core import xla_cache
 from tapd_jax.core.conv import conv2d_matmul
 from tapd_jax.core.losses import a2c_loss, nstep_returns
 from tapd_jax.core.state import make_optimizer, new_column_state
-from tapd_jax.envs.games import MINATAR_SPEC
-from tapd_jax.envs.gymnax import GYMNAX_IDS, JaxMinAtar
-from tapd_jax.tools.bench_setup import bench_config
+from tapd_jax.envs.games import GAMES, MINATAR_SPEC, is_jax_native
+from tapd_jax.envs.gymnax import JaxMinAtar
+from tapd_jax.experiment.config import Config, load
 
 
 def _conv(x: jax.Array, layer: dict) -> jax.Array:
@@ -56,10 +58,9 @@ def forward(params: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 @functools.cache
-def make_cycles(game: str, cycles: int):
+def make_cycles(cfg: Config, game: str, cycles: int):
     """-> (init(seed) -> carry, run(carry) -> carry, env steps a cycle): `run` is `cycles`
-    rollouts and updates in one jit."""
-    cfg = bench_config(game)
+    rollouts and updates of `cfg`'s shape and learner on `game`, in one jit."""
     envs, steps = cfg.num_processes, cfg.num_steps
     env = JaxMinAtar(
         game,
@@ -82,7 +83,7 @@ def make_cycles(game: str, cycles: int):
     return init, run, envs * steps
 
 
-def _cycle(cfg, env: JaxMinAtar, tx, carry, _):
+def _cycle(cfg: Config, env: JaxMinAtar, tx, carry, _):
     """One rollout of cfg.num_steps steps of the envs, then one A2C update: a `lax.scan` body over
     carry (params, opt_state, env_state, obs, key)."""
     params, opt_state, env_state, obs, key = carry
@@ -123,7 +124,9 @@ def _env_step(env: JaxMinAtar, params: Any, inner, _):
     )
 
 
-def _a2c_loss(cfg, params, obs, actions, rewards, terminals, truncated, cut_values) -> jax.Array:
+def _a2c_loss(
+    cfg: Config, params, obs, actions, rewards, terminals, truncated, cut_values
+) -> jax.Array:
     """The learner's A2C loss on a rollout, obs [(T + 1) N, ...] the frames and the bootstrap."""
     steps, envs = actions.shape
     logits, values = forward(params, obs)
@@ -146,11 +149,10 @@ def _a2c_loss(cfg, params, obs, actions, rewards, terminals, truncated, cut_valu
     )[0]
 
 
-def env_steps_per_s(game: str = "MinAtar/Breakout", steps: int = 64_000) -> float:
+def env_steps_per_s(cfg: Config, game: str, steps: int = 64_000) -> float:
     """Env steps/s of about `steps` env steps in one call, after a compiling call."""
-    cfg = bench_config(game)
     cycles = max(1, round(steps / (cfg.num_processes * cfg.num_steps)))
-    init, run, per_cycle = make_cycles(game, cycles)
+    init, run, per_cycle = make_cycles(cfg, game, cycles)
     carry = jax.block_until_ready(run(init(0)))
     start = time.perf_counter()
     jax.block_until_ready(run(carry))
@@ -159,22 +161,26 @@ def env_steps_per_s(game: str = "MinAtar/Breakout", steps: int = 64_000) -> floa
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m tapd_jax.tools.fused_reference", description=__doc__.split("\n")[0]
+        prog="python -m tapd_jax.bench.fused_reference", description=__doc__.split("\n")[0]
     )
-    p.add_argument("--game", default="MinAtar/Breakout", choices=sorted(GYMNAX_IDS))
+    p.add_argument("--config", help="the config timed (default configs/minatar.yaml)")
+    p.add_argument(
+        "--game", help="a JAX-native game (default: the config's first task)",
+        choices=[g for g in GAMES if is_jax_native(g)],
+    )  # fmt: skip
     p.add_argument(
         "--steps", type=int, default=64_000, help="env steps a measurement, in one jitted call"
     )
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args(argv)
-    from tapd_jax.core import xla_cache
 
+    game = args.game or load(args.config or MINATAR_CONFIG).tasks[0]
+    cfg = bench_config(game, args.config)
     xla_cache.enable()
-    speeds = [env_steps_per_s(args.game, args.steps) for _ in range(args.repeats)]
-    cfg = bench_config(args.game)
+    speeds = [env_steps_per_s(cfg, game, args.steps) for _ in range(args.repeats)]
     each = ", ".join(f"{s:,.0f}" for s in speeds)
     print(
-        f"{args.game}, fused A2C reference, {cfg.num_processes} envs x {cfg.num_steps} steps, "
+        f"{game}, fused A2C reference, {cfg.num_processes} envs x {cfg.num_steps} steps, "
         f"{args.steps} env steps a call: "
         f"{np.median(speeds):,.0f} env steps/s (median of {args.repeats}: {each})"
     )

@@ -10,17 +10,26 @@ measurement that many times in one process, and the median is reported.
 from __future__ import annotations
 
 import dataclasses
+import os
 import platform
 import resource
 import tempfile
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from tapd_jax.bench import fused_reference, torch_baseline
+from tapd_jax.core.batch import Rollout
+from tapd_jax.core.state import new_agent
+from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment.config import Config
-from tapd_jax.experiment.methods import Phase, fisher_samples
+from tapd_jax.experiment.methods import Phase, fisher_samples, run_tasks
 from tapd_jax.experiment.runfiles import PHASES
+from tapd_jax.training.learners import RunSteps
+from tapd_jax.training.rollout import DeviceCollector, make_collector
+from tapd_jax.training.runner import Runner
 
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 
@@ -31,8 +40,8 @@ TORCH_MEASURES = {"torch_progress": False, "torch_progress_laterals": True}
 # the same A2C fused into one jitted scan of many cycles (`fused_reference`, `--reference`): the
 # bound of what restructuring the learner could reach
 REFERENCE_MEASURE = "fused_reference"
-# what each measure is compared with in the "x torch" column (compress: the loop with laterals, as
-# the speed target for compress was set)
+# what each measure is compared with in the "x torch" column (compress: the loop with laterals,
+# the compress speed target's reference)
 # on JAX-native games every phase is also timed through the unfused loop (`fused: false`), under
 # its name with this suffix, and the fused one's "x unfused" ratio is given
 UNFUSED = "_unfused"
@@ -47,9 +56,6 @@ TORCH_REFERENCE = {
 def _emulator(cfg: Config, game: str, steps: int) -> float:
     """Env steps/s of the envs alone, uniform random actions: the host's vector env stepped in a
     plain loop, or a JAX-native game's jitted scan (the collector a run uses, no learner)."""
-    import jax
-
-    from tapd_jax.training.rollout import DeviceCollector, make_collector
 
     collector = make_collector(cfg, game, seed=0)
     n_actions, n = collector.env.spec.num_actions, cfg.num_processes
@@ -87,13 +93,6 @@ def flops_per_env_step(cfg: Config, game: str, *, laterals: bool) -> dict[str, f
     the programs a run executes): the acting step on num_processes frames (KB and active column when
     `laterals`) and the A2C update on a rollout, per env step -> {"act", "update", "total"} in FLOP.
     Times env steps/s, the GFLOP/s a measured or a target speed asks of the machine."""
-    import jax
-
-    from tapd_jax.core.batch import Rollout
-    from tapd_jax.core.state import new_agent
-    from tapd_jax.envs.games import run_spec
-    from tapd_jax.experiment.methods import run_tasks
-    from tapd_jax.training.learners import RunSteps
 
     spec = run_spec(run_tasks(cfg))
     a2c = RunSteps.build(cfg, spec).a2c
@@ -162,7 +161,6 @@ def bench_schedule(
 def _timed_phases(cfg: Config, schedule: list[tuple[Phase, str | None]]) -> dict[str, float]:
     """Runs the schedule through the Runner (the training loop itself, no checkpoints) -> each
     measure's env steps/s (the Fisher's: its seconds), from the phases.csv rows."""
-    from tapd_jax.training.runner import Runner
 
     with tempfile.TemporaryDirectory() as tmp:
         Runner(
@@ -212,13 +210,9 @@ def run_bench(
                 runs[name + UNFUSED].append(value)
         for name, laterals in TORCH_MEASURES.items():
             if name in only:
-                from tapd_jax.tools import torch_baseline
-
                 runs[name].append(torch_baseline.run(cfg, game, steps, laterals=laterals))
         if REFERENCE_MEASURE in only:
-            from tapd_jax.tools import fused_reference
-
-            runs[REFERENCE_MEASURE].append(fused_reference.env_steps_per_s(game, steps))
+            runs[REFERENCE_MEASURE].append(fused_reference.env_steps_per_s(cfg, game, steps))
     results = _medians(runs, cfg)
     _ratios(results, cfg, game)
     return {
@@ -277,12 +271,10 @@ def _ratios(results: dict[str, dict], cfg: Config, game: str) -> None:
 
 
 def _cpu_count() -> int:
-    import os
 
     return len(os.sched_getaffinity(0))
 
 
 def _devices() -> str:
-    import jax
 
     return ", ".join(str(d) for d in jax.devices())

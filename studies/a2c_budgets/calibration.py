@@ -1,10 +1,10 @@
-"""`python -m tapd_jax.tools.calibration RUN_DIR ...`: how many env steps plain A2C needs on each
-game.
+"""`python -m studies.a2c_budgets.calibration RUN_DIR ...`: how many env steps plain A2C needs on
+each game.
 
 The table behind configs/minatar.yaml's step counts: for each game (the task of single-task `a2c`
 runs, one per seed) and each budget N, the mean raw score of the training episodes that ended in
 the last `window` env steps before N, per seed, in bold where it clears the bar
-max(3 x random mean, random mean + 3 random std) of tapd_jax/envs/random_scores.json. A seed
+max(3 x random mean, random mean + 3 random std) of results/random_scores/random_scores.json. A seed
 whose run is shorter than N, or had no episode end in the window, shows "-". The runs were made with
 
     bin/train --method a2c --tasks MinAtar/<Game> --num-visits 1 --num-processes 64 --num-steps 5 \\
@@ -21,8 +21,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tapd_jax.envs.games import RANDOM_SCORES
 from tapd_jax.experiment.runfiles import EPISODES, read_rows, train_file
+
+# the random-policy measurement (means and stds; the game records hold the means)
+RANDOM_SCORES = (
+    Path(__file__).resolve().parents[2] / "results" / "random_scores" / "random_scores.json"
+)
 
 BUDGETS = (100_000, 150_000, 200_000, 250_000, 300_000, 400_000, 800_000, 1_000_000)
 
@@ -85,7 +89,7 @@ def table(
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m tapd_jax.tools.calibration",
+        prog="python -m studies.a2c_budgets.calibration",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -15,11 +15,15 @@ from __future__ import annotations
 
 import time
 
+import gymnasium as gym
 import numpy as np
+
+from tapd_jax.envs.minatar import make_minatar_gym
+from tapd_jax.experiment.config import Config
 
 
 def _modules():
-    import torch
+    import torch  # an optional extra, '.[torch]' (heavy): only bin/bench --torch imports it
     from torch import nn
 
     class Column(nn.Module):
@@ -53,9 +57,6 @@ def _modules():
 
 
 def _vector_env(game: str, num_envs: int, sticky: float, seed: int):
-    import gymnasium as gym
-
-    from tapd_jax.envs.minatar import make_minatar_gym
 
     return gym.vector.SyncVectorEnv(
         [lambda: make_minatar_gym(game, sticky_action_prob=sticky) for _ in range(num_envs)]
@@ -70,7 +71,7 @@ def _frames(obs: np.ndarray, torch) -> object:
     return torch.from_numpy(padded)
 
 
-def run(cfg, game: str, steps: int, *, laterals: bool, seed: int = 0) -> float:
+def run(cfg: Config, game: str, steps: int, *, laterals: bool, seed: int = 0) -> float:
     """Env steps/s of `steps` env steps of A2C (after 2 warm-up rollouts), `cfg.num_processes` envs
     x `cfg.num_steps` steps per update, for MinAtar `game` (e.g. "MinAtar/Breakout")."""
     torch, Column = _modules()

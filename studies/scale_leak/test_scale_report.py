@@ -1,4 +1,4 @@
-"""tapd_jax/scale_report.py on made-up run directories: the entropy measures by hand, the KB-value
+"""scale_report.py on made-up run directories: the entropy measures by hand, the KB-value
 probe on a checkpoint whose KB value is known, and the grouped table."""
 
 import csv
@@ -7,11 +7,11 @@ import jax.numpy as jnp
 import pytest
 import yaml
 
+from studies.scale_leak import scale_report
 from tapd_jax.analysis.runs import load_run
 from tapd_jax.core.state import new_agent
 from tapd_jax.envs.games import MINATAR_SPEC
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
-from tapd_jax.tools import scale_report
 from tapd_jax.training import checkpoint as ckpt
 
 TASKS = ["MinAtar/Breakout", "MinAtar/SpaceInvaders"]

@@ -1,8 +1,8 @@
 """The task-agnostic phase's scale measured over runs.
 
-`python -m tapd_jax.tools.scale_report DIR... --out OUT`: DIR is a run directory or a sweep
+`python -m studies.scale_leak.scale_report DIR... --out OUT`: DIR is a run directory or a sweep
 directory (its runs/). Runs are grouped by `report.run_label` (method, then the scale settings off
-today's defaults, or "paper-literal"). Per group, mean and 95% t interval over seeds of:
+the code's defaults, or "paper-literal"). Per group, mean and 95% t interval over seeds of:
 - the explore policy's entropy: the mean over the task-agnostic draws of each draw's last half of
   log rows, and its minimum over the whole phase (train_agnostic_explore.csv);
 - the KB's value magnitude when the task-agnostic phase ends: mean |V_kb| over the frames the KB
@@ -27,6 +27,7 @@ import warnings
 from collections import defaultdict
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from tapd_jax.analysis.figures import colour_map, first_visit_figure, pyplot, save_figure
@@ -39,7 +40,13 @@ from tapd_jax.analysis.metrics import (
 from tapd_jax.analysis.runs import Run, load_random, load_run, phase_starts, to_float
 from tapd_jax.analysis.stats import ci95
 from tapd_jax.analysis.tables import cell
-from tapd_jax.envs.games import RANDOM_SCORES
+from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.steps import make_a2c_steps
+from tapd_jax.envs.games import run_spec
+from tapd_jax.experiment import config as config_lib
+from tapd_jax.experiment.methods import run_tasks
+from tapd_jax.training import checkpoint as ckpt
+from tapd_jax.training.evaluation import evaluate
 
 PROBE_ENVS, PROBE_STEPS = 16, 200
 
@@ -99,15 +106,6 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     path = run.path / "checkpoints" / str(max(int(r["env_step"]) for r in agnostic))
     if not (path / "meta").is_dir():
         return {}
-    import jax
-
-    from tapd_jax.core.state import networks, new_agent
-    from tapd_jax.core.steps import make_a2c_steps
-    from tapd_jax.envs.games import run_spec
-    from tapd_jax.experiment import config as config_lib
-    from tapd_jax.experiment.methods import run_tasks
-    from tapd_jax.training import checkpoint as ckpt
-    from tapd_jax.training.evaluation import evaluate
 
     meta = ckpt.read_meta(path)
     cfg = config_lib.from_saved(meta["config"])
@@ -159,7 +157,7 @@ def _relative(score: float, first: float, random: float | None) -> float:
 def build(paths: list[Path], out: Path) -> Path:
     problems: list[str] = []
     runs = [r for r in (load_run(p, problems) for p in run_dirs(paths)) if r is not None]
-    random = load_random(RANDOM_SCORES) if RANDOM_SCORES.exists() else {}
+    random = load_random()
     tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
     groups: dict[str, list[Run]] = defaultdict(list)
     for run in runs:
@@ -271,7 +269,7 @@ def _mean_curve(curves: list[np.ndarray]) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m tapd_jax.tools.scale_report", description=__doc__.splitlines()[0]
+        prog="python -m studies.scale_leak.scale_report", description=__doc__.splitlines()[0]
     )
     p.add_argument("dirs", nargs="+", type=Path, help="run or sweep directories")
     p.add_argument("--out", type=Path, required=True, help="where scale.md and scale.png go")
