@@ -25,7 +25,7 @@ def make_rollout():
     return rollout
 
 
-# The files the two processes take first, in turn (pyproject's addopts keep this order:
+# The files the processes take first, in turn (pyproject's addopts keep this order:
 # --no-loadscope-reorder): the file that trains every method's tiny runs in-process, whose compiled
 # programs the later files' commands read from the cache, beside the fused (gymnax) programs,
 # which share nothing with it; then the files whose commands read the first file's programs, and

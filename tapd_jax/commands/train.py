@@ -20,6 +20,7 @@ from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.methods import AGNOSTIC_METHOD, run_tasks
 from tapd_jax.training.runner import NumericalError, Runner, Stopped
+from tapd_jax.training.wandb_sink import MODES, WandbOptions
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,6 +34,18 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-tensorboard", action="store_true", help="CSV logs only")
+    p.add_argument(
+        "--wandb",
+        metavar="PROJECT",
+        help="also log to this Weights & Biases project (pip install -e '.[wandb]'): the config, "
+        "the training rows, the episodes, the evaluations",
+    )
+    p.add_argument(
+        "--wandb-mode",
+        choices=MODES,
+        default="auto",
+        help="auto (default): online where an API key is set, else offline (wandb sync later)",
+    )
     p.add_argument(
         "--paper-literal",
         action="store_true",
@@ -104,6 +117,8 @@ def _new_runner(args, kw: dict):
 def _train(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     kw = dict(progress_bar=not args.no_progress, tensorboard=not args.no_tensorboard)
+    if args.wandb:
+        kw["wandb"] = WandbOptions(args.wandb, args.wandb_mode)
     runner, run_dir = (_resumed_runner if args.resume else _new_runner)(args, kw)
     with _stop_on_signals(runner):
         try:

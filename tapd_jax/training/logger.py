@@ -1,5 +1,6 @@
-"""Run logs: the CSV files of `experiment.runfiles` (what reports read) and TensorBoard event
-files (what people browse: tb/, tags namespaced charts/ and losses/)."""
+"""Run logs: the CSV files of `experiment.runfiles` (what reports read), TensorBoard event files
+(what people browse: tb/, tags namespaced charts/ and losses/) and, with `--wandb`, a Weights &
+Biases run (training/wandb_sink.py)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import jax
 import yaml
 
 from tapd_jax.experiment.runfiles import EPISODES, TRAIN_KEYS, CsvWriter, train_file
+from tapd_jax.training.wandb_sink import WandbOptions, WandbSink
 
 # What tensorboardX imports only for other callers: torch (to accept its tensors; 1.5 s of every
 # run's start where it is installed), boto3 and google.cloud (s3:// and gs:// log directories).
@@ -36,7 +38,14 @@ def summary_writer(log_dir: Path):
 
 
 class RunLogger:
-    def __init__(self, run_dir: Path, config: dict[str, Any], *, tensorboard: bool = True):
+    def __init__(
+        self,
+        run_dir: Path,
+        config: dict[str, Any],
+        *,
+        tensorboard: bool = True,
+        wandb: WandbOptions | None = None,
+    ):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
@@ -49,6 +58,7 @@ class RunLogger:
             self._tb.add_text(
                 "hyperparameters", "\n".join(f"    {k}: {v}" for k, v in config.items())
             )
+        self._wandb = WandbSink(wandb, self.run_dir, config) if wandb else None
 
     def episode(
         self,
@@ -65,6 +75,10 @@ class RunLogger:
         if self._tb is not None:
             self._tb.add_scalar(f"charts/{phase}/{task}/episode_score", score, env_step)
             self._tb.add_scalar(f"charts/{phase}/{task}/episode_length", length, env_step)
+        if self._wandb is not None:
+            where = f"{phase}/{task}"
+            self._wandb.log({f"{where}/episode_score": score, f"{where}/episode_length": length},
+                            env_step)  # fmt: skip
 
     def train(
         self,
@@ -88,12 +102,22 @@ class RunLogger:
                     continue
                 prefix = "charts" if k in ("steps_per_s", "recent_score") else "losses"
                 self._tb.add_scalar(f"{prefix}/{phase}/{k}", v, env_step)
+        if self._wandb is not None:
+            self._wandb.log({f"{phase}/{task}/{k}": v for k, v in metrics.items()}, env_step)
+
+    def evaluation(self, row: dict[str, Any]) -> None:
+        """A results.csv row (the Runner writes the CSV): to W&B, as eval/<network>/<task>."""
+        if self._wandb is not None:
+            name = f"eval/{row['network']}/{row['eval_task']}"
+            self._wandb.log({f"{name}/score": float(row["score"])}, row["env_step"])
 
     def close(self) -> None:
         for f in (self._episodes, *self._train.values()):
             f.close()
         if self._tb is not None:
             self._tb.close()
+        if self._wandb is not None:
+            self._wandb.close()
 
 
 def machine_info() -> dict[str, Any]:

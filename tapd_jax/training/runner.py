@@ -33,6 +33,7 @@ from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_phase
 from tapd_jax.training.phases import build_learners
 from tapd_jax.training.rollout import EnvSnapshot, snapshot_target
+from tapd_jax.training.wandb_sink import WandbOptions
 
 __all__ = ["NumericalError", "Runner", "Stopped"]
 
@@ -76,6 +77,7 @@ class Runner:
         *,
         progress_bar: bool = True,
         tensorboard: bool = True,
+        wandb: WandbOptions | None = None,
         schedule: list[Phase] | None = None,
         save_checkpoints: bool = True,
     ):
@@ -87,7 +89,7 @@ class Runner:
         self.learners = build_learners(cfg, self.spec, {p.kind for p in self.schedule})
         self.agent: AgentState = new_agent(cfg, self.spec)
         self.position = RunPosition()
-        self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard)
+        self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard, wandb=wandb)
         self.checkpointer = (
             Checkpointer(self.run_dir, keep=cfg.keep_checkpoints) if save_checkpoints else None
         )
@@ -246,6 +248,7 @@ class Runner:
         ):  # opened at the first evaluation: a run without any writes no results.csv
             self._results = RESULTS.writer(self.run_dir)
         self._results.write(row)
+        self.logger.evaluation(row)
 
     def write_record(self, record: Record) -> None:
         """A row a phase's begin left for a run file (a new Progressive column's parameters)."""
