@@ -120,3 +120,28 @@ def test_reference_scores_are_a_mapping_of_the_runs_games():
             load(None, {"tasks": ["Pong", "BeamRider"], "reference_scores": bad})
     with pytest.raises(ConfigError, match="a task named twice"):
         load(None, {"tasks": ["Pong", "Pong"]})
+
+
+def test_a_task_of_its_own_budget_gets_it_in_every_methods_schedule():
+    """task_env_steps_progress gives a game its progress phases' length, the others keep
+    num_env_steps_progress, in every method's schedule; the key round-trips through a saved config
+    (resume) and refuses a game that is none, or a budget that is not a positive whole number."""
+    from tapd_jax.experiment.methods import METHODS, schedule
+
+    own = {"tasks": ["MinAtar/Breakout", "MinAtar/Asterix"], "num_env_steps_progress": 300,
+           "task_env_steps_progress": {"MinAtar/Asterix": 1000}}  # fmt: skip
+    for method in METHODS:
+        cfg = C.load(None, {**own, "method": method, "agnostic_tasks": ["MinAtar/Breakout"]})
+        lengths = {(p.task, p.steps) for p in schedule(cfg) if p.kind.startswith("progress")}
+        assert lengths == {("MinAtar/Breakout", 300), ("MinAtar/Asterix", 1000)}, method
+        assert schedule(C.from_saved(cfg.to_dict())) == schedule(cfg)
+    assert C.parse_cli_value("task_env_steps_progress", "MinAtar/Asterix=1000") == {
+        "MinAtar/Asterix": 1000.0
+    }
+    for bad, message in (
+        ({"Zork": 1000}, "unknown game 'Zork'"),
+        ({"MinAtar/Asterix": 0}, "budget must be a positive"),
+        ({"MinAtar/Asterix": 10.5}, "got 10.5"),
+    ):
+        with pytest.raises(C.ConfigError, match=message):
+            C.load(None, {**own, "task_env_steps_progress": bad})

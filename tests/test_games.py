@@ -66,3 +66,29 @@ def test_a_game_added_to_the_registry_alone_trains_on_a_tiny_config(tmp_path, mo
     assert train_command.main(args) == 0
     rows = read_csv(tmp_path / "new" / "train_progress.csv")
     assert rows and {r["task"] for r in rows} == {new.name}
+
+
+def test_a_minatar_game_is_named_in_one_place():
+    """No string of the package's code but the registry's names a MinAtar game, its reference
+    module or its gymnax port (docstrings and comments may)."""
+    import ast
+
+    records = [GAMES[name] for name in games.games(MINATAR)]
+    names = {r.name for r in records} | {r.host_module for r in records}
+    names |= {r.gymnax_id for r in records if r.gymnax_id}
+    found = []
+    for path in sorted((ROOT / "tapd_jax").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        docstrings = {
+            id(node.body[0].value)
+            for node in ast.walk(tree)
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.body
+            and isinstance(node.body[0], ast.Expr)
+            and isinstance(node.body[0].value, ast.Constant)
+        }
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                if id(node) not in docstrings and any(n in node.value for n in names):
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.value[:60]!r}")
+    assert found and all(f.startswith("tapd_jax/envs/games.py:") for f in found), found

@@ -13,6 +13,7 @@ import numpy as np
 from tapd_jax.analysis.metrics import CURVE_BINS, bin_means
 from tapd_jax.analysis.runs import Run, phase_starts, to_float
 from tapd_jax.analysis.stats import ci95
+from tapd_jax.experiment import methods as methods_lib
 
 CURVE_POINTS = 100
 
@@ -54,9 +55,9 @@ def learning_curves(
     colours = colour_map(sorted({r.method for r in runs}))
     panels = (("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))
     visits = have[0].cfg.num_visits
-    length = have[-1].cfg.num_env_steps_progress * have[-1].cfg.num_visits
-    centre = (np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2) / 1e6
     for row, task in enumerate(tasks):
+        length = methods_lib.progress_steps(have[-1].cfg, task) * have[-1].cfg.num_visits
+        centre = (np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2) / 1e6
         for col, (table, key, label) in enumerate(panels):
             ax = axes[row][col]
             by_method: dict[str, list[np.ndarray]] = defaultdict(list)
@@ -79,7 +80,7 @@ def learning_curves(
 def _task_curve(run: Run, table: str, key: str, task: str, label: str, problems: list[str]):
     """One run's `key` over its progress env steps on `task`, visits end to end, in CURVE_POINTS
     bins (None: no rows, or an older run without phase indices)."""
-    progress = run.cfg.num_env_steps_progress
+    progress = methods_lib.progress_steps(run.cfg, task)
     rows = [
         r
         for r in run.tables[table]
@@ -191,7 +192,7 @@ def first_visit_figure(by_method: dict[str, list[Run]], tasks: list[str], out: P
         for m, runs in sorted(by_method.items()):
             curves = []
             for run in runs:
-                length = run.cfg.num_env_steps_progress
+                length = methods_lib.progress_steps(run.cfg, task)
                 rows = [
                     r
                     for r in run.tables["episodes"]

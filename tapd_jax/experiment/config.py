@@ -85,7 +85,15 @@ class Config:
         300_000, "Env steps of each compress phase of the task-agnostic phase.", positive=True
     )
     num_env_steps_progress: int = _field(
-        2_500_000, "Env steps of each progress phase (T_active).", positive=True
+        2_500_000,
+        "Env steps of each progress phase (T_active) of a task without its own in "
+        "task_env_steps_progress.",
+        positive=True,
+    )
+    task_env_steps_progress: config_values.Pairs = _field(
+        (),
+        "Game -> env steps of each of its progress phases, for the games whose budget is not "
+        "num_env_steps_progress (e.g. {MinAtar/Asterix: 1000000}).",
     )
     num_processes: int = _field(10, "Parallel environments.", positive=True)
     num_visits: int = _field(3, "Visits to every task.", positive=True)
@@ -258,9 +266,16 @@ def validate(cfg: Config) -> Config:
             check_game(game, f"config key '{key}'")
     if len(set(cfg.tasks)) < len(cfg.tasks):
         raise ConfigError(f"config key 'tasks': a task named twice, {list(cfg.tasks)}")
-    unknown = [g for g, _ in cfg.reference_scores if not _is_game(g)]
-    if unknown:  # a game the run does not play is fine (tasks changed on the command line)
-        raise ConfigError(f"config key 'reference_scores': unknown game {unknown[0]!r}")
+    for key in ("reference_scores", "task_env_steps_progress"):
+        unknown = [g for g, _ in getattr(cfg, key) if not _is_game(g)]
+        if unknown:  # a game the run does not play is fine (tasks changed on the command line)
+            raise ConfigError(f"config key '{key}': unknown game {unknown[0]!r}")
+    for game, steps in cfg.task_env_steps_progress:
+        if steps <= 0 or steps != int(steps):
+            raise ConfigError(
+                f"config key 'task_env_steps_progress': {game}'s budget must be a positive "
+                f"number of env steps, got {steps:g}"
+            )
     if cfg.variation not in (1, 2, 3):
         raise ConfigError(f"config key 'variation': must be 1, 2 or 3, got {cfg.variation}")
     for key, allowed in CHOICES.items():

@@ -68,10 +68,16 @@ def a2c_schedule(cfg: Config) -> list[Phase]:
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
         for p in (
-            Phase("progress", task, visit, cfg.num_env_steps_progress),
+            Phase("progress", task, visit, progress_steps(cfg, task)),
             evaluation(cfg, task, visit, "active"),
         )
     ]
+
+
+def progress_steps(cfg: Config, task: str) -> int:
+    """Env steps of each of `task`'s progress phases: its own budget where the config gives one
+    (task_env_steps_progress), else num_env_steps_progress."""
+    return int(dict(cfg.task_env_steps_progress).get(task, cfg.num_env_steps_progress))
 
 
 def fisher_samples(cfg: Config) -> int:
@@ -86,7 +92,7 @@ def task_visit(cfg: Config, task: str, visit: int) -> list[Phase]:
     """One task visit of Progress & Compress (paper Algorithm 2), then the end-of-visit
     evaluation."""
     return [
-        Phase("progress", task, visit, cfg.num_env_steps_progress),
+        Phase("progress", task, visit, progress_steps(cfg, task)),
         Phase("compress", task, visit, cfg.num_env_steps_compress),
         Phase("fisher", task, visit, fisher_samples(cfg)),
         evaluation(cfg, task, visit, "active+kb"),
@@ -142,7 +148,7 @@ def online_ewc_schedule(cfg: Config) -> list[Phase]:
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
         for p in (
-            Phase("progress_ewc", task, visit, cfg.num_env_steps_progress),
+            Phase("progress_ewc", task, visit, progress_steps(cfg, task)),
             Phase("fisher", task, visit, fisher_samples(cfg)),
             evaluation(cfg, task, visit, "kb"),
         )
@@ -159,7 +165,7 @@ def finetune_schedule(cfg: Config) -> list[Phase]:
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
         for p in (
-            Phase("progress_ewc", task, visit, cfg.num_env_steps_progress),
+            Phase("progress_ewc", task, visit, progress_steps(cfg, task)),
             evaluation(cfg, task, visit, "kb"),
         )
     ]
@@ -173,7 +179,7 @@ def progressive_nets_schedule(cfg: Config) -> list[Phase]:
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
         for p in (
-            Phase("progress_column", task, visit, cfg.num_env_steps_progress),
+            Phase("progress_column", task, visit, progress_steps(cfg, task)),
             evaluation(cfg, task, visit, "column"),
         )
     ]

@@ -153,10 +153,11 @@ class Checkpointer:
         so that a test kills a run (or its sweep's driver) at an exact point of the run rather
         than at a moment. Never returns then: after HOLD_S it SIGKILLs itself.
 
-        An environment variable rather than a setter: the one test that needs it
-        (tests/test_sweep.py, a killed driver) holds a run that trains in a Ray worker process,
-        which the test cannot reach but which inherits the driver's environment. Unset, this is a
-        dictionary lookup per checkpoint."""
+        An environment variable rather than a setter, set by tests only: the tests that need it
+        hold a run in another process, which they cannot reach but which inherits their
+        environment (tests/test_sweep.py: a run in the Ray worker of a driver they kill;
+        tests/test_fused.py: a bin/train they kill inside a phase). Unset, this is a dictionary
+        lookup per checkpoint."""
         if os.environ.get(HOLD) == str(env_step):
             time.sleep(HOLD_S)
             os.kill(os.getpid(), signal.SIGKILL)
