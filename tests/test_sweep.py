@@ -333,3 +333,30 @@ def test_pinned_runs_take_a_core_each_for_every_thread(tmp_path):
     assert all(len(h) == 1 for h in held) and held[0] != held[1], outs
     for out, h in zip(outs, held, strict=True):
         assert out.endswith(f"[{tuple(h)!r}]"), out  # every thread on the held core alone
+
+
+def test_latin_orders_put_each_task_in_each_position_equally_often_at_every_seed(tmp_path):
+    """--orders latin: every method of a seed gets the same order; over n seeds each task is in each
+    position once, and (n even: a Williams square) each task follows every other once."""
+    from tapd_jax.commands.sweep_grid import latin_square
+
+    for n in (2, 3, 4, 5, 6):
+        rows = latin_square(n)
+        assert all(sorted(r) == list(range(n)) for r in rows)  # orders
+        assert all(sorted(col) == list(range(n)) for col in zip(*rows, strict=True))  # positions
+        pairs = [(r[j], r[j + 1]) for r in rows for j in range(n - 1)]
+        assert n % 2 or len(set(pairs)) == len(pairs) == n * (n - 1)  # every ordered pair once
+    four = ["MinAtar/Breakout", "MinAtar/SpaceInvaders", "MinAtar/Asterix", "MinAtar/Seaquest"]
+    cfg = tmp_path / "four.yaml"
+    cfg.write_text(f"tasks: {four}\n")
+    points = sweep.parse_grid(str(cfg), "finetune,online-ewc", "3,4,5,6,7,8,9,10", [],
+                              orders="latin")  # fmt: skip
+    order = {}
+    for p in points:
+        assert order.setdefault(p.seed, p.overrides["tasks"]) == p.overrides["tasks"]
+    assert order[3] == [four[j] for j in (0, 1, 3, 2)]  # the first seed: the first row
+    for position in range(4):
+        column = [order[s][position] for s in sorted(order)]
+        assert sorted(column) == sorted(four * 2)  # 8 seeds: each task twice in each position
+    with pytest.raises(sweep.GridError, match="give no --set tasks"):
+        sweep.parse_grid(str(cfg), "finetune", "0", ["tasks=Pong"], orders="latin")

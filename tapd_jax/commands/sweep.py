@@ -32,6 +32,7 @@ from tapd_jax.analysis.runs import NoUsableRuns
 from tapd_jax.analysis.sweep_report import build_sweep_report
 from tapd_jax.commands.common import EXIT_USAGE, Parser, run_command
 from tapd_jax.commands.sweep_grid import (
+    ORDERS,
     GridError,
     Point,
     check_sweep_dir,
@@ -71,6 +72,13 @@ def _parser() -> Parser:
         action="store_true",
         help="every run at the paper's settings of the scale options (config.PAPER_LITERAL), "
         "under --set",
+    )
+    p.add_argument(
+        "--orders",
+        choices=ORDERS,
+        default="fixed",
+        help="fixed (default): every run takes the config's tasks in its order; latin: the i-th "
+        "seed's runs (every method's) take them in row i mod n of a balanced Latin square",
     )
     p.add_argument("--sweep-dir", help="the sweep directory (default: sweeps/<config file name>)")
     p.add_argument(
@@ -131,8 +139,9 @@ def _sweep(argv: list[str] | None) -> int:
                 "--cpus-per-run must be positive, --gpus-per-run and --max-retries not negative"
             )
         points = parse_grid(
-            args.config, args.methods, args.seeds, args.set, paper_literal=args.paper_literal
-        )
+            args.config, args.methods, args.seeds, args.set, paper_literal=args.paper_literal,
+            orders=args.orders,
+        )  # fmt: skip
         config_text = (
             Path(args.config).read_text() if args.config else "{}\n"
         )  # no file: the paper's table

@@ -1,5 +1,6 @@
-"""A sweep's grid: methods x seeds x each --set key's values over one config file, every point's
-config checked before anything runs, and the check that a rerun is the same sweep."""
+"""A sweep's grid: methods x seeds x each --set key's values over one config file (the tasks in
+one order, or an order a seed from a balanced Latin square), every point's config checked before
+anything runs, and the check that a rerun is the same sweep."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import SWEEP_METHODS, phase_env_steps, run_tasks
+
+ORDERS = ("fixed", "latin")  # --orders: the config's task order for every seed, or a Latin square's
 
 GRID_KEYS = (
     "method",
@@ -51,9 +54,13 @@ def parse_grid(
     sets: list[str],
     *,
     paper_literal: bool = False,
+    orders: str = "fixed",
 ) -> list[Point]:
     """Every point of methods x seeds x (each --set key's values), its config checked; raises
-    GridError. `paper_literal`: config.PAPER_LITERAL under every point's --set values."""
+    GridError. `paper_literal`: config.PAPER_LITERAL under every point's --set values. `orders`
+    "latin": the i-th seed's runs, every method's, take the tasks in row i mod n of
+    `latin_square(n)` (n tasks), so that a number of seeds a multiple of n puts each task in each
+    position equally often."""
     names = [m.strip() for m in methods.split(",") if m.strip()]
     unknown = [m for m in names if m not in SWEEP_METHODS]
     if unknown:
@@ -65,6 +72,11 @@ def parse_grid(
     axes = _set_axes(sets)
     if not names or not seed_list:
         raise GridError("empty grid: give at least one method (--methods) and one seed (--seeds)")
+    if orders not in ORDERS:
+        raise GridError(f"--orders: expected {' or '.join(ORDERS)}, got {orders!r}")
+    if orders == "latin" and any(k == "tasks" for _, k in axes):
+        raise GridError("--orders latin orders the config's tasks: give no --set tasks=...")
+    order_of = _seed_orders(config_path, seed_list) if orders == "latin" else {}
     strays = sorted({m for m, _ in axes if m is not None} - set(names))
     if strays:
         raise GridError(f"--set {strays[0]}:...: {strays[0]!r} is not a method of this sweep")
@@ -75,11 +87,33 @@ def parse_grid(
         keys = sorted(mine)
         for values in itertools.product(*(mine[k] for k in keys)):
             chosen = dict(zip(keys, values, strict=True))
+            chosen |= {"tasks": order_of[seed]} if seed in order_of else {}
             varying = {k for k in keys if len(mine[k]) > 1}
             points.append(_point(config_path, method, seed, chosen, varying, paper_literal))
     if len({p.name for p in points}) != len(points):
         raise GridError("the grid names two points alike (a method or seed given twice)")
     return points
+
+
+def latin_square(n: int) -> list[list[int]]:
+    """n orders of range(n), each index once in every position. For even n a Williams square: each
+    index also follows every other exactly once (first-order carryover balanced); for odd n the
+    cyclic square (positions balanced only)."""
+    if n % 2:
+        first = list(range(n))
+    else:  # 0, 1, n-1, 2, n-2, ...
+        first = [0] + [(k + 1) // 2 if k % 2 else n - k // 2 for k in range(1, n)]
+    return [[(x + i) % n for x in first] for i in range(n)]
+
+
+def _seed_orders(config_path: str | None, seeds: list[int]) -> dict[int, list[str]]:
+    """seed -> the tasks in its Latin-square row (the seeds' i-th takes row i mod n)."""
+    try:
+        tasks = list(config_lib.load(config_path).tasks)
+    except config_lib.ConfigError as e:
+        raise GridError(str(e)) from None
+    rows = latin_square(len(tasks))
+    return {s: [tasks[j] for j in rows[i % len(rows)]] for i, s in enumerate(seeds)}
 
 
 def _method_axes(axes: dict[tuple[str | None, str], list[Any]], method: str) -> dict[str, list]:
