@@ -1,7 +1,6 @@
 """bin/sweep: the grid's checks, and sweeps through a real local Ray instance (a kill of a worker,
 of the driver, and the same command given again)."""
 
-import ast
 import json
 import os
 import signal
@@ -299,40 +298,6 @@ def test_a_worker_of_one_core_runs_xla_single_threaded(monkeypatch):
     two = sweep._worker_env(sweep._parser().parse_args(["--cpus-per-run", "2"]))
     assert "XLA_FLAGS" not in two
     assert str(ROOT) in two["PYTHONPATH"].split(os.pathsep)
-
-
-@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
-def test_pinned_runs_take_a_core_each_for_every_thread(tmp_path):
-    """Two processes pinning one core each, at once: different cores, every thread of each on its
-    own (the locks under the sweep's locks/)."""
-    probe = (
-        "import os, sys, threading, time\n"
-        "from pathlib import Path\n"
-        "from tapd_jax.commands.sweep_runs import pin_to_free_cores\n"
-        "threading.Thread(target=time.sleep, args=(5,), daemon=True).start()  # a thread before\n"
-        "held = pin_to_free_cores(Path(sys.argv[1]), 1)\n"
-        "threads = [int(t) for t in os.listdir('/proc/self/task')]\n"
-        "cores = {tuple(sorted(os.sched_getaffinity(t))) for t in threads}\n"
-        "print(held, sorted(cores), flush=True)\n"
-        "(Path(sys.argv[1]) / f'pinned{os.getpid()}').touch()\n"
-        "deadline = time.time() + 60  # hold the core until both have pinned\n"
-        "while len(list(Path(sys.argv[1]).glob('pinned*'))) < 2 and time.time() < deadline:\n"
-        "    time.sleep(0.05)\n"
-    )  # fmt: skip
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", probe, str(tmp_path / "locks")],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            text=True,
-        )  # fmt: skip
-        for _ in range(2)
-    ]
-    outs = [p.communicate(timeout=60)[0].strip() for p in procs]
-    held = [ast.literal_eval(o.split("] ")[0] + "]") for o in outs]
-    assert all(len(h) == 1 for h in held) and held[0] != held[1], outs
-    for out, h in zip(outs, held, strict=True):
-        assert out.endswith(f"[{tuple(h)!r}]"), out  # every thread on the held core alone
 
 
 def test_latin_orders_put_each_task_in_each_position_equally_often_at_every_seed(tmp_path):

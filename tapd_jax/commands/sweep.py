@@ -88,11 +88,6 @@ def _parser() -> Parser:
         help="Ray CPUs per run (default 1; fractions allowed)",
     )
     p.add_argument(
-        "--pin-cores",
-        action="store_true",
-        help="local runs: pin each run's process to cores of its own (as many as --cpus-per-run)",
-    )
-    p.add_argument(
         "--gpus-per-run",
         type=float,
         default=0.0,
@@ -246,9 +241,8 @@ class Driver:
             retry_exceptions=False,
             runtime_env={"env_vars": _worker_env(self.args)},
         )
-        pin = max(1, round(self.args.cpus_per_run)) if self.args.pin_cores else 0
         sweep_dir = str(self.sweep_dir.resolve())
-        refs = {task.remote(sweep_dir, p.name, p.overrides, pin): p for p in todo}
+        refs = {task.remote(sweep_dir, p.name, p.overrides): p for p in todo}
         for p in todo:
             self.say(p.name, "queued")
         bar = self._progress_bar(done_before)

@@ -45,17 +45,11 @@ def _all_phases_done(run_dir: Path) -> bool:
     return done >= set(range(len(schedule(cfg))))
 
 
-def run_point(
-    sweep_dir: str, name: str, overrides: dict[str, Any], pin_cores: int = 0
-) -> dict[str, Any]:
-    """Train one point to the end, from its newest checkpoint when it has one -> summary.
-    `pin_cores`: first hold that many of the machine's cores for this process (pin_to_free_cores).
-    """
+def run_point(sweep_dir: str, name: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Train one point to the end, from its newest checkpoint when it has one -> summary."""
     _exit_when_orphaned()
     xla_cache.enable()  # every seed of a config compiles the same programs: once per machine
     sweep = Path(sweep_dir)
-    if pin_cores:
-        pin_to_free_cores(sweep / "locks", pin_cores)
     run_dir = sweep / "runs" / name
     (sweep / "locks").mkdir(exist_ok=True)
     with open(sweep / "locks" / f"{name}.lock", "w") as lock:
@@ -76,36 +70,6 @@ def run_point(
             runner = Runner(cfg, run_dir, progress_bar=False, tensorboard=False)
         runner.run()
         return {"name": name, "state": "trained", "wall_s": time.time() - started}
-
-
-def pin_to_free_cores(locks: Path, n: int) -> list[int]:
-    """Pin every thread of this process to n cores that no other process of the sweep holds (a
-    lock file a core under `locks`, held until the process exits: a Ray worker runs one run)
-    -> those cores. Fewer free than n: the free ones (at least one is, as Ray starts no more
-    runs than cores)."""
-    locks.mkdir(parents=True, exist_ok=True)
-    held = []
-    for core in sorted(os.sched_getaffinity(0)):
-        f = open(locks / f"core{core}.lock", "w")  # noqa: SIM115 (held for the process's life)
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.close()
-            continue
-        _HELD_CORES.append(f)
-        held.append(core)
-        if len(held) == n:
-            break
-    if held:
-        for thread in os.listdir("/proc/self/task"):  # every thread, XLA's pools included
-            try:
-                os.sched_setaffinity(int(thread), held)
-            except OSError:  # a thread that has ended since
-                pass
-    return held
-
-
-_HELD_CORES: list = []  # the open lock files of this process's cores (closed at exit)
 
 
 def _exit_when_orphaned(every_s: float = 2.0) -> None:
