@@ -25,14 +25,17 @@ def make_rollout():
     return rollout
 
 
-# The files the processes take first, in turn (pyproject's addopts keep this order:
-# --no-loadscope-reorder): the file that trains every method's tiny runs in-process, whose compiled
-# programs the later files' commands read from the cache, beside the fused (gymnax) programs,
-# which share nothing with it; then the files whose commands read the first file's programs, and
-# the other files with end-to-end tests. The rest follow in their order.
+# The files the processes take first, in this order (pyproject's addopts keep it:
+# --no-loadscope-reorder). xdist hands each of the three processes two files at the start (the
+# first three, then the next three), so the fourth runs after the first in the same process: the
+# file that trains every method's tiny runs in-process comes first, and the file whose commands
+# read its compiled programs from the cache (the SIGKILL and SIGTERM resumes) fourth; the fused
+# (gymnax) programs and test_runs' own share nothing with it and go beside it. The rest follow in
+# their order.
 FIRST = (
     "test_every_method.py",
     "test_fused.py",
+    "test_runs.py",
     "test_robustness.py",
     "test_learning.py",
     "test_sweep.py",

@@ -93,7 +93,7 @@ class Config:
     task_env_steps_progress: config_values.Pairs = _field(
         (),
         "Game -> env steps of each of its progress phases, for the games whose budget is not "
-        "num_env_steps_progress (e.g. {MinAtar/Asterix: 1000000}).",
+        "num_env_steps_progress (a mapping, as reference_scores).",
     )
     num_processes: int = _field(10, "Parallel environments.", positive=True)
     num_visits: int = _field(3, "Visits to every task.", positive=True)
