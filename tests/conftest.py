@@ -26,12 +26,12 @@ def make_rollout():
 
 
 # The files the processes take first, in this order (pyproject's addopts keep it:
-# --no-loadscope-reorder). xdist hands each of the three processes two files at the start (the
-# first three, then the next three), so the fourth runs after the first in the same process: the
-# file that trains every method's tiny runs in-process comes first, and the file whose commands
-# read its compiled programs from the cache (the SIGKILL and SIGTERM resumes) fourth; the fused
-# (gymnax) programs and test_runs' own share nothing with it and go beside it. The rest follow in
-# their order.
+# --no-loadscope-reorder). xdist gives each of the three processes the next file, and at once a
+# second one to a process whose file holds two tests or fewer: so the fourth file runs after the
+# first in the same process. First the file that trains every method's tiny runs in-process (two
+# tests), fourth the file whose commands read its compiled programs from the cache (the SIGKILL
+# and SIGTERM resumes); the fused (gymnax) programs and test_runs' own share nothing with it and
+# go beside it. The rest follow in their order.
 FIRST = (
     "test_every_method.py",
     "test_fused.py",
