@@ -133,8 +133,8 @@ def _bench(argv: list[str] | None) -> int:
     error = _usage_error(args, only)
     if error:
         raise UsageError(error)
-    cfg = bench_config(args.game, args.config)  # the compilation cache is on (run_command): the
-    # warm-up phases compile, the timed phases never did
+    # the compilation cache is on (run_command): warm-up phases compile, the timed ones never do
+    cfg = bench_config(args.game, args.config)
     unfused = not args.no_unfused and is_jax_native(args.game) and cfg.minatar_source == "auto"
     out = run_bench(args.game, args.steps, only, cfg, args.repeats, unfused=unfused)
     _print_table(args, out)

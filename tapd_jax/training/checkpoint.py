@@ -138,9 +138,7 @@ class Checkpointer:
             if step not in self._permanent:  # one saved before this process (a resumed run)
                 try:
                     self._permanent[step] = bool(read_meta(path).get("permanent"))
-                except (
-                    CheckpointError
-                ):  # half-deleted (a delete without the trash rename): prunable
+                except CheckpointError:  # half-deleted, without the trash's rename: prunable
                     self._permanent[step] = False
         periodic = [s for s in steps if not self._permanent[s]]
         for step in sorted(periodic)[: -self.keep]:
