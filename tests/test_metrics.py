@@ -127,6 +127,41 @@ def test_a_sequence_config_asks_for_the_drop_and_the_final_acc_by_hand(tmp_path)
         Comparison([pc, load_run(runs[0], [])], NORM)
 
 
+def test_the_sequence_checks_of_the_benchmark_by_hand(tmp_path):
+    """Seed 0 visits A then B, seed 1 B then A. finetune's drop: seed 0 n_A 1.0 -> 0.0 (1.0), seed
+    1 B's last score nan (no finished episode): no drop that seed, one value missing of two and
+    one of the keeper's eight scores. P&C's KB at its first compress: n_A 0.75 of the column's
+    1.0 (seed 0), n_B 0.6 of 1.0 (seed 1): ratio of means 0.675, under the 0.9 bar."""
+    from tapd_jax.analysis import sequence_checks as checks
+
+    nan = float("nan")
+    runs = {
+        ("ft", 0): ("finetune", [A, B], {"kb": [{A: 5, B: 0}, {A: 1, B: 10}]}),
+        ("ft", 1): ("finetune", [B, A], {"kb": [{A: 1, B: 10}, {A: 5, B: nan}]}),
+        ("pc", 0): ("progress-compress", [A, B],
+                    {"kb": [{A: 4, B: 0}, {A: 3, B: 8}], "active": [{A: 5, B: 1}, {A: 1, B: 10}]}),
+        ("pc", 1): ("progress-compress", [B, A],
+                    {"kb": [{A: 1, B: 6}, {A: 4, B: 6}], "active": [{A: 1, B: 10}, {A: 5, B: 2}]}),
+    }  # fmt: skip
+    paths = [
+        make_run(tmp_path, f"{name}_s{seed}", method, seed, scores, tasks=tasks, num_visits=1,
+                 questions="sequence")
+        for (name, seed), (method, tasks, scores) in runs.items()
+    ]  # fmt: skip
+    comp = Comparison([load_run(p, []) for p in paths], NORM)
+    drop = checks.finetune_drop(comp)
+    assert drop.n == 1 and drop.point == pytest.approx(1.0)
+    fidelity = checks.first_compress_fidelity(comp, "progress-compress")
+    assert fidelity.n == 2 and fidelity.point == pytest.approx(0.675)
+    assert checks.missing(comp, "finetune", "drop") == (1, 2)
+    assert checks.missing(comp, "finetune", "final") == (1, 4)
+    assert checks.missing_evaluations(comp, "finetune") == (1, 8)
+    assert checks.missing_evaluations(comp, "progress-compress") == (0, 8)
+    md = "\n".join(checks.section(comp))
+    assert "| 0.675 [" in md and "| >= 0.9 | no |" in md
+    assert "| finetune | drop | 1 / 2 |" in md and "| progress-compress | drop | 0 / 2 |" in md
+
+
 def test_reference_scores_and_config_mismatches_are_reported(tmp_path):
     one = load_run(make_run(tmp_path, "a", "finetune", 0, FINETUNE), [])
     other = load_run(
@@ -224,9 +259,10 @@ def test_over_a_sequence_in_an_order_a_seed_the_report_plots_by_position(tmp_pat
     md = build_sweep_report(sweep, None).read_text()
     assert "## Scores across the sequence" in md and "the task visited k-th" in md
     assert "finetune (2 runs, 2 finished)" in md  # an order a seed is not an arm of the sweep
-    assert (sweep / "report" / "sequence.png").exists()
+    assert (sweep / "report" / "sequence.png").exists() and "## Checks of the benchmark" in md
     two_task, _ = _sweep(tmp_path / "two")
-    assert "## Scores across the sequence" not in build_sweep_report(two_task, None).read_text()
+    two_md = build_sweep_report(two_task, None).read_text()
+    assert "## Scores across the sequence" not in two_md and "## Checks of" not in two_md
 
 
 def test_a_sweep_report_borrows_a_baseline_from_another_sweep(tmp_path):
