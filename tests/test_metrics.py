@@ -260,6 +260,8 @@ def test_over_a_sequence_in_an_order_a_seed_the_report_plots_by_position(tmp_pat
     assert "## Scores across the sequence" in md and "the task visited k-th" in md
     assert "finetune (2 runs, 2 finished)" in md  # an order a seed is not an arm of the sweep
     assert (sweep / "report" / "sequence.png").exists() and "## Checks of the benchmark" in md
+    runs_md = (sweep / "report" / "report.md").read_text()  # no run's order numbers the games
+    assert f"| | {A} | {B} |" in runs_md and "Task 1:" not in runs_md
     two_task, _ = _sweep(tmp_path / "two")
     two_md = build_sweep_report(two_task, None).read_text()
     assert "## Scores across the sequence" not in two_md and "## Checks of" not in two_md

@@ -41,7 +41,8 @@ def build_report(
         f"{r.cfg.num_visits} visits"
         for r in runs
     ]
-    md += _transfer_section(scores, tasks, visits)
+    # an order a seed (--orders): no run's order numbers the columns
+    md += _transfer_section(scores, tasks, visits, numbered=len({r.cfg.tasks for r in runs}) == 1)
     figures = (
         ("Learning curves", learning_curves(runs, tasks, out, problems)),
         ("Forward transfer", transfer_figure(norm_means, tasks, out)),
@@ -72,7 +73,7 @@ def problems_section(problems: list[str]) -> list[str]:
     return ["## Missing or damaged inputs", ""] + [f"- {p}" for p in dict.fromkeys(problems)] + [""]
 
 
-def _transfer_section(scores, tasks: list[str], visits: int) -> list[str]:
+def _transfer_section(scores, tasks: list[str], visits: int, numbered: bool) -> list[str]:
     md = ["", "## Active column on each task after each visit (forward transfer)", ""]
     if not scores:
         return md + ["(no results.csv rows in any run)", ""]
@@ -83,7 +84,7 @@ def _transfer_section(scores, tasks: list[str], visits: int) -> list[str]:
         "↑/↓ against the previous visit; best per task in bold; "
         "- where no episode completed or the run has no such visit.",
         "",
-        transfer_table(scores, tasks, visits),
+        transfer_table(scores, tasks, visits, numbered),
         "",
     ]
 

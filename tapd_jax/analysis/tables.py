@@ -16,12 +16,17 @@ from tapd_jax.experiment.runfiles import RESULTS
 
 
 def transfer_table(
-    scores: dict[str, dict[tuple[int, str], list[float]]], tasks: list[str], visits: int
+    scores: dict[str, dict[tuple[int, str], list[float]]],
+    tasks: list[str],
+    visits: int,
+    numbered: bool = True,
 ) -> str:
-    """The paper's Table "Performance of the active column": rows per visit and method."""
+    """The paper's Table "Performance of the active column": rows per visit and method; columns
+    "Task k: game" where every run visits the games in one order (`numbered`), else the game."""
     methods = sorted(scores)
+    heads = [f"Task {i + 1}: {t}" if numbered else t for i, t in enumerate(tasks)]
     lines = [
-        "| | " + " | ".join(f"Task {i + 1}: {t}" for i, t in enumerate(tasks)) + " |",
+        "| | " + " | ".join(heads) + " |",
         "|---|" + "---|" * len(tasks),
     ]
     for v in range(visits):
