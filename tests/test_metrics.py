@@ -9,7 +9,7 @@ import pytest
 import yaml
 from helpers import FINETUNE, NORM, PC, RANDOM, REFERENCE, A, B, make_run
 
-from tapd_jax.analysis import metrics
+from tapd_jax.analysis import comparison, metrics
 from tapd_jax.analysis.comparison import Comparison
 from tapd_jax.analysis.runs import config_mismatches, load_run, reference_scores
 from tapd_jax.experiment import methods
@@ -97,6 +97,10 @@ def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
     assert a.registered == "yes: progress-compress higher (p = 0.0312)"
     assert a.verdict == "higher: progress-compress above finetune (p = 0.0312)"
     assert a.improvement.point == pytest.approx(1.0)  # every P&C run above every finetune run
+    # a drop question answers yes by a lower value: six negative differences, P&C forgets less
+    forgets = comparison.read(methods.SEQUENCE_QUESTIONS[0], "progress-compress", "finetune",
+                              [-0.5] * 6)  # fmt: skip
+    assert forgets.registered == "yes: progress-compress lower (p = 0.0312)"
     missing = [x for x in comp.answers() if isinstance(x, tuple)]
     assert {q.metric for q, _ in missing} >= {"first_visit", "transfer"}  # no tapd, no a2c runs
 

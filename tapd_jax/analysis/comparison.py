@@ -88,13 +88,17 @@ class Answer:
     @property
     def registered(self) -> str:
         """The answer as the earlier pre-registrations worded it: the two-sided sign-flip test at
-        alpha after Holm, "yes"/"no" where it rejects, "not resolved" otherwise."""
+        alpha after Holm, "yes"/"no" where it rejects (yes: the method higher, or lower where the
+        question says lower is better), "not resolved" otherwise."""
         d = self.difference
         if d.n == 0:
             return NOT_ASKED
         p, shown = self._adjusted(self.p, self.p_holm)
         if math.isnan(p) or p >= ALPHA:
             return f"not resolved ({shown}{self._too_few()})"
+        if self.question.lower_is_better:  # the drop: yes is the method lower
+            lower = self.method if d.point < 0 else self.baseline
+            return f"{'yes' if d.point < 0 else 'no'}: {lower} lower ({shown})"
         higher = self.method if d.point > 0 else self.baseline
         return f"{'yes' if d.point > 0 else 'no'}: {higher} higher ({shown})"
 

@@ -272,6 +272,8 @@ class Question:
     # the equivalence margin, in units of the normalised scale: a difference inside +-margin is
     # too small to matter (docs/metrics.md, "The questions")
     margin: float
+    # True where the method answers yes by a lower value (the drop: forgetting less)
+    lower_is_better: bool = False
 
 
 QUESTIONS = (
@@ -299,11 +301,11 @@ QUESTIONS = (
 SEQUENCE_QUESTIONS = (
     Question(
         "Does P&C forget less than finetune over the sequence?", "progress-compress",
-        "finetune", "drop", 0.1,
+        "finetune", "drop", 0.1, lower_is_better=True,
     ),
     Question(
         "Does Online EWC forget less than finetune over the sequence?", "online-ewc",
-        "finetune", "drop", 0.1,
+        "finetune", "drop", 0.1, lower_is_better=True,
     ),
     Question(
         "Does P&C end the sequence with a higher ACC than finetune?", "progress-compress",
