@@ -264,6 +264,11 @@ def test_over_a_sequence_in_an_order_a_seed_the_report_plots_by_position(tmp_pat
     assert "## Scores across the sequence" in md and "the task visited k-th" in md
     assert "finetune (2 runs, 2 finished)" in md  # an order a seed is not an arm of the sweep
     assert (sweep / "report" / "sequence.png").exists() and "## Checks of the benchmark" in md
+    by_game = md.split("### Drop and final score by game")[1].split("**final**")
+    # the games' own random scores here: n_A(5) = 1, n_A(3) = 0.55, n_B(10) = 1, n_B(5) = 0.30;
+    # a game's drop only at the seed it comes first (A at seed 0, B at seed 1), its final at both
+    assert "| finetune | 0.45 | 0.70 | 2 |" in by_game[0]
+    assert "| finetune | 0.77 [0.55, 1.00] | 0.65 [0.30, 1.00] | 2 |" in by_game[1]
     runs_md = (sweep / "report" / "report.md").read_text()  # no run's order numbers the games
     assert f"| | {A} | {B} |" in runs_md and "Task 1:" not in runs_md
     two_task, _ = _sweep(tmp_path / "two")

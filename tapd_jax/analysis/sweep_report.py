@@ -272,6 +272,7 @@ class _Report:
             + self.switch_table()
             + self.acc_table()
             + self.forgetting_table()
+            + (self.sequence_tables() if self.comp.questions is SEQUENCE_QUESTIONS else [])
             + self.fidelity_table()
             + self.transfer_table()
             + wall_time_table(self.comp)
@@ -339,6 +340,13 @@ class _Report:
                 "task's first visit up to the evaluation before the last, minus its last (0: "
                 "nothing lost). Read it with per-switch retention.", "",
                 *self.header(), *self.task_rows("forgetting"), ""]  # fmt: skip
+
+    def sequence_tables(self) -> list[str]:
+        return ["### Drop and final score by game", "",
+                "The questions' metrics by game: the keeper's drop (n after the task's visit minus "
+                "n at the sequence's end; every task but the seed's last) and its final n.", "",
+                "**drop**", "", *self.header(), *self.task_rows("drop"), "",
+                "**final**", "", *self.header(), *self.task_rows("final"), ""]  # fmt: skip
 
     def fidelity_table(self) -> list[str]:
         md = ["### KB fidelity", ""]
