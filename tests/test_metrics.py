@@ -161,6 +161,8 @@ def test_the_sequence_checks_of_the_benchmark_by_hand(tmp_path):
     assert checks.missing(comp, "finetune", "final") == (1, 4)
     assert checks.missing_evaluations(comp, "finetune") == (1, 8)
     assert checks.missing_evaluations(comp, "progress-compress") == (0, 8)
+    # ACC over the tasks with a score, as the final ACC: seed 1 ends at n_A(5) = 1.0, not nan
+    assert metrics.acc(comp.done("finetune")[1], "kb", NORM)[-1][2] == pytest.approx(1.0)
     md = "\n".join(checks.section(comp))
     assert "| 0.675 [" in md and "| >= 0.9 | no |" in md
     assert "| finetune | drop | 1 / 2 |" in md and "| progress-compress | drop | 0 / 2 |" in md
@@ -264,6 +266,7 @@ def test_over_a_sequence_in_an_order_a_seed_the_report_plots_by_position(tmp_pat
     assert "## Scores across the sequence" in md and "the task visited k-th" in md
     assert "finetune (2 runs, 2 finished)" in md  # an order a seed is not an arm of the sweep
     assert (sweep / "report" / "sequence.png").exists() and "## Checks of the benchmark" in md
+    assert "| method | after visit 1 | after visit 2 | n |" in md  # ACC: no game heads a column
     by_game = md.split("### Drop and final score by game")[1].split("**final**")
     # the games' own random scores here: n_A(5) = 1, n_A(3) = 0.55, n_B(10) = 1, n_B(5) = 0.30;
     # a game's drop only at the seed it comes first (A at seed 0, B at seed 1), its final at both

@@ -149,13 +149,14 @@ def first_switches(run: Run, norm: Normaliser) -> dict[str, float]:
 
 def acc(run: Run, network: str, norm: Normaliser) -> list[tuple[str, int, float]]:
     """[(after_task, visit, ACC)]: after each visit, the mean of n over the tasks visited so far
-    (the last entry: over every task)."""
+    (the last entry: over every task), over those with a score (as `final`: an evaluation that
+    finished no episode leaves its task out, not the seed)."""
     out, seen = [], []
     evals = evaluations(run, network)
     for e, n in zip(evals, normalised(evals, norm), strict=True):
         seen += [e.after_task] if e.after_task not in seen else []
         values = [n.get(t, float("nan")) for t in seen]
-        out.append((e.after_task, e.visit, float(np.mean(values))))
+        out.append((e.after_task, e.visit, mean_finite(values)))
     return out
 
 

@@ -324,9 +324,12 @@ class _Report:
                 continue
             width = max(len(r) for r in rows.values())
             first = max(rows.values(), key=len)
-            md += [f"**{role}**", "",
-                   "| method | " + " | ".join(f"{cf.short(t)} v{v + 1}" for t, v, _ in first)
-                   + " | n |", "|---|" + "---|" * (width + 1)]  # fmt: skip
+            # an order a seed (--orders): the j-th column is the j-th visit, whichever game
+            one_order = len({r.cfg.tasks for r in self.comp.runs}) == 1
+            heads = [f"{cf.short(t)} v{v + 1}" if one_order else f"after visit {j + 1}"
+                     for j, (t, v, _) in enumerate(first)]  # fmt: skip
+            md += [f"**{role}**", "", "| method | " + " | ".join(heads) + " | n |",
+                   "|---|" + "---|" * (width + 1)]  # fmt: skip
             for m, r in rows.items():
                 cells = [interval_cell(stats.aggregate(x)) for _, _, x in r]
                 cells += ["-"] * (width - len(cells))
