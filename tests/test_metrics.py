@@ -267,6 +267,7 @@ def test_over_a_sequence_in_an_order_a_seed_the_report_plots_by_position(tmp_pat
     assert "finetune (2 runs, 2 finished)" in md  # an order a seed is not an arm of the sweep
     assert (sweep / "report" / "sequence.png").exists() and "## Checks of the benchmark" in md
     assert "| method | after visit 1 | after visit 2 | n |" in md  # ACC: no game heads a column
+    assert "| finetune | Breakout | 1: away | -0.45 |" in md  # a switch, not seed 0's next game
     by_game = md.split("### Drop and final score by game")[1].split("**final**")
     # the games' own random scores here: n_A(5) = 1, n_A(3) = 0.55, n_B(10) = 1, n_B(5) = 0.30;
     # a game's drop only at the seed it comes first (A at seed 0, B at seed 1), its final at both

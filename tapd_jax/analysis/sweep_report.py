@@ -301,15 +301,17 @@ class _Report:
               "(mean after / mean before: the share kept).", "",
               "| method | task | switch | difference | ratio of means | n |",
               "|---|---|---|---|---|---|"]  # fmt: skip
+        one_order = len({r.cfg.tasks for r in self.comp.runs}) == 1
         for m in self.comp.methods:
             for (task, index), pairs in sorted(self.comp.switches(m).items()):
                 s = pairs[0][1]
+                # an order a seed: the k-th switch away from a game follows other games
+                after = f"after {cf.short(s.visited)} v{s.visit + 1}" if one_order else "away"
                 diff = stats.aggregate([p.difference for _, p in pairs])
                 ratio = stats.ratio_of_means([p.after for _, p in pairs],
                                              [p.before for _, p in pairs])  # fmt: skip
-                md.append(f"| {m} | {cf.short(task)} | {index + 1}: after "
-                          f"{cf.short(s.visited)} v{s.visit + 1} | {interval_cell(diff)} | "
-                          f"{interval_cell(ratio)} | {diff.n} |")  # fmt: skip
+                md.append(f"| {m} | {cf.short(task)} | {index + 1}: {after} | "
+                          f"{interval_cell(diff)} | {interval_cell(ratio)} | {diff.n} |")  # fmt: skip
         return md + [""]
 
     def acc_table(self) -> list[str]:
