@@ -311,7 +311,8 @@ class _Report:
                 ratio = stats.ratio_of_means([p.after for _, p in pairs],
                                              [p.before for _, p in pairs])  # fmt: skip
                 md.append(f"| {m} | {cf.short(task)} | {index + 1}: {after} | "
-                          f"{interval_cell(diff)} | {interval_cell(ratio)} | {diff.n} |")  # fmt: skip
+                          f"{interval_cell(diff)} | {interval_cell(ratio)} | "
+                          f"{diff.n} |")  # fmt: skip
         return md + [""]
 
     def acc_table(self) -> list[str]:
