@@ -10,10 +10,11 @@ ROOT = Path(__file__).resolve().parent.parent
 SNAPSHOT = Path("results") / "minatar_paired"  # relative: the reports name runs by this path
 
 
-def _rebuilt(snapshot, out, monkeypatch) -> str:
-    """The snapshot's report rebuilt into `out`, checked against the committed one -> sweep.md."""
+def _rebuilt(snapshot, out, monkeypatch, borrowed=()) -> str:
+    """The snapshot's report rebuilt into `out` (with the runs `borrowed` from other snapshots),
+    checked against the committed one -> sweep.md."""
     monkeypatch.chdir(ROOT)
-    build_sweep_report(snapshot, out=out)
+    build_sweep_report(snapshot, out=out, borrowed=borrowed)
     for name in ("sweep.md", "report.md"):
         assert (out / name).read_text() == (snapshot / "report" / name).read_text(), name
     return (out / "sweep.md").read_text()
@@ -29,16 +30,20 @@ def test_the_committed_snapshot_rebuilds_its_report(tmp_path, monkeypatch):
     assert all(ln.split("|")[3].strip() == "3" for ln in asked)
 
 
-SEQUENCE = Path("results") / "sequence"  # issue 33's main comparison, as far as it has run
+SEQUENCE = Path("results") / "sequence"  # issue 33's main comparison
+# its reference arm, a sweep of its own that the report borrows (reported without tests)
+PROGNETS = [(Path("results") / "sequence_prognets", "progressive-nets")]
 
 
 def test_the_sequence_snapshot_rebuilds_its_report(tmp_path, monkeypatch):
-    """The four-game sequence's snapshot (its finished runs and the partial ones of a sweep still
-    running, which the report leaves out) rebuilds its committed report; the report asks the
-    sequence's six questions and draws the continual plot."""
-    md = _rebuilt(SEQUENCE, tmp_path, monkeypatch)
+    """The four-game sequence's snapshot with its Progressive Nets arm rebuilds its committed
+    report; the report asks the sequence's six questions over the 8 seeds, checks the benchmark
+    and draws the continual plot."""
+    md = _rebuilt(SEQUENCE, tmp_path, monkeypatch, PROGNETS)
     asked = [ln for ln in md.splitlines() if ln.startswith("| Does ")]
     assert [ln.split("|")[2].strip() for ln in asked] == [
         "drop", "drop", "final", "final", "first_visit", "transfer",
     ]  # fmt: skip
+    assert all(ln.split("|")[3].strip() == "8" for ln in asked)
+    assert "## Checks of the benchmark" in md and "progressive-nets (4 runs, 4 finished)" in md
     assert "## Scores across the sequence" in md and (tmp_path / "sequence.png").exists()
