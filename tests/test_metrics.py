@@ -153,7 +153,7 @@ def test_the_sequence_checks_of_the_benchmark_by_hand(tmp_path):
         for (name, seed), (method, tasks, scores) in runs.items()
     ]  # fmt: skip
     comp = Comparison([load_run(p, []) for p in paths], NORM)
-    drop = checks.finetune_drop(comp)
+    drop = checks.baseline_drop(comp)
     assert drop.n == 1 and drop.point == pytest.approx(1.0)
     fidelity = checks.first_compress_fidelity(comp, "progress-compress")
     assert fidelity.n == 2 and fidelity.point == pytest.approx(0.675)

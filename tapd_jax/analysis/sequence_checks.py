@@ -1,8 +1,8 @@
 """The checks a sequence's pre-registration set on the benchmark itself, not on a method
-(docs/results.md, "Four games in sequence"): that the sequence makes finetune forget, and that
-the KB holds what the active column learned at its first compress; and how many of the
-questions' per-task values are missing (an evaluation that finished no episode scores nan, and
-the per-seed means go over the tasks that have a value)."""
+(docs/results.md, "Four games in sequence"): that the sequence makes the drop questions'
+baseline (finetune) forget, and that the KB holds what the active column learned at its first
+compress; and how many of the questions' per-task values are missing (an evaluation that finished
+no episode scores nan, and the per-seed means go over the tasks that have a value)."""
 
 from __future__ import annotations
 
@@ -15,10 +15,16 @@ from tapd_jax.analysis.tables import interval_cell
 FIDELITY_BAR = 0.9  # the KB's share of the active column's normalised score at the first compress
 
 
-def finetune_drop(comp: Comparison) -> stats.Interval:
-    """finetune's drop (mean over tasks a seed) over the questions' seeds, with the inverted
-    sign-flip test's 95% interval: it excludes 0 where the sequence makes finetune forget."""
-    label = next((m for m in comp.methods if base_name(m) == "finetune"), None)
+def drop_baseline(comp: Comparison) -> str | None:
+    """The label of the drop questions' baseline (finetune: the method that forgets), if it ran."""
+    baselines = {q.baseline for q in comp.questions if q.metric == "drop"}
+    return next((m for m in comp.methods if base_name(m) in baselines), None)
+
+
+def baseline_drop(comp: Comparison) -> stats.Interval:
+    """The drop baseline's drop (mean over tasks a seed) over the questions' seeds, with the
+    inverted sign-flip test's 95% interval: it excludes 0 where the sequence makes it forget."""
+    label = drop_baseline(comp)
     if label is None:
         return sign_flip.interval([])
     per_seed = comp.per_seed(label, "drop")
@@ -59,14 +65,14 @@ def missing_evaluations(comp: Comparison, method: str) -> tuple[int, int]:
 def section(comp: Comparison) -> list[str]:
     """The markdown section of the checks, for the sweep report of sequence runs."""
     n = len(comp.question_seeds)
-    drop = finetune_drop(comp)
+    drop, baseline = baseline_drop(comp), drop_baseline(comp) or "the drop questions' baseline"
     excludes = drop.n > 0 and (drop.low > 0 or drop.high < 0)
     met = "yes" if excludes else "no"
     md = ["## Checks of the benchmark", "",
           "Bars the pre-registration set on the benchmark, not tests of a method (over the "
           f"{n} seeds at which every method of the questions finished).", "",
           "| check | value | bar | met |", "|---|---|---|---|",
-          f"| finetune forgets: its drop, mean over seeds [sign-flip 95%] | "
+          f"| {baseline} forgets: its drop, mean over seeds [sign-flip 95%] | "
           f"{interval_cell(drop)} | the interval excludes 0 | {met} |"]  # fmt: skip
     for m in comp.methods:
         iv = first_compress_fidelity(comp, m)
