@@ -148,6 +148,8 @@ class Comparison:
             raise ValueError(f"runs of different question sets ({', '.join(kinds)}): compare apart")
         self.questions = QUESTION_SETS[kinds[0] if kinds else "two-task"]
         self.finished = {r.path for r in runs if is_finished(r)}
+        # False for an order a seed (--orders): then no game names the k-th visit of every run
+        self.one_order = len({r.cfg.tasks for r in runs}) <= 1
         # from-scratch A2C by seed: forward transfer's reference at the same seed
         self.scratch = {
             r.cfg.seed: r

@@ -301,12 +301,13 @@ class _Report:
               "(mean after / mean before: the share kept).", "",
               "| method | task | switch | difference | ratio of means | n |",
               "|---|---|---|---|---|---|"]  # fmt: skip
-        one_order = len({r.cfg.tasks for r in self.comp.runs}) == 1
         for m in self.comp.methods:
             for (task, index), pairs in sorted(self.comp.switches(m).items()):
                 s = pairs[0][1]
                 # an order a seed: the k-th switch away from a game follows other games
-                after = f"after {cf.short(s.visited)} v{s.visit + 1}" if one_order else "away"
+                after = (
+                    f"after {cf.short(s.visited)} v{s.visit + 1}" if self.comp.one_order else "away"
+                )
                 diff = stats.aggregate([p.difference for _, p in pairs])
                 ratio = stats.ratio_of_means([p.after for _, p in pairs],
                                              [p.before for _, p in pairs])  # fmt: skip
@@ -328,8 +329,7 @@ class _Report:
             width = max(len(r) for r in rows.values())
             first = max(rows.values(), key=len)
             # an order a seed (--orders): the j-th column is the j-th visit, whichever game
-            one_order = len({r.cfg.tasks for r in self.comp.runs}) == 1
-            heads = [f"{cf.short(t)} v{v + 1}" if one_order else f"after visit {j + 1}"
+            heads = [f"{cf.short(t)} v{v + 1}" if self.comp.one_order else f"after visit {j + 1}"
                      for j, (t, v, _) in enumerate(first)]  # fmt: skip
             md += [f"**{role}**", "", "| method | " + " | ".join(heads) + " | n |",
                    "|---|" + "---|" * (width + 1)]  # fmt: skip
