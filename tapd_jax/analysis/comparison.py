@@ -14,7 +14,7 @@ import numpy as np
 
 from tapd_jax.analysis import metrics, sign_flip, stats
 from tapd_jax.analysis.power import holm
-from tapd_jax.analysis.runs import Run, is_finished
+from tapd_jax.analysis.runs import Run, is_finished, one_order
 from tapd_jax.experiment.methods import QUESTION_SETS, Question, method_of
 
 NAN = float("nan")
@@ -148,8 +148,7 @@ class Comparison:
             raise ValueError(f"runs of different question sets ({', '.join(kinds)}): compare apart")
         self.questions = QUESTION_SETS[kinds[0] if kinds else "two-task"]
         self.finished = {r.path for r in runs if is_finished(r)}
-        # False for an order a seed (--orders): then no game names the k-th visit of every run
-        self.one_order = len({r.cfg.tasks for r in runs}) <= 1
+        self.one_order = one_order(runs)
         # from-scratch A2C by seed: forward transfer's reference at the same seed
         self.scratch = {
             r.cfg.seed: r

@@ -17,7 +17,7 @@ import numpy as np
 
 from tapd_jax.analysis.figures import agnostic_figure, learning_curves, transfer_figure
 from tapd_jax.analysis.metrics import active_scores, normalised_means, normaliser
-from tapd_jax.analysis.runs import config_mismatches, load_runs
+from tapd_jax.analysis.runs import config_mismatches, load_runs, one_order
 from tapd_jax.analysis.tables import cell, compute_table, kb_table, transfer_table
 
 
@@ -41,8 +41,7 @@ def build_report(
         f"{r.cfg.num_visits} visits"
         for r in runs
     ]
-    # an order a seed (--orders): no run's order numbers the columns
-    md += _transfer_section(scores, tasks, visits, numbered=len({r.cfg.tasks for r in runs}) == 1)
+    md += _transfer_section(scores, tasks, visits, numbered=one_order(runs))
     figures = (
         ("Learning curves", learning_curves(runs, tasks, out, problems)),
         ("Forward transfer", transfer_figure(norm_means, tasks, out)),

@@ -142,6 +142,12 @@ def is_finished(run: Run) -> bool:
     return done >= set(range(len(methods_lib.schedule(run.cfg))))
 
 
+def one_order(runs: list[Run]) -> bool:
+    """Every run visits the tasks in one order (False for an order a seed, `--orders latin`:
+    then no game names the k-th visit of every run, and the tables number visits instead)."""
+    return len({r.cfg.tasks for r in runs}) <= 1
+
+
 def run_wall_s(run: Run) -> float:
     return sum(to_float(r["wall_s"]) for r in run.tables["phases"])
 
