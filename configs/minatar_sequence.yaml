@@ -8,8 +8,8 @@
 # Budgets: Breakout and SpaceInvaders keep configs/minatar.yaml's calibrated 300k; Asterix and
 # Seaquest carry their own, chosen on held-out seeds 300-304 (docs/results.md, "Calibration of the
 # new games"). The reference scores are from-scratch A2C at those budgets, mean of seeds 300-304.
-# Questions: the sequence's (experiment/methods.py SEQUENCE_QUESTIONS), pre-registered in
-# docs/results.md. Online EWC runs at issue 30's choice, lambda 60 from 150k env steps of each
+# Questions: the sequence's (analysis/questions.py SEQUENCE_QUESTIONS), pre-registered in
+# docs/notebook.md. Online EWC runs at issue 30's choice, lambda 60 from 150k env steps of each
 # progress phase (`--set online-ewc:ewc_lambda=60 --set online-ewc:ewc_start=150000`).
 # Task-agnostic games: SpaceInvaders (the earlier comparison's explored game) and Seaquest (the
 # sequence's sparsest reward, the kind of game the paper proposes the phase for).
