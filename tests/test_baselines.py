@@ -13,6 +13,7 @@ from tapd_jax.core.steps import a2c_step, make_a2c_steps, make_progressive_steps
 from tapd_jax.envs.games import ATARI_SPEC, env_spec
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import schedule
+from tapd_jax.training.settings import hyperparams
 
 CART = env_spec("CartPole-v1")
 
@@ -26,15 +27,17 @@ def _batch():
 def test_online_ewc_penalty_and_gradient_hand_numbers():
     cfg = Config(tasks=("CartPole-v1",))
     column = Column(2, (64, 64))
-    state = new_progressive_column(cfg, CART, 0, jax.random.PRNGKey(0))  # a plain column
+    state = new_progressive_column(
+        hyperparams(cfg), CART, 0, jax.random.PRNGKey(0)
+    )  # a plain column
     state = TrainState.create(state.params, optax.sgd(1.0))
     fisher = jax.tree.map(lambda p: jnp.full_like(p, 3.0), state.params)
     anchor = jax.tree.map(lambda p: p - 0.1, state.params)  # theta - theta* = 0.1 everywhere
     n = param_count(state.params)
     forward = lambda p, o: column.apply(p, o)[:2]  # noqa: E731
     penalty = lambda p: ewc_penalty(p, anchor, fisher, ewc_lambda=2.0)  # noqa: E731
-    with_pen, m = a2c_step(forward, state, _batch(), optax.sgd(1.0), cfg, penalty)
-    without, m0 = a2c_step(forward, state, _batch(), optax.sgd(1.0), cfg)
+    with_pen, m = a2c_step(forward, state, _batch(), optax.sgd(1.0), hyperparams(cfg).a2c, penalty)
+    without, m0 = a2c_step(forward, state, _batch(), optax.sgd(1.0), hyperparams(cfg).a2c)
     np.testing.assert_allclose(
         m["ewc"], 0.5 * 2.0 * 3.0 * 0.01 * n, rtol=1e-4
     )  # (lambda/2) sum F d^2
@@ -48,8 +51,8 @@ def test_online_ewc_penalty_and_gradient_hand_numbers():
 
 def test_online_ewc_update_is_the_plain_update_when_lambda_is_zero():
     cfg = Config(tasks=("CartPole-v1",))
-    steps = make_a2c_steps(Column(2, (64, 64)), cfg)
-    state = new_progressive_column(cfg, CART, 0, jax.random.PRNGKey(1))
+    steps = make_a2c_steps(Column(2, (64, 64)), hyperparams(cfg))
+    state = new_progressive_column(hyperparams(cfg), CART, 0, jax.random.PRNGKey(1))
     zeros = jax.tree.map(jnp.zeros_like, state.params)
     a, ma = steps.update_ewc(state, _batch(), zeros, zeros, jnp.float32(0.0))
     b, mb = steps.update(state, None, _batch(), laterals=False)
@@ -60,7 +63,10 @@ def test_online_ewc_update_is_the_plain_update_when_lambda_is_zero():
 @pytest.fixture(scope="module")
 def three_columns():
     cfg = Config()
-    cols = [new_progressive_column(cfg, ATARI_SPEC, k, jax.random.PRNGKey(k)) for k in range(3)]
+    cols = [
+        new_progressive_column(hyperparams(cfg), ATARI_SPEC, k, jax.random.PRNGKey(k))
+        for k in range(3)
+    ]
     obs = np.random.default_rng(0).integers(0, 256, (4, 4, 84, 84), dtype=np.uint8)
     return cfg, cols, obs
 
@@ -92,7 +98,7 @@ def test_gradients_reach_only_the_current_column(three_columns):
         and float(jnp.abs(grads[2]["params"]["conv1"]["kernel"]).max()) > 0
     )
     # and the update step moves column 3 only
-    steps = make_progressive_steps(4, cfg)
+    steps = make_progressive_steps(4, hyperparams(cfg))
     from helpers import rollout
 
     batch = rollout(2, 2).replace(obs=np.stack([obs[:2]] * 3))

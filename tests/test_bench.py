@@ -9,6 +9,7 @@ from helpers import TINY
 from tapd_jax.bench import bench_setup, measure
 from tapd_jax.commands import bench
 from tapd_jax.experiment.config import Config
+from tapd_jax.training.settings import hyperparams
 
 
 def test_bench_reports_median_of_runs_and_ratio(tmp_path, capsys, monkeypatch):
@@ -210,8 +211,8 @@ def test_the_torch_baseline_is_the_jax_column_with_and_without_laterals():
     torch.manual_seed(0)
     active, kb = TorchColumn(10, 6, True), TorchColumn(10, 6, False)
     cfg = bench_setup.bench_config("MinAtar/Breakout")
-    column = make_column(cfg, MINATAR_SPEC)
-    kb_column = make_column(cfg, MINATAR_SPEC, lateral_columns=0)
+    column = make_column(hyperparams(cfg).network, MINATAR_SPEC)
+    kb_column = make_column(hyperparams(cfg).network, MINATAR_SPEC, lateral_columns=0)
     active_params, kb_params = _jax_params(active), _jax_params(kb)
     obs = np.zeros((1, *MINATAR_SPEC.obs_shape), bool)
     for got, jax_column in ((active_params, column), (kb_params, kb_column)):
@@ -290,10 +291,12 @@ def test_the_torch_baseline_loop_takes_the_jax_a2c_step(monkeypatch):
     (kb,) = [c for c in columns if not c.laterals]
     kb_params = _jax_params(kb)
 
-    a2c = make_a2c_steps(make_column(cfg, MINATAR_SPEC), cfg)
+    a2c = make_a2c_steps(make_column(cfg, MINATAR_SPEC), hyperparams(cfg))
     params = forwards[0][1]  # the PyTorch column's initial parameters
     state = TrainState(
-        params=params, opt_state=make_optimizer(cfg).init(params), step=jnp.zeros((), jnp.int32)
+        params=params,
+        opt_state=make_optimizer(hyperparams(cfg).optimiser).init(params),
+        step=jnp.zeros((), jnp.int32),
     )
     for u in range(2):  # update u read forwards[u]; forwards[u + 1] holds the parameters it left
         actions, rewards, terminated, truncated = map(
@@ -351,10 +354,12 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     from tapd_jax.training.rollout import DeviceCollector
 
     cfg = bench_setup.bench_config("MinAtar/Breakout")
-    params = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(3), adaptors=False).params
+    params = new_column_state(
+        hyperparams(cfg), MINATAR_SPEC, jax.random.PRNGKey(3), adaptors=False
+    ).params
     frames = jax.random.bernoulli(jax.random.PRNGKey(4), 0.2, (16, *MINATAR_SPEC.obs_shape))
     logits, values = fused_reference.forward(params, frames)
-    column = make_column(cfg, MINATAR_SPEC, lateral_columns=0)
+    column = make_column(hyperparams(cfg).network, MINATAR_SPEC, lateral_columns=0)
     want_logits, want_values, _ = column.apply(params, frames)
     np.testing.assert_allclose(logits, want_logits, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(values, want_values, rtol=1e-5, atol=1e-6)
@@ -364,7 +369,7 @@ def test_the_fused_reference_is_the_minatar_column_and_learns_in_its_loop():
     params, opt_state, env_state, obs, key = start
     fused_params, fused_opt_state, *_ = run(start)
 
-    a2c = make_a2c_steps(column, cfg)
+    a2c = make_a2c_steps(column, hyperparams(cfg))
 
     def act(carry, obs):  # the learner's sampling; the carry holds the parameters and the key
         params, key = carry

@@ -5,15 +5,16 @@ import jax
 import numpy as np
 import pytest
 
-from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.state import networks
 from tapd_jax.core.steps import make_a2c_steps
 from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config, from_saved
 from tapd_jax.training import checkpoint as ckpt
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 
 def _trained_agent(cfg, steps):
-    agent = new_agent(cfg, ATARI_SPEC)
+    agent = fresh_agent(cfg, ATARI_SPEC)
     from helpers import rollout
 
     batch = rollout(2, 2, rewards=np.ones((2, 2)), terminals=np.zeros((2, 2)))
@@ -26,7 +27,7 @@ def test_a_restored_state_calls_the_programs_a_fresh_one_compiled(tmp_path):
     called on a fresh state and then on the restored one compiles once (a committed argument is
     another signature: every program of a resumed run compiled again)."""
     cfg = Config(num_processes=2)
-    fresh = new_agent(cfg, ATARI_SPEC)
+    fresh = fresh_agent(cfg, ATARI_SPEC)
     saver = ckpt.Checkpointer(tmp_path)
     saver.save(8, fresh, {"config": cfg.to_dict()}, permanent=True)
     saver.close()
@@ -40,14 +41,14 @@ def test_a_restored_state_calls_the_programs_a_fresh_one_compiled(tmp_path):
 
 def test_save_restore_identical_arrays_and_next_action(tmp_path):
     cfg = Config(num_processes=2, seed=3)
-    steps = make_a2c_steps(networks(cfg, ATARI_SPEC)[0], cfg)
+    steps = make_a2c_steps(networks(hyperparams(cfg).network, ATARI_SPEC)[0], hyperparams(cfg))
     agent = _trained_agent(cfg, steps)
     saver = ckpt.Checkpointer(tmp_path, keep=2)
     path = saver.save(1234, agent, {"config": cfg.to_dict(), "laterals": True}, permanent=True)
     saver.close()
 
     restored = ckpt.restore(
-        ckpt.resolve(tmp_path), new_agent(Config(num_processes=2, seed=99), ATARI_SPEC)
+        ckpt.resolve(tmp_path), fresh_agent(Config(num_processes=2, seed=99), ATARI_SPEC)
     )
     flat_a, tree_a = jax.tree.flatten(agent)
     flat_b, tree_b = jax.tree.flatten(restored)
@@ -74,7 +75,7 @@ def _steps(run_dir) -> list[int]:
 
 def test_pruning_keeps_permanent_ones_and_the_last_periodic(tmp_path):
     cfg = Config(num_processes=2)
-    agent = new_agent(cfg, ATARI_SPEC)
+    agent = fresh_agent(cfg, ATARI_SPEC)
     saver = ckpt.Checkpointer(tmp_path, keep=2)
     for step, boundary in [(10, False), (20, True), (30, False), (40, False), (50, False)]:
         saver.save(step, agent, {"config": cfg.to_dict()}, permanent=boundary)
@@ -94,7 +95,7 @@ def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
         ckpt.resolve(tmp_path)
     cfg = Config(num_processes=2)
     saver = ckpt.Checkpointer(tmp_path)
-    path = saver.save(5, new_agent(cfg, ATARI_SPEC), {"config": cfg.to_dict()}, permanent=True)
+    path = saver.save(5, fresh_agent(cfg, ATARI_SPEC), {"config": cfg.to_dict()}, permanent=True)
     saver.close()
     meta_file = next((path / "meta").glob("*"))
     data = json.loads(meta_file.read_text())
@@ -102,13 +103,13 @@ def test_bad_checkpoints_give_checkpoint_errors(tmp_path):
     with pytest.raises(ckpt.CheckpointError, match="format version 999"):
         ckpt.read_meta(path)
     with pytest.raises(ckpt.CheckpointError, match="format version 999"):
-        ckpt.restore(path, new_agent(cfg, ATARI_SPEC))
+        ckpt.restore(path, fresh_agent(cfg, ATARI_SPEC))
     meta_file.write_text(json.dumps(data))
     # a state that does not fit the target (CartPole networks) is refused, not mis-restored
     from tapd_jax.envs.games import env_spec
 
     with pytest.raises(ckpt.CheckpointError, match="does not restore"):
-        ckpt.restore(path, new_agent(Config(), env_spec("CartPole-v1")))
+        ckpt.restore(path, fresh_agent(Config(), env_spec("CartPole-v1")))
 
 
 class _Killed(BaseException):
@@ -125,7 +126,7 @@ def test_a_kill_while_a_checkpoint_is_deleted_leaves_no_broken_one_under_a_step_
     import shutil
 
     cfg = Config(num_processes=2)
-    agent = new_agent(cfg, ATARI_SPEC)
+    agent = fresh_agent(cfg, ATARI_SPEC)
     meta = {"config": cfg.to_dict()}
     saver = ckpt.Checkpointer(tmp_path, keep=1)
     saver.save(10, agent, meta, permanent=False)
@@ -189,7 +190,7 @@ def test_a_kill_while_a_checkpoint_is_replaced_leaves_the_old_or_the_new_one(tmp
     import itertools
 
     cfg = Config(num_processes=2)
-    agent = new_agent(cfg, ATARI_SPEC)
+    agent = fresh_agent(cfg, ATARI_SPEC)
     meta = {"config": cfg.to_dict()}
     found = []
     for k in itertools.count(1):

@@ -7,12 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.state import networks
 from tapd_jax.core.steps import make_distill_step
 from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase, schedule
 from tapd_jax.training.learners.base import ewc_switch
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 VALUE_COEF = jnp.float32(Config().distill_value_coef)
 
@@ -20,8 +21,8 @@ VALUE_COEF = jnp.float32(Config().distill_value_coef)
 @pytest.fixture(scope="module")
 def setup():
     cfg = Config()
-    column, _ = networks(cfg, ATARI_SPEC)
-    agent = new_agent(cfg, ATARI_SPEC)
+    column, _ = networks(hyperparams(cfg).network, ATARI_SPEC)
+    agent = fresh_agent(cfg, ATARI_SPEC)
     # a teacher far from the KB: a peaked policy (the init's actor gain 0.01 gives near-uniform
     # ones)
     params = jax.tree_util.tree_map_with_path(
@@ -29,7 +30,7 @@ def setup():
     )
     agent = agent.replace(active=agent.active.replace(params=params))
     obs = np.random.default_rng(0).integers(0, 256, (16, 4, 84, 84), dtype=np.uint8)
-    return cfg, column, make_distill_step(column, cfg), agent, obs
+    return cfg, column, make_distill_step(column, hyperparams(cfg)), agent, obs
 
 
 def test_distill_step_lowers_the_kl_to_the_teacher_reading_its_kb(setup):

@@ -19,6 +19,7 @@ from tapd_jax.envs.games import derive_seed, run_spec
 from tapd_jax.envs.gymnax import JaxMinAtar
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.training import evaluation
+from tapd_jax.training.settings import hyperparams
 
 TINY = Path(__file__).resolve().parent / "minatar_tiny.yaml"
 GAME = "MinAtar/Breakout"
@@ -32,8 +33,10 @@ def setup():
     compiling an init (the networks' inits would be most of this file's time)."""
     cfg = config_lib.load(TINY, {"minatar_source": "auto"})
     spec = run_spec(tuple(cfg.tasks))
-    a2c = make_a2c_steps(networks(cfg, spec)[0], cfg)
-    shapes = jax.eval_shape(lambda k: new_column_state(cfg, spec, k).params, jax.random.key(0))
+    a2c = make_a2c_steps(networks(hyperparams(cfg).network, spec)[0], hyperparams(cfg))
+    shapes = jax.eval_shape(
+        lambda k: new_column_state(hyperparams(cfg), spec, k).params, jax.random.key(0)
+    )
     agents = [
         SimpleNamespace(active=SimpleNamespace(params=_random_params(shapes, s)), lateral_kb=None)
         for s in (0, 1)

@@ -10,11 +10,12 @@ import pytest
 
 from tapd_jax.core.losses import intrinsic_reward
 from tapd_jax.core.networks import ForwardModel
-from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.state import networks
 from tapd_jax.core.steps import make_a2c_steps, make_explore_steps
 from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import agnostic_draws, schedule
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 
 def _batch(T=3, N=2, seed=0, rewards=None):
@@ -37,9 +38,14 @@ def _steps(**overrides):
     cfg = Config(
         **{"num_processes": 2, **overrides}
     )  # the made-up rollouts' 2 envs (return_std keeps a return per env)
-    column, model = networks(cfg, ATARI_SPEC)
-    a2c = make_a2c_steps(column, cfg)
-    return cfg, model, make_explore_steps(column, model, cfg, a2c), new_agent(cfg, ATARI_SPEC)
+    column, model = networks(hyperparams(cfg).network, ATARI_SPEC)
+    a2c = make_a2c_steps(column, hyperparams(cfg))
+    return (
+        cfg,
+        model,
+        make_explore_steps(column, model, hyperparams(cfg), a2c),
+        fresh_agent(cfg, ATARI_SPEC),
+    )
 
 
 def test_intrinsic_reward_hand_numbers():

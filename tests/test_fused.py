@@ -17,9 +17,8 @@ import pytest
 from flax import struct
 from helpers import CountingEnv
 
-from tapd_jax.core.state import RunPosition, new_agent
+from tapd_jax.core.state import RunPosition
 from tapd_jax.envs.games import run_spec
-from tapd_jax.envs.gymnax import make_jax_env
 from tapd_jax.experiment.config import load
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.training import checkpoint as ckpt_lib
@@ -30,6 +29,7 @@ from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_rollouts
 from tapd_jax.training.phases import PHASE_KINDS
 from tapd_jax.training.rollout import DeviceCollector, make_collector, snapshot_target
+from tapd_jax.training.settings import fresh_agent, make_jax_env
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
@@ -76,7 +76,7 @@ def test_a_fused_chunk_does_what_the_loop_does(run_steps, name):
     same carry and env seed: the same metrics, carry, env state and episodes."""
     kind, agnostic, position = KINDS[name]
     learner = PHASE_KINDS[kind](run_steps)
-    agent = new_agent(CFG, run_steps.spec)
+    agent = fresh_agent(CFG, run_steps.spec)
     agent = agent.replace(fisher=jax.tree.map(lambda x: jnp.full_like(x, 0.1), agent.fisher))
     phase = Phase(kind, TASK, 0, 3 * PER_UPDATE, agnostic=agnostic)
     agent, position = learner.begin(agent, position, phase)

@@ -1,8 +1,8 @@
 """The package's import rules (README, Layout): each folder imports only the folders below it, no
 module imports itself back through others (no cycle), and no module imports another's private
 name; the studies (studies/) import the package's public names, and the package never imports a
-study. Every import counts, also one inside a function; the one exception is the config's type
-(`Config`), which any module may import for its annotations alone, under `if TYPE_CHECKING:`."""
+study. Every import counts, also one inside a function or under `if TYPE_CHECKING:` (an
+annotation's import is a dependence all the same)."""
 
 import ast
 from pathlib import Path
@@ -11,7 +11,6 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "tapd_jax"
 STUDIES = PACKAGE.parent / "studies"
-CONFIG = "tapd_jax.experiment.config"  # the one module any folder may import under TYPE_CHECKING
 # each folder, and the folders it may import (besides itself), from the bottom up
 MAY_IMPORT = {
     "core": set(),
@@ -53,20 +52,6 @@ def imports(path: Path, known: set[str], top: str = "tapd_jax") -> list[tuple[st
     return out
 
 
-def type_only_lines(path: Path) -> set[int]:
-    """The lines of the imports under `if TYPE_CHECKING:` (for annotations only: never run)."""
-    lines = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.If) and ast.unparse(node.test) in (
-            "TYPE_CHECKING",
-            "typing.TYPE_CHECKING",
-        ):
-            for inner in node.body:
-                if isinstance(inner, (ast.Import, ast.ImportFrom)):
-                    lines.add(inner.lineno)
-    return lines
-
-
 def folder(module: str) -> str | None:
     parts = module.split(".")
     return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in MAY_IMPORT) else None
@@ -96,14 +81,11 @@ def layout_violations(root: Path = PACKAGE, studies: Path = STUDIES) -> list[str
         ]
         graph[name] = set()
         here = folder(name)
-        type_only = type_only_lines(path)
         for target, names, line in imports(path, known):
             where = f"{path.relative_to(root.parent)}:{line}"
             if target not in known:
                 bad.append(f"{where}: imports {target}, which is not a module of the package")
                 continue
-            if line in type_only and target == CONFIG and names == ["Config"]:
-                continue  # the config's type, for annotations: no import at run time
             graph[name].add(target)
             there = folder(target)
             if here is None and there is not None:
@@ -202,10 +184,10 @@ def test_every_folder_of_the_package_has_a_rule():
         ({"studies/one/study.py": "from tapd_jax.core import b\nb._hidden\n", "core/b.py": ""},
          "reads private _hidden"),
         ({"studies/one/study.py": "import tapd_jax.tools.gone\n"}, "not a module of the package"),
-        # under TYPE_CHECKING only the config's type is exempt
+        # an import for annotations only counts as any other
         ({"core/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
-                       "    from tapd_jax.training.b import Loop\n", "training/b.py": ""},
-         "core/ may not import training/"),
+                       "    from tapd_jax.experiment.config import Config\n",
+          "experiment/config.py": ""}, "core/ may not import experiment/"),
     ],
 )  # fmt: skip
 def test_the_checker_finds_each_kind_of_violation(tmp_path, files, expected):

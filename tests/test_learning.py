@@ -34,7 +34,7 @@ def test_a2c_solves_cartpole(tmp_path):
     assert rolling[:5].mean() < 50  # and it started from a policy that could not balance
 
 
-# env steps; where the calibration (configs/minatar.yaml; docs/results.md, How many env steps
+# env steps; where the calibration (configs/minatar.yaml; docs/notebook.md, How many env steps
 # plain A2C needs) has every seed above the bar on Breakout
 MINATAR_BUDGET = 150_000
 

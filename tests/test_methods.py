@@ -12,8 +12,9 @@ from tapd_jax.training.phases import PHASE_KINDS
 
 PACKAGE = Path(__file__).resolve().parent.parent / "tapd_jax"
 TINY = Path(__file__).resolve().parent / "minatar_tiny.yaml"
-# where a method's name may stand outside the registry: the config's default method
-ALLOWED_NAMES = {("experiment/config.py", "progress-compress")}
+# where method names may stand as data: the config's vocabulary of them (METHOD_NAMES, its default
+# method) and the pre-registered questions, each naming the two methods it compares
+ALLOWED_NAMES = {"experiment/config.py", "analysis/questions.py"}
 # where cfg.method may be read: the registry, the config's own checks, and the run's name
 ALLOWED_READS = {"experiment/methods.py", "experiment/config.py", "commands/train.py"}
 
@@ -70,7 +71,7 @@ def method_knowledge(root: Path = PACKAGE) -> list[str]:
                 isinstance(node, ast.Constant)
                 and node.value in names
                 and id(node) not in docstrings
-                and (rel, node.value) not in ALLOWED_NAMES
+                and rel not in ALLOWED_NAMES
             ):
                 found.append(f"{rel}:{node.lineno}: names method {node.value!r}")
             if (

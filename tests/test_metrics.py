@@ -9,7 +9,7 @@ import pytest
 import yaml
 from helpers import FINETUNE, NORM, PC, RANDOM, REFERENCE, A, B, make_run
 
-from tapd_jax.analysis import comparison, metrics
+from tapd_jax.analysis import comparison, metrics, questions
 from tapd_jax.analysis.comparison import Comparison
 from tapd_jax.analysis.runs import config_mismatches, load_run, reference_scores
 from tapd_jax.experiment import methods
@@ -87,7 +87,7 @@ def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
     runs.append(make_run(tmp_path, "ft_s9", "finetune", 9, FINETUNE))  # an unpaired seed
     comp = Comparison([load_run(p, []) for p in runs], NORM)
     answers = {a.question.text: a for a in comp.answers() if not isinstance(a, tuple)}
-    a = answers[methods.QUESTIONS[0].text]
+    a = answers[questions.QUESTIONS[0].text]
     # per seed: P&C -0.5 - ... : the same shift in both, so every paired difference is 0.5
     assert (a.method, a.baseline) == ("progress-compress", "finetune")
     assert a.difference.n == 6 and a.difference.point == pytest.approx(0.5)
@@ -98,7 +98,7 @@ def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
     assert a.verdict == "higher: progress-compress above finetune (p = 0.0312)"
     assert a.improvement.point == pytest.approx(1.0)  # every P&C run above every finetune run
     # a drop question answers yes by a lower value: six negative differences, P&C forgets less
-    forgets = comparison.read(methods.SEQUENCE_QUESTIONS[0], "progress-compress", "finetune",
+    forgets = comparison.read(questions.SEQUENCE_QUESTIONS[0], "progress-compress", "finetune",
                               [-0.5] * 6)  # fmt: skip
     assert forgets.registered == "yes: progress-compress lower (p = 0.0312)"
     missing = [x for x in comp.answers() if isinstance(x, tuple)]
@@ -120,7 +120,7 @@ def test_a_sequence_config_asks_for_the_drop_and_the_final_acc_by_hand(tmp_path)
             runs.append(make_run(tmp_path / "seq", f"{name}_s{seed}", method, seed, scores,
                                  questions="sequence"))  # fmt: skip
     comp = Comparison([load_run(p, []) for p in runs], NORM)
-    assert comp.questions == methods.SEQUENCE_QUESTIONS and len(comp.questions) == 6
+    assert comp.questions == questions.SEQUENCE_QUESTIONS and len(comp.questions) == 6
     answers = {a.question.text: a for a in comp.answers() if not isinstance(a, tuple)}
     forgets = answers["Does P&C forget less than finetune over the sequence?"]
     assert forgets.difference.n == 3 and forgets.difference.point == pytest.approx(0.25 - 0.75)

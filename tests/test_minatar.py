@@ -6,11 +6,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.state import networks
 from tapd_jax.envs.games import MINATAR, MINATAR_SPEC, derive_seed, games, run_spec
 from tapd_jax.envs.meta import MetaEnv
 from tapd_jax.experiment.config import Config, ConfigError, from_dict
 from tapd_jax.training.rollout import HostCollector
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 CHANNELS = {
     "MinAtar/Breakout": 4,
@@ -93,8 +94,8 @@ def test_minatar_tasks_are_config_tasks_and_do_not_mix_with_atari():
 
 def test_minatar_networks_sizes_and_laterals():
     cfg = Config(tasks=("MinAtar/Breakout",), agnostic_tasks=("MinAtar/Breakout",))
-    column, model = networks(cfg, MINATAR_SPEC)
-    agent = new_agent(cfg, MINATAR_SPEC)
+    column, model = networks(hyperparams(cfg).network, MINATAR_SPEC)
+    agent = fresh_agent(cfg, MINATAR_SPEC)
     p = agent.active.params["params"]
     assert p["conv1"]["kernel"].shape == (3, 3, 10, 16) and p["conv2"]["kernel"].shape == (
         3,

@@ -4,9 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from tapd_jax.core.networks import FEATURES, Column, ForwardModel, column_forward, init_column
-from tapd_jax.core.state import new_agent, new_column_state
+from tapd_jax.core.state import new_column_state
 from tapd_jax.envs.games import ATARI_SPEC, env_spec
 from tapd_jax.experiment.config import Config
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 
 def _obs(n=3, seed=0):
@@ -86,7 +87,7 @@ def test_lateral_value_adaptor_is_a_scalar_linear_of_the_kb_value():
 
 def test_mlp_column_for_vector_obs():
     spec = env_spec("CartPole-v1")
-    state = new_column_state(Config(), spec, jax.random.PRNGKey(0))
+    state = new_column_state(hyperparams(Config()), spec, jax.random.PRNGKey(0))
     logits, value, acts = Column(2).apply(state.params, jnp.ones((5, 4)))
     chex.assert_shape([logits, value], [(5, 2), (5,)])
     assert set(acts) == {"h0", "hidden", "value"}
@@ -105,7 +106,7 @@ def test_forward_model_gives_288_features():
 
 
 def test_agent_networks_are_independent():
-    agent = new_agent(Config(), ATARI_SPEC)
+    agent = fresh_agent(Config(), ATARI_SPEC)
     a, k = (
         agent.active.params["params"]["conv1"]["kernel"],
         agent.kb.params["params"]["conv1"]["kernel"],

@@ -3,6 +3,7 @@ import numpy as np
 
 from tapd_jax.core.state import make_optimizer
 from tapd_jax.experiment.config import Config
+from tapd_jax.training.settings import hyperparams
 
 
 def _torch_rmsprop(params, grads_seq, lr, alpha, eps, max_norm):
@@ -20,7 +21,7 @@ def _torch_rmsprop(params, grads_seq, lr, alpha, eps, max_norm):
 
 
 def _run(cfg, params, grads_seq):
-    tx = make_optimizer(cfg)
+    tx = make_optimizer(hyperparams(cfg).optimiser)
     p = {"w": jnp.asarray(params, jnp.float32)}
     state = tx.init(p)
     for g in grads_seq:

@@ -13,6 +13,7 @@ from tapd_jax.core.networks import column_forward
 from tapd_jax.core.state import make_optimizer, networks
 from tapd_jax.experiment.config import Config
 from tapd_jax.training.runner import Runner
+from tapd_jax.training.settings import hyperparams
 
 TINY = dict(
     tasks=("CartPole-v1",),
@@ -106,7 +107,7 @@ def test_laterals_off_until_the_first_compress_has_finished_then_on(pc, tapd):
 
 def test_compress_teacher_reads_the_kb_of_the_progress_phase(pc):
     cfg, runner, spies = pc
-    column = networks(cfg, runner.spec)[0]
+    column = networks(hyperparams(cfg).network, runner.spec)[0]
     kb_in_progress = (
         spies["progress"].inits[1][3].kb_params
     )  # the second visit's progress, laterals on
@@ -128,7 +129,7 @@ def test_compress_teacher_reads_the_kb_of_the_progress_phase(pc):
 def _loop_fisher(cfg, runner, spy):
     """F_new of each Fisher phase by a plain loop of single-sample gradients of log pi_kb(a|s) A
     (A over its rollout's root mean square where fisher_advantage_norm, the default)."""
-    column = networks(cfg, runner.spec)[0]
+    column = networks(hyperparams(cfg).network, runner.spec)[0]
     a2c = runner.learners["fisher"].steps.a2c
     out = []
     for k, (phase, _, _, carry) in enumerate(spy.inits):
@@ -189,7 +190,7 @@ def test_every_task_visit_starts_a_fresh_active_column_adaptors_and_optimiser(pc
     against the previous visit's initial weights (a column re-made from the same key would differ
     from the previous visit's trained weights only), and against its trained ones."""
     for _, runner, spies in (pc, tapd):
-        tx = make_optimizer(runner.cfg)
+        tx = make_optimizer(hyperparams(runner.cfg).optimiser)
         inits = spies["progress"].inits
         ends = [spies["progress"].phase_updates(k)[-1][2].active for k in range(len(inits))]
         assert len(inits) == 2

@@ -17,7 +17,7 @@ import pytest
 from tapd_jax.core import reward_norm
 from tapd_jax.core.fisher import sample_objective
 from tapd_jax.core.spec import EnvSpec
-from tapd_jax.core.state import RunPosition, make_column, new_agent
+from tapd_jax.core.state import RunPosition, make_column
 from tapd_jax.experiment import methods
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 from tapd_jax.experiment.methods import Phase
@@ -29,6 +29,7 @@ from tapd_jax.training.learners import (
     RunSteps,
 )
 from tapd_jax.training.learners.base import ewc_switch
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 REWARDS = np.array([[-4.0, -6.0], [-5.0, -3.0], [-2.0, -8.0]], np.float32)  # [T=3, N=2]
 MORE = np.array([[-1.0, -9.0]], np.float32)
@@ -142,11 +143,11 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
     stats = reward_norm.update(
         reward_norm.init_stats(2), REWARDS / 3.0, NO_CUTS, norm="return_std", gamma=0.99
     )
-    agent = new_agent(cfg, spec).replace(intrinsic=stats)
+    agent = fresh_agent(cfg, spec).replace(intrinsic=stats)
     saver = ckpt.Checkpointer(tmp_path)
     path = saver.save(7, agent, {"config": cfg.to_dict()}, permanent=True)
     saver.close()
-    restored = ckpt.restore(path, new_agent(cfg, spec)).intrinsic
+    restored = ckpt.restore(path, fresh_agent(cfg, spec)).intrinsic
     for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(stats), strict=True):
         assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
     # a checkpoint written by the code before the statistics existed (format 2, commit 7bfe89a):
@@ -154,9 +155,9 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
     old = Path(__file__).parent / "data" / "checkpoint_v2" / "checkpoints" / "7"
     assert ckpt.read_meta(old)["format_version"] == 2
     old_cfg = Config(num_processes=2, tasks=("CartPole-v1",), mlp_hidden=(4,))
-    back = ckpt.restore(old, new_agent(old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)))
+    back = ckpt.restore(old, fresh_agent(old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)))
     assert float(back.intrinsic.count) == 0.0 and back.intrinsic.discounted.shape == (2,)
-    made = new_agent(
+    made = fresh_agent(
         old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)
     )  # what that code saved (same seed, same init)
     # equal to float32 rounding, not bit for bit: the init's arithmetic differs in the last bit
@@ -185,7 +186,7 @@ def test_fisher_advantage_norm_against_a_plain_loop(make_rollout, normalised):
     """F = mean_i (d/dtheta log pi(a_i|s_i) * A_i / s)^2 with s = rms of the rollout's A (1 when
     off)."""
     cfg, steps = _steps(fisher_advantage_norm=normalised)
-    agent = new_agent(cfg, SPEC)
+    agent = fresh_agent(cfg, SPEC)
     batch = make_rollout(4, 4, (5,), seed=3, num_actions=3)
     batch = batch.replace(rewards=batch.rewards * 40.0 - 7.0)  # a large, offset reward scale
     learner = FisherLearner(steps)
@@ -194,7 +195,7 @@ def test_fisher_advantage_norm_against_a_plain_loop(make_rollout, normalised):
     adv = np.asarray(steps.a2c.advantages(agent.kb.params, None, batch, laterals=False)).reshape(-1)
     scale = np.sqrt(np.mean(adv**2)) if normalised else 1.0
     obs = batch.obs[:-1].reshape(16, 5)
-    column = make_column(cfg, SPEC, lateral_columns=0)  # the KB's
+    column = make_column(hyperparams(cfg).network, SPEC, lateral_columns=0)  # the KB's
     grads = [
         jax.grad(sample_objective, argnums=1)(
             column,
@@ -229,7 +230,7 @@ def test_fisher_advantage_norm_against_a_plain_loop(make_rollout, normalised):
 @pytest.mark.parametrize("option, coef", [("none", 0.0), ("regress", 0.5), ("reset", 0.5)])
 def test_agnostic_compress_value_regression_per_option(option, coef):
     cfg, steps = _steps(agnostic_kb_value=option, method="tapd")
-    agent = new_agent(cfg, SPEC)
+    agent = fresh_agent(cfg, SPEC)
     learner = CompressLearner(steps)
     agnostic = learner.init(
         agent, RunPosition(), Phase("compress", "CartPole-v1", 0, 16, agnostic=True)
@@ -240,7 +241,7 @@ def test_agnostic_compress_value_regression_per_option(option, coef):
 
 def test_distill_without_value_regression_leaves_the_kb_critic(make_rollout):
     cfg, steps = _steps()
-    agent = new_agent(cfg, SPEC)
+    agent = fresh_agent(cfg, SPEC)
     obs = make_rollout(4, 4, (5,), seed=1, num_actions=3).obs[:-1].reshape(16, 5)
     zero = jnp.float32(0.0)
     kb, m = steps.distill(
@@ -292,7 +293,7 @@ def test_kb_value_head_reset_when_the_agnostic_phase_ends(option):
     first_downstream = next(i for i, p in enumerate(phases) if not p.agnostic)
     assert marked == [first_downstream] and phases[first_downstream].kind == "progress"
     later = [p for p in phases[first_downstream + 1 :] if p.kind == "progress"]
-    agent = new_agent(cfg, SPEC)
+    agent = fresh_agent(cfg, SPEC)
     critic = jax.tree.map(lambda x: x + 3.0, agent.kb.params["params"]["critic"])
     agent = agent.replace(
         kb=agent.kb.replace(params={"params": {**agent.kb.params["params"], "critic": critic}})

@@ -8,7 +8,7 @@ import pytest
 
 from tapd_jax.analysis import power, sign_flip
 from tapd_jax.analysis.comparison import primary_interval, read
-from tapd_jax.experiment.methods import QUESTIONS
+from tapd_jax.analysis.questions import QUESTIONS
 
 
 def test_the_interval_is_the_kth_subset_means_by_hand():

@@ -3,17 +3,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.state import networks
 from tapd_jax.core.steps import make_a2c_steps
 from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 
 @pytest.fixture(scope="module")
 def setup():
     cfg = Config(num_processes=3, num_steps=4)
-    column, _ = networks(cfg, ATARI_SPEC)
-    return cfg, column, make_a2c_steps(column, cfg), new_agent(cfg, ATARI_SPEC)
+    column, _ = networks(hyperparams(cfg).network, ATARI_SPEC)
+    return cfg, column, make_a2c_steps(column, hyperparams(cfg)), fresh_agent(cfg, ATARI_SPEC)
 
 
 def test_progress_update_moves_every_active_parameter_with_laterals(setup, make_rollout):
@@ -54,16 +55,16 @@ def test_adaptors_get_no_update_with_laterals_off(setup, make_rollout):
 
 def test_switching_laterals_compiles_once_per_setting():
     cfg = Config(num_processes=2)
-    column, _ = networks(cfg, ATARI_SPEC)
-    steps = make_a2c_steps(column, cfg)
-    agent = new_agent(cfg, ATARI_SPEC)
+    column, _ = networks(hyperparams(cfg).network, ATARI_SPEC)
+    steps = make_a2c_steps(column, hyperparams(cfg))
+    agent = fresh_agent(cfg, ATARI_SPEC)
     obs = np.zeros((2, 4, 84, 84), np.uint8)
     key = agent.key
     for i in range(6):
         _, _, key = steps.act(agent.active.params, agent.kb.params, obs, key, laterals=bool(i % 2))
     assert steps.act._cache_size() == 2
     # a fresh agent (a new visit) has the same tree structure: no new trace
-    other = new_agent(Config(num_processes=2, seed=5), ATARI_SPEC)
+    other = fresh_agent(Config(num_processes=2, seed=5), ATARI_SPEC)
     steps.act(other.active.params, other.kb.params, obs, key, laterals=True)
     assert steps.act._cache_size() == 2
 

@@ -101,11 +101,20 @@ def _rows(path: Path, phase_index: int) -> list[dict[str, str]]:
 @pytest.mark.slow
 def test_the_methods_first_progress_phase_logs_and_scores_the_same(tmp_path):
     """The whole runs, one task and one visit each: the first phase's training rows (losses,
-    entropy, scores) and the learner's first-visit score are the same in every method."""
+    entropy, scores) and the learner's first-visit score are the same in every method. L2-init's
+    pull, at 0, still adds its zero gradient inside another compiled program: its rows equal the
+    others' to float rounding (1 ulp of the gradient norm here), not to the bit."""
     rows, scores = {}, {}
     for name in FIRST_PROGRESS:
         cfg = load(
-            TINY, {"method": name, "seed": 3, "tasks": ["MinAtar/Breakout"], "num_visits": 1}
+            TINY,
+            {
+                "method": name,
+                "seed": 3,
+                "tasks": ["MinAtar/Breakout"],
+                "num_visits": 1,
+                "l2_init_coef": 0.0,
+            },
         )
         run_dir = tmp_path / name
         Runner(cfg, run_dir, progress_bar=False, tensorboard=False).run()
@@ -120,7 +129,11 @@ def test_the_methods_first_progress_phase_logs_and_scores_the_same(tmp_path):
         for mine, theirs in zip(rows[name], rows[first], strict=True):
             common = mine.keys() & theirs.keys()
             assert {"loss", "entropy", "recent_score"} <= common
-            assert {k: mine[k] for k in common} == {k: theirs[k] for k in common}, name
+            if name == "l2-init":
+                for k in common - {"phase", "task"}:
+                    np.testing.assert_allclose(float(mine[k]), float(theirs[k]), rtol=1e-5)
+            else:
+                assert {k: mine[k] for k in common} == {k: theirs[k] for k in common}, name
         assert scores[name] == scores[first], name
 
 

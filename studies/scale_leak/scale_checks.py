@@ -23,10 +23,11 @@ import numpy as np
 
 from tapd_jax.core import reward_norm
 from tapd_jax.core.batch import Rollout
-from tapd_jax.core.state import networks, new_agent, new_column_state
+from tapd_jax.core.state import networks, new_column_state
 from tapd_jax.core.steps import make_a2c_steps
 from tapd_jax.envs.games import MINATAR_SPEC
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 STEPS, ENVS = 5, 16  # a rollout of the experiments: 80 samples
 
@@ -63,9 +64,11 @@ def offset_experiment(
     """Entropy, value mean and the learned reward's mean per update of a non-episodic A2C on
     rewards offset + noise, normalised as cfg.intrinsic_reward_norm says."""
     cfg = dataclasses.replace(cfg, num_processes=ENVS, seed=seed)
-    column, _ = networks(cfg, MINATAR_SPEC)
-    a2c = make_a2c_steps(column.clone(lateral_columns=0), cfg)
-    state = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(seed), adaptors=False)
+    column, _ = networks(hyperparams(cfg).network, MINATAR_SPEC)
+    a2c = make_a2c_steps(column.clone(lateral_columns=0), hyperparams(cfg))
+    state = new_column_state(
+        hyperparams(cfg), MINATAR_SPEC, jax.random.PRNGKey(seed), adaptors=False
+    )
     stats, key, rng = (
         reward_norm.init_stats(ENVS),
         jax.random.PRNGKey(seed + 1),
@@ -97,7 +100,7 @@ def offset_experiment(
 def kb_with_value(cfg: Config, value: float, seed: int = 0):
     """KB parameters whose value head gives `value` plus its (small) init output: the critic's bias
     set."""
-    kb = new_agent(dataclasses.replace(cfg, seed=seed), MINATAR_SPEC).kb.params
+    kb = fresh_agent(dataclasses.replace(cfg, seed=seed), MINATAR_SPEC).kb.params
     critic = {
         **kb["params"]["critic"],
         "bias": jnp.full_like(kb["params"]["critic"]["bias"], value),
@@ -111,17 +114,17 @@ def kb_value_experiment(
     """|V| of fresh active columns (seeds seed..seed+5) reading a KB of value kb_value, and the
     entropy per update of a zero-reward progress phase of the first one, laterals on."""
     cfg = dataclasses.replace(cfg, num_processes=ENVS, seed=seed)
-    column, _ = networks(cfg, MINATAR_SPEC)
-    a2c = make_a2c_steps(column, cfg)
+    column, _ = networks(hyperparams(cfg).network, MINATAR_SPEC)
+    a2c = make_a2c_steps(column, hyperparams(cfg))
     kb = kb_with_value(cfg, kb_value, seed)
     rng = np.random.default_rng(seed)
     obs = _frames(rng, 256)
     starts = []
     for s in range(seed, seed + 6):
-        active = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(1000 + s))
+        active = new_column_state(hyperparams(cfg), MINATAR_SPEC, jax.random.PRNGKey(1000 + s))
         starts.append(float(jnp.max(jnp.abs(a2c.value(active.params, kb, obs, laterals=True)))))
     state, key = (
-        new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(1000 + seed)),
+        new_column_state(hyperparams(cfg), MINATAR_SPEC, jax.random.PRNGKey(1000 + seed)),
         jax.random.PRNGKey(seed + 1),
     )
     entropy, values = [], []

@@ -40,13 +40,14 @@ from tapd_jax.analysis.metrics import (
 from tapd_jax.analysis.runs import Run, load_random, load_run, phase_starts, to_float
 from tapd_jax.analysis.stats import ci95
 from tapd_jax.analysis.tables import cell
-from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.state import networks
 from tapd_jax.core.steps import make_a2c_steps
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.methods import run_tasks
 from tapd_jax.training import checkpoint as ckpt
 from tapd_jax.training.evaluation import evaluate
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 PROBE_ENVS, PROBE_STEPS = 16, 200
 
@@ -110,8 +111,8 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     meta = ckpt.read_meta(path)
     cfg = config_lib.from_saved(meta["config"])
     spec = run_spec(run_tasks(cfg))
-    agent = ckpt.restore(path, new_agent(cfg, spec, meta["progressive_columns"]))
-    a2c = make_a2c_steps(networks(cfg, spec)[0], cfg)
+    agent = ckpt.restore(path, fresh_agent(cfg, spec, meta["progressive_columns"]))
+    a2c = make_a2c_steps(networks(hyperparams(cfg).network, spec)[0], hyperparams(cfg))
     out = {}
     for task in cfg.tasks:
         values: list[jax.Array] = []

@@ -8,7 +8,7 @@ from tapd_jax.experiment.config import PAPER_LITERAL, Config
 def test_offset_experiment_defaults_keep_the_entropy_paper_literal_collapses():
     """Reward -5 + N(0, 0.5^2), non-episodic, 25 updates: rewards over the running std of the
     discounted return (the default) keep the policy's entropy above 1.0 (ln 6 = 1.79 is uniform;
-    this test takes seed 0; seed 1 dips lower and recovers: docs/results.md, The two experiments);
+    this test takes seed 0; seed 1 dips lower and recovers: docs/notebook.md, The two experiments);
     the raw ones drive it to one action. The centred normalisations keep it near 1.79 for every
     seed."""
     kept = scale_checks.offset_experiment(Config())

@@ -9,10 +9,10 @@ import yaml
 
 from studies.scale_leak import scale_report
 from tapd_jax.analysis.runs import load_run
-from tapd_jax.core.state import new_agent
 from tapd_jax.envs.games import MINATAR_SPEC
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 from tapd_jax.training import checkpoint as ckpt
+from tapd_jax.training.settings import fresh_agent
 
 TASKS = ["MinAtar/Breakout", "MinAtar/SpaceInvaders"]
 CONFIG = dict(
@@ -114,7 +114,7 @@ def test_kb_value_probe_reads_the_checkpoint_at_the_end_of_the_agnostic_phase(tm
     explore), at its end (after its compress) and after the first progress phase. The probe reads
     the one at the end: about 50, not 20 or 100."""
     cfg = Config(**CONFIG)
-    agent = new_agent(cfg, MINATAR_SPEC)
+    agent = fresh_agent(cfg, MINATAR_SPEC)
 
     def with_kb_value_bias(bias):
         critic = {**agent.kb.params["params"]["critic"], "bias": jnp.full((1,), bias)}

@@ -1,6 +1,6 @@
 """A comparison of methods over seeds: every metric of `metrics` per run, grouped by method label
 and seed, with the intervals of `stats`; the questions of the runs' set (their config's
-`questions`, `methods.QUESTION_SETS`) answered by paired differences over the seeds two methods
+`questions`, `questions.QUESTION_SETS`) answered by paired differences over the seeds two methods
 share."""
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ import numpy as np
 
 from tapd_jax.analysis import metrics, sign_flip, stats
 from tapd_jax.analysis.power import holm
+from tapd_jax.analysis.questions import QUESTION_SETS, Question
 from tapd_jax.analysis.runs import Run, is_finished, one_order
-from tapd_jax.experiment.methods import QUESTION_SETS, Question, method_of
+from tapd_jax.experiment.methods import method_of
 
 NAN = float("nan")
 ALPHA = 0.05  # the questions' two-sided level

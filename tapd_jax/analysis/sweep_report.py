@@ -1,7 +1,7 @@
 """The report over a sweep (`bin/sweep`, or `bin/report SWEEP_DIR`): the comparison over seeds.
 
 Writes <out>/sweep.md (out: <sweep>/report unless given; beside it `bin/report`'s report.md over
-the same runs). It answers first: each question of the runs' set (`methods.QUESTION_SETS`) as a
+the same runs). It answers first: each question of the runs' set (`questions.QUESTION_SETS`) as a
 paired difference over shared seeds with its interval and n, and the probability of improvement;
 then the figures (the paired differences, per-switch retention, the retention matrix, the
 probabilities of improvement, the first-visit curves, performance profiles from three tasks on),
@@ -25,6 +25,7 @@ from tapd_jax.analysis import absorption, metrics, sequence_checks, stats
 from tapd_jax.analysis import comparison_figures as cf
 from tapd_jax.analysis.comparison import Answer, Comparison
 from tapd_jax.analysis.figures import first_visit_figure
+from tapd_jax.analysis.questions import SEQUENCE_QUESTIONS
 from tapd_jax.analysis.report import build_report, problems_section
 from tapd_jax.analysis.runs import (
     NAMING_KEYS,
@@ -36,7 +37,6 @@ from tapd_jax.analysis.runs import (
     run_wall_s,
 )
 from tapd_jax.analysis.tables import interval_cell
-from tapd_jax.experiment.methods import SEQUENCE_QUESTIONS
 
 STATS = (
     "mean over seeds [95% interval: percentile bootstrap over seeds (stratified by task where "

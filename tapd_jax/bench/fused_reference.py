@@ -37,6 +37,7 @@ from tapd_jax.core.state import make_optimizer, new_column_state
 from tapd_jax.envs.games import GAMES, MINATAR_SPEC, is_jax_native
 from tapd_jax.envs.gymnax import JaxMinAtar
 from tapd_jax.experiment.config import Config, load
+from tapd_jax.training.settings import hyperparams
 
 
 def _conv(x: jax.Array, layer: dict) -> jax.Array:
@@ -68,11 +69,13 @@ def make_cycles(cfg: Config, game: str, cycles: int):
         sticky_action_prob=cfg.sticky_action_prob,
         max_episode_steps=cfg.max_episode_frames,
     )
-    tx = make_optimizer(cfg)
+    tx = make_optimizer(hyperparams(cfg).optimiser)
     cycle = functools.partial(_cycle, cfg, env, tx)
 
     def init(seed: int):
-        column = new_column_state(cfg, MINATAR_SPEC, jax.random.PRNGKey(seed), adaptors=False)
+        column = new_column_state(
+            hyperparams(cfg), MINATAR_SPEC, jax.random.PRNGKey(seed), adaptors=False
+        )
         env_state, obs = env.reset(seed)
         return column.params, tx.init(column.params), env_state, obs, jax.random.PRNGKey(seed + 1)
 

@@ -10,7 +10,7 @@ seeds against AC(lambda)'s at the same frames, the setting the rule picks and th
 scores it gives. `lambda` writes DIR/lambda.md and lambda_curve.png: per method and lambda the
 keeper's retention of the first task against its share of the second, the first compress's
 fidelity, and the lambda the rule picks per method. `pilot` writes DIR/design.md: per question
-of `methods.QUESTIONS`, the pilot's paired differences and the difference `--pairs` seeds per arm
+of `questions.QUESTIONS`, the pilot's paired differences and the difference `--pairs` seeds per arm
 can detect (80% power, two-sided 0.05, Holm over the questions asked). `coverage` writes
 DIR/coverage.md: the simulated coverage of the report's two 95% intervals of a paired mean (the
 inverted sign-flip test's and the percentile bootstrap's) at 6 and `--pairs` pairs, on normal,

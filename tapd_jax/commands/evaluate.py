@@ -12,7 +12,7 @@ import numpy as np
 
 from tapd_jax.commands.common import Parser, UsageError, run_command
 from tapd_jax.commands.video import record
-from tapd_jax.core.state import networks, new_agent
+from tapd_jax.core.state import networks
 from tapd_jax.core.steps import make_a2c_steps, make_progressive_steps
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
@@ -20,6 +20,7 @@ from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import evaluated_networks, run_tasks
 from tapd_jax.training import checkpoint as ckpt
 from tapd_jax.training.evaluation import evaluate, make_act
+from tapd_jax.training.settings import fresh_agent, hyperparams
 
 
 def _evaluate_parser() -> argparse.ArgumentParser:
@@ -182,9 +183,9 @@ def _evaluation_target(args):
         raise UsageError(str(e)) from None
     if path is None or args.random:
         return cfg, games, path, meta, lambda game, net: None
-    agent = ckpt.restore(path, new_agent(cfg, spec, meta["progressive_columns"]))
-    steps = make_a2c_steps(networks(cfg, spec)[0], cfg)
-    progressive = make_progressive_steps(spec.num_actions, cfg)
+    agent = ckpt.restore(path, fresh_agent(cfg, spec, meta["progressive_columns"]))
+    steps = make_a2c_steps(networks(hyperparams(cfg).network, spec)[0], hyperparams(cfg))
+    progressive = make_progressive_steps(spec.num_actions, hyperparams(cfg))
 
     def act_for(game: str, net: str):
         index = None

@@ -23,6 +23,7 @@ from tapd_jax.core.conv import Conv
 
 Activations = dict[str, jax.Array]
 
+VALUE_ADAPTOR_INITS = ("zeros", "orthogonal")  # Column.value_adaptor_init
 _relu_init = nn.initializers.orthogonal(math.sqrt(2.0))
 _zeros = nn.initializers.zeros_init()
 

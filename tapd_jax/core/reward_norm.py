@@ -10,7 +10,7 @@ to a deterministic one within a few updates and fits the KB's value to hundreds.
 - standardise: (r - mean(r)) / std(r) over every reward seen: unit scale, and no offset while the
                reward is stationary; it is not: the forward model learns, r falls (about -0.4 to
                -3.6 over a 40k-step MinAtar explore), the running mean lags behind and leaves an
-               offset of about -0.8 std, enough to collapse the policy again (docs/results.md);
+               offset of about -0.8 std, enough to collapse the policy again (docs/notebook.md);
 - batch_centre: (r - mean of the rollout's r) / std, the std a running one of those centred
                rewards: no offset whatever the drift (each rollout's novelty relative to its own
                mean; a constant shift of a non-episodic reward changes no policy's ranking);

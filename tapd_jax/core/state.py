@@ -10,22 +10,20 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
+from tapd_jax.core.hparams import Hyperparams, Network, Optimiser
 from tapd_jax.core.networks import Column, ForwardModel, init_column
 from tapd_jax.core.reward_norm import RewardStats, init_stats
 from tapd_jax.core.spec import EnvSpec
 
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
 
-
-def make_optimizer(cfg: Config) -> optax.GradientTransformation:
+def make_optimizer(opt: Optimiser) -> optax.GradientTransformation:
     """Global-norm clip, then RMSprop with PyTorch semantics.
 
     PyTorch: v <- alpha v + (1 - alpha) g^2, v_0 = 0; theta <- theta - lr g / (sqrt(v) + eps).
@@ -33,8 +31,8 @@ def make_optimizer(cfg: Config) -> optax.GradientTransformation:
     of magnitude; eps_in_sqrt=False gives PyTorch's update.
     """
     return optax.chain(
-        optax.clip_by_global_norm(cfg.max_grad_norm),
-        optax.rmsprop(cfg.lr, decay=cfg.alpha, eps=cfg.eps, eps_in_sqrt=False, initial_scale=0.0),
+        optax.clip_by_global_norm(opt.max_grad_norm),
+        optax.rmsprop(opt.lr, decay=opt.alpha, eps=opt.eps, eps_in_sqrt=False, initial_scale=0.0),
     )
 
 
@@ -133,20 +131,20 @@ class RunPosition:
         return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
 
 
-def make_column(cfg: Config, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
-    """The column of this config (active column, KB with lateral_columns=0, a Progressive
+def make_column(net: Network, spec_or_actions: EnvSpec | int, lateral_columns: int = 1) -> Column:
+    """The column of this architecture (active column, KB with lateral_columns=0, a Progressive
     column)."""
     actions = spec_or_actions if isinstance(spec_or_actions, int) else spec_or_actions.num_actions
     return Column(
         actions,
-        tuple(cfg.mlp_hidden),
+        tuple(net.mlp_hidden),
         lateral_columns=lateral_columns,
-        value_adaptor_init=cfg.value_adaptor_init,
+        value_adaptor_init=net.value_adaptor_init,
     )
 
 
-def networks(cfg: Config, spec: EnvSpec) -> tuple[Column, ForwardModel]:
-    return make_column(cfg, spec), ForwardModel(spec.num_actions, tuple(cfg.mlp_hidden))
+def networks(net: Network, spec: EnvSpec) -> tuple[Column, ForwardModel]:
+    return make_column(net, spec), ForwardModel(spec.num_actions, tuple(net.mlp_hidden))
 
 
 def _dummy_obs(spec: EnvSpec) -> jax.Array:
@@ -164,59 +162,62 @@ def _jitted_init(module: Column | ForwardModel, spec: EnvSpec):
 
 
 def new_column_state(
-    cfg: Config, spec: EnvSpec, key: jax.Array, *, adaptors: bool = True
+    hp: Hyperparams, spec: EnvSpec, key: jax.Array, *, adaptors: bool = True
 ) -> TrainState:
     """A freshly initialised column with a fresh optimiser state: the active column with its
     adaptors reading the KB, or (adaptors=False) a plain column, as the KB is."""
-    column, _ = networks(cfg, spec)
+    column, _ = networks(hp.network, spec)
     if not adaptors:
         column = column.clone(lateral_columns=0)
-    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
+    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(hp.optimiser))
 
 
-def new_forward_state(cfg: Config, spec: EnvSpec, key: jax.Array) -> TrainState:
-    _, model = networks(cfg, spec)
-    return TrainState.create(_jitted_init(model, spec)(key), make_optimizer(cfg))
+def new_forward_state(hp: Hyperparams, spec: EnvSpec, key: jax.Array) -> TrainState:
+    _, model = networks(hp.network, spec)
+    return TrainState.create(_jitted_init(model, spec)(key), make_optimizer(hp.optimiser))
 
 
-def new_progressive_column(cfg: Config, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
+def new_progressive_column(hp: Hyperparams, spec: EnvSpec, k: int, key: jax.Array) -> TrainState:
     """Column k of Progressive Nets: the column architecture with adaptors from k earlier
     columns."""
-    column = make_column(cfg, spec, lateral_columns=k)
-    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(cfg))
+    column = make_column(hp.network, spec, lateral_columns=k)
+    return TrainState.create(_jitted_init(column, spec)(key), make_optimizer(hp.optimiser))
 
 
 def param_count(tree: Any) -> int:
     return int(sum(x.size for x in jax.tree.leaves(tree)))
 
 
-def new_agent(cfg: Config, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
-    """A fresh agent; `progressive_columns` > 0 builds that many columns (a restore target)."""
-    key = jax.random.PRNGKey(cfg.seed)
+def new_agent(
+    hp: Hyperparams, spec: EnvSpec, seed: int, num_envs: int, progressive_columns: int = 0
+) -> AgentState:
+    """A fresh agent from `seed`, its intrinsic statistics for `num_envs` envs;
+    `progressive_columns` > 0 builds that many columns (a restore target)."""
+    key = jax.random.PRNGKey(seed)
     key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
-    kb = new_column_state(cfg, spec, k_kb, adaptors=False)
+    kb = new_column_state(hp, spec, k_kb, adaptors=False)
     return AgentState(
-        active=new_column_state(cfg, spec, k_active),
+        active=new_column_state(hp, spec, k_active),
         kb=kb,
-        forward=new_forward_state(cfg, spec, k_fwd),
+        forward=new_forward_state(hp, spec, k_fwd),
         lateral_kb=kb.params,
         fisher=jax.tree.map(jnp.zeros_like, kb.params),
         anchor=kb.params,
         key=key,
         columns=tuple(
-            new_progressive_column(cfg, spec, k, jax.random.fold_in(key, 1000 + k))
+            new_progressive_column(hp, spec, k, jax.random.fold_in(key, 1000 + k))
             for k in range(progressive_columns)
         ),
-        intrinsic=init_stats(cfg.num_processes),
+        intrinsic=init_stats(num_envs),
     )
 
 
 def reset_kb_value_head(
-    cfg: Config, spec: EnvSpec, agent: AgentState, key: jax.Array
+    hp: Hyperparams, spec: EnvSpec, agent: AgentState, key: jax.Array
 ) -> AgentState:
     """The KB's critic re-initialised from `key` (kernel and bias as a fresh column's), its
     optimiser state for it zeroed; the rest of the KB as it is (agnostic_kb_value: reset)."""
-    fresh = new_column_state(cfg, spec, key, adaptors=False)
+    fresh = new_column_state(hp, spec, key, adaptors=False)
 
     def take_critic(path, mine, new):
         return new if "critic" in jax.tree_util.keystr(path) else mine
@@ -230,7 +231,7 @@ def reset_kb_value_head(
     return agent.replace(kb=kb)
 
 
-def reinit_active(cfg: Config, spec: EnvSpec, agent: AgentState, key: jax.Array) -> AgentState:
+def reinit_active(hp: Hyperparams, spec: EnvSpec, agent: AgentState, key: jax.Array) -> AgentState:
     """New active column, adaptors and optimiser state, from `key` (every task visit starts
     so)."""
-    return agent.replace(active=new_column_state(cfg, spec, key))
+    return agent.replace(active=new_column_state(hp, spec, key))

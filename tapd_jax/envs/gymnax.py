@@ -13,7 +13,7 @@ with zeros.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -21,17 +21,6 @@ from flax import struct
 
 from tapd_jax.envs.games import GAMES, MINATAR_CHANNELS, MINATAR_SPEC, game, is_jax_native
 from tapd_jax.envs.minatar import rendering_imports_held_back
-
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
-
-
-def make_jax_env(cfg: Config, task: str, num_envs: int | None = None) -> JaxMinAtar:
-    """`task`'s JAX-native vector env as a config sets it up: num_envs (default
-    cfg.num_processes) games, the config's sticky actions and episode cut."""
-    return JaxMinAtar(
-        task, num_envs or cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames
-    )
 
 
 @struct.dataclass

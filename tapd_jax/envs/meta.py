@@ -15,16 +15,12 @@ truncation), so a lost life never cuts a logged score.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING
 
 import gymnasium
 import numpy as np
 
 from tapd_jax.envs.games import derive_seed, env_spec, game, is_atari, is_minatar
 from tapd_jax.envs.minatar import MinAtarVector
-
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass
@@ -177,20 +173,6 @@ class MetaEnv:
 
     def close(self) -> None:
         self._env.close()
-
-
-def make_env(
-    cfg: Config, task: str, seed: int, *, training: bool = True, num_envs: int | None = None
-) -> MetaEnv:
-    return MetaEnv(
-        task,
-        num_envs or cfg.num_processes,
-        seed,
-        training=training,
-        sticky_action_prob=cfg.sticky_action_prob,
-        noop_max=cfg.noop_max,
-        max_episode_frames=cfg.max_episode_frames,
-    )
 
 
 class TaskSampler:

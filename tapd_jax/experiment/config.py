@@ -16,29 +16,41 @@ from typing import Any
 import gymnasium
 import yaml
 
-from tapd_jax.core.fisher import FISHER_NORMS
+from tapd_jax.core import reward_norm
+from tapd_jax.core.fisher import FISHER_NORMS, FISHER_TARGETS
+from tapd_jax.core.networks import VALUE_ADAPTOR_INITS
+from tapd_jax.core.steps.explore import FORWARD_TARGETS
 from tapd_jax.envs import games as games_lib
 from tapd_jax.experiment import config_values
-from tapd_jax.experiment.methods import AGNOSTIC_METHOD, METHODS
 
-INTRINSIC_NORMS = ("none", "return_std", "standardise", "batch_centre", "centred_return_std")
+# the methods' names, in the registry's order: the registry (experiment.methods, which reads this
+# config and so sits above it) checks at import that it implements exactly these
+METHOD_NAMES = (
+    "tapd",
+    "progress-compress",
+    "online-ewc",
+    "progressive-nets",
+    "finetune",
+    "l2-init",
+    "a2c",
+)
+AGNOSTIC_METHOD = "tapd"  # the method with the task-agnostic phase (agnostic_phase true)
 AGNOSTIC_KB_VALUES = ("regress", "none", "reset")
-VALUE_ADAPTOR_INITS = ("zeros", "orthogonal")
 # keys whose value is one of a few names -> those names (validate's one check of them)
 CHOICES = {
     "compress_actor": ("kb", "active"),
-    "fisher_target": ("log_pi_advantage", "log_pi"),
+    "fisher_target": FISHER_TARGETS,
     "fisher_norm": FISHER_NORMS,
-    "forward_target": ("stop_gradient", "gradient", "frozen"),
-    "intrinsic_reward_norm": INTRINSIC_NORMS,
+    "forward_target": FORWARD_TARGETS,
+    "intrinsic_reward_norm": reward_norm.NORMS,
     "agnostic_kb_value": AGNOSTIC_KB_VALUES,
     "value_adaptor_init": VALUE_ADAPTOR_INITS,
     "minatar_source": ("auto", "host"),
-    "questions": ("two-task", "sequence"),  # experiment.methods.QUESTION_SETS
+    "questions": ("two-task", "sequence"),  # analysis.questions.QUESTION_SETS
 }
 # The options that keep the intrinsic reward's scale out of the task-agnostic phase's products,
 # at the paper's settings: `--paper-literal` (also what a run config without these keys means).
-# Their defaults are measured choices (docs/results.md, "The task-agnostic phase without scale
+# Their defaults are measured choices (docs/notebook.md, "The task-agnostic phase without scale
 # leaks").
 PAPER_LITERAL = {
     "intrinsic_reward_norm": "none",
@@ -72,6 +84,11 @@ class Config:
     )
     gamma: float = _field(0.99, "Discount factor for rewards.")
     ewc_start: int = _field(150_000, "Env steps of a compress phase before the EWC penalty is on.")
+    l2_init_coef: float = _field(
+        0.01,
+        "L2-init's coefficient c of (c/2) sum (theta - theta_0)^2 (method l2-init only).",
+        nonnegative=True,
+    )
     entropy_coef: float = _field(0.01, "Entropy term coefficient of the A2C loss.")
     lr: float = _field(7e-4, "RMSprop learning rate.", positive=True)
     eps: float = _field(
@@ -194,7 +211,7 @@ class Config:
     agnostic_new_column: bool = _field(
         True, "Each task-agnostic draw starts a new active column (paper); false keeps it."
     )
-    method: str = _field("progress-compress", f"Training method, one of {', '.join(METHODS)}.")
+    method: str = _field("progress-compress", f"Training method, one of {', '.join(METHOD_NAMES)}.")
     seed: int = _field(0, "Seed of parameters, action sampling, environments and task draws.")
     clip_rewards: bool = _field(
         True, "Give the learner sign(reward); raw scores are logged regardless."
@@ -259,6 +276,8 @@ def _check_value(key: str, value: Any) -> Any:
         raise ConfigError(str(e)) from None
     if FIELDS[key].metadata.get("positive") and value <= 0:
         raise ConfigError(f"config key '{key}': must be positive, got {value!r}")
+    if FIELDS[key].metadata.get("nonnegative") and value < 0:
+        raise ConfigError(f"config key '{key}': must be >= 0, got {value!r}")
     return value
 
 
@@ -329,7 +348,7 @@ def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
     # thing: keep them in step (agnostic_phase alone turns the default method into that one)
     default_method = FIELDS["method"].default
     implied = cfg.agnostic_phase and cfg.method == default_method and "method" not in checked
-    if METHODS[cfg.method].agnostic_phase or implied:
+    if cfg.method == AGNOSTIC_METHOD or implied:
         cfg = dataclasses.replace(cfg, method=AGNOSTIC_METHOD, agnostic_phase=True)
     elif cfg.agnostic_phase:
         raise ConfigError(
@@ -339,9 +358,9 @@ def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
 
 
 def _check_method(name: str) -> None:
-    if name not in METHODS:
+    if name not in METHOD_NAMES:
         raise ConfigError(
-            f"config key 'method': unknown method {name!r} (one of {', '.join(METHODS)})"
+            f"config key 'method': unknown method {name!r} (one of {', '.join(METHOD_NAMES)})"
         )
 
 

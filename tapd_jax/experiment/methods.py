@@ -9,6 +9,7 @@ kinds a schedule emits (each kind has one learner, `training.phases.PHASE_KINDS`
 - progress_ewc:    A2C of the one network (held as the KB) under online EWC (the Online EWC
                    baseline);
 - progress_column: A2C of the task's own column, reading the earlier ones (Progressive Nets);
+- progress_l2:     A2C of the one network pulled toward its initial weights (L2-init);
 - explore:         A2C of the active column on the intrinsic reward only (task-agnostic phase);
 - compress:        distil the active column into the KB (KL + value regression + online EWC);
 - fisher:          the KB acts for `steps` samples; per-sample Fisher, online update, anchor <- KB;
@@ -17,19 +18,18 @@ Phases of the task-agnostic phase carry agnostic=True (their compress distils an
 policy, their Fisher uses intrinsic advantages); their `visit` is the index of the draw. The first
 phase after them carries after_agnostic=True.
 
-A new method is a schedule function here and one `Method` in METHODS.
+A new method is a schedule function here, one `Method` in METHODS and its name in
+`experiment.config.METHOD_NAMES` (the config validates a run's method before this module reads it).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from tapd_jax.envs.meta import TaskSampler
-
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
+from tapd_jax.experiment.config import AGNOSTIC_METHOD, METHOD_NAMES, Config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,6 +177,20 @@ def finetune_schedule(cfg: Config) -> list[Phase]:
     ]
 
 
+def l2_init_schedule(cfg: Config) -> list[Phase]:
+    """L2-init (Kumar et al. 2023): finetune's schedule, its one network pulled toward its initial
+    weights in every progress phase (progress_l2)."""
+    return [
+        p
+        for visit in range(cfg.num_visits)
+        for task in cfg.tasks
+        for p in (
+            Phase("progress_l2", task, visit, progress_steps(cfg, task)),
+            evaluation(cfg, task, visit, "kb"),
+        )
+    ]
+
+
 def progressive_nets_schedule(cfg: Config) -> list[Phase]:
     """Progressive Nets (Rusu et al. 2016): a new column on the first visit to each task, the
     task's own column trained again on later visits; no compress, no Fisher."""
@@ -253,6 +267,9 @@ METHODS: dict[str, Method] = {
             label_keys=("value_adaptor_init",),
         ),
         Method("finetune", finetune_schedule, keeper="kb", learner="kb"),
+        Method(
+            "l2-init", l2_init_schedule, keeper="kb", learner="kb", label_keys=("l2_init_coef",)
+        ),
         Method("a2c", a2c_schedule, keeper="", transfer_reference=True),
     )
 }
@@ -260,72 +277,13 @@ METHODS: dict[str, Method] = {
 SWEEP_METHODS: dict[str, dict[str, Any]] = {
     name: keys for m in METHODS.values() for name, keys in m.sweep_variants().items()
 }
-AGNOSTIC_METHOD = next(m.name for m in METHODS.values() if m.agnostic_phase)
-
-
-@dataclasses.dataclass(frozen=True)
-class Question:
-    """A comparison the reports answer first: does `method` beat `baseline` on `metric`, paired
-    over the seeds they share?"""
-
-    text: str
-    method: str  # sweep names (SWEEP_METHODS)
-    baseline: str
-    # first_switch: the keeper's retention (difference) at each task's first switch, mean over
-    # tasks; first_visit: the normalised first-visit score; transfer: forward transfer; drop and
-    # final: the keeper over a sequence (SEQUENCE_QUESTIONS)
-    metric: str
-    # the equivalence margin, in units of the normalised scale: a difference inside +-margin is
-    # too small to matter (docs/metrics.md, "The questions")
-    margin: float
-    # True where the method answers yes by a lower value (the drop: forgetting less)
-    lower_is_better: bool = False
-
-
-QUESTIONS = (
-    Question(
-        "Does P&C keep old tasks better than finetune?", "progress-compress", "finetune",
-        "first_switch", 0.1,
-    ),
-    Question(
-        "Does Online EWC keep old tasks better than finetune?", "online-ewc", "finetune",
-        "first_switch", 0.1,
-    ),
-    Question(
-        "Does TAPD's task-agnostic phase raise the first-visit scores?", "tapd-v1",
-        "progress-compress", "first_visit", 0.1,
-    ),
-    Question(
-        "Does TAPD's task-agnostic phase speed up the first visits?", "tapd-v1",
-        "progress-compress", "transfer", 0.1,
-    ),
-)  # fmt: skip
-# a sequence of tasks, one visit each, an order a seed (docs/results.md, "Four games in
-# sequence", where they were pre-registered): drop, the keeper's loss on each task from the end
-# of its training to the end of the sequence; final, its score on every task at the end (mean over
-# the tasks: the final ACC)
-SEQUENCE_QUESTIONS = (
-    Question(
-        "Does P&C forget less than finetune over the sequence?", "progress-compress",
-        "finetune", "drop", 0.1, lower_is_better=True,
-    ),
-    Question(
-        "Does Online EWC forget less than finetune over the sequence?", "online-ewc",
-        "finetune", "drop", 0.1, lower_is_better=True,
-    ),
-    Question(
-        "Does P&C end the sequence with a higher ACC than finetune?", "progress-compress",
-        "finetune", "final", 0.1,
-    ),
-    Question(
-        "Does Online EWC end the sequence with a higher ACC than finetune?", "online-ewc",
-        "finetune", "final", 0.1,
-    ),
-    QUESTIONS[2],
-    QUESTIONS[3],
-)  # fmt: skip
-# the config's `questions` -> the questions its reports answer first
-QUESTION_SETS = {"two-task": QUESTIONS, "sequence": SEQUENCE_QUESTIONS}
+if tuple(METHODS) != METHOD_NAMES or [m.name for m in METHODS.values() if m.agnostic_phase] != [
+    AGNOSTIC_METHOD
+]:
+    raise ImportError(
+        "experiment.methods implements other methods than experiment.config names "
+        f"({tuple(METHODS)} against {METHOD_NAMES}, the agnostic one {AGNOSTIC_METHOD})"
+    )
 
 
 def method_of(cfg: Config) -> Method:

@@ -32,9 +32,9 @@ import numpy as np
 from tapd_jax.core.state import AgentState
 from tapd_jax.core.steps import A2CSteps, ProgressiveSteps
 from tapd_jax.envs.games import derive_seed, is_jax_native
-from tapd_jax.envs.gymnax import JaxMinAtar, make_jax_env
-from tapd_jax.envs.meta import make_env
+from tapd_jax.envs.gymnax import JaxMinAtar
 from tapd_jax.experiment.config import Config
+from tapd_jax.training.settings import make_env, make_jax_env
 
 
 @dataclasses.dataclass(frozen=True)

@@ -19,11 +19,13 @@ from tapd_jax.training.learners import (
     ProgressLearner,
     RunSteps,
 )
+from tapd_jax.training.learners.l2_init import L2InitLearner
 
 PHASE_KINDS: dict[str, type[Learner] | type[Evaluator]] = {
     "progress": ProgressLearner,  # A2C of a fresh active column reading the KB
     "progress_ewc": OnlineEWCLearner,  # A2C of Online EWC's one network under its penalty
     "progress_column": ColumnLearner,  # A2C of the task's Progressive column
+    "progress_l2": L2InitLearner,  # A2C of L2-init's one network, pulled toward its start
     "explore": ExploreLearner,  # A2C on the intrinsic reward (task-agnostic phase)
     "compress": CompressLearner,  # distillation of the active column into the KB under online EWC
     "fisher": FisherLearner,  # the KB's per-sample Fisher, online update, anchor

@@ -28,9 +28,9 @@ from flax import struct
 
 from tapd_jax.core.batch import Rollout
 from tapd_jax.envs.games import is_jax_native
-from tapd_jax.envs.gymnax import EnvState, JaxMinAtar, make_jax_env
-from tapd_jax.envs.meta import make_env
+from tapd_jax.envs.gymnax import EnvState, JaxMinAtar
 from tapd_jax.experiment.config import Config
+from tapd_jax.training.settings import make_env, make_jax_env
 
 
 @dataclasses.dataclass

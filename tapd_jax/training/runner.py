@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tapd_jax.core.state import AgentState, RunPosition, new_agent
+from tapd_jax.core.state import AgentState, RunPosition
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment import methods
@@ -35,6 +35,7 @@ from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_phase
 from tapd_jax.training.phases import build_learners
 from tapd_jax.training.rollout import HostEnvSnapshot, Snapshot, snapshot_target
+from tapd_jax.training.settings import fresh_agent
 from tapd_jax.training.wandb_sink import WandbOptions
 
 __all__ = ["NumericalError", "Runner", "Stopped"]
@@ -106,7 +107,7 @@ class Runner:
         self.schedule = schedule if schedule is not None else methods.schedule(cfg)
         self.num_phases = len(self.schedule)
         self.learners = build_learners(cfg, self.spec, {p.kind for p in self.schedule})
-        self.agent: AgentState = new_agent(cfg, self.spec)
+        self.agent: AgentState = fresh_agent(cfg, self.spec)
         self.position = RunPosition()
         self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard, wandb=wandb)
         self.checkpointer = (
@@ -143,7 +144,7 @@ class Runner:
         rewrite_rows(Path(run_dir), keep)  # before the logger opens the files for appending
         runner = cls(cfg, run_dir, **kw)
         runner.agent = ckpt_lib.restore(
-            path, new_agent(cfg, runner.spec, meta["progressive_columns"])
+            path, fresh_agent(cfg, runner.spec, meta["progressive_columns"])
         )
         runner.position = (
             position.replace(phase_index=index + 1, phase_steps_done=0, phase_complete=False)

@@ -11,24 +11,23 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from functools import partial
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import optax
 
+from tapd_jax.core import hparams
 from tapd_jax.core.batch import Rollout
 from tapd_jax.core.losses import a2c_loss, ewc_penalty, nstep_returns
 from tapd_jax.core.networks import Column, column_forward
 from tapd_jax.core.state import TrainState, make_optimizer
 
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
-
 
 @dataclasses.dataclass(frozen=True)
 class A2CSteps:
-    """The jitted functions of the active column for one network architecture and config."""
+    """The jitted functions of the active column for one network architecture and its
+    hyperparameters."""
 
     act: Callable[..., tuple[jax.Array, jax.Array, jax.Array]]
     # act with laterals, + KB activations
@@ -45,7 +44,7 @@ def a2c_step(
     state: TrainState,
     batch: Rollout,
     tx,
-    cfg: Config,
+    loss: hparams.A2C,
     penalty: Callable | None = None,
 ):
     """One A2C step (un-jitted, to compose): `forward(params, obs) -> (logits, values)` is the
@@ -63,21 +62,21 @@ def a2c_step(
             batch.truncations,
             batch.truncation_values,
             jax.lax.stop_gradient(values[-1]),
-            gamma=cfg.gamma,
+            gamma=loss.gamma,
         )
-        loss, metrics = a2c_loss(
+        total, metrics = a2c_loss(
             logits[: steps * envs],
             values[:-1].reshape(-1),
             batch.actions.reshape(-1),
             returns.reshape(-1),
-            value_coef=cfg.value_loss_coef,
-            entropy_coef=cfg.entropy_coef,
+            value_coef=loss.value_coef,
+            entropy_coef=loss.entropy_coef,
         )
         if penalty is not None:
             extra = penalty(params)
-            loss = loss + extra
-            metrics = {**metrics, "loss": loss, "ewc": extra}
-        return loss, metrics
+            total = total + extra
+            metrics = {**metrics, "loss": total, "ewc": extra}
+        return total, metrics
 
     grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
     metrics["grad_norm"] = optax.global_norm(grads)
@@ -86,17 +85,17 @@ def a2c_step(
     return state, metrics
 
 
-def make_a2c_steps(column: Column, cfg: Config) -> A2CSteps:
-    """The functions below, each bound to `column` (and the config's gamma and optimiser) and
+def make_a2c_steps(column: Column, hp: hparams.Hyperparams) -> A2CSteps:
+    """The functions below, each bound to `column` (and the A2C loss and optimiser of `hp`) and
     jitted here, once: every call of a returned step runs the same compiled program."""
-    tx = make_optimizer(cfg)
+    tx, loss = make_optimizer(hp.optimiser), hp.a2c
     return A2CSteps(
         act=jax.jit(partial(act, column), static_argnames=("laterals", "greedy")),
         act_keeping_kb=jax.jit(partial(act_keeping_kb, column)),
         value=jax.jit(partial(value, column), static_argnames=("laterals",)),
-        advantages=jax.jit(partial(advantages, column, cfg.gamma), static_argnames=("laterals",)),
-        update=jax.jit(partial(update, column, tx, cfg), static_argnames=("laterals",)),
-        update_ewc=jax.jit(partial(update_ewc, column, tx, cfg)),
+        advantages=jax.jit(partial(advantages, column, loss.gamma), static_argnames=("laterals",)),
+        update=jax.jit(partial(update, column, tx, loss), static_argnames=("laterals",)),
+        update_ewc=jax.jit(partial(update_ewc, column, tx, loss)),
     )
 
 
@@ -176,7 +175,7 @@ def forward_reading_kb(
 def update(
     column: Column,
     tx,
-    cfg: Config,
+    loss: hparams.A2C,
     state: TrainState,
     kb_params: Any,
     batch: Rollout,
@@ -189,14 +188,14 @@ def update(
         state,
         batch,
         tx,
-        cfg,
+        loss,
     )
 
 
 def update_ewc(
     column: Column,
     tx,
-    cfg: Config,
+    loss: hparams.A2C,
     state: TrainState,
     batch: Rollout,
     fisher: Any,
@@ -212,4 +211,4 @@ def update_ewc(
     def penalty(params):
         return ewc_penalty(params, anchor, fisher, ewc_lambda=ewc_lambda)
 
-    return a2c_step(forward, state, batch, tx, cfg, penalty)
+    return a2c_step(forward, state, batch, tx, loss, penalty)

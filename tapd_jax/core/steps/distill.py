@@ -3,21 +3,18 @@
 from __future__ import annotations
 
 from functools import partial
-from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import optax
 
+from tapd_jax.core.hparams import Hyperparams
 from tapd_jax.core.losses import distill_kl, ewc_penalty
 from tapd_jax.core.networks import Column, column_forward
 from tapd_jax.core.state import TrainState, make_optimizer
 
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
 
-
-def make_distill_step(column: Column, cfg: Config):
+def make_distill_step(column: Column, hp: Hyperparams):
     """Jitted compress step on the KB: KL(pi_active || pi_kb) + c (V_kb - V_active)^2 + EWC.
 
     `update(kb, active_params, teacher_kb_params, obs, fisher, anchor, ewc_lambda, value_coef, *,
@@ -28,8 +25,8 @@ def make_distill_step(column: Column, cfg: Config):
     `ewc_lambda` and `value_coef` (c) are traced scalars (0 switches the penalty or the value
     regression off without a recompile).
     """
-    temperature = cfg.distill_temperature
-    tx = make_optimizer(cfg)
+    temperature = hp.distill_temperature
+    tx = make_optimizer(hp.optimiser)
 
     @partial(jax.jit, static_argnames=("laterals",))
     def update(

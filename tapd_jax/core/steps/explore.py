@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from functools import partial
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -14,14 +14,12 @@ import optax
 
 from tapd_jax.core import reward_norm
 from tapd_jax.core.batch import Rollout
+from tapd_jax.core.hparams import Explore, Hyperparams
 from tapd_jax.core.losses import forward_loss, intrinsic_reward
 from tapd_jax.core.networks import Column, ForwardModel
 from tapd_jax.core.reward_norm import RewardStats
 from tapd_jax.core.state import TrainState, make_optimizer
 from tapd_jax.core.steps.a2c import A2CSteps
-
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
 
 FORWARD_TARGETS = ("stop_gradient", "gradient", "frozen")
 
@@ -40,7 +38,7 @@ class ExploreSteps:
 
 
 def make_explore_steps(
-    column: Column, forward_model: ForwardModel, cfg: Config, a2c: A2CSteps
+    column: Column, forward_model: ForwardModel, hp: Hyperparams, a2c: A2CSteps
 ) -> ExploreSteps:
     """A2C of the active column on r_i = log(L_forward + eps) alone, and the forward model's step.
 
@@ -48,22 +46,21 @@ def make_explore_steps(
     stop_gradient ("stop_gradient", default), trained through ("gradient", the reference code), or
     the encoder is never trained ("frozen": random features, Burda et al. 2018). Transitions across
     a game reset (the next frame belongs to a new game) are left out of L_forward and get the
-    batch-mean reward. The rewards are then normalised as cfg.intrinsic_reward_norm says
+    batch-mean reward. The rewards are then normalised as hp.explore.reward_norm says
     (`reward_norm.py`; statistics updated with each explore rollout). The intrinsic return is
-    non-episodic unless cfg.intrinsic_episodic: a log reward is mostly negative, and cutting
+    non-episodic unless hp.explore.episodic: a log reward is mostly negative, and cutting
     returns at terminals would pay the agent to die. The rollout's extrinsic rewards are never read.
-    The functions below are bound to the modules and these config values and jitted here, once.
+    The functions below are bound to the modules and these hyperparameters and jitted here, once.
     """
-    if cfg.forward_target not in FORWARD_TARGETS:
+    ex = hp.explore
+    if ex.forward_target not in FORWARD_TARGETS:
         raise ValueError(
-            f"forward_target must be one of {FORWARD_TARGETS}, got {cfg.forward_target!r}"
+            f"forward_target must be one of {FORWARD_TARGETS}, got {ex.forward_target!r}"
         )
-    loss_fn = partial(forward_loss_fn, forward_model, cfg.forward_target)
-    jitted_rewards = jax.jit(partial(rewards, loss_fn, cfg.intrinsic_eps))
-    intrinsic = partial(
-        intrinsic_batch, jitted_rewards, cfg.intrinsic_episodic, cfg.intrinsic_reward_norm
-    )
-    explore_update = partial(update, loss_fn, a2c, make_optimizer(cfg), cfg)
+    loss_fn = partial(forward_loss_fn, forward_model, ex.forward_target)
+    jitted_rewards = jax.jit(partial(rewards, loss_fn, ex.eps))
+    intrinsic = partial(intrinsic_batch, jitted_rewards, ex.episodic, ex.reward_norm)
+    explore_update = partial(update, loss_fn, a2c, make_optimizer(hp.optimiser), ex, hp.a2c.gamma)
     return ExploreSteps(
         forward_loss=loss_fn,
         rewards=jitted_rewards,
@@ -143,7 +140,8 @@ def update(
     loss_fn: Callable,
     a2c: A2CSteps,
     tx,
-    cfg: Config,
+    ex: Explore,
+    gamma: float,
     active: TrainState,
     forward: TrainState,
     stats: RewardStats,
@@ -155,19 +153,17 @@ def update(
     """Rewards from the forward model before its step, the statistics updated with them and the
     rewards normalised, then one A2C step and one forward step -> (active, forward, stats,
     metrics)."""
-    norm, episodic = cfg.intrinsic_reward_norm, cfg.intrinsic_episodic
+    norm, episodic = ex.reward_norm, ex.episodic
     (loss, (per_sample, valid, phi_t)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
         forward.params, batch
     )
-    if cfg.forward_target == "frozen":
+    if ex.forward_target == "frozen":
         grads = jax.tree_util.tree_map_with_path(
             lambda path, g: jnp.zeros_like(g) if "encoder" in jax.tree_util.keystr(path) else g,
             grads,
         )
-    r, metrics = rewards_and_metrics(
-        cfg.intrinsic_eps, per_sample, valid, phi_t, batch.actions.shape
-    )
-    stats = reward_norm.update(stats, r, return_cuts(episodic, batch), norm=norm, gamma=cfg.gamma)
+    r, metrics = rewards_and_metrics(ex.eps, per_sample, valid, phi_t, batch.actions.shape)
+    stats = reward_norm.update(stats, r, return_cuts(episodic, batch), norm=norm, gamma=gamma)
     r_learned = reward_norm.normalise(stats, r, norm=norm)
     active, a2c_metrics = a2c.update(
         active, kb_params, with_intrinsic_rewards(episodic, batch, r_learned), laterals=laterals

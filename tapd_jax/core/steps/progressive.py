@@ -6,17 +6,14 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from functools import partial
-from typing import TYPE_CHECKING
 
 import jax
 
 from tapd_jax.core.batch import Rollout
+from tapd_jax.core.hparams import Hyperparams
 from tapd_jax.core.networks import Column, progressive_forward
 from tapd_jax.core.state import TrainState, make_column, make_optimizer
 from tapd_jax.core.steps.a2c import a2c_step, choose_action
-
-if TYPE_CHECKING:  # the config's type only: no import of experiment/ at run time
-    from tapd_jax.experiment.config import Config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,13 +26,13 @@ class ProgressiveSteps:
     update: Callable[..., tuple[TrainState, dict[str, jax.Array]]]
 
 
-def make_progressive_steps(num_actions: int, cfg: Config) -> ProgressiveSteps:
+def make_progressive_steps(num_actions: int, hp: Hyperparams) -> ProgressiveSteps:
     """Column k (0-based) has adaptors from the k columns before it; `params` tuples hold columns
     0..k. The tuple length fixes the architecture, so each column count compiles once."""
-    tx = make_optimizer(cfg)
+    tx = make_optimizer(hp.optimiser)
 
     def columns(n: int) -> list[Column]:
-        return [make_column(cfg, num_actions, lateral_columns=k) for k in range(n)]
+        return [make_column(hp.network, num_actions, lateral_columns=k) for k in range(n)]
 
     @partial(jax.jit, static_argnames=("greedy",))
     def act(params: tuple, obs: jax.Array, key: jax.Array, *, greedy: bool = False):
@@ -51,6 +48,6 @@ def make_progressive_steps(num_actions: int, cfg: Config) -> ProgressiveSteps:
         def forward(params, obs):
             return progressive_forward(cols, (*frozen, params), obs)[:2]
 
-        return a2c_step(forward, state, batch, tx, cfg)
+        return a2c_step(forward, state, batch, tx, hp.a2c)
 
     return ProgressiveSteps(columns=columns, act=act, update=update)

@@ -41,9 +41,11 @@ class ProgressLearner(Learner):
     def begin(self, agent, position, phase):
         seed, spec = self.cfg.seed, self.steps.spec
         if self.cfg.agnostic_kb_value == "reset" and phase.after_agnostic:
-            agent = reset_kb_value_head(self.cfg, spec, agent, phase_key(seed, phase, "kb_value"))
+            agent = reset_kb_value_head(
+                self.steps.hp, spec, agent, phase_key(seed, phase, "kb_value")
+            )
         if self.fresh_column():  # a new active column, adaptors and optimiser state
-            agent = reinit_active(self.cfg, spec, agent, phase_key(seed, phase, "init"))
+            agent = reinit_active(self.steps.hp, spec, agent, phase_key(seed, phase, "init"))
         # the KB as it is now, frozen for the phase
         agent = agent.replace(lateral_kb=agent.kb.params)
         return agent, position.replace(laterals=position.compresses_done > 0)

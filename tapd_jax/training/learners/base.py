@@ -11,6 +11,7 @@ import jax.numpy as jnp
 
 from tapd_jax.core.batch import Rollout
 from tapd_jax.core.fisher import make_fisher_step
+from tapd_jax.core.hparams import Hyperparams
 from tapd_jax.core.spec import EnvSpec
 from tapd_jax.core.state import (
     AgentState,
@@ -26,6 +27,7 @@ from tapd_jax.core.steps import (
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase
 from tapd_jax.experiment.runfiles import RunFile
+from tapd_jax.training.settings import hyperparams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +35,7 @@ class RunSteps:
     """The jitted steps of one run's networks, built once and shared by its learners."""
 
     cfg: Any
+    hp: Hyperparams  # the numbers the core's steps were built with (`training.settings`)
     spec: EnvSpec
     a2c: Any
     distill: Any
@@ -42,16 +45,18 @@ class RunSteps:
 
     @classmethod
     def build(cls, cfg: Config, spec: EnvSpec) -> RunSteps:
-        column, forward_model = networks(cfg, spec)
-        a2c = make_a2c_steps(column, cfg)
+        hp = hyperparams(cfg)
+        column, forward_model = networks(hp.network, spec)
+        a2c = make_a2c_steps(column, hp)
         return cls(
             cfg,
+            hp,
             spec,
             a2c,
-            make_distill_step(column, cfg),
+            make_distill_step(column, hp),
             make_fisher_step(column, cfg.fisher_target),
-            make_explore_steps(column, forward_model, cfg, a2c),
-            make_progressive_steps(spec.num_actions, cfg),
+            make_explore_steps(column, forward_model, hp, a2c),
+            make_progressive_steps(spec.num_actions, hp),
         )
 
 

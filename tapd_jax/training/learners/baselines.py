@@ -48,7 +48,7 @@ class OnlineEWCLearner(Learner):
             # every method's first progress phase starts from (common random numbers)
             key = phase_key(self.cfg.seed, phase, "init")
             agent = agent.replace(
-                kb=new_column_state(self.cfg, self.steps.spec, key, adaptors=False)
+                kb=new_column_state(self.steps.hp, self.steps.spec, key, adaptors=False)
             )
         return agent, position.replace(laterals=False)
 
@@ -110,7 +110,7 @@ class ColumnLearner(Learner):
         k = self._index(phase)
         if k == len(agent.columns):
             key = phase_key(self.cfg.seed, phase, "init")
-            column = new_progressive_column(self.cfg, self.steps.spec, k, key)
+            column = new_progressive_column(self.steps.hp, self.steps.spec, k, key)
             agent = agent.replace(columns=(*agent.columns, column))
         return agent, position.replace(laterals=False)
 
