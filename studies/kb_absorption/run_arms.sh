@@ -19,5 +19,8 @@ arm b --set ewc_lambda=0
 arm c --set fisher_norm=l2 --set ewc_lambda=100 --set ewc_lambda=400 --set ewc_lambda=1600
 arm d --set fisher_norm=minmax --set ewc_lambda=3 --set ewc_lambda=12 --set ewc_lambda=48
 arm e --set ewc_gamma=0
-arm f --set ewc_gamma=1
-arm g --set compress_as_progress=true
+# (f) and (g) cut by the registered order, before either started: 16.5 min a run two at a time on
+# the host that ran the others, past the 5 h budget (docs/notebook.md, "The held-out diagnosis as
+# it ran")
+# arm f --set ewc_gamma=1
+# arm g --set compress_as_progress=true

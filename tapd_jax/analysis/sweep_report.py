@@ -54,23 +54,10 @@ def build_sweep_report(
     borrowed: (another sweep, a method of it) whose runs join the comparison."""
     sweep_dir = Path(sweep_dir)
     out = sweep_dir / "report" if out is None else Path(out)
-    runs_dir = sweep_dir / "runs"
-    run_dirs = sorted(p for p in runs_dir.iterdir() if p.is_dir()) if runs_dir.is_dir() else []
-    if not run_dirs:
-        raise NoUsableRuns(f"{runs_dir} holds no run directory")
     problems: list[str] = []
-    axes = sweep_axes(sweep_dir, problems)
-    lent = []
-    for other, method in borrowed:
-        dirs = borrowed_runs(Path(other), method)
-        lent.append(f"{method}: {len(dirs)} runs of `{other}`")
-        run_dirs += dirs
-        axes |= sweep_axes(Path(other), problems)
+    run_dirs, axes, lent = sweep_runs(sweep_dir, borrowed, problems)
     build_report(run_dirs, out, random_json, axes)
-    runs = labelled_by_axes(load_runs(run_dirs, problems), axes, problems)
-    norm = metrics.normaliser(runs, random_json, problems)
-    problems += config_mismatches(runs, axes) + machine_mismatches(runs)
-    comp = Comparison(runs, norm)
+    comp = comparison_of(run_dirs, axes, random_json, problems)
     report = _Report(comp, out, problems)
     md = [f"# Sweep `{sweep_dir.name}`", ""]
     md += [f"Borrowed from other sweeps: {'; '.join(lent)}.", ""] if lent else []
@@ -82,6 +69,36 @@ def build_sweep_report(
     path = out / "sweep.md"
     path.write_text("\n".join(md).rstrip("\n") + "\n")
     return path
+
+
+def sweep_runs(
+    sweep_dir: Path, borrowed: list[tuple[Path, str]], problems: list[str]
+) -> tuple[list[Path], set[str], list[str]]:
+    """A sweep's run directories with those borrowed from others, the axes of their grids, and
+    what was borrowed (for the report's line) -> (run dirs, axes, lent)."""
+    runs_dir = Path(sweep_dir) / "runs"
+    run_dirs = sorted(p for p in runs_dir.iterdir() if p.is_dir()) if runs_dir.is_dir() else []
+    if not run_dirs:
+        raise NoUsableRuns(f"{runs_dir} holds no run directory")
+    axes = sweep_axes(Path(sweep_dir), problems)
+    lent = []
+    for other, method in borrowed:
+        dirs = borrowed_runs(Path(other), method)
+        lent.append(f"{method}: {len(dirs)} runs of `{other}`")
+        run_dirs += dirs
+        axes |= sweep_axes(Path(other), problems)
+    return run_dirs, axes, lent
+
+
+def comparison_of(
+    run_dirs: list[Path], axes: set[str], random_json: Path | None, problems: list[str]
+) -> Comparison:
+    """The runs loaded, labelled by the grid's axes, normalised and grouped; what does not fit
+    (configs or machines that differ where they should not) goes to `problems`."""
+    runs = labelled_by_axes(load_runs(run_dirs, problems), axes, problems)
+    norm = metrics.normaliser(runs, random_json, problems)
+    problems += config_mismatches(runs, axes) + machine_mismatches(runs)
+    return Comparison(runs, norm)
 
 
 def questions_table(answers: list) -> list[str]:
