@@ -5,13 +5,16 @@ import json
 import math
 import shutil
 
+import numpy as np
 import pytest
 import yaml
 from helpers import FINETUNE, NORM, PC, RANDOM, REFERENCE, A, B, make_run
 
 from tapd_jax.analysis import comparison, metrics, questions
 from tapd_jax.analysis.comparison import Comparison
+from tapd_jax.analysis.power import holm
 from tapd_jax.analysis.runs import config_mismatches, load_run, reference_scores
+from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment import methods
 
 
@@ -30,11 +33,17 @@ def test_first_visit_switches_acc_forgetting_and_fidelity_by_hand(tmp_path):
     assert metrics.first_visit(run, NORM) == {A: 1.0, B: 1.0}
     assert metrics.raw_first_visit(run) == {A: 5.0, B: 10.0}
     # the KB on A: 1.0 -> 0.5 after B v1, 1.0 -> 0.75 after B v2; on B: 0.8 -> 0.6 after A v2
-    got = [(s.task, s.index, s.visited, s.visit, s.before, s.after)
-           for s in metrics.switches(run, NORM)]  # fmt: skip
-    assert _rounded(got) == ([
-        (A, 0, B, 0, 1.0, 0.5), (B, 0, A, 1, 0.8, 0.6), (A, 1, B, 1, 1.0, 0.75),
-    ])  # fmt: skip
+    got = [
+        (s.task, s.index, s.visited, s.visit, s.before, s.after)
+        for s in metrics.switches(run, NORM)
+    ]
+    assert _rounded(got) == (
+        [
+            (A, 0, B, 0, 1.0, 0.5),
+            (B, 0, A, 1, 0.8, 0.6),
+            (A, 1, B, 1, 1.0, 0.75),
+        ]
+    )
     # at the first switch after one visit to each task: A's only (B's first comes after A v2)
     assert metrics.first_switches(run, NORM) == pytest.approx({A: -0.5})
     # ACC over the tasks visited so far: [1], [(0.5 + 0.8) / 2], [(1 + 0.6) / 2], [(0.75 + 0.9) / 2]
@@ -98,8 +107,9 @@ def test_the_questions_are_paired_differences_over_shared_seeds(tmp_path):
     assert a.verdict == "higher: progress-compress above finetune (p = 0.0312)"
     assert a.improvement.point == pytest.approx(1.0)  # every P&C run above every finetune run
     # a drop question answers yes by a lower value: six negative differences, P&C forgets less
-    forgets = comparison.read(questions.SEQUENCE_QUESTIONS[0], "progress-compress", "finetune",
-                              [-0.5] * 6)  # fmt: skip
+    forgets = comparison.read(
+        questions.SEQUENCE_QUESTIONS[0], "progress-compress", "finetune", [-0.5] * 6
+    )
     assert forgets.registered == "yes: progress-compress lower (p = 0.0312)"
     missing = [x for x in comp.answers() if isinstance(x, tuple)]
     assert {q.metric for q, _ in missing} >= {"first_visit", "transfer"}  # no tapd, no a2c runs
@@ -117,8 +127,11 @@ def test_a_sequence_config_asks_for_the_drop_and_the_final_acc_by_hand(tmp_path)
     runs = []
     for seed in range(3):
         for name, method, scores in (("pc", "progress-compress", PC), ("ft", "finetune", FINETUNE)):
-            runs.append(make_run(tmp_path / "seq", f"{name}_s{seed}", method, seed, scores,
-                                 questions="sequence"))  # fmt: skip
+            runs.append(
+                make_run(
+                    tmp_path / "seq", f"{name}_s{seed}", method, seed, scores, questions="sequence"
+                )
+            )
     comp = Comparison([load_run(p, []) for p in runs], NORM)
     assert comp.questions == questions.SEQUENCE_QUESTIONS and len(comp.questions) == 6
     answers = {a.question.text: a for a in comp.answers() if not isinstance(a, tuple)}
@@ -136,19 +149,33 @@ NAN = float("nan")
 SEQUENCE_RUNS = {
     ("ft", 0): ("finetune", [A, B], {"kb": [{A: 5, B: 0}, {A: 1, B: 10}]}),
     ("ft", 1): ("finetune", [B, A], {"kb": [{A: 1, B: 10}, {A: 5, B: NAN}]}),
-    ("pc", 0): ("progress-compress", [A, B],
-                {"kb": [{A: 4, B: 0}, {A: 3, B: 8}], "active": [{A: 5, B: 1}, {A: 1, B: 10}]}),
-    ("pc", 1): ("progress-compress", [B, A],
-                {"kb": [{A: 1, B: 6}, {A: 4, B: 6}], "active": [{A: 1, B: 10}, {A: 5, B: 2}]}),
-}  # fmt: skip
+    ("pc", 0): (
+        "progress-compress",
+        [A, B],
+        {"kb": [{A: 4, B: 0}, {A: 3, B: 8}], "active": [{A: 5, B: 1}, {A: 1, B: 10}]},
+    ),
+    ("pc", 1): (
+        "progress-compress",
+        [B, A],
+        {"kb": [{A: 1, B: 6}, {A: 4, B: 6}], "active": [{A: 1, B: 10}, {A: 5, B: 2}]},
+    ),
+}
 
 
 def _sequence_comparison(tmp_path) -> Comparison:
     paths = [
-        make_run(tmp_path, f"{name}_s{seed}", method, seed, scores, tasks=tasks, num_visits=1,
-                 questions="sequence")
+        make_run(
+            tmp_path,
+            f"{name}_s{seed}",
+            method,
+            seed,
+            scores,
+            tasks=tasks,
+            num_visits=1,
+            questions="sequence",
+        )
         for (name, seed), (method, tasks, scores) in SEQUENCE_RUNS.items()
-    ]  # fmt: skip
+    ]
     return Comparison([load_run(p, []) for p in paths], NORM)
 
 
@@ -192,8 +219,10 @@ def test_the_kbs_absorption_by_position_by_hand(tmp_path):
 
     comp = _sequence_comparison(tmp_path)
     got = absorption.by_position(comp, "progress-compress")
-    assert got == {0: [pytest.approx((0.75, 1.0)), pytest.approx((0.8, 1.0))],
-                   1: [pytest.approx((0.6, 1.0)), pytest.approx((0.75, 1.0))]}  # fmt: skip
+    assert got == {
+        0: [pytest.approx((0.75, 1.0)), pytest.approx((0.8, 1.0))],
+        1: [pytest.approx((0.6, 1.0)), pytest.approx((0.75, 1.0))],
+    }
     assert absorption.seed_slopes(comp, "progress-compress") == {
         0: pytest.approx(0.05),
         1: pytest.approx(0.15),
@@ -215,17 +244,30 @@ def test_the_revisit_metrics_over_three_cycles_by_hand(tmp_path):
 
     kb = [{A: 5, B: 0}, {A: 3, B: 10}, {A: 5, B: 6}, {A: 4, B: 9}, {A: 5, B: 5}, {A: 1, B: 10}]
     active = [{A: 5, B: 10}] * 6
-    path = make_run(tmp_path, "pc", "progress-compress", 0, {"kb": kb, "active": active},
-                    num_visits=3)  # fmt: skip
+    path = make_run(
+        tmp_path, "pc", "progress-compress", 0, {"kb": kb, "active": active}, num_visits=3
+    )
     run = load_run(path, [])
     starts = phase_starts(run)
     progress = [(i, p) for i, p in enumerate(methods.schedule(run.cfg)) if p.kind == "progress"]
     auc = {A: [3, 4, 5], B: [2, 2, 8]}
     episodes = [(i, starts[i] + 10, p.task, auc[p.task][p.visit]) for i, p in progress]
-    run = load_run(make_run(tmp_path / "with", "pc", "progress-compress", 0,
-                            {"kb": kb, "active": active}, episodes, num_visits=3), [])  # fmt: skip
-    assert metrics.visit_aucs(run, NORM) == {A: pytest.approx([0.5, 0.75, 1.0]),
-                                             B: pytest.approx([0.2, 0.2, 0.8])}  # fmt: skip
+    run = load_run(
+        make_run(
+            tmp_path / "with",
+            "pc",
+            "progress-compress",
+            0,
+            {"kb": kb, "active": active},
+            episodes,
+            num_visits=3,
+        ),
+        [],
+    )
+    assert metrics.visit_aucs(run, NORM) == {
+        A: pytest.approx([0.5, 0.75, 1.0]),
+        B: pytest.approx([0.2, 0.2, 0.8]),
+    }
     assert metrics.revisit_gain(run, NORM) == {A: pytest.approx(0.5), B: pytest.approx(0.6)}
     assert metrics.later_visits_auc(run, NORM) == {A: pytest.approx(0.875), B: pytest.approx(0.5)}
     assert metrics.first_visit_auc(run, A) == 3.0  # the first visit's, as before
@@ -243,9 +285,17 @@ def test_the_revisit_metrics_over_three_cycles_by_hand(tmp_path):
 def test_reference_scores_and_config_mismatches_are_reported(tmp_path):
     one = load_run(make_run(tmp_path, "a", "finetune", 0, FINETUNE), [])
     other = load_run(
-        make_run(tmp_path, "b", "finetune", 1, FINETUNE, reference_scores={A: 6.0, B: 10.0},
-                 num_env_steps_progress=200), [],
-    )  # fmt: skip
+        make_run(
+            tmp_path,
+            "b",
+            "finetune",
+            1,
+            FINETUNE,
+            reference_scores={A: 6.0, B: 10.0},
+            num_env_steps_progress=200,
+        ),
+        [],
+    )
     problems = []
     assert reference_scores([one, other], problems) == REFERENCE
     assert len(problems) == 1 and "different reference scores for MinAtar/Breakout" in problems[0]
@@ -273,8 +323,10 @@ def _sweep(tmp_path, seeds=(0, 1, 2)):
         make_run(sweep / "runs", f"pc_s{seed}", "progress-compress", seed, pc, episodes)
         make_run(sweep / "runs", f"ft_s{seed}", "finetune", seed, ft, episodes)
         make_run(sweep / "runs", f"a2c_s{seed}", "a2c", seed, {"active": PC["active"]}, episodes)
-        points += [{"name": f"{m}_s{seed}", "overrides": {"method": m, "seed": seed}}
-                   for m in ("progress-compress", "finetune", "a2c")]  # fmt: skip
+        points += [
+            {"name": f"{m}_s{seed}", "overrides": {"method": m, "seed": seed}}
+            for m in ("progress-compress", "finetune", "a2c")
+        ]
     (sweep / "sweep.json").write_text(json.dumps({"points": points}))
     random = tmp_path / "random.json"
     random.write_text(json.dumps({"results": [{"game": t, "mean": v} for t, v in RANDOM.items()]}))
@@ -327,8 +379,16 @@ def test_over_a_sequence_in_an_order_a_seed_the_report_plots_by_position(tmp_pat
     }
     points = []
     for seed, (tasks, kb) in orders.items():
-        make_run(sweep / "runs", f"ft_s{seed}", "finetune", seed, {"kb": kb}, tasks=tasks,
-                 num_visits=1, questions="sequence")  # fmt: skip
+        make_run(
+            sweep / "runs",
+            f"ft_s{seed}",
+            "finetune",
+            seed,
+            {"kb": kb},
+            tasks=tasks,
+            num_visits=1,
+            questions="sequence",
+        )
         overrides = {"method": "finetune", "seed": seed, "tasks": tasks}  # as --orders latin
         points.append({"name": f"ft_s{seed}", "overrides": overrides})
     (sweep / "sweep.json").write_text(json.dumps({"points": points}))
@@ -362,8 +422,10 @@ def test_a_sweep_report_borrows_a_baseline_from_another_sweep(tmp_path):
 
     other, random = _sweep(tmp_path)  # P&C, finetune, a2c at seeds 0-2
     method = {"pc": "progress-compress", "ft": "finetune", "a2c": "a2c"}
-    points = [{"name": d.name, "method": method[d.name.split("_")[0]], "overrides": {"seed": 0}}
-              for d in sorted((other / "runs").iterdir())]  # fmt: skip
+    points = [
+        {"name": d.name, "method": method[d.name.split("_")[0]], "overrides": {"seed": 0}}
+        for d in sorted((other / "runs").iterdir())
+    ]
     mine = tmp_path / "mine"
     (mine / "runs").mkdir(parents=True)
     for p in points:
@@ -436,8 +498,12 @@ def test_a_sweep_axis_makes_arms_and_a_repeated_run_is_left_out(tmp_path):
     assert len(problems) == 1
     assert "a second run of progress-compress [entropy_coef=0.01] at seed 0" in problems[0]
     # a value one method has alone (--set online-ewc:ewc_lambda=20) makes no arm
-    ewc = [load_run(make_run(tmp_path / "e", f"ewc_s{s}", "online-ewc", s, FINETUNE,
-                             ewc_lambda=20.0), []) for s in (0, 1)]  # fmt: skip
+    ewc = [
+        load_run(
+            make_run(tmp_path / "e", f"ewc_s{s}", "online-ewc", s, FINETUNE, ewc_lambda=20.0), []
+        )
+        for s in (0, 1)
+    ]
     labels = {r.method for r in labelled_by_axes([*runs[:2], *ewc], {"ewc_lambda"}, [])}
     assert labels == {"progress-compress", "online-ewc"}
 
@@ -451,8 +517,11 @@ def test_the_verdicts_are_holm_corrected_over_the_questions_asked(tmp_path):
         ft["kb"][1][A] = 1 + shift
         for method, scores in (("progress-compress", kept), ("online-ewc", kept), ("finetune", ft)):
             runs.append(make_run(tmp_path, f"{method}_s{seed}", method, seed, scores))
-    answers = [a for a in Comparison([load_run(p, []) for p in runs], NORM).answers()
-               if not isinstance(a, tuple)]  # fmt: skip
+    answers = [
+        a
+        for a in Comparison([load_run(p, []) for p in runs], NORM).answers()
+        if not isinstance(a, tuple)
+    ]
     assert [a.method for a in answers] == ["progress-compress", "online-ewc"]
     # each alone p = 2/64 < 0.05; Holm over two: 2 x 2/64 for the smaller, the larger no lower
     for a in answers:
@@ -485,3 +554,52 @@ def test_the_questions_use_only_the_seeds_where_every_compared_method_finished(t
     for a in answers:
         assert a.difference.n == 3 and a.difference.point == pytest.approx(0.5)
         assert a.improvement.point == pytest.approx(1.0)  # over seeds 0-2 only
+
+
+def test_a_question_of_one_methods_own_metric_is_asked_against_zero(tmp_path):
+    """baseline ZERO: the paired differences are the method's own per-seed means (here the keeper's
+    final score, mean over A and B), tested against 0 with the same intervals and tests."""
+    runs = []
+    for seed, shift in enumerate((0.0, 0.4, -0.4, 0.2, -0.2)):
+        pc = {k: [dict(e) for e in v] for k, v in PC.items()}
+        pc["kb"][-1][A] = 3 + shift  # n(A) at the end: 0.5 + shift / 4
+        runs.append(make_run(tmp_path, f"pc_s{seed}", "progress-compress", seed, pc))
+    comp = Comparison([load_run(p, []) for p in runs], NORM)
+    own = questions.Question(
+        "Is P&C's final ACC above 0?", "progress-compress", questions.ZERO, "final", 0.1
+    )
+    comp.questions = (own,)
+    (a,) = comp.answers()
+    final = {
+        s: np.mean(list(v.values())) for s, v in comp.per_task("progress-compress", "final").items()
+    }
+    assert a.baseline == questions.ZERO and a.difference.n == 5
+    assert a.difference.point == pytest.approx(np.mean(list(final.values())))
+    assert a.means == (pytest.approx(a.difference.point), 0.0)
+    assert a.p == pytest.approx(2 / 32)  # every seed's mean is above 0
+    assert a.improvement.point == pytest.approx(1.0)
+
+
+def test_holm_goes_over_each_family_of_questions_apart(tmp_path):
+    """Two families: each answer's Holm p is over the asked questions of its own family (the
+    revisit set: the paper's five, then the drop in each of three cycles)."""
+    runs = [
+        make_run(tmp_path, f"{name}_s{seed}", method, seed, scores)
+        for seed in range(5)
+        for name, method, scores in (("pc", "progress-compress", PC), ("ft", "finetune", FINETUNE))
+    ]
+    comp = Comparison([load_run(p, []) for p in runs], NORM)
+    q = questions.Question
+    comp.questions = (
+        q("final", "progress-compress", "finetune", "final", 0.1, family="one"),
+        q("own", "progress-compress", questions.ZERO, "final", 0.1, family="one"),
+        q("switch", "progress-compress", "finetune", "first_switch", 0.1, family="two"),
+    )
+    by_text = {a.question.text: a for a in comp.answers()}
+    one = [by_text["final"], by_text["own"]]
+    assert [a.asked for a in one] == [2, 2] and by_text["switch"].asked == 1
+    assert [a.p_holm for a in one] == pytest.approx(holm([a.p for a in one]))
+    assert by_text["switch"].p_holm == pytest.approx(by_text["switch"].p)
+    assert set(config_lib.CHOICES["questions"]) == set(questions.QUESTION_SETS)
+    revisits = questions.REVISIT_QUESTIONS
+    assert [sum(x.family == f for x in revisits) for f in ("paper", "cycles")] == [5, 3]

@@ -14,7 +14,7 @@ import numpy as np
 
 from tapd_jax.analysis import metrics, sign_flip, stats
 from tapd_jax.analysis.power import holm
-from tapd_jax.analysis.questions import QUESTION_SETS, Question
+from tapd_jax.analysis.questions import QUESTION_SETS, ZERO, Question
 from tapd_jax.analysis.runs import Run, is_finished, one_order
 from tapd_jax.experiment.methods import method_of
 
@@ -271,7 +271,7 @@ class Comparison:
         comparison stopped inside a seed (sweeps go seed-major) leaves that seed out of all of
         them rather than pairing some questions over more seeds than others (computed once: the
         runs are fixed at construction)."""
-        asked = {n for q in self.questions for n in (q.method, q.baseline)}
+        asked = {n for q in self.questions for n in (q.method, q.baseline) if n != ZERO}
         involved = {m for m in self.methods if base_name(m) in asked}
         involved |= {r.method for r in self.scratch.values()}
         seeds = [set(self.seeds(m)) for m in involved]
@@ -283,7 +283,11 @@ class Comparison:
         out: list[Answer | tuple[Question, str]] = []
         for q in self.questions:
             mine = [m for m in self.methods if base_name(m) == q.method]
-            theirs = [m for m in self.methods if base_name(m) == q.baseline]
+            theirs = (
+                [ZERO]
+                if q.baseline == ZERO
+                else [m for m in self.methods if base_name(m) == q.baseline]
+            )
             if not mine or not theirs:
                 missing = ", ".join(
                     n for n, ms in ((q.method, mine), (q.baseline, theirs)) if not ms
@@ -294,22 +298,32 @@ class Comparison:
                 out.append((q, "no finished from-scratch a2c runs (the reference of transfer)"))
                 continue
             out += [self.answer(q, m, b) for m in mine for b in theirs]
+        # Holm's correction over the asked questions of each family (one family unless the set
+        # names several)
+        corrected = {}
         asked = [a for a in out if isinstance(a, Answer) and a.difference.n > 0]
-        p_holm = dict(zip(map(id, asked), holm([a.p for a in asked]), strict=True))
-        eq_holm = dict(zip(map(id, asked), holm([a.p_equivalence for a in asked]), strict=True))
-        return [
-            dataclasses.replace(
-                a, p_holm=p_holm[id(a)], p_equivalence_holm=eq_holm[id(a)], asked=len(asked)
-            )
-            if id(a) in p_holm
-            else a
-            for a in out
-        ]
+        for family in dict.fromkeys(a.question.family for a in asked):
+            group = [a for a in asked if a.question.family == family]
+            p_holm = holm([a.p for a in group])
+            eq_holm = holm([a.p_equivalence for a in group])
+            for a, p, eq in zip(group, p_holm, eq_holm, strict=True):
+                corrected[id(a)] = dataclasses.replace(
+                    a, p_holm=p, p_equivalence_holm=eq, asked=len(group)
+                )
+        return [corrected.get(id(a), a) for a in out]
+
+    def pair_values(self, q: Question, method: str, baseline: str) -> tuple[dict, dict]:
+        """{seed: {task: value}} of q's metric for the method and the baseline (ZERO: 0 wherever
+        the method has a value, a question of one method's own metric against 0)."""
+        x = self.per_task(method, q.metric)
+        if baseline == ZERO:
+            return x, {seed: dict.fromkeys(tasks, 0.0) for seed, tasks in x.items()}
+        return x, self.per_task(baseline, q.metric)
 
     def shared_tasks(self, q: Question, method: str, baseline: str) -> dict[int, list[str]]:
         """seed -> the tasks finite for both methods on q's metric, for each of `question_seeds`
         where there is one: the tasks every per-seed value of the pair goes over."""
-        x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
+        x, y = self.pair_values(q, method, baseline)
         out = {}
         for seed in sorted(set(x) & set(y) & self.question_seeds):
             shared = [t for t in self.tasks if _finite(x[seed].get(t)) and _finite(y[seed].get(t))]
@@ -320,7 +334,7 @@ class Comparison:
     def differences(self, q: Question, method: str, baseline: str) -> dict[int, float]:
         """seed -> the mean over the tasks finite in both of (method - baseline) on q's metric,
         for each of `question_seeds`."""
-        x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
+        x, y = self.pair_values(q, method, baseline)
         return {
             seed: float(np.mean([x[seed][t] - y[seed][t] for t in shared]))
             for seed, shared in self.shared_tasks(q, method, baseline).items()
@@ -329,7 +343,7 @@ class Comparison:
     def paired_means(self, q: Question, method: str, baseline: str) -> tuple[float, float]:
         """The method's and the baseline's mean over the seeds of their per-seed means over the
         tasks finite for both: the two numbers whose difference the answer is."""
-        x, y = self.per_task(method, q.metric), self.per_task(baseline, q.metric)
+        x, y = self.pair_values(q, method, baseline)
         shared = self.shared_tasks(q, method, baseline)
         if not shared:
             return NAN, NAN
@@ -344,7 +358,11 @@ class Comparison:
         per-task values of those seeds."""
         differences = list(self.differences(q, method, baseline).values())
         mine = self.matrix(method, q.metric, seeds=self.question_seeds)
-        theirs = self.matrix(baseline, q.metric, seeds=self.question_seeds)
+        theirs = (
+            np.zeros_like(mine)
+            if baseline == ZERO
+            else self.matrix(baseline, q.metric, seeds=self.question_seeds)
+        )
         asked = np.isfinite(mine).any(axis=0)  # the tasks the method has a value on
         improvement = stats.probability_of_improvement(mine[:, asked], theirs[:, asked])
         answer = read(q, method, baseline, differences, improvement)

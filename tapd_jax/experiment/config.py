@@ -46,7 +46,7 @@ CHOICES = {
     "agnostic_kb_value": AGNOSTIC_KB_VALUES,
     "value_adaptor_init": VALUE_ADAPTOR_INITS,
     "minatar_source": ("auto", "host"),
-    "questions": ("two-task", "sequence"),  # analysis.questions.QUESTION_SETS
+    "questions": ("two-task", "sequence", "revisits"),  # analysis.questions.QUESTION_SETS
 }
 # The options that keep the intrinsic reward's scale out of the task-agnostic phase's products,
 # at the paper's settings: `--paper-literal` (also what a run config without these keys means).
@@ -143,8 +143,9 @@ class Config:
     questions: str = _field(
         "two-task",
         "The questions the reports answer first: two-task (retention at the first switch, "
-        "TAPD's first visits) or sequence (forgetting and final ACC over a sequence of tasks, "
-        "TAPD's first visits).",
+        "TAPD's first visits), sequence (forgetting and final ACC over a sequence of tasks, "
+        "TAPD's first visits) or revisits (the sequence visited three times: relearning, "
+        "TAPD's visits, final ACC, the drop by cycle).",
     )
     # ---- choices the paper leaves open ----
     distill_temperature: float = _field(
