@@ -151,27 +151,61 @@ def make_run(root, name, method, seed, scores, episodes=(), **config):
     path.mkdir(parents=True)
     values = {**CONFIG, **config, "method": method, "seed": seed}
     (path / "config.yaml").write_text(yaml.safe_dump(values))
-    schedule = methods.schedule(Config(**{k: tuple(v) if isinstance(v, list) else v
-                                          for k, v in values.items()}))  # fmt: skip
+    schedule = methods.schedule(
+        Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    )
     evaluations = [(i, p) for i, p in enumerate(schedule) if p.kind == "evaluate"]
     results = [
-        dict(env_step=0, phase_index=i, after_task=p.task, visit=p.visit, eval_task=t,
-             network=network, score=s, episodes=1, agent_steps=10)
+        dict(
+            env_step=0,
+            phase_index=i,
+            after_task=p.task,
+            visit=p.visit,
+            eval_task=t,
+            network=network,
+            score=s,
+            episodes=1,
+            agent_steps=10,
+        )
         for network, per_eval in scores.items()
         for (i, p), cells in zip(evaluations, per_eval, strict=False)
         for t, s in cells.items()
-    ]  # fmt: skip
+    ]
     write_csv(path, "results", results)
-    write_csv(path, "phases", [
-        dict(phase_index=i, env_step=0, kind=p.kind, label=p.label, task=p.task, visit=p.visit,
-             env_steps=0, wall_s=30.0, resumed=0)
-        for i, p in enumerate(schedule)
-    ])  # fmt: skip
-    write_csv(path, "episodes", [
-        dict(phase_index=i, env_step=k, phase="progress", task=t, visit=schedule[i].visit,
-             score=s, length=5)
-        for i, k, t, s in episodes
-    ])  # fmt: skip
+    write_csv(
+        path,
+        "phases",
+        [
+            dict(
+                phase_index=i,
+                env_step=0,
+                kind=p.kind,
+                label=p.label,
+                task=p.task,
+                visit=p.visit,
+                env_steps=0,
+                wall_s=30.0,
+                resumed=0,
+            )
+            for i, p in enumerate(schedule)
+        ],
+    )
+    write_csv(
+        path,
+        "episodes",
+        [
+            dict(
+                phase_index=i,
+                env_step=k,
+                phase="progress",
+                task=t,
+                visit=schedule[i].visit,
+                score=s,
+                length=5,
+            )
+            for i, k, t, s in episodes
+        ],
+    )
     write_csv(path, "train_progress", [])
     return path
 
@@ -187,8 +221,9 @@ def sweep_of_every_method(out: Path) -> tuple[Path, dict[str, Path]]:
     from tapd_jax.analysis.sweep_report import build_sweep_report
     from tapd_jax.commands import sweep
 
-    points = sweep.parse_grid(str(TINY), sweep._parser().get_default("methods"), "0",
-                              ["num_visits=1"])  # fmt: skip
+    points = sweep.parse_grid(
+        str(TINY), sweep._parser().get_default("methods"), "0", ["num_visits=1"]
+    )
     out.mkdir(parents=True)
     (out / "config.yaml").write_text(TINY.read_text())
     for point in points:

@@ -35,8 +35,16 @@ def _a2c_runs(root):
     for (lr, budget), per_seed in A2C.items():
         for seed, (a, b) in enumerate(per_seed):
             scores = {"active": [{A: a}, {B: b}]}
-            make_run(root, f"a2c_s{seed}_lr={lr}_{budget}", "a2c", seed, scores, lr=lr,
-                     num_visits=1, num_env_steps_progress=budget)  # fmt: skip
+            make_run(
+                root,
+                f"a2c_s{seed}_lr={lr}_{budget}",
+                "a2c",
+                seed,
+                scores,
+                lr=lr,
+                num_visits=1,
+                num_env_steps_progress=budget,
+            )
 
 
 def test_the_rule_takes_the_smallest_budget_then_the_best_worst_game(tmp_path):
@@ -44,8 +52,11 @@ def test_the_rule_takes_the_smallest_budget_then_the_best_worst_game(tmp_path):
     runs = [load_run(p, []) for p in sorted(tmp_path.iterdir())]
     pts = calibration.points(runs, [])
     assert [(dict(p.setting)["lr"], p.budget) for p in pts] == [
-        (1e-3, 500_000), (2e-3, 500_000), (4e-3, 500_000), (2e-3, 1_000_000),
-    ]  # fmt: skip
+        (1e-3, 500_000),
+        (2e-3, 500_000),
+        (4e-3, 500_000),
+        (2e-3, 1_000_000),
+    ]
     assert [p.passes([A, B]) for p in pts] == [False, True, True, True]
     chosen = calibration.choose(pts, [A, B])
     assert (dict(chosen.setting)["lr"], chosen.budget) == (2e-3, 500_000)
@@ -70,18 +81,35 @@ def test_a_budget_a_game_the_smallest_that_reaches_the_bar_and_has_learned(tmp_p
     }
     for budget, by_seed in per_seed.items():
         for seed, (a, s) in enumerate(by_seed):
-            make_run(tmp_path, f"a2c_s{seed}_{budget}", "a2c", seed,
-                     {"active": [{AST: a}, {SEA: s}]}, tasks=[AST, SEA], num_visits=1,
-                     num_env_steps_progress=300_000,
-                     task_env_steps_progress={AST: budget, SEA: budget})  # fmt: skip
+            make_run(
+                tmp_path,
+                f"a2c_s{seed}_{budget}",
+                "a2c",
+                seed,
+                {"active": [{AST: a}, {SEA: s}]},
+                tasks=[AST, SEA],
+                num_visits=1,
+                num_env_steps_progress=300_000,
+                task_env_steps_progress={AST: budget, SEA: budget},
+            )
     for seed in (0, 1):
-        make_run(tmp_path, f"a2c_s{seed}_b", "a2c", seed, {"active": [{A: 8.0}]}, tasks=[A],
-                 num_visits=1, num_env_steps_progress=300_000)  # fmt: skip
+        make_run(
+            tmp_path,
+            f"a2c_s{seed}_b",
+            "a2c",
+            seed,
+            {"active": [{A: 8.0}]},
+            tasks=[A],
+            num_visits=1,
+            num_env_steps_progress=300_000,
+        )
     dirs = sorted(tmp_path.iterdir())
     pts = calibration.points([load_run(p, []) for p in dirs], [])
     assert [(p.budget, sorted(p.scores)) for p in pts] == [
-        (300_000, [A]), (500_000, [AST, SEA]), (1_000_000, [AST, SEA]),
-    ]  # fmt: skip
+        (300_000, [A]),
+        (500_000, [AST, SEA]),
+        (1_000_000, [AST, SEA]),
+    ]
     assert pts[1].learned_bar(AST) == pytest.approx(0.59 + 0.1 * (19.0 - 0.59))
     assert calibration.choose(pts, [A, AST, SEA]) is None  # no one budget holds every game
     chosen = calibration.choose_budgets(pts, [A, AST, SEA])
@@ -93,8 +121,15 @@ def test_a_budget_a_game_the_smallest_that_reaches_the_bar_and_has_learned(tmp_p
 
 
 def _pc(root, name, seed, lam, kb, active, method="progress-compress"):
-    make_run(root, name, method, seed, {"kb": kb, "active": active} if active else {"kb": kb},
-             ewc_lambda=lam, num_visits=1)  # fmt: skip
+    make_run(
+        root,
+        name,
+        method,
+        seed,
+        {"kb": kb, "active": active} if active else {"kb": kb},
+        ewc_lambda=lam,
+        num_visits=1,
+    )
 
 
 def _curve_runs(root):
@@ -112,8 +147,10 @@ def test_the_lambda_curve_and_its_rule_by_hand(tmp_path):
     runs = [load_run(p, []) for p in sorted(tmp_path.iterdir())]
     pts = stability.curve(runs, NORM, [])
     assert [(p.method, p.ewc_lambda, len(p.runs)) for p in pts] == [
-        ("online-ewc", 2.0, 1), ("progress-compress", 2.0, 2), ("progress-compress", 200.0, 2),
-    ]  # fmt: skip
+        ("online-ewc", 2.0, 1),
+        ("progress-compress", 2.0, 2),
+        ("progress-compress", 200.0, 2),
+    ]
     ewc, low, high = pts
     # retention: a ratio of means, (0.25 + 0) / (1 + 0.75) (the mean of ratios would be 0.125)
     assert low.retention().point == pytest.approx(0.25 / 1.75)

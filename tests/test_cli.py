@@ -139,8 +139,11 @@ BAD_ARGUMENTS = [
     ("train", ["--method", "nope", "--runs-dir", "OUT"], "'nope'"),
     ("train", ["--config", "/nope.yaml", "--runs-dir", "OUT"], "/nope.yaml"),
     ("evaluate", ["--checkpoint", "/nope", "--json", "OUT"], "/nope"),
-    ("evaluate", ["--random", "--games", "MinAtar/Nope", "--json", "OUT"],
-     "unknown game 'MinAtar/Nope'"),
+    (
+        "evaluate",
+        ["--random", "--games", "MinAtar/Nope", "--json", "OUT"],
+        "unknown game 'MinAtar/Nope'",
+    ),
     ("evaluate", ["--checkpoint", "/nope", "--network", "nope"], "'nope'"),
     ("report", ["/nope", "--out", "OUT"], "no such run directory: /nope"),
     ("report", ["/nope", "--random", "/nope.json", "--out", "OUT"], "/nope"),
@@ -153,7 +156,7 @@ BAD_ARGUMENTS = [
     ("bench", ["--game", "Nope", "--json", "OUT"], "'Nope'"),
     ("bench", ["--config", "/nope.yaml", "--json", "OUT"], "/nope.yaml"),
     ("report", ["--out", "OUT"], "required: runs"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize(

@@ -128,8 +128,11 @@ def test_a_task_of_its_own_budget_gets_it_in_every_methods_schedule():
     (resume) and refuses a game that is none, or a budget that is not a positive whole number."""
     from tapd_jax.experiment.methods import METHODS, schedule
 
-    own = {"tasks": ["MinAtar/Breakout", "MinAtar/Asterix"], "num_env_steps_progress": 300,
-           "task_env_steps_progress": {"MinAtar/Asterix": 1000}}  # fmt: skip
+    own = {
+        "tasks": ["MinAtar/Breakout", "MinAtar/Asterix"],
+        "num_env_steps_progress": 300,
+        "task_env_steps_progress": {"MinAtar/Asterix": 1000},
+    }
     for method in METHODS:
         cfg = C.load(None, {**own, "method": method, "agnostic_tasks": ["MinAtar/Breakout"]})
         lengths = {(p.task, p.steps) for p in schedule(cfg) if p.kind.startswith("progress")}

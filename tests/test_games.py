@@ -61,8 +61,21 @@ def test_a_game_added_to_the_registry_alone_trains_on_a_tiny_config(tmp_path, mo
     np.testing.assert_array_equal(frames[0], frames[1])
     assert not np.array_equal(frames[0], frames[2])
 
-    args = ["--config", str(TINY), "--method", "a2c", "--tasks", new.name, "--num-visits", "1",
-            "--runs-dir", str(tmp_path), "--name", "new", "--no-progress"]  # fmt: skip
+    args = [
+        "--config",
+        str(TINY),
+        "--method",
+        "a2c",
+        "--tasks",
+        new.name,
+        "--num-visits",
+        "1",
+        "--runs-dir",
+        str(tmp_path),
+        "--name",
+        "new",
+        "--no-progress",
+    ]
     assert train_command.main(args) == 0
     rows = read_csv(tmp_path / "new" / "train_progress.csv")
     assert rows and {r["task"] for r in rows} == {new.name}

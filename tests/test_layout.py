@@ -167,29 +167,53 @@ def test_every_folder_of_the_package_has_a_rule():
 @pytest.mark.parametrize(
     "files, expected",
     [
-        ({"core/a.py": "from tapd_jax.commands.b import main\n", "commands/b.py": ""},
-         "core/ may not import commands/"),
-        ({"core/a.py": "from tapd_jax.core.b import _hidden\n", "core/b.py": "_hidden = 1\n"},
-         "imports private _hidden"),
-        ({"core/a.py": "from tapd_jax.core import b\nb._hidden\n", "core/b.py": ""},
-         "reads private _hidden"),
-        ({"core/a.py": "def f():\n    from tapd_jax.core import b\n",
-          "core/b.py": "from tapd_jax.core.a import f\n"}, "import cycle"),
-        ({"envs/a.py": "import tapd_jax.training.b as b\n", "training/b.py": ""},
-         "envs/ may not import training/"),
-        ({"analysis/a.py": "from studies.one import study\n", "studies/one/study.py": ""},
-         "the package imports the study studies.one"),
-        ({"studies/one/study.py": "from tapd_jax.core.b import _hidden\n", "core/b.py": ""},
-         "imports private _hidden"),
-        ({"studies/one/study.py": "from tapd_jax.core import b\nb._hidden\n", "core/b.py": ""},
-         "reads private _hidden"),
+        (
+            {"core/a.py": "from tapd_jax.commands.b import main\n", "commands/b.py": ""},
+            "core/ may not import commands/",
+        ),
+        (
+            {"core/a.py": "from tapd_jax.core.b import _hidden\n", "core/b.py": "_hidden = 1\n"},
+            "imports private _hidden",
+        ),
+        (
+            {"core/a.py": "from tapd_jax.core import b\nb._hidden\n", "core/b.py": ""},
+            "reads private _hidden",
+        ),
+        (
+            {
+                "core/a.py": "def f():\n    from tapd_jax.core import b\n",
+                "core/b.py": "from tapd_jax.core.a import f\n",
+            },
+            "import cycle",
+        ),
+        (
+            {"envs/a.py": "import tapd_jax.training.b as b\n", "training/b.py": ""},
+            "envs/ may not import training/",
+        ),
+        (
+            {"analysis/a.py": "from studies.one import study\n", "studies/one/study.py": ""},
+            "the package imports the study studies.one",
+        ),
+        (
+            {"studies/one/study.py": "from tapd_jax.core.b import _hidden\n", "core/b.py": ""},
+            "imports private _hidden",
+        ),
+        (
+            {"studies/one/study.py": "from tapd_jax.core import b\nb._hidden\n", "core/b.py": ""},
+            "reads private _hidden",
+        ),
         ({"studies/one/study.py": "import tapd_jax.tools.gone\n"}, "not a module of the package"),
         # an import for annotations only counts as any other
-        ({"core/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
-                       "    from tapd_jax.experiment.config import Config\n",
-          "experiment/config.py": ""}, "core/ may not import experiment/"),
+        (
+            {
+                "core/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                "    from tapd_jax.experiment.config import Config\n",
+                "experiment/config.py": "",
+            },
+            "core/ may not import experiment/",
+        ),
     ],
-)  # fmt: skip
+)
 def test_the_checker_finds_each_kind_of_violation(tmp_path, files, expected):
     root, studies = tmp_path / "tapd_jax", tmp_path / "studies"
     (studies / "one").mkdir(parents=True)

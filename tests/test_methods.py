@@ -81,7 +81,7 @@ def method_knowledge(root: Path = PACKAGE) -> list[str]:
                 and getattr(node.value, "id", getattr(node.value, "attr", "")) == "cfg"
                 and rel not in ALLOWED_READS
             ):
-                found.append(f"{rel}:{node.lineno}: reads cfg.method")  # fmt: skip
+                found.append(f"{rel}:{node.lineno}: reads cfg.method")
     return found
 
 

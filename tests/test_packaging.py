@@ -20,17 +20,31 @@ def test_a_non_editable_install_has_every_module_and_runs_a_command(tmp_path):
     python = venv / "bin" / "python"
     site = subprocess.run(
         [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-        check=True, capture_output=True, text=True,
-    ).stdout.strip()  # fmt: skip
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
     # the dependencies come from this environment's site-packages, read as a plain directory (its
     # .pth files, among them the editable install's finder, are not run)
     (Path(site) / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     # this environment's pip builds the wheel (with its setuptools) and installs it into the venv
     subprocess.run(
-        [sys.executable, "-m", "pip", "--python", python, "install", "--quiet", "--no-deps",
-         "--no-build-isolation", str(ROOT)],
-        check=True, cwd=tmp_path, env={**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1"},
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            python,
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            str(ROOT),
+        ],
+        check=True,
+        cwd=tmp_path,
+        env={**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1"},
+    )
     every_module = (
         "import importlib, pkgutil, tapd_jax\n"
         f"assert tapd_jax.__file__.startswith({site!r}), tapd_jax.__file__\n"
@@ -43,17 +57,35 @@ def test_a_non_editable_install_has_every_module_and_runs_a_command(tmp_path):
     )
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": ""}
     out = subprocess.run(
-        [python, "-c", every_module], check=True, cwd=tmp_path, env=env, capture_output=True,
+        [python, "-c", every_module],
+        check=True,
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
         text=True,
-    )  # fmt: skip
+    )
     assert int(out.stdout.split()[-1]) > 40  # the modules of every subpackage
     installed = {p.name for p in Path(site).iterdir()}
     assert "tapd_jax" in installed and "studies" not in installed  # the wheel holds no study
     random = subprocess.run(
-        [venv / "bin" / "tapd-evaluate", "--random", "--games", "MinAtar/Breakout",
-         "--episodes", "2", "--envs", "2", "--config", str(ROOT / "configs" / "minatar.yaml"),
-         "--json", str(tmp_path / "random.json")],
-        cwd=tmp_path, env=env, capture_output=True, text=True,
-    )  # fmt: skip
+        [
+            venv / "bin" / "tapd-evaluate",
+            "--random",
+            "--games",
+            "MinAtar/Breakout",
+            "--episodes",
+            "2",
+            "--envs",
+            "2",
+            "--config",
+            str(ROOT / "configs" / "minatar.yaml"),
+            "--json",
+            str(tmp_path / "random.json"),
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert random.returncode == 0, random.stderr[-2000:]
     assert "MinAtar/Breakout" in random.stdout and (tmp_path / "random.json").exists()

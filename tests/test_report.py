@@ -226,8 +226,10 @@ def test_cli_exit_codes(tmp_path, capsys):
     capsys.readouterr()
     assert main([str(tmp_path / "bad"), "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"bin/report: error: no usable run (1 given): {tmp_path}/bad/config.yaml: "
-                   "not valid YAML (skipped)"]  # fmt: skip
+    assert err == [
+        f"bin/report: error: no usable run (1 given): {tmp_path}/bad/config.yaml: "
+        "not valid YAML (skipped)"
+    ]
     assert not (tmp_path / "b").exists()
     (tmp_path / "sweep").mkdir()
     (tmp_path / "sweep" / "sweep.json").write_text("{}")

@@ -328,9 +328,22 @@ def test_a_checkpoint_of_other_random_streams_resumes_with_a_warning(tmp_path, c
     from tapd_jax.experiment.machine import machine_info
     from tapd_jax.experiment.streams import STREAMS_VERSION
 
-    args = ["--runs-dir", str(tmp_path), "--name", "r", "--no-progress", "--no-tensorboard",
-            "--method", "a2c", "--tasks", "CartPole-v1", "--num-visits", "2",
-            "--num-env-steps-progress", "400"]  # fmt: skip
+    args = [
+        "--runs-dir",
+        str(tmp_path),
+        "--name",
+        "r",
+        "--no-progress",
+        "--no-tensorboard",
+        "--method",
+        "a2c",
+        "--tasks",
+        "CartPole-v1",
+        "--num-visits",
+        "2",
+        "--num-env-steps-progress",
+        "400",
+    ]
     assert train_command.main(args) == 0
     shutil.rmtree(tmp_path / "r" / "checkpoints" / "800")  # back to the end of the first visit
     for stamp in (STREAMS_VERSION, None):  # this code's; none: written before the stamp (1)

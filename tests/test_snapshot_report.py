@@ -42,8 +42,13 @@ def test_the_sequence_snapshot_rebuilds_its_report(tmp_path, monkeypatch):
     md = _rebuilt(SEQUENCE, tmp_path, monkeypatch, PROGNETS)
     asked = [ln for ln in md.splitlines() if ln.startswith("| Does ")]
     assert [ln.split("|")[2].strip() for ln in asked] == [
-        "drop", "drop", "final", "final", "first_visit", "transfer",
-    ]  # fmt: skip
+        "drop",
+        "drop",
+        "final",
+        "final",
+        "first_visit",
+        "transfer",
+    ]
     assert all(ln.split("|")[3].strip() == "8" for ln in asked)
     assert "## Checks of the benchmark" in md and "progressive-nets (4 runs, 4 finished)" in md
     assert "## Scores across the sequence" in md and (tmp_path / "sequence.png").exists()

@@ -83,9 +83,11 @@ def test_grid_points_and_names():
 
 def test_a_setting_for_one_method_replaces_the_common_one_there_only():
     points = sweep.parse_grid(
-        TINY, "finetune,online-ewc", "0",
+        TINY,
+        "finetune,online-ewc",
+        "0",
         ["ewc_lambda=200", "online-ewc:ewc_lambda=20", "online-ewc:lr=1e-3", "online-ewc:lr=2e-3"],
-    )  # fmt: skip
+    )
     got = [(p.name, p.overrides["ewc_lambda"], p.overrides.get("lr")) for p in points]
     assert got == [
         ("finetune_s0", 200.0, None),  # its name carries no axis: it has one value of each
@@ -251,8 +253,17 @@ def test_a_killed_driver_then_the_same_command_resumes(tmp_path):
     out = tmp_path / "sweep"
     # --cpus-per-run 2: the worker's XLA keeps its thread pool, so it compiles the programs the
     # every-method file compiled and reads them from the cache (XLA's flags key its entries)
-    args = ("--methods", "finetune", "--seeds", "0", "--set", "num_visits=1", "--no-report",
-            "--cpus-per-run", "2")  # fmt: skip
+    args = (
+        "--methods",
+        "finetune",
+        "--seeds",
+        "0",
+        "--set",
+        "num_visits=1",
+        "--no-report",
+        "--cpus-per-run",
+        "2",
+    )
     (point,) = sweep.parse_grid(TINY, "finetune", "0", ["num_visits=1"])
     first_end = phase_env_steps(config_lib.load(TINY, point.overrides))[0]
     held = {**os.environ, ckpt.HOLD: str(first_end)}
@@ -326,8 +337,9 @@ def test_latin_orders_put_each_task_in_each_position_equally_often_at_every_seed
     four = ["MinAtar/Breakout", "MinAtar/SpaceInvaders", "MinAtar/Asterix", "MinAtar/Seaquest"]
     cfg = tmp_path / "four.yaml"
     cfg.write_text(f"tasks: {four}\n")
-    points = sweep.parse_grid(str(cfg), "finetune,online-ewc", "3,4,5,6,7,8,9,10", [],
-                              orders="latin")  # fmt: skip
+    points = sweep.parse_grid(
+        str(cfg), "finetune,online-ewc", "3,4,5,6,7,8,9,10", [], orders="latin"
+    )
     order = {}
     for p in points:
         assert order.setdefault(p.seed, p.overrides["tasks"]) == p.overrides["tasks"]

@@ -12,8 +12,18 @@ from tapd_jax.training import wandb_sink
 
 wandb = pytest.importorskip("wandb")
 
-ARGS = ["--config", str(TINY), "--method", "a2c", "--tasks", "MinAtar/Breakout", "--num-visits",
-        "1", "--no-progress", "--no-tensorboard"]  # fmt: skip
+ARGS = [
+    "--config",
+    str(TINY),
+    "--method",
+    "a2c",
+    "--tasks",
+    "MinAtar/Breakout",
+    "--num-visits",
+    "1",
+    "--no-progress",
+    "--no-tensorboard",
+]
 
 
 def _records(run_dir):
@@ -89,8 +99,17 @@ def test_a_failing_wandb_never_fails_the_run(tmp_path, monkeypatch, capsys, wher
             return run
 
         monkeypatch.setattr(wandb, "init", init)
-    args = [*ARGS, "--runs-dir", str(tmp_path), "--name", "w", "--wandb", "tapd-tests",
-            "--wandb-mode", "offline"]  # fmt: skip
+    args = [
+        *ARGS,
+        "--runs-dir",
+        str(tmp_path),
+        "--name",
+        "w",
+        "--wandb",
+        "tapd-tests",
+        "--wandb-mode",
+        "offline",
+    ]
     assert train_command.main(args) == 0
     warnings = [ln for ln in capsys.readouterr().err.splitlines() if "W&B" in ln]
     assert len(warnings) == 1 and "no network here" in warnings[0], warnings

@@ -122,8 +122,9 @@ def choose_budgets(pts: list[Point], games: list[str]) -> dict[str, Point | None
     for g in games:
         ok = [p for p in pts if g in p.scores and p.margin(g) >= 1 and p.learned(g)]
         smallest = min((p.budget for p in ok), default=None)
-        out[g] = max((p for p in ok if p.budget == smallest), key=lambda p: p.margin(g),
-                     default=None)  # fmt: skip
+        out[g] = max(
+            (p for p in ok if p.budget == smallest), key=lambda p: p.margin(g), default=None
+        )
     return out
 
 
@@ -175,14 +176,20 @@ def figure(pts: list[Point], out: Path) -> Path | None:
             ys = np.array([iv.point for iv in ivs])
             err = np.array([[y - iv.low, iv.high - y] for y, iv in zip(ys, ivs, strict=True)]).T
             c = colours[names[key]]
-            ax.errorbar(lrs, ys, yerr=np.nan_to_num(err), marker="o", capsize=3, color=c,
-                        label=names[key])  # fmt: skip
+            ax.errorbar(
+                lrs, ys, yerr=np.nan_to_num(err), marker="o", capsize=3, color=c, label=names[key]
+            )
         for budget in sorted({p.budget for p in pts if game in p.scores}):
             bar = ac_lambda_bar(game, budget)
             if math.isfinite(bar):
                 ax.axhline(bar, color="grey", ls="--", lw=0.8)
-                ax.annotate(f"AC(lambda) at {budget // 1000}k", (0.01, bar), fontsize=7,
-                            xycoords=("axes fraction", "data"), va="bottom")  # fmt: skip
+                ax.annotate(
+                    f"AC(lambda) at {budget // 1000}k",
+                    (0.01, bar),
+                    fontsize=7,
+                    xycoords=("axes fraction", "data"),
+                    va="bottom",
+                )
         ax.set_xscale("log")
         ax.set_xlabel("learning rate")
         ax.set_ylabel("greedy score at the budget's end")

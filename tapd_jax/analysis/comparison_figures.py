@@ -43,8 +43,15 @@ def retention_figure(comp: Comparison, out: Path) -> Path | None:
                 err = (
                     [[iv.point - iv.low], [iv.high - iv.point]] if not math.isnan(iv.low) else None
                 )
-                ax.errorbar(i + shift[k], iv.point, yerr=err, fmt="o", color=colours[m],
-                            capsize=3, label=m if i == points[0][0] else None)  # fmt: skip
+                ax.errorbar(
+                    i + shift[k],
+                    iv.point,
+                    yerr=err,
+                    fmt="o",
+                    color=colours[m],
+                    capsize=3,
+                    label=m if i == points[0][0] else None,
+                )
         ax.axhline(0, color="grey", lw=0.8)
         ax.set_xticks(sorted(labels), [labels[i] for i in sorted(labels)], fontsize=8)
         ax.set_title(f"{short(task)}: keeper's n after - before", fontsize=10)
@@ -120,8 +127,9 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
     if not panels:
         return None
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.4 * len(panels), 3.3), squeeze=False,
-                             sharey=True)  # fmt: skip
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(3.4 * len(panels), 3.3), squeeze=False, sharey=True
+    )
     for ax, (m, pos) in zip(axes[0], panels, strict=True):
         seeds, tasks, evals = pos.shape
         x = np.arange(1, evals + 1)
@@ -129,10 +137,17 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
         for k in range(tasks):
             ivs = [stats.aggregate(pos[:, k, j]) for j in range(evals)]
             c = colours[_ordinal(k + 1)]
-            ax.plot(x, [iv.point for iv in ivs], marker="o", ms=3, color=c,
-                    label=f"{_ordinal(k + 1)} task")  # fmt: skip
-            ax.fill_between(x, [iv.low for iv in ivs], [iv.high for iv in ivs], color=c,
-                            alpha=0.15, lw=0)  # fmt: skip
+            ax.plot(
+                x,
+                [iv.point for iv in ivs],
+                marker="o",
+                ms=3,
+                color=c,
+                label=f"{_ordinal(k + 1)} task",
+            )
+            ax.fill_between(
+                x, [iv.low for iv in ivs], [iv.high for iv in ivs], color=c, alpha=0.15, lw=0
+            )
             if k < evals:
                 ax.plot(k + 1, ivs[k].point, marker="*", ms=10, color=c)
         for b in x[:-1]:
@@ -161,10 +176,16 @@ def position_heatmap(comp: Comparison, out: Path) -> Path | None:
         for (i, j), v in np.ndenumerate(mean):
             if math.isfinite(v):
                 ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7, color="w")
-        ax.set_xticks(range(mean.shape[1]), [f"after {_ordinal(j + 1)}" for j in
-                                             range(mean.shape[1])], fontsize=7)  # fmt: skip
-        ax.set_yticks(range(mean.shape[0]), [f"{_ordinal(k + 1)} task" for k in
-                                             range(mean.shape[0])], fontsize=7)  # fmt: skip
+        ax.set_xticks(
+            range(mean.shape[1]),
+            [f"after {_ordinal(j + 1)}" for j in range(mean.shape[1])],
+            fontsize=7,
+        )
+        ax.set_yticks(
+            range(mean.shape[0]),
+            [f"{_ordinal(k + 1)} task" for k in range(mean.shape[0])],
+            fontsize=7,
+        )
         ax.set_title(f"{m} (n = {pos.shape[0]})", fontsize=8)
     return save_figure(plt, fig, out / "retention_matrix.png")
 
@@ -187,11 +208,13 @@ def difference_figure(answers: list[Answer], out: Path) -> Path | None:
             ax.plot([boot.low, boot.high], [y + 0.18, y + 0.18], color="C1", lw=1.2)
         ax.plot(exact.point, y, "o", color="C0")
     ax.axvline(0, color="grey", ls="--", lw=0.8)
-    ax.set_yticks(range(len(rows)), [f"{a.method} - {a.baseline} ({a.question.metric}): "
-                                     f"{a.kind}" for a in rows], fontsize=7)  # fmt: skip
+    ax.set_yticks(
+        range(len(rows)),
+        [f"{a.method} - {a.baseline} ({a.question.metric}): {a.kind}" for a in rows],
+        fontsize=7,
+    )
     ax.set_xlabel("paired difference (normalised scale)", fontsize=8)
-    ax.set_title("thick: sign-flip 95% interval; thin: bootstrap 95%; grey: the margin",
-                 fontsize=8)  # fmt: skip
+    ax.set_title("thick: sign-flip 95% interval; thin: bootstrap 95%; grey: the margin", fontsize=8)
     return save_figure(plt, fig, out / "differences.png")
 
 
@@ -208,8 +231,11 @@ def improvement_figure(answers: list[Answer], out: Path) -> Path | None:
             ax.plot([iv.low, iv.high], [y, y], color="C0", lw=3, alpha=0.6)
         ax.plot(iv.point, y, "o", color="C0")
     ax.axvline(0.5, color="grey", ls="--", lw=0.8)
-    ax.set_yticks(range(len(rows)), [f"{a.method} > {a.baseline} ({a.question.metric})"
-                                     for a in rows], fontsize=7)  # fmt: skip
+    ax.set_yticks(
+        range(len(rows)),
+        [f"{a.method} > {a.baseline} ({a.question.metric})" for a in rows],
+        fontsize=7,
+    )
     ax.set_xlim(0, 1)
     ax.set_xlabel("probability of improvement (95% stratified bootstrap interval)", fontsize=8)
     return save_figure(plt, fig, out / "improvement.png")

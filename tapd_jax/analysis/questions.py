@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 
-
 # a question's baseline where it asks of one method's own metric whether it differs from 0 (a
 # revisit gain: visit 3 minus visit 1 of the same runs)
 ZERO = "0"

@@ -54,10 +54,14 @@ def build_report(
     for run in runs:
         table = kb_table(run, tasks)
         if table:
-            md += [f"## KB after each task visit: `{run.path.name}` ({run.method})", "",
-                   "The KB's raw score on every task "
-                   "(forgetting shows as a drop on earlier tasks).",
-                   "", table, ""]  # fmt: skip
+            md += [
+                f"## KB after each task visit: `{run.path.name}` ({run.method})",
+                "",
+                "The KB's raw score on every task (forgetting shows as a drop on earlier tasks).",
+                "",
+                table,
+                "",
+            ]
     md += ["## Compute", "", compute_table(runs), ""]
     md += problems_section(problems)
     path = out / "report.md"
@@ -91,11 +95,15 @@ def _transfer_section(scores, tasks: list[str], visits: int, numbered: bool) -> 
 def _normalised_section(norm: dict[str, np.ndarray], tasks: list[str]) -> list[str]:
     if not norm:
         return []
-    md = ["## Normalised scores", "",
-          "(score - random) / (reference - random), the config's reference_scores (from-scratch "
-          "A2C at the task's budget), mean over visits:", "",
-          "| method | " + " | ".join(tasks) + " | mean |",
-          "|---|" + "---|" * (len(tasks) + 1)]  # fmt: skip
+    md = [
+        "## Normalised scores",
+        "",
+        "(score - random) / (reference - random), the config's reference_scores (from-scratch "
+        "A2C at the task's budget), mean over visits:",
+        "",
+        "| method | " + " | ".join(tasks) + " | mean |",
+        "|---|" + "---|" * (len(tasks) + 1),
+    ]
     for m, a in sorted(norm.items()):
         with np.errstate(all="ignore"):
             per_task = np.array([np.nanmean(c) if not np.all(np.isnan(c)) else np.nan for c in a.T])

@@ -230,10 +230,12 @@ def config_mismatches(runs: list[Run], axes: set[str]) -> list[str]:
         for name, c in configs.items():
             values.setdefault(repr(c[key]), []).append(name)
         if key not in allowed and len(values) > 1:
-            which = "; ".join(f"{v} ({', '.join(n[:3])}{'...' if len(n) > 3 else ''})"
-                              for v, n in values.items())  # fmt: skip
-            lines.append(f"the runs differ in config key `{key}`, not an axis of the comparison: "
-                         f"{which}")  # fmt: skip
+            which = "; ".join(
+                f"{v} ({', '.join(n[:3])}{'...' if len(n) > 3 else ''})" for v, n in values.items()
+            )
+            lines.append(
+                f"the runs differ in config key `{key}`, not an axis of the comparison: {which}"
+            )
     return lines
 
 

@@ -45,9 +45,11 @@ def first_compress_fidelity(comp: Comparison, method: str) -> stats.Interval:
 def missing(comp: Comparison, method: str, metric: str) -> tuple[int, int]:
     """(values missing, values expected) of a per-task metric over the questions' seeds."""
     values = [
-        v for s, cells in comp.per_task(method, metric).items() if s in comp.question_seeds
+        v
+        for s, cells in comp.per_task(method, metric).items()
+        if s in comp.question_seeds
         for v in cells.values()
-    ]  # fmt: skip
+    ]
     return sum(not math.isfinite(v) for v in values), len(values)
 
 
@@ -55,10 +57,12 @@ def missing_evaluations(comp: Comparison, method: str) -> tuple[int, int]:
     """(scores missing, scores expected) of every evaluation of the keeper over the questions'
     seeds: the cells of the continual plot and the retention matrix."""
     scores = [
-        v for run in comp.done(method) if run.cfg.seed in comp.question_seeds
+        v
+        for run in comp.done(method)
+        if run.cfg.seed in comp.question_seeds
         for e in metrics.evaluations(run, metrics.keeper_network(run))
         for v in e.scores.values()
-    ]  # fmt: skip
+    ]
     return sum(not math.isfinite(v) for v in scores), len(scores)
 
 
@@ -68,23 +72,35 @@ def section(comp: Comparison) -> list[str]:
     drop, baseline = baseline_drop(comp), drop_baseline(comp) or "the drop questions' baseline"
     excludes = drop.n > 0 and (drop.low > 0 or drop.high < 0)
     met = "yes" if excludes else "no"
-    md = ["## Checks of the benchmark", "",
-          "Bars the pre-registration set on the benchmark, not tests of a method (over the "
-          f"{n} seeds at which every method of the questions finished).", "",
-          "| check | value | bar | met |", "|---|---|---|---|",
-          f"| {baseline} forgets: its drop, mean over seeds [sign-flip 95%] | "
-          f"{interval_cell(drop)} | the interval excludes 0 | {met} |"]  # fmt: skip
+    md = [
+        "## Checks of the benchmark",
+        "",
+        "Bars the pre-registration set on the benchmark, not tests of a method (over the "
+        f"{n} seeds at which every method of the questions finished).",
+        "",
+        "| check | value | bar | met |",
+        "|---|---|---|---|",
+        f"| {baseline} forgets: its drop, mean over seeds [sign-flip 95%] | "
+        f"{interval_cell(drop)} | the interval excludes 0 | {met} |",
+    ]
     for m in comp.methods:
         iv = first_compress_fidelity(comp, m)
         if iv.n:
             met = "yes" if iv.point >= FIDELITY_BAR else "no"
-            md.append(f"| {m}'s KB at its first compress: n(KB) / n(active) on the first task, "
-                      f"ratio of means [bootstrap 95%] | {interval_cell(iv, digits=3)} | >= "
-                      f"{FIDELITY_BAR:g} | {met} |")  # fmt: skip
-    md += ["", "Values missing from the questions' metrics (an evaluation that finished no "
-           "episode in its agent steps scores nan; a seed's mean goes over the tasks with a "
-           "value, and a paired difference over the tasks both methods have):", "",
-           "| method | metric | missing / expected |", "|---|---|---|"]  # fmt: skip
+            md.append(
+                f"| {m}'s KB at its first compress: n(KB) / n(active) on the first task, "
+                f"ratio of means [bootstrap 95%] | {interval_cell(iv, digits=3)} | >= "
+                f"{FIDELITY_BAR:g} | {met} |"
+            )
+    md += [
+        "",
+        "Values missing from the questions' metrics (an evaluation that finished no "
+        "episode in its agent steps scores nan; a seed's mean goes over the tasks with a "
+        "value, and a paired difference over the tasks both methods have):",
+        "",
+        "| method | metric | missing / expected |",
+        "|---|---|---|",
+    ]
     asked = {(base_name(q.method), q.metric) for q in comp.questions}
     asked |= {(base_name(q.baseline), q.metric) for q in comp.questions}
     for m in comp.methods:

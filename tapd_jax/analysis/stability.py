@@ -211,11 +211,24 @@ def figure(pts: list[CurvePoint], out: Path) -> Path | None:
         for name, line in lines.items():
             xs, ys = [p.kept_b() for p in line], [p.retention() for p in line]
             px, py = [x.point for x in xs], [y.point for y in ys]
-            ax.errorbar(px, py, xerr=_err(xs), yerr=_err(ys), marker="o", capsize=3,
-                        color=colours[name], label=name)  # fmt: skip
+            ax.errorbar(
+                px,
+                py,
+                xerr=_err(xs),
+                yerr=_err(ys),
+                marker="o",
+                capsize=3,
+                color=colours[name],
+                label=name,
+            )
             for p, x, y in zip(line, px, py, strict=True):
-                ax.annotate(f"{p.ewc_lambda:g}", (x, y), textcoords="offset points",
-                            xytext=(4, 4), fontsize=7)  # fmt: skip
+                ax.annotate(
+                    f"{p.ewc_lambda:g}",
+                    (x, y),
+                    textcoords="offset points",
+                    xytext=(4, 4),
+                    fontsize=7,
+                )
         ax.axhline(1.0, color="grey", lw=0.6, ls=":")
         ax.set_xlabel("keeper's normalised score on task B after B (mean)")
         ax.set_ylabel("retention of task A (after B / before)")

@@ -103,23 +103,27 @@ def comparison_of(
 
 def questions_table(answers: list) -> list[str]:
     """The questions section: each Answer (or (question, why not asked)) a row."""
-    md = ["## The questions", "",
-          "Each as the paired difference (method - baseline) over the seeds both ran, with the "
-          "number of pairs n and two intervals: the inverted sign-flip test's (95%, equal-tailed; "
-          "it covers at any n) and the percentile bootstrap's (it under-covers at a few pairs: 90% "
-          "at n = 10); and the probability that a run of the method scores above one of the "
-          "baseline (0.5: no difference), over the tasks. *Registered*: the exact two-sided "
-          "sign-flip test at alpha 0.05, Holm's step-down correction over the questions asked "
-          "here (yes / no / not resolved). *Reading*: higher or lower where that test rejects; "
-          "else equivalent where two one-sided sign-flip tests against the question's margin ±m "
-          "both reject (Holm over the questions); else inconclusive (docs/metrics.md, \"The "
-          "questions\").", "",
-          "*method / baseline*: the two means whose difference the row is, each seed's mean over "
-          "the tasks that have a value for both methods (the one pairing rule, docs/metrics.md).",
-          "",
-          "| question | metric | n | method / baseline | method - baseline [sign-flip 95%] | "
-          "[bootstrap 95%] | P(method > baseline) | registered answer | reading (margin ±m) |",
-          "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    md = [
+        "## The questions",
+        "",
+        "Each as the paired difference (method - baseline) over the seeds both ran, with the "
+        "number of pairs n and two intervals: the inverted sign-flip test's (95%, equal-tailed; "
+        "it covers at any n) and the percentile bootstrap's (it under-covers at a few pairs: 90% "
+        "at n = 10); and the probability that a run of the method scores above one of the "
+        "baseline (0.5: no difference), over the tasks. *Registered*: the exact two-sided "
+        "sign-flip test at alpha 0.05, Holm's step-down correction over the questions asked "
+        "here (yes / no / not resolved). *Reading*: higher or lower where that test rejects; "
+        "else equivalent where two one-sided sign-flip tests against the question's margin ±m "
+        'both reject (Holm over the questions); else inconclusive (docs/metrics.md, "The '
+        'questions").',
+        "",
+        "*method / baseline*: the two means whose difference the row is, each seed's mean over "
+        "the tasks that have a value for both methods (the one pairing rule, docs/metrics.md).",
+        "",
+        "| question | metric | n | method / baseline | method - baseline [sign-flip 95%] | "
+        "[bootstrap 95%] | P(method > baseline) | registered answer | reading (margin ±m) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for a in answers:
         if not isinstance(a, Answer):
             q, why = a
@@ -209,8 +213,10 @@ class _Report:
                 )
 
     def header(self, first: str = "method") -> list[str]:
-        return [f"| {first} | " + " | ".join(cf.short(t) for t in self.comp.tasks) + " | n |",
-                "|---|" + "---|" * (len(self.comp.tasks) + 1)]  # fmt: skip
+        return [
+            f"| {first} | " + " | ".join(cf.short(t) for t in self.comp.tasks) + " | n |",
+            "|---|" + "---|" * (len(self.comp.tasks) + 1),
+        ]
 
     def task_rows(self, metric: str, skip_scratch: bool = False) -> list[str]:
         lines = []
@@ -256,31 +262,51 @@ class _Report:
         # by position (the k-th task), not by game
         sequence = comp.questions is SEQUENCE_QUESTIONS
         figures = (
-            ("Scores across the sequence", cf.sequence_figure(comp, out) if sequence else None,
-             "The keeper's normalised score on the task visited k-th (a line each) after each "
-             "task of the sequence, mean over seeds with a 95% bootstrap band; a star where the "
-             "line's task ends its training; dashed: task boundaries."),
-            ("Per-switch retention", cf.retention_figure(comp, out),
-             "The keeper's normalised score on a task after a visit to another, minus before it; "
-             "mean over seeds with its 95% bootstrap interval."),
-            ("Retention matrix", cf.position_heatmap(comp, out) if sequence else
-             cf.retention_heatmap(comp, out),
-             "The keeper's normalised score on each task (rows"
-             + ("; the task visited k-th" if sequence else "")
-             + ") after each visit (columns), mean over seeds."),
-            ("Paired differences", cf.difference_figure(self.answers, out),
-             "Each question's paired difference (method - baseline) with its inverted sign-flip "
-             "95% interval (thick) and its percentile bootstrap interval (thin); grey: the "
-             "question's equivalence margin; the label gives the reading."),
-            ("Probability of improvement", cf.improvement_figure(self.answers, out),
-             "P(method > baseline) on each question's metric, 95% stratified bootstrap interval."),
-            ("First-visit learning curves",
-             first_visit_figure({m: comp.done(m) for m in comp.methods}, comp.tasks, out),
-             "Mean raw score of the episodes ending in each bin, mean over seeds with a 95% t "
-             "band."),
-            ("Performance profiles", cf.profile_figure(comp, out),
-             "Fraction of runs x tasks whose normalised first-visit score exceeds tau."),
-        )  # fmt: skip
+            (
+                "Scores across the sequence",
+                cf.sequence_figure(comp, out) if sequence else None,
+                "The keeper's normalised score on the task visited k-th (a line each) after each "
+                "task of the sequence, mean over seeds with a 95% bootstrap band; a star where the "
+                "line's task ends its training; dashed: task boundaries.",
+            ),
+            (
+                "Per-switch retention",
+                cf.retention_figure(comp, out),
+                "The keeper's normalised score on a task after a visit to another, minus before "
+                "it; mean over seeds with its 95% bootstrap interval.",
+            ),
+            (
+                "Retention matrix",
+                cf.position_heatmap(comp, out) if sequence else cf.retention_heatmap(comp, out),
+                "The keeper's normalised score on each task (rows"
+                + ("; the task visited k-th" if sequence else "")
+                + ") after each visit (columns), mean over seeds.",
+            ),
+            (
+                "Paired differences",
+                cf.difference_figure(self.answers, out),
+                "Each question's paired difference (method - baseline) with its inverted sign-flip "
+                "95% interval (thick) and its percentile bootstrap interval (thin); grey: the "
+                "question's equivalence margin; the label gives the reading.",
+            ),
+            (
+                "Probability of improvement",
+                cf.improvement_figure(self.answers, out),
+                "P(method > baseline) on each question's metric, 95% stratified bootstrap "
+                "interval.",
+            ),
+            (
+                "First-visit learning curves",
+                first_visit_figure({m: comp.done(m) for m in comp.methods}, comp.tasks, out),
+                "Mean raw score of the episodes ending in each bin, mean over seeds with a 95% t "
+                "band.",
+            ),
+            (
+                "Performance profiles",
+                cf.profile_figure(comp, out),
+                "Fraction of runs x tasks whose normalised first-visit score exceeds tau.",
+            ),
+        )
         md = []
         for name, path, caption in figures:
             if path is not None:
@@ -301,13 +327,26 @@ class _Report:
         )
 
     def first_visit_tables(self) -> list[str]:
-        md = ["### First visit", "",
-              "The normalised score of the network that learned the task (active column; Online "
-              "EWC's and finetune's one network; Progressive Nets' column) at the end of its "
-              "first visit.", "", *self.header(), *self.task_rows("first_visit"), "",
-              "The same, raw scores:", "", *self.header(), *self.task_rows("raw_first_visit"),
-              "", "Over runs and tasks together (stratified by task):", "",
-              "| method | mean | IQM | n |", "|---|---|---|---|"]  # fmt: skip
+        md = [
+            "### First visit",
+            "",
+            "The normalised score of the network that learned the task (active column; Online "
+            "EWC's and finetune's one network; Progressive Nets' column) at the end of its "
+            "first visit.",
+            "",
+            *self.header(),
+            *self.task_rows("first_visit"),
+            "",
+            "The same, raw scores:",
+            "",
+            *self.header(),
+            *self.task_rows("raw_first_visit"),
+            "",
+            "Over runs and tasks together (stratified by task):",
+            "",
+            "| method | mean | IQM | n |",
+            "|---|---|---|---|",
+        ]
         for m in self.comp.methods:
             mat = self.comp.matrix(m, "first_visit")
             if mat.size and np.isfinite(mat).any():
@@ -316,13 +355,17 @@ class _Report:
         return md + [""]
 
     def switch_table(self) -> list[str]:
-        md = ["### Per-switch retention", "",
-              "The keeper on task A after a visit to another task against before it (normalised "
-              "scores): the difference after - before (led with: it is defined whatever the "
-              "score before, and adds over seeds), and the ratio of the means over seeds "
-              "(mean after / mean before: the share kept).", "",
-              "| method | task | switch | difference | ratio of means | n |",
-              "|---|---|---|---|---|---|"]  # fmt: skip
+        md = [
+            "### Per-switch retention",
+            "",
+            "The keeper on task A after a visit to another task against before it (normalised "
+            "scores): the difference after - before (led with: it is defined whatever the "
+            "score before, and adds over seeds), and the ratio of the means over seeds "
+            "(mean after / mean before: the share kept).",
+            "",
+            "| method | task | switch | difference | ratio of means | n |",
+            "|---|---|---|---|---|---|",
+        ]
         for m in self.comp.methods:
             for (task, index), pairs in sorted(self.comp.switches(m).items()):
                 s = pairs[0][1]
@@ -331,18 +374,25 @@ class _Report:
                     f"after {cf.short(s.visited)} v{s.visit + 1}" if self.comp.one_order else "away"
                 )
                 diff = stats.aggregate([p.difference for _, p in pairs])
-                ratio = stats.ratio_of_means([p.after for _, p in pairs],
-                                             [p.before for _, p in pairs])  # fmt: skip
-                md.append(f"| {m} | {cf.short(task)} | {index + 1}: {after} | "
-                          f"{interval_cell(diff)} | {interval_cell(ratio)} | "
-                          f"{diff.n} |")  # fmt: skip
+                ratio = stats.ratio_of_means(
+                    [p.after for _, p in pairs], [p.before for _, p in pairs]
+                )
+                md.append(
+                    f"| {m} | {cf.short(task)} | {index + 1}: {after} | "
+                    f"{interval_cell(diff)} | {interval_cell(ratio)} | "
+                    f"{diff.n} |"
+                )
         return md + [""]
 
     def acc_table(self) -> list[str]:
-        md = ["### Average performance (ACC)", "",
-              "After each visit, the mean normalised score over the tasks visited so far (the "
-              "last column: every task, the run's end), of the keeper (KB; Progressive Nets' "
-              "columns) and of the learner (active column; the one network).", ""]  # fmt: skip
+        md = [
+            "### Average performance (ACC)",
+            "",
+            "After each visit, the mean normalised score over the tasks visited so far (the "
+            "last column: every task, the run's end), of the keeper (KB; Progressive Nets' "
+            "columns) and of the learner (active column; the one network).",
+            "",
+        ]
         for role in ("keeper", "learner"):
             rows = {m: self.comp.acc(m, role) for m in self.comp.methods}
             rows = {m: r for m, r in rows.items() if r}
@@ -351,10 +401,16 @@ class _Report:
             width = max(len(r) for r in rows.values())
             first = max(rows.values(), key=len)
             # an order a seed (--orders): the j-th column is the j-th visit, whichever game
-            heads = [f"{cf.short(t)} v{v + 1}" if self.comp.one_order else f"after visit {j + 1}"
-                     for j, (t, v, _) in enumerate(first)]  # fmt: skip
-            md += [f"**{role}**", "", "| method | " + " | ".join(heads) + " | n |",
-                   "|---|" + "---|" * (width + 1)]  # fmt: skip
+            heads = [
+                f"{cf.short(t)} v{v + 1}" if self.comp.one_order else f"after visit {j + 1}"
+                for j, (t, v, _) in enumerate(first)
+            ]
+            md += [
+                f"**{role}**",
+                "",
+                "| method | " + " | ".join(heads) + " | n |",
+                "|---|" + "---|" * (width + 1),
+            ]
             for m, r in rows.items():
                 cells = [interval_cell(stats.aggregate(x)) for _, _, x in r]
                 cells += ["-"] * (width - len(cells))
@@ -363,18 +419,36 @@ class _Report:
         return md
 
     def forgetting_table(self) -> list[str]:
-        return ["### Forgetting", "",
-                "Per task but the last one visited: the keeper's best normalised score from the "
-                "task's first visit up to the evaluation before the last, minus its last (0: "
-                "nothing lost). Read it with per-switch retention.", "",
-                *self.header(), *self.task_rows("forgetting"), ""]  # fmt: skip
+        return [
+            "### Forgetting",
+            "",
+            "Per task but the last one visited: the keeper's best normalised score from the "
+            "task's first visit up to the evaluation before the last, minus its last (0: "
+            "nothing lost). Read it with per-switch retention.",
+            "",
+            *self.header(),
+            *self.task_rows("forgetting"),
+            "",
+        ]
 
     def sequence_tables(self) -> list[str]:
-        return ["### Drop and final score by game", "",
-                "The questions' metrics by game: the keeper's drop (n after the task's visit minus "
-                "n at the sequence's end; every task but the seed's last) and its final n.", "",
-                "**drop**", "", *self.header(), *self.task_rows("drop"), "",
-                "**final**", "", *self.header(), *self.task_rows("final"), ""]  # fmt: skip
+        return [
+            "### Drop and final score by game",
+            "",
+            "The questions' metrics by game: the keeper's drop (n after the task's visit minus "
+            "n at the sequence's end; every task but the seed's last) and its final n.",
+            "",
+            "**drop**",
+            "",
+            *self.header(),
+            *self.task_rows("drop"),
+            "",
+            "**final**",
+            "",
+            *self.header(),
+            *self.task_rows("final"),
+            "",
+        ]
 
     def fidelity_table(self) -> list[str]:
         md = ["### KB fidelity", ""]
@@ -385,29 +459,43 @@ class _Report:
         ]
         if not rows:
             return md + ["(no method here has a KB)", ""]
-        md += ["At each visit's end, the KB's normalised score on the task just visited over the "
-               "active column's: the ratio of the means over seeds (1: the KB keeps what the "
-               "column learned).", "",
-               "| method | after | n(KB) / n(active) | n |", "|---|---|---|---|"]  # fmt: skip
+        md += [
+            "At each visit's end, the KB's normalised score on the task just visited over the "
+            "active column's: the ratio of the means over seeds (1: the KB keeps what the "
+            "column learned).",
+            "",
+            "| method | after | n(KB) / n(active) | n |",
+            "|---|---|---|---|",
+        ]
         return md + rows + [""]
 
     def transfer_table(self) -> list[str]:
         md = ["### Forward transfer", ""]
         if not self.comp.scratch:
             return md + ["(no finished a2c runs: no from-scratch reference)", ""]
-        md += [f"n(first-visit AUC) - n(first-visit AUC of from-scratch A2C at the same seed), "
-               f"the AUC the mean over {metrics.CURVE_BINS} equal bins of the visit of the mean "
-               "raw score of the episodes ending there; 0: as fast as from scratch.", "",
-               *self.header(), *self.task_rows("transfer", skip_scratch=True), ""]  # fmt: skip
+        md += [
+            f"n(first-visit AUC) - n(first-visit AUC of from-scratch A2C at the same seed), "
+            f"the AUC the mean over {metrics.CURVE_BINS} equal bins of the visit of the mean "
+            "raw score of the episodes ending there; 0: as fast as from scratch.",
+            "",
+            *self.header(),
+            *self.task_rows("transfer", skip_scratch=True),
+            "",
+        ]
         return md
 
 
 def wall_time_table(comp: Comparison) -> list[str]:
     """Each method's wall time per run (sum of its phases), as a markdown table."""
-    md = ["### Wall time", "",
-          "Sum of the run's phase wall times (a resumed run: its last attempt's phases and "
-          "the earlier ones it kept), minutes.", "", "| method | wall time per run | n |",
-          "|---|---|---|"]  # fmt: skip
+    md = [
+        "### Wall time",
+        "",
+        "Sum of the run's phase wall times (a resumed run: its last attempt's phases and "
+        "the earlier ones it kept), minutes.",
+        "",
+        "| method | wall time per run | n |",
+        "|---|---|---|",
+    ]
     for m in comp.methods:
         walls = [run_wall_s(r) / 60 for r in comp.done(m)]
         md.append(f"| {m} | {interval_cell(stats.aggregate(walls), digits=1)} | {len(walls)} |")

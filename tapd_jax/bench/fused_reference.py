@@ -168,9 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--config", help="the config timed (default configs/minatar.yaml)")
     p.add_argument(
-        "--game", help="a JAX-native game (default: the config's first task)",
+        "--game",
+        help="a JAX-native game (default: the config's first task)",
         choices=[g for g in GAMES if is_jax_native(g)],
-    )  # fmt: skip
+    )
     p.add_argument(
         "--steps", type=int, default=64_000, help="env steps a measurement, in one jitted call"
     )

@@ -87,12 +87,16 @@ def _usage_error(args, only: tuple[str, ...]) -> str | None:
         (args.steps <= 0, "--steps must be positive"),
         (args.repeats <= 0, "--repeats must be positive"),
         (not only, "no measures given"),
-        (args.torch and not is_minatar(args.game),
-         "--torch: the PyTorch loop runs MinAtar games only"),
+        (
+            args.torch and not is_minatar(args.game),
+            "--torch: the PyTorch loop runs MinAtar games only",
+        ),
         (args.torch and not _has_torch(), "--torch needs torch: pip install -e '.[torch]'"),
-        (REFERENCE_MEASURE in only and not is_jax_native(args.game),
-         "--reference: the fused reference runs JAX-native MinAtar games only"),
-    )  # fmt: skip
+        (
+            REFERENCE_MEASURE in only and not is_jax_native(args.game),
+            "--reference: the fused reference runs JAX-native MinAtar games only",
+        ),
+    )
     return next((message for failed, message in checks if failed), None)
 
 
@@ -102,12 +106,27 @@ def _print_table(args, out: dict) -> None:
         f"jax on {out['jax_devices']}"
         + (f", median of {args.repeats} runs" if args.repeats > 1 else "")
     )
-    heads = (("env steps/s", 14), ("x emulator", 12), ("x torch", 10), ("x unfused", 11),
-             ("x reference", 13), ("seconds", 10), ("MFLOP/step", 12), ("GFLOP/s", 10))  # fmt: skip
+    heads = (
+        ("env steps/s", 14),
+        ("x emulator", 12),
+        ("x torch", 10),
+        ("x unfused", 11),
+        ("x reference", 13),
+        ("seconds", 10),
+        ("MFLOP/step", 12),
+        ("GFLOP/s", 10),
+    )
     print(f"{'measure':<26}" + "".join(f"{h:>{w}}" for h, w in heads))
-    cells = (("env_steps_per_s", ".0f"), ("ratio_to_emulator", ".2f"), ("ratio_to_torch", ".2f"),
-             ("ratio_to_unfused", ".2f"), ("ratio_to_reference", ".2f"), ("seconds", ".1f"),
-             ("mflop_per_env_step", ".2f"), ("gflop_per_s", ".1f"))  # fmt: skip
+    cells = (
+        ("env_steps_per_s", ".0f"),
+        ("ratio_to_emulator", ".2f"),
+        ("ratio_to_torch", ".2f"),
+        ("ratio_to_unfused", ".2f"),
+        ("ratio_to_reference", ".2f"),
+        ("seconds", ".1f"),
+        ("mflop_per_env_step", ".2f"),
+        ("gflop_per_s", ".1f"),
+    )
     for name, r in out["results"].items():
         row = "".join(
             f"{format(r[k], f) if k in r else '-':>{w}}"

@@ -105,8 +105,10 @@ def _budgets_section(pts: list[calibration.Point], games: list[str]) -> list[str
     for g, p in chosen.items():
         tried = sorted({q.budget // 1000 for q in pts if g in q.scores})
         if p is None:
-            md.append(f"| {g} | none of {', '.join(f'{b}k' for b in tried)} | - | - | - | - | "
-                      "leaves the sequence |")  # fmt: skip
+            md.append(
+                f"| {g} | none of {', '.join(f'{b}k' for b in tried)} | - | - | - | - | "
+                "leaves the sequence |"
+            )
             continue
         iv = p.interval(g)
         md.append(
@@ -154,8 +156,10 @@ def lambda_report(paths: list[Path], out: Path, random: Path | None) -> Path:
         "|---|---|---|",
     ]
     for p in chosen.values():
-        md += [f"| {q.label()} | {iv.n} | {interval_cell(iv)} |"
-               for q, iv in stability.against_chosen(pts, p)]  # fmt: skip
+        md += [
+            f"| {q.label()} | {iv.n} | {interval_cell(iv)} |"
+            for q, iv in stability.against_chosen(pts, p)
+        ]
     figure = stability.figure(pts, out)
     md += ["", f"![lambda curve]({figure.name})", ""] if figure else [""]
     return _write(out / "lambda.md", md + problems_section(problems))
@@ -250,8 +254,10 @@ def coverage_report(paths: list[Path], out: Path, random: Path | None, pairs: in
     for name, draw in shapes.items():
         cells = []
         for n in sizes:
-            cells += [f"{power.coverage(sign_flip.interval, draw, n):.3f}",
-                      f"{power.coverage(_bootstrap, draw, n):.3f}"]  # fmt: skip
+            cells += [
+                f"{power.coverage(sign_flip.interval, draw, n):.3f}",
+                f"{power.coverage(_bootstrap, draw, n):.3f}",
+            ]
         md.append(f"| {name} | " + " | ".join(cells) + " |")
     return _write(out / "coverage.md", md + [""] + problems_section(problems))
 

@@ -12,15 +12,14 @@ import numpy as np
 
 from tapd_jax.commands.common import Parser, UsageError, run_command
 from tapd_jax.commands.video import record
-from tapd_jax.core.state import networks
-from tapd_jax.core.steps import make_a2c_steps, make_progressive_steps
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import evaluated_networks, run_tasks
 from tapd_jax.training import checkpoint as ckpt
-from tapd_jax.training.evaluation import evaluate, make_act
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.evaluation import evaluate
+from tapd_jax.training.learners import Evaluator, RunSteps
+from tapd_jax.training.settings import fresh_agent
 
 
 def _evaluate_parser() -> argparse.ArgumentParser:
@@ -137,13 +136,25 @@ def _score_table(
     for game in games:
         for net in nets:
             result = evaluate(
-                cfg, act_for(game, net), game, **budget, num_envs=args.envs or cfg.eval_envs,
+                cfg,
+                act_for(game, net),
+                game,
+                **budget,
+                num_envs=args.envs or cfg.eval_envs,
                 seed=seed,
-            )  # fmt: skip
+            )
             s = _stats(result.scores)
             n = len(result.scores)
-            rows.append({"game": game, "network": net, "episodes": n, "scores": result.scores,
-                         "agent_steps": result.agent_steps, **s})  # fmt: skip
+            rows.append(
+                {
+                    "game": game,
+                    "network": net,
+                    "episodes": n,
+                    "scores": result.scores,
+                    "agent_steps": result.agent_steps,
+                    **s,
+                }
+            )
             cells = f"{s['mean']:>10.2f}{s['std']:>10.2f}{s['min']:>10.1f}{s['max']:>10.1f}"
             print(f"{game:<{width}}{net:<9}{n:>9}{cells}")
     return rows
@@ -184,24 +195,16 @@ def _evaluation_target(args):
     if path is None or args.random:
         return cfg, games, path, meta, lambda game, net: None
     agent = ckpt.restore(path, fresh_agent(cfg, spec, meta["progressive_columns"]))
-    steps = make_a2c_steps(networks(hyperparams(cfg).network, spec)[0], hyperparams(cfg))
-    progressive = make_progressive_steps(spec.num_actions, hyperparams(cfg))
+    evaluator = Evaluator(RunSteps.build(cfg, spec))
+    laterals = meta["position"]["laterals"]
 
     def act_for(game: str, net: str):
-        index = None
-        if net == "column":  # Progressive Nets: the task id selects the column
-            index = cfg.tasks.index(game) if game in cfg.tasks else len(agent.columns)
-            if index >= len(agent.columns):
-                raise UsageError(f"{game}: no progressive column yet at this checkpoint")
-        return make_act(
-            steps,
-            agent,
-            net,
-            laterals=meta["position"]["laterals"],
-            greedy=not args.sample,
-            progressive=progressive,
-            task_index=index,
-        )
+        try:
+            return evaluator.act(agent, laterals, game, net, greedy=not args.sample)
+        except ValueError:
+            if net != "column":
+                raise
+            raise UsageError(f"{game}: no progressive column yet at this checkpoint") from None
 
     return cfg, games, path, meta, act_for
 

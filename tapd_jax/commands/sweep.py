@@ -135,9 +135,13 @@ def _sweep(argv: list[str] | None) -> int:
                 "--cpus-per-run must be positive, --gpus-per-run and --max-retries not negative"
             )
         points = parse_grid(
-            args.config, args.methods, args.seeds, args.set, paper_literal=args.paper_literal,
+            args.config,
+            args.methods,
+            args.seeds,
+            args.set,
+            paper_literal=args.paper_literal,
             orders=args.orders,
-        )  # fmt: skip
+        )
         config_text = (
             Path(args.config).read_text() if args.config else "{}\n"
         )  # no file: the paper's table

@@ -23,3 +23,8 @@ class Rollout:
     # ([T, N, ...] per layer) when the active column reads the KB, so the update need not compute
     # them again; None when act returns none
     kb_activations: Any = None
+
+    def flat_obs(self) -> jax.Array:
+        """obs as one batch [(T + 1) N, ...], time-major: the bootstrap observations last."""
+        steps, envs = self.actions.shape
+        return self.obs.reshape((steps + 1) * envs, *self.obs.shape[2:])

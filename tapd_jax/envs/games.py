@@ -49,8 +49,10 @@ class Game:
         if self.backend not in (ALE, MINATAR):
             raise ValueError(f"game {self.name!r}: backend {self.backend!r} is not {ALE}/{MINATAR}")
         if len(self.action_map) != self.spec.num_actions:
-            raise ValueError(f"game {self.name!r}: {len(self.action_map)} actions in its map, "
-                             f"its spec has {self.spec.num_actions}")  # fmt: skip
+            raise ValueError(
+                f"game {self.name!r}: {len(self.action_map)} actions in its map, "
+                f"its spec has {self.spec.num_actions}"
+            )
         if self.backend == MINATAR and self.host_module is None:
             raise ValueError(f"game {self.name!r}: a MinAtar game needs its host_module")
 
@@ -82,19 +84,35 @@ _atari("AirRaid", (0, 1, 2, 3))  # absent from the authors' code; the paper's ta
 # MinAtar (Young & Tian 2019), named MinAtar/<Game> as minatar's gymnasium namespace without a
 # version. Asterix and Seaquest step on the host: gymnax's Asterix can overwrite an entity when 7
 # of 8 rows are full, and its Seaquest (100-row entity buffers) is slower than the reference here.
-_minatar("Breakout", host_module="breakout", gymnax_id="Breakout-MinAtar", random_score=0.56,
-         ac_lambda_curve=((200_000, 4.5), (1_000_000, 10.0), (5_000_000, 17.5)))  # fmt: skip
-_minatar("SpaceInvaders", host_module="space_invaders", gymnax_id="SpaceInvaders-MinAtar",
-         random_score=2.85,
-         ac_lambda_curve=((200_000, 17.5), (1_000_000, 50.0), (5_000_000, 185.0)))  # fmt: skip
-_minatar("Freeway", host_module="freeway", gymnax_id="Freeway-MinAtar", own_timer=2500,
-         random_score=0.06)  # fmt: skip
-_minatar("Asterix", host_module="asterix", random_score=0.59,
-         ac_lambda_curve=((200_000, 0.5), (500_000, 0.5), (1_000_000, 0.7),
-                          (5_000_000, 19.0)))  # fmt: skip
-_minatar("Seaquest", host_module="seaquest", random_score=0.10,
-         ac_lambda_curve=((200_000, 0.5), (500_000, 0.7), (1_000_000, 0.9),
-                          (5_000_000, 15.0)))  # fmt: skip
+_minatar(
+    "Breakout",
+    host_module="breakout",
+    gymnax_id="Breakout-MinAtar",
+    random_score=0.56,
+    ac_lambda_curve=((200_000, 4.5), (1_000_000, 10.0), (5_000_000, 17.5)),
+)
+_minatar(
+    "SpaceInvaders",
+    host_module="space_invaders",
+    gymnax_id="SpaceInvaders-MinAtar",
+    random_score=2.85,
+    ac_lambda_curve=((200_000, 17.5), (1_000_000, 50.0), (5_000_000, 185.0)),
+)
+_minatar(
+    "Freeway", host_module="freeway", gymnax_id="Freeway-MinAtar", own_timer=2500, random_score=0.06
+)
+_minatar(
+    "Asterix",
+    host_module="asterix",
+    random_score=0.59,
+    ac_lambda_curve=((200_000, 0.5), (500_000, 0.5), (1_000_000, 0.7), (5_000_000, 19.0)),
+)
+_minatar(
+    "Seaquest",
+    host_module="seaquest",
+    random_score=0.10,
+    ac_lambda_curve=((200_000, 0.5), (500_000, 0.7), (1_000_000, 0.9), (5_000_000, 15.0)),
+)
 
 # the paper's five Atari games, its downstream tasks in order (the config's default `tasks`)
 PAPER_TASKS = tuple(name for name, g in GAMES.items() if g.backend == ALE)

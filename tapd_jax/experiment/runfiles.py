@@ -45,9 +45,18 @@ class RunFile:
 
 RESULTS = RunFile(
     "results.csv",
-    ("env_step", "phase_index", "after_task", "visit", "eval_task", "network", "score", "episodes",
-     "agent_steps"),
-)  # fmt: skip
+    (
+        "env_step",
+        "phase_index",
+        "after_task",
+        "visit",
+        "eval_task",
+        "network",
+        "score",
+        "episodes",
+        "agent_steps",
+    ),
+)
 EPISODES = RunFile(
     "episodes.csv", ("phase_index", "env_step", "phase", "task", "visit", "score", "length")
 )

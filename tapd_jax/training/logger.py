@@ -74,8 +74,9 @@ class RunLogger:
             self._tb.add_scalar(f"charts/{phase}/{task}/episode_length", length, env_step)
         if self._wandb is not None:
             where = f"{phase}/{task}"
-            self._wandb.log({f"{where}/episode_score": score, f"{where}/episode_length": length},
-                            env_step)  # fmt: skip
+            self._wandb.log(
+                {f"{where}/episode_score": score, f"{where}/episode_length": length}, env_step
+            )
 
     def train(
         self,

@@ -53,17 +53,9 @@ def a2c_step(
     steps, envs = batch.actions.shape
 
     def loss_fn(params):
-        obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-        logits, values = forward(params, obs)
+        logits, values = forward(params, batch.flat_obs())
         values = values.reshape(steps + 1, envs)
-        returns = nstep_returns(
-            batch.rewards,
-            batch.terminals,
-            batch.truncations,
-            batch.truncation_values,
-            jax.lax.stop_gradient(values[-1]),
-            gamma=loss.gamma,
-        )
+        returns = rollout_returns(batch, jax.lax.stop_gradient(values[-1]), loss.gamma)
         total, metrics = a2c_loss(
             logits[: steps * envs],
             values[:-1].reshape(-1),
@@ -83,6 +75,18 @@ def a2c_step(
     state = state.apply_gradients(grads, tx)
     metrics["param_norm"] = optax.global_norm(state.params)  # non-finite iff a parameter is
     return state, metrics
+
+
+def rollout_returns(batch: Rollout, bootstrap_value: jax.Array, gamma: float) -> jax.Array:
+    """The rollout's n-step returns [T, N], bootstrapped from V(obs[T]) = bootstrap_value [N]."""
+    return nstep_returns(
+        batch.rewards,
+        batch.terminals,
+        batch.truncations,
+        batch.truncation_values,
+        bootstrap_value,
+        gamma=gamma,
+    )
 
 
 def make_a2c_steps(column: Column, hp: hparams.Hyperparams) -> A2CSteps:
@@ -142,17 +146,9 @@ def advantages(
 ) -> jax.Array:
     """n-step advantages R_t - V(s_t) [T, N] of a rollout under these parameters."""
     steps, envs = batch.actions.shape
-    obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-    values = column_forward(column, params, kb_params, obs, laterals)[1].reshape(steps + 1, envs)
-    returns = nstep_returns(
-        batch.rewards,
-        batch.terminals,
-        batch.truncations,
-        batch.truncation_values,
-        values[-1],
-        gamma=gamma,
-    )
-    return returns - values[:-1]
+    values = column_forward(column, params, kb_params, batch.flat_obs(), laterals)[1]
+    values = values.reshape(steps + 1, envs)
+    return rollout_returns(batch, values[-1], gamma) - values[:-1]
 
 
 def forward_reading_kb(

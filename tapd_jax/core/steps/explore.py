@@ -73,8 +73,8 @@ def forward_loss_fn(forward_model: ForwardModel, target: str, params: Any, batch
     """-> (L_forward, (per-sample L_forward [T N], valid [T N], phi(s_t) [T N, features])):
     the mean over the transitions that stay in one game (`valid`, not across a reset)."""
     steps, envs = batch.actions.shape
-    obs = batch.obs.reshape((steps + 1) * envs, *batch.obs.shape[2:])
-    phi = forward_model.apply(params, obs, method=ForwardModel.encode).reshape(steps + 1, envs, -1)
+    phi = forward_model.apply(params, batch.flat_obs(), method=ForwardModel.encode)
+    phi = phi.reshape(steps + 1, envs, -1)
     phi_t, phi_next = phi[:-1].reshape(steps * envs, -1), phi[1:].reshape(steps * envs, -1)
     if target != "gradient":
         phi_next = jax.lax.stop_gradient(phi_next)
