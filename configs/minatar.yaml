@@ -1,4 +1,4 @@
-# TAPD at MinAtar scale, calibrated (docs/results.md, "The calibrated comparison"): every phase of
+# TAPD at MinAtar scale, calibrated (docs/notebook.md, "The calibrated comparison"): every phase of
 # the method and every baseline learns on a CPU in minutes, with tasks learned well enough that
 # forgetting shows. `bin/train --variation 1 --config configs/minatar.yaml`; the other methods run
 # on the same file (`--method progress-compress` ..., or `bin/sweep --config configs/minatar.yaml`).
@@ -18,7 +18,7 @@
 #
 # The compress (T_kb): 300k env steps (results/compress, results/lambda: the first compress keeps
 # 0.99 of Breakout at 100k already; the second, under EWC, needs the longer one). EWC's lambda and
-# onset were chosen on held-out seeds 200-205 (results/tuning; docs/results.md, "Settings on
+# onset were chosen on held-out seeds 200-205 (results/tuning; docs/notebook.md, "Settings on
 # held-out seeds"): lambda 200 with the penalty on from the compress's start (ewc_start 0), the
 # largest mean KB score over both tasks of a grid whose points the seeds could not tell apart. The
 # same rule picks lambda 60 for Online EWC (its onset: half of each progress phase,
@@ -27,11 +27,6 @@
 # keeps every run's full config.
 
 tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
-# Reference scores: from-scratch A2C at this budget (one visit of 300k env steps; greedy,
-# eval_steps agent steps), mean of seeds 100-102 of the calibration's chosen setting. The reports'
-# normalised score is (score - random) / (reference - random); a budget changed on the command line
-# needs references of its own.
-reference_scores: {MinAtar/Breakout: 8.204, MinAtar/SpaceInvaders: 34.15}
 agnostic_tasks: [MinAtar/SpaceInvaders, MinAtar/Freeway]
 sticky_action_prob: 0.1
 num_processes: 16

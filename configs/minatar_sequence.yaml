@@ -6,19 +6,15 @@
 # Breakout and SpaceInvaders step as gymnax ports under lax.scan; Asterix and Seaquest on the host
 # (the reference minatar: gymnax's Asterix can overwrite an entity, docs/fidelity.md).
 # Budgets: Breakout and SpaceInvaders keep configs/minatar.yaml's calibrated 300k; Asterix and
-# Seaquest carry their own, chosen on held-out seeds 300-304 (docs/results.md, "Calibration of the
-# new games"). The reference scores are from-scratch A2C at those budgets, mean of seeds 300-304.
-# Questions: the sequence's (analysis/questions.py SEQUENCE_QUESTIONS), pre-registered in
-# docs/notebook.md. Online EWC runs at issue 30's choice, lambda 60 from 150k env steps of each
+# Seaquest carry their own, chosen on held-out seeds 300-304 (docs/notebook.md, "Calibration of the
+# new games"). Its report's questions and reference scores: configs/designs/minatar_sequence.yaml
+# (`bin/sweep ... --design configs/designs/minatar_sequence.yaml`). Online EWC runs at issue 30's choice, lambda 60 from 150k env steps of each
 # progress phase (`--set online-ewc:ewc_lambda=60 --set online-ewc:ewc_start=150000`).
 # Task-agnostic games: SpaceInvaders (the earlier comparison's explored game) and Seaquest (the
 # sequence's sparsest reward, the kind of game the paper proposes the phase for).
 
 tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders, MinAtar/Asterix, MinAtar/Seaquest]
 task_env_steps_progress: {MinAtar/Asterix: 1000000, MinAtar/Seaquest: 1000000}
-reference_scores: {MinAtar/Breakout: 7.789, MinAtar/SpaceInvaders: 37.472, MinAtar/Asterix: 12.179,
-                   MinAtar/Seaquest: 3.282}
-questions: sequence
 agnostic_tasks: [MinAtar/SpaceInvaders, MinAtar/Seaquest]
 sticky_action_prob: 0.1
 num_processes: 16

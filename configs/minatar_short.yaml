@@ -10,11 +10,6 @@
 # `bin/train --variation 1 --config configs/minatar_short.yaml`
 
 tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
-# Reference scores: from-scratch A2C at this budget (one visit of 300k env steps; greedy,
-# eval_steps agent steps), mean of seeds 100-102 of the calibration's chosen setting. The reports'
-# normalised score is (score - random) / (reference - random); a budget changed on the command line
-# needs references of its own.
-reference_scores: {MinAtar/Breakout: 8.204, MinAtar/SpaceInvaders: 34.15}
 agnostic_tasks: [MinAtar/SpaceInvaders, MinAtar/Freeway]
 sticky_action_prob: 0.1
 num_processes: 16

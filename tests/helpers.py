@@ -17,7 +17,7 @@ from tapd_jax.core.batch import Rollout
 from tapd_jax.envs.games import MINATAR_CHANNELS, MINATAR_SPEC
 from tapd_jax.envs.gymnax import EnvState, StepOut
 from tapd_jax.experiment import methods
-from tapd_jax.experiment.config import PAPER_LITERAL, Config
+from tapd_jax.experiment.config import MOVED_TO_DESIGN, PAPER_LITERAL, Config
 
 
 def rollout(
@@ -151,8 +151,10 @@ def make_run(root, name, method, seed, scores, episodes=(), **config):
     path.mkdir(parents=True)
     values = {**CONFIG, **config, "method": method, "seed": seed}
     (path / "config.yaml").write_text(yaml.safe_dump(values))
+    # the report's keys stay in config.yaml, as every run before design files wrote them
+    run_keys = {k: v for k, v in values.items() if k not in MOVED_TO_DESIGN}
     schedule = methods.schedule(
-        Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+        Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run_keys.items()})
     )
     evaluations = [(i, p) for i, p in enumerate(schedule) if p.kind == "evaluate"]
     results = [

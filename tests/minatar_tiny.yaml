@@ -3,8 +3,6 @@
 # the lax.scan rollouts compile slower (one test runs them end to end with --minatar-source auto).
 minatar_source: host
 tasks: [MinAtar/Breakout, MinAtar/SpaceInvaders]
-# made up (these runs' scores mean nothing): the reports' normalised metrics have their ends
-reference_scores: {MinAtar/Breakout: 1.0, MinAtar/SpaceInvaders: 3.0}
 agnostic_tasks: [MinAtar/Breakout, MinAtar/Asterix]
 sticky_action_prob: 0.1
 num_processes: 8

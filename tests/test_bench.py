@@ -291,7 +291,7 @@ def test_the_torch_baseline_loop_takes_the_jax_a2c_step(monkeypatch):
     (kb,) = [c for c in columns if not c.laterals]
     kb_params = _jax_params(kb)
 
-    a2c = make_a2c_steps(make_column(cfg, MINATAR_SPEC), hyperparams(cfg))
+    a2c = make_a2c_steps(make_column(hyperparams(cfg).network, MINATAR_SPEC), hyperparams(cfg))
     params = forwards[0][1]  # the PyTorch column's initial parameters
     state = TrainState(
         params=params,

@@ -13,7 +13,8 @@ from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase, schedule
 from tapd_jax.training.learners.base import ewc_switch
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.phases import fresh_agent
+from tapd_jax.training.settings import hyperparams
 
 VALUE_COEF = jnp.float32(Config().distill_value_coef)
 

@@ -93,31 +93,22 @@ def test_cli_values_parse_as_the_field_type():
         C.parse_cli_value("num_steps", "2.5")
 
 
-def test_reference_scores_are_a_mapping_of_the_runs_games():
-    from tapd_jax.experiment.config import ConfigError, from_saved, load, parse_cli_value
+def test_a_reports_keys_are_refused_in_a_config_and_dropped_from_a_saved_one():
+    from tapd_jax.experiment.config import ConfigError, from_saved, load
 
-    cfg = load(None, {"tasks": ["Pong", "BeamRider"], "reference_scores": {"BeamRider": 900}})
-    assert cfg.reference_scores == (("BeamRider", 900.0),)
-    # a game the run does not play: kept, unused (the tasks changed on the command line)
-    assert load(None, {"tasks": ["Pong"], "reference_scores": {"SpaceInvaders": 1}}).tasks == (
-        "Pong",
-    )
-    assert cfg.to_dict()["reference_scores"] == {"BeamRider": 900.0}
-    assert from_saved(cfg.to_dict()).reference_scores == cfg.reference_scores
-    assert parse_cli_value("reference_scores", "Pong=-3,BeamRider=900") == {
-        "Pong": -3.0,
-        "BeamRider": 900.0,
-    }
-    # a run that recorded them as a list in the order of its tasks reads them so
-    saved = {"tasks": ["Pong", "BeamRider"], "reference_scores": [-3, 900]}
-    assert from_saved(saved).reference_scores == (("Pong", -3.0), ("BeamRider", 900.0))
-    for bad, message in (
-        ([1.0, 2.0], "expected a mapping of games to numbers"),
-        ({"Zork": 1.0}, "unknown game 'Zork'"),
-        ({"Pong": float("nan")}, "must be a finite number"),
-    ):
-        with pytest.raises(ConfigError, match=message):
-            load(None, {"tasks": ["Pong", "BeamRider"], "reference_scores": bad})
+    for key, value in (("reference_scores", {"Pong": 1.0}), ("questions", "sequence")):
+        with pytest.raises(ConfigError, match=f"'{key}': a report's, not a run's.*--design"):
+            load(None, {"tasks": ["Pong", "BeamRider"], key: value})
+    # a run written before design files: its config.yaml keeps them, its Config has neither
+    saved = {"tasks": ["Pong", "BeamRider"], "reference_scores": [-3, 900], "questions": "sequence"}
+    cfg = from_saved(saved)
+    assert cfg.tasks == ("Pong", "BeamRider")
+    assert not {"reference_scores", "questions"} & set(cfg.to_dict())
+
+
+def test_a_task_named_twice_is_refused():
+    from tapd_jax.experiment.config import ConfigError, load
+
     with pytest.raises(ConfigError, match="a task named twice"):
         load(None, {"tasks": ["Pong", "Pong"]})
 

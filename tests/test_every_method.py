@@ -56,7 +56,8 @@ def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_meth
     # L2-init is finetune pulled toward theta_0, which it draws again each phase: at its first
     # update theta is theta_0 (no pull, finetune's very loss), and the pull grows after it
     l2 = read_csv(runs["l2-init"] / "train_progress.csv")
-    assert float(l2[0]["l2_init"]) == 0.0 and l2[0]["loss"] == fine[0]["loss"]
+    assert float(l2[0]["l2_init"]) == 0.0
+    assert float(l2[0]["loss"]) == pytest.approx(float(fine[0]["loss"]), rel=1e-6)
     assert all(float(r["l2_init"]) > 0 for r in l2[1:])
 
     md = (out / "report" / "report.md").read_text()

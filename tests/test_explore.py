@@ -15,7 +15,8 @@ from tapd_jax.core.steps import make_a2c_steps, make_explore_steps
 from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import agnostic_draws, schedule
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.phases import fresh_agent
+from tapd_jax.training.settings import hyperparams
 
 
 def _batch(T=3, N=2, seed=0, rewards=None):
@@ -35,9 +36,9 @@ def _batch(T=3, N=2, seed=0, rewards=None):
 
 
 def _steps(**overrides):
-    cfg = Config(
-        **{"num_processes": 2, **overrides}
-    )  # the made-up rollouts' 2 envs (return_std keeps a return per env)
+    # TAPD's agent (it has the forward model); the made-up rollouts' 2 envs (return_std keeps a
+    # return per env)
+    cfg = Config(**{"method": "tapd", "agnostic_phase": True, "num_processes": 2, **overrides})
     column, model = networks(hyperparams(cfg).network, ATARI_SPEC)
     a2c = make_a2c_steps(column, hyperparams(cfg))
     return (

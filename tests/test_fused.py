@@ -17,7 +17,7 @@ import pytest
 from flax import struct
 from helpers import CountingEnv
 
-from tapd_jax.core.state import RunPosition
+from tapd_jax.core.state import PARTS, RunPosition, new_agent
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment.config import load
 from tapd_jax.experiment.methods import Phase
@@ -29,7 +29,7 @@ from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_rollouts
 from tapd_jax.training.phases import PHASE_KINDS
 from tapd_jax.training.rollout import DeviceCollector, make_collector, snapshot_target
-from tapd_jax.training.settings import fresh_agent, make_jax_env
+from tapd_jax.training.settings import hyperparams, make_jax_env
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = str(ROOT / "tests" / "minatar_tiny.yaml")
@@ -76,7 +76,8 @@ def test_a_fused_chunk_does_what_the_loop_does(run_steps, name):
     same carry and env seed: the same metrics, carry, env state and episodes."""
     kind, agnostic, position = KINDS[name]
     learner = PHASE_KINDS[kind](run_steps)
-    agent = fresh_agent(CFG, run_steps.spec)
+    # every part, whichever method has this kind (the task-agnostic Fisher reads the forward model)
+    agent = new_agent(hyperparams(CFG), run_steps.spec, CFG.seed, CFG.num_processes, set(PARTS))
     agent = agent.replace(fisher=jax.tree.map(lambda x: jnp.full_like(x, 0.1), agent.fisher))
     phase = Phase(kind, TASK, 0, 3 * PER_UPDATE, agnostic=agnostic)
     agent, position = learner.begin(agent, position, phase)
@@ -301,9 +302,15 @@ def _finished(proc) -> str:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("source", ["auto", "host"])
-def test_a_run_killed_inside_a_phase_and_resumed_gives_the_uninterrupted_results(tmp_path, source):
-    args = [*ARGS, "--minatar-source", source, "--runs-dir", str(tmp_path)]
+@pytest.mark.parametrize(
+    "method, source",
+    [("progress-compress", "auto"), ("progress-compress", "host"), ("l2-init", "auto")],
+)
+def test_a_run_killed_inside_a_phase_and_resumed_gives_the_uninterrupted_results(
+    tmp_path, method, source
+):
+    """L2-init's theta_0 is no part of a checkpoint: the resumed phase draws it again."""
+    args = [*ARGS, "--method", method, "--minatar-source", source, "--runs-dir", str(tmp_path)]
     # one command at a time: the first compiles the programs, the later ones read them from the
     # compilation cache (two at once each compiled them, on the cores the other tests use)
     _finished(_train([*args, "--name", "whole"]))

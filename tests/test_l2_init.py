@@ -13,7 +13,7 @@ from tapd_jax.experiment.config import load
 from tapd_jax.experiment.methods import run_tasks, schedule
 from tapd_jax.training.learners import RunSteps
 from tapd_jax.training.learners.l2_init import L2InitLearner, l2_init_penalty
-from tapd_jax.training.settings import fresh_agent
+from tapd_jax.training.phases import fresh_agent
 
 TINY = Path(__file__).resolve().parent / "minatar_tiny.yaml"
 
@@ -46,5 +46,7 @@ def test_theta_0_is_what_the_first_phase_began_with_in_every_phase():
         initial = learner.initial_params(phase)
         assert all(
             np.array_equal(a, b)
-            for a, b in zip(jax.tree.leaves(initial), jax.tree.leaves(agent.kb.params), strict=True)
+            for a, b in zip(
+                jax.tree.leaves(initial), jax.tree.leaves(agent.network.params), strict=True
+            )
         ), phase

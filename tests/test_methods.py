@@ -12,9 +12,10 @@ from tapd_jax.training.phases import PHASE_KINDS
 
 PACKAGE = Path(__file__).resolve().parent.parent / "tapd_jax"
 TINY = Path(__file__).resolve().parent / "minatar_tiny.yaml"
-# where method names may stand as data: the config's vocabulary of them (METHOD_NAMES, its default
-# method) and the pre-registered questions, each naming the two methods it compares
-ALLOWED_NAMES = {"experiment/config.py", "analysis/questions.py"}
+# where method names may stand as data: the pre-registered questions, each naming the two methods
+# it compares (the whole file), and the config's vocabulary of them (only the assignments below)
+ALLOWED_NAMES = {"analysis/questions.py"}
+ALLOWED_ASSIGNMENTS = {"experiment/config.py": {"METHOD_NAMES", "AGNOSTIC_METHOD", "method"}}
 # where cfg.method may be read: the registry, the config's own checks, and the run's name
 ALLOWED_READS = {"experiment/methods.py", "experiment/config.py", "commands/train.py"}
 
@@ -66,11 +67,19 @@ def method_knowledge(root: Path = PACKAGE) -> list[str]:
             and isinstance(node.body[0], ast.Expr)
             and isinstance(node.body[0].value, ast.Constant)
         }
+        allowed = {
+            id(inner)
+            for node in ast.walk(tree)
+            if isinstance(node, (ast.Assign, ast.AnnAssign))
+            for target in (node.targets if isinstance(node, ast.Assign) else [node.target])
+            if isinstance(target, ast.Name) and target.id in ALLOWED_ASSIGNMENTS.get(rel, ())
+            for inner in ast.walk(node)
+        }
         for node in ast.walk(tree):
             if (
                 isinstance(node, ast.Constant)
                 and node.value in names
-                and id(node) not in docstrings
+                and id(node) not in docstrings | allowed
                 and rel not in ALLOWED_NAMES
             ):
                 found.append(f"{rel}:{node.lineno}: names method {node.value!r}")
@@ -92,10 +101,15 @@ def test_no_module_but_the_registry_branches_on_the_method():
 def test_the_method_check_finds_a_branch_on_a_method_name(tmp_path):
     root = tmp_path / "tapd_jax"
     (root / "training").mkdir(parents=True)
+    (root / "experiment").mkdir(parents=True)
+    (root / "experiment" / "config.py").write_text(
+        'METHOD_NAMES = ("tapd", "a2c")\nDEFAULT = "a2c"\n'
+    )
     (root / "training" / "learner.py").write_text(
         'def f(cfg):\n    """Not for tapd."""\n    return cfg.method == "tapd"\n'
     )
     assert sorted(method_knowledge(root)) == [
+        "experiment/config.py:2: names method 'a2c'",  # outside the vocabulary's assignments
         "training/learner.py:3: names method 'tapd'",
         "training/learner.py:3: reads cfg.method",
     ]

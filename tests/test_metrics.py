@@ -12,9 +12,10 @@ from helpers import FINETUNE, NORM, PC, RANDOM, REFERENCE, A, B, make_run
 
 from tapd_jax.analysis import comparison, metrics, questions
 from tapd_jax.analysis.comparison import Comparison
+from tapd_jax.analysis.design import LEGACY
 from tapd_jax.analysis.power import holm
-from tapd_jax.analysis.runs import config_mismatches, load_run, reference_scores
-from tapd_jax.experiment import config as config_lib
+from tapd_jax.analysis.runs import config_mismatches, load_run
+from tapd_jax.analysis.sweep_report import questions_table
 from tapd_jax.experiment import methods
 
 
@@ -297,14 +298,14 @@ def test_reference_scores_and_config_mismatches_are_reported(tmp_path):
         [],
     )
     problems = []
-    assert reference_scores([one, other], problems) == REFERENCE
+    assert LEGACY.references([one, other], problems) == REFERENCE
     assert len(problems) == 1 and "different reference scores for MinAtar/Breakout" in problems[0]
     lines = config_mismatches([one, other], {"seed", "method"})
-    assert [ln.split("`")[1] for ln in lines] == ["num_env_steps_progress", "reference_scores"]
-    assert config_mismatches([one, other], {"num_env_steps_progress", "reference_scores"}) == []
+    assert [ln.split("`")[1] for ln in lines] == ["num_env_steps_progress"]
+    assert config_mismatches([one, other], {"num_env_steps_progress"}) == []
     none = load_run(make_run(tmp_path, "c", "finetune", 2, FINETUNE, reference_scores={}), [])
     problems = []
-    assert reference_scores([none], problems) == {}
+    assert LEGACY.references([none], problems) == {}
     assert "no reference score for MinAtar/Breakout, MinAtar/SpaceInvaders" in problems[0]
 
 
@@ -414,6 +415,54 @@ def test_over_a_sequence_in_an_order_a_seed_the_report_plots_by_position(tmp_pat
     two_task, _ = _sweep(tmp_path / "two")
     two_md = build_sweep_report(two_task, None).read_text()
     assert "## Scores across the sequence" not in two_md and "## Checks of" not in two_md
+
+
+def test_a_revisits_sweep_gets_the_sequences_sections_by_cycle(tmp_path):
+    """Two seeds in two orders, three visits each, the revisits design in the sweep: the report
+    has the benchmark's checks (finetune's drop within the first cycle), the KB's absorption by
+    position, the continual plot over all six evaluations and the drops by cycle by game. By hand
+    (NORM): finetune's first task after its visit and at its cycle's end, seed 0 (A) 1.0 -> 0.0,
+    1.0 -> 0.5, 1.0 -> 0.0; seed 1 (B) 1.0 -> 0.5 in every cycle."""
+    from tapd_jax.analysis import comparison_figures as cf
+    from tapd_jax.analysis import sequence_checks as checks
+    from tapd_jax.analysis.design import FILE, load
+    from tapd_jax.analysis.sweep_report import build_sweep_report
+
+    sweep = tmp_path / "sweep"
+    cycle = {0: [{A: 5, B: 0}, {A: 1, B: 10}], 1: [{A: 1, B: 10}, {A: 5, B: 5}]}
+    middle = {0: [{A: 5, B: 0}, {A: 3, B: 10}], 1: cycle[1]}
+    points = []
+    for seed, tasks in ((0, [A, B]), (1, [B, A])):
+        keeper = cycle[seed] + middle[seed] + cycle[seed]
+        for name, method, scores in (
+            ("ft", "finetune", {"kb": keeper}),
+            ("pc", "progress-compress", {"kb": keeper, "active": [{A: 5, B: 10}] * 6}),
+        ):
+            make_run(
+                sweep / "runs", f"{name}_s{seed}", method, seed, scores, tasks=tasks, num_visits=3
+            )
+            overrides = {"method": method, "seed": seed, "tasks": tasks}
+            points.append({"name": f"{name}_s{seed}", "overrides": overrides})
+    (sweep / "sweep.json").write_text(json.dumps({"points": points}))
+    (sweep / FILE).write_text(f"questions: revisits\nreference_scores: {{{A}: 5, {B}: 10}}\n")
+    runs = [load_run(sweep / "runs" / p["name"], []) for p in points]
+    comp = Comparison(runs, NORM, load(sweep / FILE))
+    assert comp.question_set == "revisits" and checks.drop_metric(comp) == "cycle_drop_1"
+    drop = checks.baseline_drop(comp)
+    assert drop.n == 2 and drop.point == pytest.approx((1.0 + 0.5) / 2)
+    assert comp.per_seed("finetune", "cycle_drop_2") == {0: pytest.approx(0.5), 1: 0.5}
+    assert cf.positions(comp, "finetune").shape == (2, 2, 6)  # seeds, tasks, evaluations
+    md = build_sweep_report(sweep, None).read_text()
+    assert "| finetune forgets: its drop within the first cycle, mean over seeds" in md
+    assert "## The KB's absorption by position" in md and "**progress-compress**" in md
+    by_game = md.split("### Drop by cycle and final score by game")[1]
+    assert [ln for ln in by_game.splitlines() if ln.startswith("**")] == [
+        "**cycle_drop_1**",
+        "**cycle_drop_2**",
+        "**cycle_drop_3**",
+        "**final**",
+    ]
+    assert (sweep / "report" / "sequence.png").exists() and "after visit 6" in md
 
 
 def test_a_sweep_report_borrows_a_baseline_from_another_sweep(tmp_path):
@@ -600,6 +649,15 @@ def test_holm_goes_over_each_family_of_questions_apart(tmp_path):
     assert [a.asked for a in one] == [2, 2] and by_text["switch"].asked == 1
     assert [a.p_holm for a in one] == pytest.approx(holm([a.p for a in one]))
     assert by_text["switch"].p_holm == pytest.approx(by_text["switch"].p)
-    assert set(config_lib.CHOICES["questions"]) == set(questions.QUESTION_SETS)
     revisits = questions.REVISIT_QUESTIONS
     assert [sum(x.family == f for x in revisits) for f in ("paper", "cycles")] == [5, 3]
+
+
+def test_the_report_names_the_families_and_a_zero_question_reads_above_or_below_0():
+    own = questions.Question("own", "progress-compress", questions.ZERO, "final", 0.1, family="a")
+    lower = comparison.read(own, "progress-compress", questions.ZERO, [-0.5] * 6)
+    assert lower.registered == "no: progress-compress below 0 (p = 0.0312)"
+    other = questions.Question("other", "tapd-v1", "progress-compress", "final", 0.1, family="b")
+    md = "\n".join(questions_table([lower, (other, "no tapd-v1 runs")]))
+    assert "each family of questions apart: a (1 question), b (1 question)." in md
+    assert "family" not in "\n".join(questions_table([lower]))

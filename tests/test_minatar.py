@@ -10,8 +10,9 @@ from tapd_jax.core.state import networks
 from tapd_jax.envs.games import MINATAR, MINATAR_SPEC, derive_seed, games, run_spec
 from tapd_jax.envs.meta import MetaEnv
 from tapd_jax.experiment.config import Config, ConfigError, from_dict
+from tapd_jax.training.phases import fresh_agent
 from tapd_jax.training.rollout import HostCollector
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.settings import hyperparams
 
 CHANNELS = {
     "MinAtar/Breakout": 4,
@@ -93,7 +94,12 @@ def test_minatar_tasks_are_config_tasks_and_do_not_mix_with_atari():
 
 
 def test_minatar_networks_sizes_and_laterals():
-    cfg = Config(tasks=("MinAtar/Breakout",), agnostic_tasks=("MinAtar/Breakout",))
+    cfg = Config(
+        method="tapd",
+        agnostic_phase=True,
+        tasks=("MinAtar/Breakout",),
+        agnostic_tasks=("MinAtar/Breakout",),
+    )
     column, model = networks(hyperparams(cfg).network, MINATAR_SPEC)
     agent = fresh_agent(cfg, MINATAR_SPEC)
     p = agent.active.params["params"]

@@ -7,7 +7,8 @@ from tapd_jax.core.networks import FEATURES, Column, ForwardModel, column_forwar
 from tapd_jax.core.state import new_column_state
 from tapd_jax.envs.games import ATARI_SPEC, env_spec
 from tapd_jax.experiment.config import Config
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.phases import fresh_agent
+from tapd_jax.training.settings import hyperparams
 
 
 def _obs(n=3, seed=0):

@@ -19,7 +19,7 @@ from tapd_jax.commands import evaluate as evaluate_command
 from tapd_jax.commands import train as train_command
 from tapd_jax.experiment.config import Config, load
 from tapd_jax.experiment.methods import phase_env_steps, schedule
-from tapd_jax.training.settings import fresh_agent
+from tapd_jax.training.phases import fresh_agent
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
@@ -221,7 +221,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
     from tapd_jax.envs.games import env_spec
 
     restored = ckpt.restore(
-        good, fresh_agent(Config(tasks=("CartPole-v1",)), env_spec("CartPole-v1"))
+        good, fresh_agent(Config(method="a2c", tasks=("CartPole-v1",)), env_spec("CartPole-v1"))
     )
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(restored))
 

@@ -29,7 +29,8 @@ from tapd_jax.training.learners import (
     RunSteps,
 )
 from tapd_jax.training.learners.base import ewc_switch
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.phases import fresh_agent, restore_agent
+from tapd_jax.training.settings import hyperparams
 
 REWARDS = np.array([[-4.0, -6.0], [-5.0, -3.0], [-2.0, -8.0]], np.float32)  # [T=3, N=2]
 MORE = np.array([[-1.0, -9.0]], np.float32)
@@ -139,7 +140,7 @@ def test_none_leaves_rewards_and_statistics_alone():
 
 def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path):
     spec = EnvSpec((4,), np.dtype(np.float32), 2)
-    cfg = Config(num_processes=2, tasks=("CartPole-v1",))
+    cfg = Config(num_processes=2, tasks=("CartPole-v1",), method="tapd", agnostic_phase=True)
     stats = reward_norm.update(
         reward_norm.init_stats(2), REWARDS / 3.0, NO_CUTS, norm="return_std", gamma=0.99
     )
@@ -154,8 +155,8 @@ def test_statistics_restore_bit_exact_and_version_2_checkpoints_restore(tmp_path
     # restored with fresh ones
     old = Path(__file__).parent / "data" / "checkpoint_v2" / "checkpoints" / "7"
     assert ckpt.read_meta(old)["format_version"] == 2
-    old_cfg = Config(num_processes=2, tasks=("CartPole-v1",), mlp_hidden=(4,))
-    back = ckpt.restore(old, fresh_agent(old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)))
+    old_cfg = dataclasses.replace(cfg, mlp_hidden=(4,))
+    back = restore_agent(old, old_cfg, spec, ckpt.read_meta(old))
     assert float(back.intrinsic.count) == 0.0 and back.intrinsic.discounted.shape == (2,)
     made = fresh_agent(
         old_cfg, EnvSpec((4,), np.dtype(np.float32), 2)

@@ -7,7 +7,8 @@ from tapd_jax.core.state import networks
 from tapd_jax.core.steps import make_a2c_steps
 from tapd_jax.envs.games import ATARI_SPEC
 from tapd_jax.experiment.config import Config
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.phases import fresh_agent
+from tapd_jax.training.settings import hyperparams
 
 
 @pytest.fixture(scope="module")

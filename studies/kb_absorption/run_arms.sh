@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 41's held-out diagnosis (docs/results.md, "Pre-registration of the held-out diagnosis"):
+# Issue 41's held-out diagnosis (docs/notebook.md, "Pre-registration of the held-out diagnosis"):
 # P&C over the sequence at seeds 400-403, one sweep an arm, in the registered order. Run it from a
 # checkout of the pre-registration's commit, in the background; given again, each sweep skips its
 # finished runs and resumes the others from their checkpoints.

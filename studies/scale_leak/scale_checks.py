@@ -27,7 +27,8 @@ from tapd_jax.core.state import networks, new_column_state
 from tapd_jax.core.steps import make_a2c_steps
 from tapd_jax.envs.games import MINATAR_SPEC
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.phases import fresh_agent
+from tapd_jax.training.settings import hyperparams
 
 STEPS, ENVS = 5, 16  # a rollout of the experiments: 80 samples
 

@@ -47,7 +47,8 @@ from tapd_jax.experiment import config as config_lib
 from tapd_jax.experiment.methods import run_tasks
 from tapd_jax.training import checkpoint as ckpt
 from tapd_jax.training.evaluation import evaluate
-from tapd_jax.training.settings import fresh_agent, hyperparams
+from tapd_jax.training.phases import restore_agent
+from tapd_jax.training.settings import hyperparams
 
 PROBE_ENVS, PROBE_STEPS = 16, 200
 
@@ -111,7 +112,7 @@ def kb_value_at_agnostic_end(run: Run) -> dict[str, float]:
     meta = ckpt.read_meta(path)
     cfg = config_lib.from_saved(meta["config"])
     spec = run_spec(run_tasks(cfg))
-    agent = ckpt.restore(path, fresh_agent(cfg, spec, meta["progressive_columns"]))
+    agent = restore_agent(path, cfg, spec, meta)
     a2c = make_a2c_steps(networks(hyperparams(cfg).network, spec)[0], hyperparams(cfg))
     out = {}
     for task in cfg.tasks:

@@ -12,7 +12,7 @@ from tapd_jax.analysis.runs import load_run
 from tapd_jax.envs.games import MINATAR_SPEC
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 from tapd_jax.training import checkpoint as ckpt
-from tapd_jax.training.settings import fresh_agent
+from tapd_jax.training.phases import fresh_agent
 
 TASKS = ["MinAtar/Breakout", "MinAtar/SpaceInvaders"]
 CONFIG = dict(

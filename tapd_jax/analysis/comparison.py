@@ -13,6 +13,7 @@ from collections import defaultdict
 import numpy as np
 
 from tapd_jax.analysis import metrics, sign_flip, stats
+from tapd_jax.analysis.design import LEGACY, AnyDesign
 from tapd_jax.analysis.power import holm
 from tapd_jax.analysis.questions import QUESTION_SETS, ZERO, Question
 from tapd_jax.analysis.runs import Run, is_finished, one_order
@@ -100,6 +101,10 @@ class Answer:
         p, shown = self._adjusted(self.p, self.p_holm)
         if math.isnan(p) or p >= ALPHA:
             return f"not resolved ({shown}{self._too_few()})"
+        if self.baseline == ZERO:  # one method's own metric against 0
+            yes = d.point < 0 if self.question.lower_is_better else d.point > 0
+            side = "above" if d.point > 0 else "below"
+            return f"{'yes' if yes else 'no'}: {self.method} {side} 0 ({shown})"
         if self.question.lower_is_better:  # the drop: yes is the method lower
             lower = self.method if d.point < 0 else self.baseline
             return f"{'yes' if d.point < 0 else 'no'}: {lower} lower ({shown})"
@@ -153,7 +158,7 @@ PER_RUN = {
 class Comparison:
     """The runs grouped by method label; per-seed values of each metric on finished runs."""
 
-    def __init__(self, runs: list[Run], norm: metrics.Normaliser):
+    def __init__(self, runs: list[Run], norm: metrics.Normaliser, design: AnyDesign = LEGACY):
         self.norm = norm
         self.runs = runs
         self._cache: dict[tuple[str, str], dict[int, dict[str, float]]] = {}
@@ -162,10 +167,9 @@ class Comparison:
         for run in runs:
             self.by_method[run.method].append(run)
         self.methods = sorted(self.by_method)
-        kinds = sorted({r.cfg.questions for r in runs})
-        if len(kinds) > 1:
-            raise ValueError(f"runs of different question sets ({', '.join(kinds)}): compare apart")
-        self.questions = QUESTION_SETS[kinds[0] if kinds else "two-task"]
+        self.design = design
+        self.question_set = design.question_set(runs)  # its name (QUESTION_SETS)
+        self.questions = QUESTION_SETS[self.question_set]
         self.finished = {r.path for r in runs if is_finished(r)}
         self.one_order = one_order(runs)
         # from-scratch A2C by seed: forward transfer's reference at the same seed

@@ -113,6 +113,12 @@ def positions(comp: Comparison, method: str) -> np.ndarray | None:
     return np.stack([m[:tasks, :width] for m in mats])
 
 
+def _widening(panels: list[tuple[str, np.ndarray]]) -> float:
+    """How much wider than a one-pass sequence's a panel is drawn: its evaluations past 6 (the
+    sequence visited three times has 12)."""
+    return max(1.0, max(p.shape[2] for _, p in panels) / 6)
+
+
 def _ordinal(k: int) -> str:
     suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
     return f"{k}{suffix}"
@@ -127,8 +133,9 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
     if not panels:
         return None
     plt = pyplot()
+    wide = _widening(panels)
     fig, axes = plt.subplots(
-        1, len(panels), figsize=(3.4 * len(panels), 3.3), squeeze=False, sharey=True
+        1, len(panels), figsize=(3.4 * wide * len(panels), 3.3), squeeze=False, sharey=True
     )
     for ax, (m, pos) in zip(axes[0], panels, strict=True):
         seeds, tasks, evals = pos.shape
@@ -148,8 +155,8 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
             ax.fill_between(
                 x, [iv.low for iv in ivs], [iv.high for iv in ivs], color=c, alpha=0.15, lw=0
             )
-            if k < evals:
-                ax.plot(k + 1, ivs[k].point, marker="*", ms=10, color=c)
+            for j in range(k, evals, tasks):  # the end of each of its visits
+                ax.plot(j + 1, ivs[j].point, marker="*", ms=10, color=c)
         for b in x[:-1]:
             ax.axvline(b + 0.5, color="grey", ls="--", lw=0.7)
         ax.axhline(0, color="grey", lw=0.5)
@@ -168,7 +175,8 @@ def position_heatmap(comp: Comparison, out: Path) -> Path | None:
     if not panels:
         return None
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8), squeeze=False)
+    wide = _widening(panels)
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * wide * len(panels), 2.8), squeeze=False)
     for ax, (m, pos) in zip(axes[0], panels, strict=True):
         with warnings.catch_warnings(action="ignore", category=RuntimeWarning):
             mean = np.nanmean(pos, axis=0)  # a cell nan at every seed: blank, not a warning

@@ -11,7 +11,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from tapd_jax.analysis.runs import Run, phase_starts, random_scores, reference_scores, to_float
+from tapd_jax.analysis.design import LEGACY, AnyDesign
+from tapd_jax.analysis.runs import Run, phase_starts, random_scores, to_float
 from tapd_jax.experiment.methods import method_of, phase_env_steps
 
 CURVE_BINS = 20
@@ -33,10 +34,13 @@ class Normaliser:
         return (score - low) / (high - low)
 
 
-def normaliser(runs: list[Run], random_json, problems: list[str]) -> Normaliser:
-    """The runs' Normaliser (random: `runs.random_scores`; references: their configs), with one
+def normaliser(
+    runs: list[Run], random_json, problems: list[str], design: AnyDesign = LEGACY
+) -> Normaliser:
+    """The runs' Normaliser (random: `runs.random_scores`; references: the design's), with one
     line in `problems` per game of theirs that cannot be normalised, and why."""
-    norm = Normaliser(random_scores(runs, random_json, problems), reference_scores(runs, problems))
+    random = random_scores(runs, random_json, problems)
+    norm = Normaliser(random, design.references(runs, problems))
     tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
     missing = [t for t in tasks if t not in norm.random]
     if missing:

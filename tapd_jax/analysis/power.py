@@ -10,6 +10,7 @@ in units of that SD (d = difference / SD). A Student-t approximation sits beside
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Callable
 
 import numpy as np
@@ -96,14 +97,15 @@ def paired_sd(x, y) -> stats.Interval:
 def design(comp, pairs: int, alpha: float = 0.05, power: float = 0.8) -> list[dict]:
     """Per asked question of a pilot's Comparison: the pilot's paired differences (n, mean, SD_d
     with its interval) and what `pairs` seeds per arm detect at 80% power under Holm's correction
-    over the m asked questions (level alpha / m): the difference in SD_d units and in the metric's
-    units, and the seeds the pilot's own mean difference would need."""
+    over the m asked questions of its family (level alpha / m): the difference in SD_d units and in
+    the metric's units, and the seeds the pilot's own mean difference would need."""
     # comp.answers(): an Answer, or (question, why not asked)
     asked = [a for a in comp.answers() if not isinstance(a, tuple) and a.difference.n > 0]
-    level = alpha / max(len(asked), 1)
-    d_min = detectable(pairs, level, power)
+    family = Counter(a.question.family for a in asked)
     rows = []
     for a in asked:
+        level = alpha / family[a.question.family]
+        d_min = detectable(pairs, level, power)
         diffs = np.array(list(comp.differences(a.question, a.method, a.baseline).values()))
         sd = paired_sd(diffs, np.zeros(diffs.size))
         effect = abs(diffs.mean()) / sd.point if sd.point > 0 else math.nan

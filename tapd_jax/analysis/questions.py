@@ -162,9 +162,12 @@ REVISIT_QUESTIONS = (
         for c in (1, 2, 3)
     ),
 )
-# the config's `questions` -> the questions its reports answer first
+# a design's `questions` -> the questions its reports answer first
 QUESTION_SETS = {
     "two-task": QUESTIONS,
     "sequence": SEQUENCE_QUESTIONS,
     "revisits": REVISIT_QUESTIONS,
 }
+# the sets over a sequence of tasks in a seed's order: their reports add the benchmark's checks,
+# the KB's absorption by position, the continual plot and the questions' metrics by game
+OVER_A_SEQUENCE = ("sequence", "revisits")

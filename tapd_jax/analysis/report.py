@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tapd_jax.analysis.design import LEGACY, AnyDesign
 from tapd_jax.analysis.figures import agnostic_figure, learning_curves, transfer_figure
 from tapd_jax.analysis.metrics import active_scores, normalised_means, normaliser
 from tapd_jax.analysis.runs import config_mismatches, load_runs, machine_mismatches, one_order
@@ -22,15 +23,20 @@ from tapd_jax.analysis.tables import cell, compute_table, kb_table, transfer_tab
 
 
 def build_report(
-    run_dirs: list[Path], out: Path, random_json: Path | None = None, axes: set[str] = frozenset()
+    run_dirs: list[Path],
+    out: Path,
+    random_json: Path | None = None,
+    axes: set[str] = frozenset(),
+    design: AnyDesign = LEGACY,
 ) -> Path:
     """Writes <out>/report.md and its figures over the runs -> the report's path. `axes`: the
-    config keys the runs may differ in besides the method and the seed (a sweep's axes)."""
+    config keys the runs may differ in besides the method and the seed (a sweep's axes);
+    `design`: where the reference scores come from (analysis.design)."""
     problems: list[str] = []
     runs = load_runs(run_dirs, problems)
     out.mkdir(parents=True, exist_ok=True)
     problems += config_mismatches(runs, set(axes)) + machine_mismatches(runs)
-    norm = normaliser(runs, random_json, problems)
+    norm = normaliser(runs, random_json, problems, design)
     tasks = list(dict.fromkeys(t for r in runs for t in r.cfg.tasks))
     visits = max((r.cfg.num_visits for r in runs), default=1)
     scores = active_scores(runs)
@@ -50,7 +56,7 @@ def build_report(
     for name, path in figures:
         if path is not None:
             md += [f"## {name}", "", f"![{name}]({path.name})", ""]
-    md += _normalised_section(norm_means, tasks)
+    md += _normalised_section(norm_means, tasks, design.whose)
     for run in runs:
         table = kb_table(run, tasks)
         if table:
@@ -92,13 +98,13 @@ def _transfer_section(scores, tasks: list[str], visits: int, numbered: bool) -> 
     ]
 
 
-def _normalised_section(norm: dict[str, np.ndarray], tasks: list[str]) -> list[str]:
+def _normalised_section(norm: dict[str, np.ndarray], tasks: list[str], whose: str) -> list[str]:
     if not norm:
         return []
     md = [
         "## Normalised scores",
         "",
-        "(score - random) / (reference - random), the config's reference_scores (from-scratch "
+        f"(score - random) / (reference - random), {whose} reference_scores (from-scratch "
         "A2C at the task's budget), mean over visits:",
         "",
         "| method | " + " | ".join(tasks) + " | mean |",

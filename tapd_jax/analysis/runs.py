@@ -188,32 +188,6 @@ def random_scores(runs: list[Run], path: Path | None, problems: list[str]) -> di
     return {**own, **fixed}
 
 
-def reference_scores(runs: list[Run], problems: list[str]) -> dict[str, float]:
-    """game -> the from-scratch reference score the runs' configs record (`reference_scores`);
-    where runs disagree, the first run's, and a line in `problems`."""
-    seen: dict[str, dict[float, list[str]]] = {}
-    for run in runs:
-        for task, ref in run.cfg.reference_scores:
-            seen.setdefault(task, {}).setdefault(ref, []).append(run.path.name)
-    out = {}
-    for task, values in seen.items():
-        out[task] = next(iter(values))
-        if len(values) > 1:
-            which = "; ".join(f"{v:g} ({', '.join(names)})" for v, names in values.items())
-            problems.append(
-                f"the runs record different reference scores for {task}: {which}; "
-                f"normalised with {out[task]:g}"
-            )
-    tasks = dict.fromkeys(t for r in runs for t in r.cfg.tasks)
-    missing = [t for t in tasks if t not in out]
-    if missing and runs:
-        problems.append(
-            f"no reference score for {', '.join(missing)} in the runs' configs (config key "
-            "reference_scores): no normalised metric there, raw scores only"
-        )
-    return out
-
-
 # the config keys that say which run of a comparison a run is (its method and its seed)
 NAMING_KEYS = {"seed", "method", "variation", "agnostic_phase"}
 

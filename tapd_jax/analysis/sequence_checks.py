@@ -15,9 +15,15 @@ from tapd_jax.analysis.tables import interval_cell
 FIDELITY_BAR = 0.9  # the KB's share of the active column's normalised score at the first compress
 
 
+def drop_metric(comp: Comparison) -> str:
+    """The drop the benchmark's check reads: the sequence's, or (three cycles) the first cycle's,
+    which is the one-pass sequence's drop."""
+    return "cycle_drop_1" if comp.question_set == "revisits" else "drop"
+
+
 def drop_baseline(comp: Comparison) -> str | None:
     """The label of the drop questions' baseline (finetune: the method that forgets), if it ran."""
-    baselines = {q.baseline for q in comp.questions if q.metric == "drop"}
+    baselines = {q.baseline for q in comp.questions if q.metric == drop_metric(comp)}
     return next((m for m in comp.methods if base_name(m) in baselines), None)
 
 
@@ -27,7 +33,7 @@ def baseline_drop(comp: Comparison) -> stats.Interval:
     label = drop_baseline(comp)
     if label is None:
         return sign_flip.interval([])
-    per_seed = comp.per_seed(label, "drop")
+    per_seed = comp.per_seed(label, drop_metric(comp))
     return sign_flip.interval([v for s, v in sorted(per_seed.items()) if s in comp.question_seeds])
 
 
@@ -72,6 +78,7 @@ def section(comp: Comparison) -> list[str]:
     drop, baseline = baseline_drop(comp), drop_baseline(comp) or "the drop questions' baseline"
     excludes = drop.n > 0 and (drop.low > 0 or drop.high < 0)
     met = "yes" if excludes else "no"
+    which = "drop" if drop_metric(comp) == "drop" else "drop within the first cycle"
     md = [
         "## Checks of the benchmark",
         "",
@@ -80,7 +87,7 @@ def section(comp: Comparison) -> list[str]:
         "",
         "| check | value | bar | met |",
         "|---|---|---|---|",
-        f"| {baseline} forgets: its drop, mean over seeds [sign-flip 95%] | "
+        f"| {baseline} forgets: its {which}, mean over seeds [sign-flip 95%] | "
         f"{interval_cell(drop)} | the interval excludes 0 | {met} |",
     ]
     for m in comp.methods:

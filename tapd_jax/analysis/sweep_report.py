@@ -17,15 +17,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
 from tapd_jax.analysis import absorption, metrics, sequence_checks, stats
 from tapd_jax.analysis import comparison_figures as cf
+from tapd_jax.analysis import design as design_lib
 from tapd_jax.analysis.comparison import Answer, Comparison
+from tapd_jax.analysis.design import LEGACY, AnyDesign
 from tapd_jax.analysis.figures import first_visit_figure
-from tapd_jax.analysis.questions import SEQUENCE_QUESTIONS
+from tapd_jax.analysis.questions import OVER_A_SEQUENCE
 from tapd_jax.analysis.report import build_report, problems_section
 from tapd_jax.analysis.runs import (
     NAMING_KEYS,
@@ -49,20 +52,23 @@ def build_sweep_report(
     random_json: Path | None = None,
     out: Path | None = None,
     borrowed: list[tuple[Path, str]] = (),
+    design_file: Path | None = None,
 ) -> Path:
     """Writes <out>/sweep.md (and bin/report's report.md over the same runs) -> its path.
-    borrowed: (another sweep, a method of it) whose runs join the comparison."""
+    borrowed: (another sweep, a method of it) whose runs join the comparison; design_file: the
+    report's design (default: the sweep's design.yaml, else its runs' configs)."""
     sweep_dir = Path(sweep_dir)
     out = sweep_dir / "report" if out is None else Path(out)
+    design = design_lib.find(design_file, sweep_dir)
     problems: list[str] = []
     run_dirs, axes, lent = sweep_runs(sweep_dir, borrowed, problems)
-    build_report(run_dirs, out, random_json, axes)
-    comp = comparison_of(run_dirs, axes, random_json, problems)
+    build_report(run_dirs, out, random_json, axes, design)
+    comp = comparison_of(run_dirs, axes, random_json, problems, design)
     report = _Report(comp, out, problems)
     md = [f"# Sweep `{sweep_dir.name}`", ""]
     md += [f"Borrowed from other sweeps: {'; '.join(lent)}.", ""] if lent else []
     md += [*report.summary(), *report.questions()]
-    if comp.questions is SEQUENCE_QUESTIONS:
+    if comp.question_set in OVER_A_SEQUENCE:
         md += sequence_checks.section(comp) + absorption.section(comp)
     md += report.figures() + report.tables()
     md += problems_section(problems)
@@ -91,14 +97,18 @@ def sweep_runs(
 
 
 def comparison_of(
-    run_dirs: list[Path], axes: set[str], random_json: Path | None, problems: list[str]
+    run_dirs: list[Path],
+    axes: set[str],
+    random_json: Path | None,
+    problems: list[str],
+    design: AnyDesign = LEGACY,
 ) -> Comparison:
     """The runs loaded, labelled by the grid's axes, normalised and grouped; what does not fit
     (configs or machines that differ where they should not) goes to `problems`."""
     runs = labelled_by_axes(load_runs(run_dirs, problems), axes, problems)
-    norm = metrics.normaliser(runs, random_json, problems)
+    norm = metrics.normaliser(runs, random_json, problems, design)
     problems += config_mismatches(runs, axes) + machine_mismatches(runs)
-    return Comparison(runs, norm)
+    return Comparison(runs, norm, design)
 
 
 def questions_table(answers: list) -> list[str]:
@@ -137,6 +147,14 @@ def questions_table(answers: list) -> list[str]:
             f"{interval_cell(a.difference)} | {boot_cell} | "
             f"{interval_cell(a.improvement)} | {a.registered} | {a.verdict} |"
         )
+    families = Counter(
+        q.family for q in (a.question if isinstance(a, Answer) else a[0] for a in answers)
+    )
+    if len(families) > 1:  # a set of several families: Holm within each (analysis/questions.py)
+        listed = ", ".join(
+            f"{name} ({n} question{'s' if n > 1 else ''})" for name, n in families.items()
+        )
+        md += ["", f"Holm's correction goes over each family of questions apart: {listed}."]
     return md + [""]
 
 
@@ -246,7 +264,7 @@ class _Report:
             f"{len(comp.runs)} runs ({len(comp.finished)} finished): {counts}.",
             "",
             "Scores are normalised per game, n = (score - random) / (reference - random): 0 is "
-            "the random policy, 1 from-scratch A2C at the task's budget (the config's "
+            f"the random policy, 1 from-scratch A2C at the task's budget ({comp.design.whose} "
             f"reference_scores). Random / reference: {ends}. Formulas: docs/metrics.md. "
             f"Every number: {STATS}; n = finished runs (seeds), or pairs of runs at one seed. "
             "Only finished runs count. Per-run tables and figures: [report.md](report.md).",
@@ -260,7 +278,7 @@ class _Report:
         comp, out = self.comp, self.out
         # over a sequence the tasks come in an order a seed: the continual plot and the matrix
         # by position (the k-th task), not by game
-        sequence = comp.questions is SEQUENCE_QUESTIONS
+        sequence = comp.question_set in OVER_A_SEQUENCE
         figures = (
             (
                 "Scores across the sequence",
@@ -320,7 +338,7 @@ class _Report:
             + self.switch_table()
             + self.acc_table()
             + self.forgetting_table()
-            + (self.sequence_tables() if self.comp.questions is SEQUENCE_QUESTIONS else [])
+            + (self.sequence_tables() if self.comp.question_set in OVER_A_SEQUENCE else [])
             + self.fidelity_table()
             + self.transfer_table()
             + wall_time_table(self.comp)
@@ -432,23 +450,25 @@ class _Report:
         ]
 
     def sequence_tables(self) -> list[str]:
-        return [
-            "### Drop and final score by game",
-            "",
-            "The questions' metrics by game: the keeper's drop (n after the task's visit minus "
-            "n at the sequence's end; every task but the seed's last) and its final n.",
-            "",
-            "**drop**",
-            "",
-            *self.header(),
-            *self.task_rows("drop"),
-            "",
-            "**final**",
-            "",
-            *self.header(),
-            *self.task_rows("final"),
-            "",
-        ]
+        if self.comp.question_set == "revisits":
+            title = "### Drop by cycle and final score by game"
+            intro = (
+                "The questions' metrics by game: the keeper's drop within cycle c (n after the "
+                "task's visit in cycle c minus n at that cycle's last evaluation; every task but "
+                "the cycle's last) and its final n after the three cycles."
+            )
+            metrics_ = [f"cycle_drop_{c}" for c in (1, 2, 3)] + ["final"]
+        else:
+            title = "### Drop and final score by game"
+            intro = (
+                "The questions' metrics by game: the keeper's drop (n after the task's visit minus "
+                "n at the sequence's end; every task but the seed's last) and its final n."
+            )
+            metrics_ = ["drop", "final"]
+        md = [title, "", intro, ""]
+        for metric in metrics_:
+            md += [f"**{metric}**", "", *self.header(), *self.task_rows(metric), ""]
+        return md
 
     def fidelity_table(self) -> list[str]:
         md = ["### KB fidelity", ""]

@@ -27,9 +27,9 @@ from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase, fisher_samples, run_tasks
 from tapd_jax.experiment.runfiles import PHASES
 from tapd_jax.training.learners import RunSteps
+from tapd_jax.training.phases import fresh_agent
 from tapd_jax.training.rollout import DeviceCollector, make_collector
 from tapd_jax.training.runner import Runner
-from tapd_jax.training.settings import fresh_agent
 
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 

@@ -19,7 +19,7 @@ from tapd_jax.experiment.methods import evaluated_networks, run_tasks
 from tapd_jax.training import checkpoint as ckpt
 from tapd_jax.training.evaluation import evaluate
 from tapd_jax.training.learners import Evaluator, RunSteps
-from tapd_jax.training.settings import fresh_agent
+from tapd_jax.training.phases import restore_agent
 
 
 def _evaluate_parser() -> argparse.ArgumentParser:
@@ -194,7 +194,7 @@ def _evaluation_target(args):
         raise UsageError(str(e)) from None
     if path is None or args.random:
         return cfg, games, path, meta, lambda game, net: None
-    agent = ckpt.restore(path, fresh_agent(cfg, spec, meta["progressive_columns"]))
+    agent = restore_agent(path, cfg, spec, meta)
     evaluator = Evaluator(RunSteps.build(cfg, spec))
     laterals = meta["position"]["laterals"]
 

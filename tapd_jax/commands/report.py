@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from tapd_jax.analysis import design as design_lib
 from tapd_jax.analysis.report import build_report
 from tapd_jax.analysis.runs import NoUsableRuns
 from tapd_jax.analysis.sweep_report import build_sweep_report
@@ -30,6 +31,11 @@ def _parser() -> Parser:
         "--random", help="JSON of `bin/evaluate --random` (random-policy scores for normalisation)"
     )
     p.add_argument(
+        "--design",
+        help="the report's design (questions, reference_scores: configs/designs/*.yaml); default: "
+        "a sweep's design.yaml, else the keys the runs' configs record",
+    )
+    p.add_argument(
         "--with",
         dest="borrowed",
         action="append",
@@ -49,6 +55,7 @@ def _report(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     random = Path(args.random) if args.random else None
     try:
+        design = design_lib.load(args.design) if args.design else design_lib.LEGACY
         borrowed = [tuple(b.rsplit(":", 1)) for b in args.borrowed]
         if any(len(b) != 2 or not b[0] or not b[1] for b in borrowed):
             print("bin/report: error: --with: expected SWEEP:METHOD", file=sys.stderr)
@@ -56,7 +63,8 @@ def _report(argv: list[str] | None) -> int:
         if len(args.runs) == 1 and (Path(args.runs[0]) / "sweep.json").is_file():
             out = Path(args.out) if args.out else None
             lent = [(Path(d), m) for d, m in borrowed]
-            print(f"wrote {build_sweep_report(Path(args.runs[0]), random, out, lent)}")
+            given = Path(args.design) if args.design else None
+            print(f"wrote {build_sweep_report(Path(args.runs[0]), random, out, lent, given)}")
             return 0
         if borrowed:
             print("bin/report: error: --with needs one sweep directory", file=sys.stderr)
@@ -68,8 +76,9 @@ def _report(argv: list[str] | None) -> int:
                 f"bin/report: error: {what} run directory: {', '.join(args.runs)}", file=sys.stderr
             )
             return EXIT_USAGE
-        path = build_report([Path(r) for r in args.runs], Path(args.out or "report"), random)
-    except NoUsableRuns as e:
+        runs = [Path(r) for r in args.runs]
+        path = build_report(runs, Path(args.out or "report"), random, design=design)
+    except (NoUsableRuns, design_lib.DesignError) as e:
         print(f"bin/report: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {path}")

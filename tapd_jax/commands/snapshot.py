@@ -35,7 +35,7 @@ RUN_KEEPS = (
     train_file("*"),
     "evaluations/random-*.json",
 )
-SWEEP_KEEPS = ("sweep.json", "config.yaml", "attempts/*.csv")
+SWEEP_KEEPS = ("sweep.json", "config.yaml", "design.yaml", "attempts/*.csv")
 # CSVs larger than this are written gzipped. A TAPD run at configs/minatar.yaml writes
 # results.csv, phases.csv and most train_*.csv at 0.5-25 KB, which stay plain text (read and diffed
 # as they are); its episodes.csv (1.8 MB, 19x smaller gzipped) and train_progress.csv (90 KB) are

@@ -5,6 +5,7 @@ A sweep directory holds
   sweep.json       the grid (the config file's text, every point's overrides and full config):
                    what a rerun must match
   config.yaml      the config every run starts from
+  design.yaml      the report's design (--design: its questions and reference scores), if given
   runs/<name>/     one run directory per point (a `bin/train` run directory)
   attempts/<name>.csv  one row per attempt at the run: pid, start, what it started from
   report/          `bin/report` over the sweep (analysis.sweep_report), written at the end
@@ -29,6 +30,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from tapd_jax.analysis import design as design_lib
 from tapd_jax.analysis.runs import NoUsableRuns
 from tapd_jax.analysis.sweep_report import build_sweep_report
 from tapd_jax.commands.common import EXIT_USAGE, Parser, run_command
@@ -82,6 +84,12 @@ def _parser() -> Parser:
         "seed's runs (every method's) take them in row i mod n of a balanced Latin square",
     )
     p.add_argument("--sweep-dir", help="the sweep directory (default: sweeps/<config file name>)")
+    p.add_argument(
+        "--design",
+        help="the report's design (questions, reference_scores: configs/designs/*.yaml), copied "
+        "into the sweep as design.yaml (default: the config's namesake in designs/ beside it, "
+        "if there is one)",
+    )
     p.add_argument(
         "--cpus-per-run",
         type=float,
@@ -155,6 +163,8 @@ def _sweep(argv: list[str] | None) -> int:
             )
         )  # as stored
         check_sweep_dir(sweep_dir, grid)
+        design = args.design or _namesake(args.config)
+        design_text = _design_text(design, sweep_dir)
     except GridError as e:
         print(f"bin/sweep: error: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -164,6 +174,9 @@ def _sweep(argv: list[str] | None) -> int:
         (sweep_dir / "sweep.json").write_text(
             json.dumps({**grid, "created": time.strftime("%Y-%m-%d %H:%M:%S")}, indent=1)
         )
+    if design_text is not None:
+        (sweep_dir / design_lib.FILE).write_text(design_text)
+        print(f"bin/sweep: the report's design: {design} (its copy: {sweep_dir / design_lib.FILE})")
     failed = Driver(sweep_dir, points, args).run()
     if not args.no_report:
         try:
@@ -171,6 +184,30 @@ def _sweep(argv: list[str] | None) -> int:
         except NoUsableRuns as e:
             print(f"bin/sweep: no report: {e}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _namesake(config: str | None) -> str | None:
+    """configs/designs/NAME.yaml for configs/NAME.yaml, where there is one."""
+    if config is None:
+        return None
+    path = Path(config).parent / "designs" / Path(config).name
+    return str(path) if path.is_file() else None
+
+
+def _design_text(path: str | None, sweep_dir: Path) -> str | None:
+    """The text of the design file given (checked), None for none; GridError where the sweep
+    already holds another."""
+    if path is None:
+        return None
+    try:
+        design_lib.load(path)
+    except design_lib.DesignError as e:
+        raise GridError(str(e)) from None
+    text = Path(path).read_text()
+    held = sweep_dir / design_lib.FILE
+    if held.is_file() and held.read_text() != text:
+        raise GridError(f"{sweep_dir} holds another design ({held}); give a new --sweep-dir")
+    return text
 
 
 class Driver:

@@ -3,8 +3,8 @@ core/ reads no run configuration. `training/settings.py` builds them from a run'
 
 Each record is hashable, so a jitted step may close over one, and holds only what its consumer
 reads: the optimiser, the column's architecture, the A2C loss, the task-agnostic phase's reward.
-The choices a field takes are named where they are implemented (see each field's comment), and
-checked there.
+The choices a field takes are named where they are implemented (see each field's comment); a run's
+config is checked against them when it loads.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
-"""What a run holds: the train states of the active column, the KB and the forward model
-(parameters plus optimiser state), and the run's position in its schedule.
+"""What a run holds: the train states (parameters plus optimiser state) of the networks its method
+has, under one name each (`PARTS`: the active column, the KB, the one network of the
+single-network baselines, Progressive Nets' columns, TAPD's forward model), and the run's position
+in its schedule.
 
 `AgentState` is a pytree of arrays only (networks and optimisers live in the jitted steps that
 close over them), so it goes through jit without retracing and through Orbax as one tree.
@@ -57,24 +59,84 @@ class TrainState:
         )
 
 
+# the parts an AgentState may hold, each with one meaning (a method holds those its phases use)
+PARTS = (
+    "active",  # the active column with its lateral adaptors (a2c, P&C, TAPD)
+    "kb",  # the knowledge base: a column without adaptors (P&C, TAPD)
+    "lateral_kb",  # the KB parameters the active column reads through its laterals
+    "network",  # the one network of finetune, Online EWC and L2-init, never re-initialised
+    "fisher",  # the running diagonal Fisher of the network that keeps tasks (KB or network)
+    "anchor",  # theta*: that network's parameters at its last Fisher phase
+    "columns",  # Progressive Nets: one train state per task column
+    "forward",  # TAPD's forward model
+    "intrinsic",  # TAPD: the running statistics of the intrinsic reward
+)
+
+
 @struct.dataclass
 class AgentState:
-    """Everything that learns: active column (with its adaptors), KB, forward model, RNG key."""
+    """Everything that learns, as far as the run's method has it (`PARTS`; None, or () for the
+    columns, where it has none), and the RNG key."""
 
-    active: TrainState  # the active column with its lateral adaptors
-    # a column without adaptors: the KB (Online EWC: its one network, trained by A2C)
+    key: jax.Array
+    active: TrainState | None = None
+    kb: TrainState | None = None
+    lateral_kb: Any = None
+    network: TrainState | None = None
+    fisher: Any = None  # zeros until the first Fisher phase
+    anchor: Any = None
+    columns: tuple = ()  # column k reads columns 0..k-1
+    forward: TrainState | None = None
+    intrinsic: RewardStats | None = None
+
+    @property
+    def parts(self) -> tuple[str, ...]:
+        """The parts this state holds, in PARTS' order."""
+        return tuple(
+            p for p in PARTS if getattr(self, p) is not None and (p != "columns" or self.columns)
+        )
+
+    @property
+    def keeper(self) -> TrainState:
+        """The network that keeps the tasks under EWC: the KB, or the one network."""
+        return self.kb if self.kb is not None else self.network
+
+
+@struct.dataclass
+class AgentStateV5:
+    """AgentState as checkpoint formats 3-5 hold it (every method with every part; Online EWC's
+    and finetune's one network held as the KB): a restore target."""
+
+    active: TrainState
     kb: TrainState
     forward: TrainState
-    # the KB parameters the active column reads through its laterals (as in its progress phase)
     lateral_kb: Any
-    fisher: Any  # running diagonal Fisher of the KB (zeros until the first Fisher phase)
-    # theta*: the KB's parameters at the last Fisher phase (after its compress, or its task)
+    fisher: Any
     anchor: Any
     key: jax.Array
-    # Progressive Nets: one train state per task column, column k reading columns 0..k-1
     columns: tuple = ()
-    # running statistics of the intrinsic reward (task-agnostic phase)
     intrinsic: RewardStats | None = None
+
+    @classmethod
+    def full(
+        cls,
+        hp: Hyperparams,
+        spec: EnvSpec,
+        seed: int,
+        num_envs: int,
+        progressive_columns: int = 0,
+    ) -> AgentStateV5:
+        """The restore target of such a checkpoint: every part, built as those formats built it."""
+        agent = new_agent(hp, spec, seed, num_envs, set(PARTS) - {"network"}, progressive_columns)
+        return cls(**{f.name: getattr(agent, f.name) for f in dataclasses.fields(cls)})
+
+    def parts_of(self, parts: set[str]) -> AgentState:
+        """The state with `parts` only; the one network (`network` among them) is the old KB."""
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if "network" in parts:
+            values["network"] = values.pop("kb")
+        kept = {p: v for p, v in values.items() if p in parts}
+        return AgentState(key=self.key, **kept)
 
 
 @struct.dataclass
@@ -92,11 +154,11 @@ class AgentStateV2:
     columns: tuple = ()
 
     @classmethod
-    def of(cls, agent: AgentState) -> AgentStateV2:
-        return cls(**{f.name: getattr(agent, f.name) for f in dataclasses.fields(cls)})
+    def of(cls, full: AgentStateV5) -> AgentStateV2:
+        return cls(**{f.name: getattr(full, f.name) for f in dataclasses.fields(cls)})
 
-    def upgraded(self, intrinsic: RewardStats | None) -> AgentState:
-        return AgentState(
+    def upgraded(self, intrinsic: RewardStats | None) -> AgentStateV5:
+        return AgentStateV5(
             **{f.name: getattr(self, f.name) for f in dataclasses.fields(self)}, intrinsic=intrinsic
         )
 
@@ -189,26 +251,38 @@ def param_count(tree: Any) -> int:
 
 
 def new_agent(
-    hp: Hyperparams, spec: EnvSpec, seed: int, num_envs: int, progressive_columns: int = 0
+    hp: Hyperparams,
+    spec: EnvSpec,
+    seed: int,
+    num_envs: int,
+    parts: set[str] | frozenset[str],
+    progressive_columns: int = 0,
 ) -> AgentState:
-    """A fresh agent from `seed`, its intrinsic statistics for `num_envs` envs;
-    `progressive_columns` > 0 builds that many columns (a restore target)."""
+    """A fresh agent from `seed` with the `parts` its method has (PARTS); `progressive_columns` > 0
+    builds that many columns (a restore target). Every part draws from the same split of the seed
+    whichever others exist, so a part starts alike in every method that has it."""
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        raise ValueError(f"unknown agent parts {sorted(unknown)} (known: {', '.join(PARTS)})")
     key = jax.random.PRNGKey(seed)
     key, k_active, k_kb, k_fwd = jax.random.split(key, 4)
-    kb = new_column_state(hp, spec, k_kb, adaptors=False)
+    has = set(parts)
+    # the KB and the one network both start from k_kb (formats up to 5 held the latter as the KB)
+    keeper = new_column_state(hp, spec, k_kb, adaptors=False) if has & {"kb", "network"} else None
     return AgentState(
-        active=new_column_state(hp, spec, k_active),
-        kb=kb,
-        forward=new_forward_state(hp, spec, k_fwd),
-        lateral_kb=kb.params,
-        fisher=jax.tree.map(jnp.zeros_like, kb.params),
-        anchor=kb.params,
         key=key,
+        active=new_column_state(hp, spec, k_active) if "active" in has else None,
+        kb=keeper if "kb" in has else None,
+        lateral_kb=keeper.params if "lateral_kb" in has else None,
+        network=keeper if "network" in has else None,
+        fisher=jax.tree.map(jnp.zeros_like, keeper.params) if "fisher" in has else None,
+        anchor=keeper.params if "anchor" in has else None,
         columns=tuple(
             new_progressive_column(hp, spec, k, jax.random.fold_in(key, 1000 + k))
             for k in range(progressive_columns)
         ),
-        intrinsic=init_stats(num_envs),
+        forward=new_forward_state(hp, spec, k_fwd) if "forward" in has else None,
+        intrinsic=init_stats(num_envs) if "intrinsic" in has else None,
     )
 
 

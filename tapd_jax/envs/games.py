@@ -39,7 +39,7 @@ class Game:
     gymnax_id: str | None = None
     own_timer: int | None = None  # the game's own end after this many steps, a terminal
     # raw score of a uniform random policy (100 episodes, sticky actions 0.1, docs/results.md,
-    # Random-policy scores); None: not measured
+    # Reference numbers); None: not measured
     random_score: float | None = None
     # the MinAtar paper's AC(lambda = 0.8) learning curve, (frames, score) points read off its
     # figure (../shared/anchors/MINATAR.md; one frame per agent step); empty: not read

@@ -46,8 +46,10 @@ CHOICES = {
     "agnostic_kb_value": AGNOSTIC_KB_VALUES,
     "value_adaptor_init": VALUE_ADAPTOR_INITS,
     "minatar_source": ("auto", "host"),
-    "questions": ("two-task", "sequence", "revisits"),  # analysis.questions.QUESTION_SETS
 }
+# keys that run configs had before a report's design got its own file (analysis.design): a saved
+# config's are dropped (the reports read them there), a config given with them is refused
+MOVED_TO_DESIGN = ("reference_scores", "questions")
 # The options that keep the intrinsic reward's scale out of the task-agnostic phase's products,
 # at the paper's settings: `--paper-literal` (also what a run config without these keys means).
 # Their defaults are measured choices (docs/notebook.md, "The task-agnostic phase without scale
@@ -118,7 +120,7 @@ class Config:
     task_env_steps_progress: config_values.Pairs = _field(
         (),
         "Game -> env steps of each of its progress phases, for the games whose budget is not "
-        "num_env_steps_progress (a mapping, as reference_scores).",
+        "num_env_steps_progress (a mapping: game -> steps).",
     )
     num_processes: int = _field(10, "Parallel environments.", positive=True)
     num_visits: int = _field(3, "Visits to every task.", positive=True)
@@ -134,18 +136,6 @@ class Config:
     )
     tasks: tuple[str, ...] = _field(
         games_lib.PAPER_TASKS, "Tasks of the progress and compress phases, in order."
-    )
-    reference_scores: config_values.Pairs = _field(
-        (),
-        "Game -> its from-scratch A2C score at the task's budget: the reports' normalised score "
-        "is (score - random) / (reference - random) (a game without one: raw scores only).",
-    )
-    questions: str = _field(
-        "two-task",
-        "The questions the reports answer first: two-task (retention at the first switch, "
-        "TAPD's first visits), sequence (forgetting and final ACC over a sequence of tasks, "
-        "TAPD's first visits) or revisits (the sequence visited three times: relearning, "
-        "TAPD's visits, final ACC, the drop by cycle).",
     )
     # ---- choices the paper leaves open ----
     distill_temperature: float = _field(
@@ -303,10 +293,9 @@ def validate(cfg: Config) -> Config:
             check_game(game, f"config key '{key}'")
     if len(set(cfg.tasks)) < len(cfg.tasks):
         raise ConfigError(f"config key 'tasks': a task named twice, {list(cfg.tasks)}")
-    for key in ("reference_scores", "task_env_steps_progress"):
-        unknown = [g for g, _ in getattr(cfg, key) if not _is_game(g)]
-        if unknown:  # a game the run does not play is fine (tasks changed on the command line)
-            raise ConfigError(f"config key '{key}': unknown game {unknown[0]!r}")
+    unknown = [g for g, _ in cfg.task_env_steps_progress if not _is_game(g)]
+    if unknown:  # a game the run does not play is fine (tasks changed on the command line)
+        raise ConfigError(f"config key 'task_env_steps_progress': unknown game {unknown[0]!r}")
     for game, steps in cfg.task_env_steps_progress:
         if steps <= 0 or steps != int(steps):
             raise ConfigError(
@@ -340,6 +329,11 @@ def from_dict(values: dict[str, Any], base: Config | None = None) -> Config:
         )
     checked = {}
     for key, value in values.items():
+        if key in MOVED_TO_DESIGN:
+            raise ConfigError(
+                f"config key '{key}': a report's, not a run's: it moved to a design file "
+                "(configs/designs/), given as bin/sweep --design or bin/report --design"
+            )
         if key not in FIELDS:
             raise ConfigError(f"config key '{key}': unknown key")
         checked[key] = _check_value(key, value)
@@ -374,13 +368,10 @@ def from_saved(values: dict[str, Any], *, known_keys_only: bool = False) -> Conf
         raise ConfigError(
             f"config: expected a mapping of keys to values, got {type(values).__name__}"
         )
+    # a run written before design files records its report's keys; they do not make its Config
+    values = {k: v for k, v in values.items() if k not in MOVED_TO_DESIGN}
     if known_keys_only:
         values = {k: v for k, v in values.items() if k in FIELDS}
-    refs = values.get("reference_scores")
-    if isinstance(refs, list) and all(isinstance(r, (int, float)) for r in refs):
-        # a list in the order of the run's tasks: the format of a config without the mapping
-        tasks = values.get("tasks", FIELDS["tasks"].default)
-        values = {**values, "reference_scores": dict(zip(tasks, refs, strict=False))}
     if "fisher_minmax" in values:  # the key before fisher_norm (no committed run set it true)
         minmax = values["fisher_minmax"]
         values = {k: v for k, v in values.items() if k != "fisher_minmax"}

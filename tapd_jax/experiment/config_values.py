@@ -9,7 +9,7 @@ import math
 import typing
 from typing import Any
 
-# a mapping of names to numbers (reference_scores), held as ((name, number), ...)
+# a mapping of names to numbers (task_env_steps_progress), held as ((name, number), ...)
 Pairs = tuple[tuple[str, float], ...]
 
 

@@ -2,13 +2,14 @@
 draw), never by the phase's index in a method's schedule nor by the method.
 
 So methods that run the same phase draw the same numbers there (common random numbers): the first
-task's first progress phase of Progress & Compress, finetune, Online EWC, Progressive Nets and
-plain A2C starts from the same column, steps envs of the same seeds and samples actions from the
-same key, and a difference between two methods at one seed carries none of that phase's noise.
+task's first progress phase of Progress & Compress, finetune, Online EWC, L2-init, Progressive
+Nets and plain A2C starts from the same column, steps envs of the same seeds and samples actions
+from the same key, and a difference between two methods at one seed carries none of that phase's
+noise.
 
 Streams of a phase:
 - "init": the network the phase creates (a fresh active column, a Progressive column, the one
-  network of Online EWC and finetune at their first phase);
+  network of Online EWC, finetune and L2-init at their first phase);
 - "kb_value": the KB's critic re-initialised where `agnostic_kb_value: reset` asks it;
 - "act": the key the phase's actions (and nothing else) are sampled from;
 - "env": the seed of the phase's training envs, with the env steps done as the draw (a run resumed

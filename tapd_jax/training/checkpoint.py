@@ -26,6 +26,7 @@ import os
 import shutil
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,16 +34,16 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from tapd_jax.core.state import AgentState, AgentStateV2
+from tapd_jax.core.state import AgentState, AgentStateV2, AgentStateV5
 
 # 2: a KB without adaptors, Online EWC's network as the KB, RunPosition in meta; 3: + intrinsic;
 # 4: + the item `env` (a JAX-native phase's env snapshot) in a checkpoint inside such a phase;
 # 5: + the item `env` inside a phase on host envs (but Atari's)
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 # a version-2 checkpoint restores with fresh intrinsic-reward statistics (it predates them); one
 # of version 3 inside a phase (or 4, inside one on host envs) has no env snapshot, so its envs
 # start afresh as they did then
-READS = (2, 3, 4, 5)
+READS = (2, 3, 4, 5, 6)
 TRASH = "deleted"  # where a deleted checkpoint goes in one rename before it is removed
 NEW = ".new"  # suffix of a replacement, written whole before it takes its env step's name
 UNFINISHED = "orbax-checkpoint-tmp"  # in the names of Orbax's writes not yet complete
@@ -80,6 +81,8 @@ class Checkpointer:
         under their env steps' names only."""
         meta = {
             **meta,
+            # the parts of the method's agent it holds (core.state.PARTS; columns once there is one)
+            **({"state_parts": list(state.parts)} if isinstance(state, AgentState) else {}),
             "format_version": FORMAT_VERSION,
             "env_step": env_step,
             "permanent": permanent,
@@ -213,13 +216,39 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     return meta
 
 
-def restore(path: str | Path, target: Any) -> Any:
-    """The `state` item restored into the structure, shapes and dtypes of `target` (an AgentState
-    from a version-2 checkpoint: with the target's own intrinsic-reward statistics, fresh ones)."""
+def restore(path: str | Path, target: Any, legacy: Callable[[], AgentStateV5] | None = None) -> Any:
+    """The `state` item restored into the structure, shapes and dtypes of `target`.
+
+    An AgentState of format 6 holds its method's parts (meta `state_parts`), and must be the
+    target's. Formats 2-5 held every part for every method: they restore into `legacy()` (every
+    part, as those formats built it; format 2 without the intrinsic statistics, which take the
+    target's fresh ones) and keep the target's parts, Online EWC's and finetune's network from
+    the old KB."""
     path = Path(path).absolute()
-    if isinstance(target, AgentState) and read_meta(path)["format_version"] == 2:
-        return _restore(path, AgentStateV2.of(target)).upgraded(target.intrinsic)
-    return _restore(path, target)
+    if not isinstance(target, AgentState):
+        return _restore(path, target)
+    meta = read_meta(path)
+    version = meta["format_version"]
+    if version >= 6:
+        # Progressive Nets' columns count as a part once there is one
+        saved = set(meta.get("state_parts", ())) - {"columns"}
+        if saved != set(target.parts) - {"columns"}:
+            raise CheckpointError(
+                f"checkpoint {path}: it holds {', '.join(sorted(saved))}; this run's method has "
+                f"{', '.join(sorted(set(target.parts) - {'columns'}))}"
+            )
+        return _restore(path, target)
+    if legacy is None:
+        raise CheckpointError(
+            f"checkpoint {path}: format version {version} holds every method's parts; restore "
+            "it with its run's config (training.phases.restore_agent)"
+        )
+    full = legacy()
+    if version == 2:
+        full = _restore(path, AgentStateV2.of(full)).upgraded(full.intrinsic)
+    else:
+        full = _restore(path, full)
+    return full.parts_of(set(target.parts) | ({"columns"} if full.columns else set()))
 
 
 def restore_env(path: str | Path, target: Any) -> Any:

@@ -7,7 +7,8 @@ Evaluation envs use neither episodic life nor FIRE at reset (SPEC "Evaluation").
   completed (the in-training evaluation after each task visit, eval-steps of the paper).
 The active column reads `agent.lateral_kb`, the KB it was trained against, when `laterals`.
 
-Where: host vector envs (`envs.meta.make_env`) stepped from Python, the policy jitted per step;
+Where: host vector envs (`training.settings.make_env`) stepped from Python, the policy jitted per
+step;
 or, for a JAX-native game (`envs.gymnax`) with `minatar_source: auto` and an `agent_steps`
 budget, the whole evaluation as one jitted `lax.scan` of the env and the policy. That program
 takes the policy's parameters as arguments (a `Policy` is a pure `PolicyFn` plus its params), so
@@ -105,7 +106,8 @@ def make_act(
         return Policy(PolicyFn(progressive, False, greedy), params)
     if network not in ("active", "kb"):
         raise ValueError(f"network must be active, kb, column or random, got {network!r}")
-    params = agent.active.params if network == "active" else agent.kb.params
+    # "kb": the KB, or the one network of the single-network methods (results.csv's name for it)
+    params = agent.active.params if network == "active" else agent.keeper.params
     use_laterals = laterals and network == "active"
     kb_params = agent.lateral_kb if use_laterals else None
     return Policy(PolicyFn(a2c, use_laterals, greedy), (params, kb_params))

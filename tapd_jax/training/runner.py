@@ -33,9 +33,8 @@ from tapd_jax.training.checkpoint import Checkpointer, CheckpointError
 from tapd_jax.training.learners import Record
 from tapd_jax.training.logger import RunLogger
 from tapd_jax.training.loop import NumericalError, run_phase
-from tapd_jax.training.phases import build_learners
+from tapd_jax.training.phases import build_learners, fresh_agent, restore_agent
 from tapd_jax.training.rollout import HostEnvSnapshot, Snapshot, snapshot_target
-from tapd_jax.training.settings import fresh_agent
 from tapd_jax.training.wandb_sink import WandbOptions
 
 __all__ = ["NumericalError", "Runner", "Stopped"]
@@ -143,9 +142,7 @@ class Runner:
 
         rewrite_rows(Path(run_dir), keep)  # before the logger opens the files for appending
         runner = cls(cfg, run_dir, **kw)
-        runner.agent = ckpt_lib.restore(
-            path, fresh_agent(cfg, runner.spec, meta["progressive_columns"])
-        )
+        runner.agent = restore_agent(path, cfg, runner.spec, meta)
         runner.position = (
             position.replace(phase_index=index + 1, phase_steps_done=0, phase_complete=False)
             if complete

@@ -4,8 +4,6 @@ run's envs. The one place where the Config's names meet the core's and the envs'
 from __future__ import annotations
 
 from tapd_jax.core import hparams
-from tapd_jax.core.spec import EnvSpec
-from tapd_jax.core.state import AgentState, new_agent
 from tapd_jax.envs.gymnax import JaxMinAtar
 from tapd_jax.envs.meta import MetaEnv
 from tapd_jax.experiment.config import Config
@@ -54,8 +52,3 @@ def make_jax_env(cfg: Config, task: str, num_envs: int | None = None) -> JaxMinA
     return JaxMinAtar(
         task, num_envs or cfg.num_processes, cfg.sticky_action_prob, cfg.max_episode_frames
     )
-
-
-def fresh_agent(cfg: Config, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
-    """The run's agent before any update, from its seed (`core.state.new_agent`)."""
-    return new_agent(hyperparams(cfg), spec, cfg.seed, cfg.num_processes, progressive_columns)

@@ -35,6 +35,8 @@ class ProgressLearner(Learner):
     """progress: A2C of a fresh active column on the task's clipped extrinsic reward, reading the
     KB through its laterals once the KB holds a compress (P&C, TAPD, plain A2C)."""
 
+    parts = ("active",)
+
     def fresh_column(self) -> bool:
         return True
 
@@ -46,8 +48,8 @@ class ProgressLearner(Learner):
             )
         if self.fresh_column():  # a new active column, adaptors and optimiser state
             agent = reinit_active(self.steps.hp, spec, agent, phase_key(seed, phase, "init"))
-        # the KB as it is now, frozen for the phase
-        agent = agent.replace(lateral_kb=agent.kb.params)
+        if agent.kb is not None:  # the KB as it is now, frozen for the phase
+            agent = agent.replace(lateral_kb=agent.kb.params)
         return agent, position.replace(laterals=position.compresses_done > 0)
 
     def init(self, agent, position, phase) -> ActiveCarry:
@@ -89,6 +91,8 @@ class ExploreLearner(ProgressLearner):
     """explore: A2C of the active column on the intrinsic reward alone, the forward model learning
     alongside (it persists across the whole task-agnostic phase). Extrinsic rewards are never read.
     The value of a truncated episode is bootstrapped only where the intrinsic return is episodic."""
+
+    parts = ("active", "forward", "intrinsic")
 
     def fresh_column(self) -> bool:
         return self.cfg.agnostic_new_column

@@ -93,6 +93,9 @@ class Learner:
     """Defaults of the interface above; subclasses define init, act, update, write. A subclass
     whose update composes several steps defines `_update` instead, and it is jitted whole."""
 
+    # the AgentState parts (core.state.PARTS) the kind's phases read or write: a run's agent holds
+    # those of its schedule's kinds
+    parts: tuple[str, ...] = ()
     checkpoints_mid_phase = True
     # whether the loop runs log_every updates a jitted call on JAX-native envs (training.chunks)
     fuses = True

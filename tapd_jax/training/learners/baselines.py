@@ -29,7 +29,7 @@ from tapd_jax.training.learners.base import (
 
 @struct.dataclass
 class EWCCarry:
-    network: TrainState  # Online EWC's one network (held as the KB)
+    network: TrainState  # the one network (Online EWC's, finetune's)
     fisher: Any
     anchor: Any
     key: jax.Array
@@ -42,19 +42,21 @@ class OnlineEWCLearner(Learner):
     """progress_ewc: A2C of the one network, never re-initialised, plus (lambda/2) sum F (theta -
     theta*)^2 from the second task on, after ewc_start env steps of the phase."""
 
+    parts = ("network",)
+
     def begin(self, agent, position, phase):
         if phase.visit == 0 and phase.task == self.cfg.tasks[0]:
             # the one network starts with the first task, from that phase's own stream: the column
             # every method's first progress phase starts from (common random numbers)
             key = phase_key(self.cfg.seed, phase, "init")
             agent = agent.replace(
-                kb=new_column_state(self.steps.hp, self.steps.spec, key, adaptors=False)
+                network=new_column_state(self.steps.hp, self.steps.spec, key, adaptors=False)
             )
         return agent, position.replace(laterals=False)
 
     def init(self, agent, position, phase) -> EWCCarry:
         return EWCCarry(
-            network=agent.kb,
+            network=agent.network,
             fisher=agent.fisher,
             anchor=agent.anchor,
             key=agent.key,
@@ -89,7 +91,7 @@ class OnlineEWCLearner(Learner):
         }
 
     def write(self, carry: EWCCarry, agent):
-        return agent.replace(kb=carry.network, key=carry.key)
+        return agent.replace(network=carry.network, key=carry.key)
 
 
 @struct.dataclass
@@ -102,6 +104,8 @@ class ColumnCarry:
 class ColumnLearner(Learner):
     """progress_column: Progressive Nets. The first visit to a task adds its column (adaptors from
     every earlier column, which stay frozen); later visits train the task's own column again."""
+
+    parts = ("columns",)
 
     def _index(self, phase: Phase) -> int:
         return self.cfg.tasks.index(phase.task)

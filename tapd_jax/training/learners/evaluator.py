@@ -14,6 +14,8 @@ class Evaluator:
     a pure policy and its params, so a device evaluation reuses its compiled program) for
     `evaluation.evaluate`."""
 
+    parts = ()
+
     def __init__(self, steps: RunSteps):
         self.steps, self.cfg = steps, steps.cfg
 

@@ -45,6 +45,8 @@ class CompressLearner(Learner):
     (paper Algorithm 2) unless compress_actor is active. In the task-agnostic phase the teacher's
     value is an intrinsic one: agnostic_kb_value none leaves it out of the KB."""
 
+    parts = ("active", "kb", "lateral_kb", "fisher", "anchor")
+
     def init(self, agent, position, phase) -> CompressCarry:
         return CompressCarry(
             kb=agent.kb,
@@ -134,8 +136,10 @@ class FisherLearner(Learner):
     # game would take longer to compile than the updates it fuses run (docs/benchmarks.md)
     fuses = False
 
+    parts = ("fisher", "anchor")
+
     def init(self, agent, position, phase) -> FisherCarry:
-        kb = agent.kb.params
+        kb = agent.keeper.params  # the KB, or the one network of Online EWC
         return FisherCarry(
             params=kb,
             forward_params=agent.forward.params if phase.agnostic else None,

@@ -34,7 +34,7 @@ def l2_init_penalty(params: Any, initial: Any, coef: float | jax.Array) -> jax.A
 
 @struct.dataclass
 class L2InitCarry:
-    network: TrainState  # the one network (held where finetune's is)
+    network: TrainState  # the one network
     initial: Any  # theta_0: its parameters before the first update
     key: jax.Array
 
@@ -56,7 +56,7 @@ class L2InitLearner(OnlineEWCLearner):
         return new_column_state(self.steps.hp, self.steps.spec, key, adaptors=False).params
 
     def init(self, agent, position, phase) -> L2InitCarry:
-        return L2InitCarry(network=agent.kb, initial=self.initial_params(phase), key=agent.key)
+        return L2InitCarry(network=agent.network, initial=self.initial_params(phase), key=agent.key)
 
     def _update(self, carry: L2InitCarry, batch: Rollout):
         coef = jnp.float32(self.cfg.l2_init_coef)
