@@ -49,9 +49,11 @@ def test_a_bad_design_file_is_one_line_naming_the_file(tmp_path, values, message
 
 def test_the_committed_designs_load():
     designs = sorted((Path(__file__).resolve().parents[1] / "configs/designs").glob("*.yaml"))
-    assert [d.stem for d in designs] == ["minatar", "minatar_revisits", "minatar_sequence"]
+    names = ["minatar", "minatar_revisits", "minatar_sequence", "minatar_short"]
+    assert [d.stem for d in designs] == names
     loaded = {d.stem: design_lib.load(d) for d in designs}
-    assert [loaded[k].questions for k in sorted(loaded)] == ["two-task", "revisits", "sequence"]
+    assert [loaded[k].questions for k in names] == ["two-task", "revisits", "sequence", "two-task"]
+    assert loaded["minatar_short"].reference_scores == loaded["minatar"].reference_scores
     assert (
         loaded["minatar_revisits"].reference_scores == loaded["minatar_sequence"].reference_scores
     )
@@ -118,7 +120,7 @@ def test_a_sweep_keeps_its_design_and_refuses_another(tmp_path):
     assert _namesake(str(root / "configs/minatar.yaml")) == str(
         root / "configs/designs/minatar.yaml"
     )
-    assert _namesake(str(root / "configs/minatar_short.yaml")) is None
+    assert _namesake(str(root / "configs/quick.yaml")) is None
     assert _namesake(None) is None
     # a snapshot of the sweep keeps it
     (sweep / "sweep.json").write_text(json.dumps({"config": "", "points": []}))
@@ -126,3 +128,48 @@ def test_a_sweep_keeps_its_design_and_refuses_another(tmp_path):
     assert snapshot.main([str(sweep), "--out", str(tmp_path / "snap")]) == 0
     assert (tmp_path / "snap" / design_lib.FILE).read_text() == text
     assert B in text
+
+
+def test_a_design_asks_of_the_visits_the_runs_make(tmp_path):
+    sequence = design_lib.load(_file(tmp_path, {"questions": "sequence"}))
+    revisits = design_lib.load(_file(tmp_path, {"questions": "revisits"}, "r.yaml"))
+    two = design_lib.load(_file(tmp_path, {"questions": "two-task"}, "t.yaml"))
+    design_lib.check_visits(sequence, {1})
+    design_lib.check_visits(revisits, {3})
+    design_lib.check_visits(two, {1, 2, 3})  # the two-task questions ask any number
+    with pytest.raises(design_lib.DesignError, match=r"ask of 1 visit a task; these runs make 3"):
+        design_lib.check_visits(sequence, {3})
+    with pytest.raises(
+        design_lib.DesignError, match=r"ask of 3 visits a task; these runs make 1, 3"
+    ):
+        design_lib.check_visits(revisits, {1, 3})
+
+
+def test_bin_sweep_refuses_a_design_of_other_visits_and_keeps_a_sweeps_own(tmp_path, capsys):
+    """Nothing runs: each call stops at the grid's checks (one line, exit 2)."""
+    from tapd_jax.commands import sweep
+
+    root = Path(__file__).resolve().parents[1]
+    seq = str(root / "configs/minatar_sequence.yaml")
+    out = tmp_path / "s"
+    base = ["--config", seq, "--methods", "finetune", "--seeds", "0", "--sweep-dir", str(out)]
+    # the config's namesake asks of one visit: three visits need the revisits design
+    assert sweep.main([*base, "--set", "num_visits=3", "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "minatar_sequence.yaml': its questions (sequence) ask of 1" in err[0]
+    assert not out.exists()
+    assert sweep.main([*base, "--set", "questions=revisits"]) == 2
+    assert "'questions' is a report's, not a run's" in capsys.readouterr().err
+    # a sweep that holds a design keeps it when no --design is given (no namesake in its place)
+    from tapd_jax.commands.sweep_grid import parse_grid
+    from tapd_jax.experiment.config import load
+
+    points = parse_grid(seq, "finetune", "0", [])
+    configs = {p.name: load(seq, p.overrides).to_dict() for p in points}
+    grid = {"config": Path(seq).read_text(), "points": [p.to_dict() for p in points]}
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps({**grid, "configs": configs}))
+    (out / design_lib.FILE).write_text("questions: revisits\n")
+    assert _design_text(None, out) is None
+    assert sweep.main([*base, "--no-report"]) == 2  # 1 visit against the held revisits design
+    assert "its questions (revisits) ask of 3 visits" in capsys.readouterr().err

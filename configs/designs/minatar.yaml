@@ -1,4 +1,4 @@
-# What a report of configs/minatar.yaml's (and minatar_short.yaml's) runs asks (analysis.design):
+# What a report of configs/minatar.yaml's runs asks (analysis.design):
 # `bin/sweep --config configs/minatar.yaml --design configs/designs/minatar.yaml`, or
 # `bin/report RUN... --design configs/designs/minatar.yaml`.
 # Questions: the two-task comparison's (analysis/questions.py QUESTIONS), pre-registered in

@@ -24,6 +24,8 @@ if TYPE_CHECKING:
 
 FILE = "design.yaml"  # a sweep's design, as bin/sweep --design writes it
 DEFAULT_QUESTIONS = "two-task"
+# the visits a task that a question set asks of its runs (the two-task questions ask any number)
+VISITS = {"sequence": 1, "revisits": 3}
 
 
 class DesignError(ValueError):
@@ -79,6 +81,7 @@ class _Legacy:
                 )
         missing = [t for t in _tasks(runs) if t not in out]
         if missing and runs:
+            # the words of every report before design files (their snapshots rebuild to the byte)
             problems.append(
                 f"no reference score for {', '.join(missing)} in the runs' configs (config key "
                 "reference_scores): no normalised metric there, raw scores only"
@@ -88,7 +91,10 @@ class _Legacy:
     def question_set(self, runs: list[Run]) -> str:
         kinds = sorted({str(r.config.get("questions", DEFAULT_QUESTIONS)) for r in runs})
         if len(kinds) > 1:
-            raise ValueError(f"runs of different question sets ({', '.join(kinds)}): compare apart")
+            raise DesignError(
+                f"runs of different question sets ({', '.join(kinds)}): compare apart, or give "
+                "them one with --design"
+            )
         return kinds[0] if kinds else DEFAULT_QUESTIONS
 
 
@@ -155,6 +161,19 @@ def load(path: str | Path) -> Design:
             )
         pairs.append((str(game), float(score)))
     return Design(questions, tuple(pairs), path)
+
+
+def check_visits(design: Design, visits: set[int]) -> None:
+    """DesignError where the design's questions ask of another number of visits a task than the
+    runs make (`VISITS`)."""
+    wanted = VISITS.get(design.questions)
+    if wanted is not None and visits != {wanted}:
+        made = ", ".join(str(v) for v in sorted(visits))
+        raise DesignError(
+            f"design file '{design.path}': its questions ({design.questions}) ask of {wanted} "
+            f"visit{'s' if wanted > 1 else ''} a task; these runs make {made} (another --design: "
+            "configs/designs/)"
+        )
 
 
 def find(given: str | Path | None, sweep_dir: Path | None = None) -> AnyDesign:

@@ -1,7 +1,8 @@
 """The questions a report answers first, each a paired difference of two methods' runs on one
-metric with its equivalence margin (docs/metrics.md, "The questions"); a run config's `questions`
-names its set (`QUESTION_SETS`). They were pre-registered where docs/notebook.md says, before the
-runs that answer them: a question here changes only with a new pre-registration.
+metric with its equivalence margin (docs/metrics.md, "The questions"); a report design's
+`questions` names its set (`QUESTION_SETS`, analysis/design.py). They were pre-registered where
+docs/notebook.md says, before the runs that answer them: a question here changes only with a new
+pre-registration.
 """
 
 from __future__ import annotations

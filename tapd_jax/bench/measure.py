@@ -22,14 +22,15 @@ import numpy as np
 
 from tapd_jax.bench import fused_reference, torch_baseline
 from tapd_jax.core.batch import Rollout
+from tapd_jax.core.state import new_agent
 from tapd_jax.envs.games import run_spec
 from tapd_jax.experiment.config import Config
 from tapd_jax.experiment.methods import Phase, fisher_samples, run_tasks
 from tapd_jax.experiment.runfiles import PHASES
 from tapd_jax.training.learners import RunSteps
-from tapd_jax.training.phases import fresh_agent
 from tapd_jax.training.rollout import DeviceCollector, make_collector
 from tapd_jax.training.runner import Runner
+from tapd_jax.training.settings import hyperparams
 
 MEASURES = ("emulator", "progress", "progress_laterals", "compress", "explore", "fisher")
 
@@ -96,7 +97,8 @@ def flops_per_env_step(cfg: Config, game: str, *, laterals: bool) -> dict[str, f
 
     spec = run_spec(run_tasks(cfg))
     a2c = RunSteps.build(cfg, spec).a2c
-    agent = fresh_agent(cfg, spec)
+    # the active column and the KB it reads, whichever method the config names
+    agent = new_agent(hyperparams(cfg), spec, cfg.seed, cfg.num_processes, {"active", "kb"})
     T, N = cfg.num_steps, cfg.num_processes
     frames = np.zeros((N, *spec.obs_shape), spec.obs_dtype)
 

@@ -94,7 +94,10 @@ def _snapshot(args: argparse.Namespace) -> int:
     if sweep is not None:
         print(f"its report: bin/report {out}  (writes {out / 'report'}/)")
     else:
-        print(f"its report: bin/report {out / 'runs'}/* --out {out / 'report'}")
+        print(
+            f"its report: bin/report {out / 'runs'}/* --out {out / 'report'} "
+            "[--design configs/designs/NAME.yaml: its questions and reference scores]"
+        )
     return 0
 
 

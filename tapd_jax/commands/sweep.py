@@ -163,9 +163,14 @@ def _sweep(argv: list[str] | None) -> int:
             )
         )  # as stored
         check_sweep_dir(sweep_dir, grid)
-        design = args.design or _namesake(args.config)
+        held = sweep_dir / design_lib.FILE  # a sweep begun with a design keeps it
+        design = args.design or (None if held.is_file() else _namesake(args.config))
         design_text = _design_text(design, sweep_dir)
-    except GridError as e:
+        chosen = design or (held if held.is_file() else None)
+        if chosen is not None:
+            visits = {c["num_visits"] for c in configs.values()}
+            design_lib.check_visits(design_lib.load(chosen), visits)
+    except (GridError, design_lib.DesignError) as e:
         print(f"bin/sweep: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     sweep_dir.mkdir(parents=True, exist_ok=True)
@@ -181,7 +186,7 @@ def _sweep(argv: list[str] | None) -> int:
     if not args.no_report:
         try:
             print(f"report: {build_sweep_report(sweep_dir)}")
-        except NoUsableRuns as e:
+        except (NoUsableRuns, design_lib.DesignError) as e:
             print(f"bin/sweep: no report: {e}", file=sys.stderr)
     return 1 if failed else 0
 

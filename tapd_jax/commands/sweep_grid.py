@@ -155,6 +155,11 @@ def _set_axes(sets: list[str]) -> dict[tuple[str | None, str], list[Any]]:
         key = key.strip().replace("-", "_")
         if not sep:
             raise GridError(f"--set {item!r}: expected KEY=VALUE")
+        if key in config_lib.MOVED_TO_DESIGN:
+            raise GridError(
+                f"--set {item!r}: '{key}' is a report's, not a run's: give a design file "
+                "(configs/designs/) as --design"
+            )
         if key not in config_lib.FIELDS:
             raise GridError(f"--set {item!r}: '{key}' is not a config key")
         if key in GRID_KEYS:

@@ -99,6 +99,8 @@ class AgentState:
     @property
     def keeper(self) -> TrainState:
         """The network that keeps the tasks under EWC: the KB, or the one network."""
+        if self.kb is None and self.network is None:
+            raise ValueError(f"this agent has no KB nor one network (its parts: {self.parts})")
         return self.kb if self.kb is not None else self.network
 
 

@@ -6,8 +6,8 @@ variants, the network that keeps old tasks, the config keys its report label sho
 kinds a schedule emits (each kind has one learner, `training.phases.PHASE_KINDS`):
 - progress:        A2C of a fresh active column on the task (laterals on once the KB holds a
                    compress);
-- progress_ewc:    A2C of the one network (held as the KB) under online EWC (the Online EWC
-                   baseline);
+- progress_ewc:    A2C of the one network (the agent's `network`; results.csv's `kb`) under
+                   online EWC (the Online EWC baseline);
 - progress_column: A2C of the task's own column, reading the earlier ones (Progressive Nets);
 - progress_l2:     A2C of the one network pulled toward its initial weights (L2-init);
 - explore:         A2C of the active column on the intrinsic reward only (task-agnostic phase);
@@ -146,7 +146,7 @@ def tapd_schedule(cfg: Config) -> list[Phase]:
 
 def online_ewc_schedule(cfg: Config) -> list[Phase]:
     """Online EWC (Kirkpatrick et al. 2017, online Fisher of Schwarz et al. 2018): one network,
-    never re-initialised, held where the KB is (the network that keeps every task under EWC);
+    never re-initialised, that keeps every task under EWC (evaluated as results.csv's `kb`);
     progress on each task (EWC penalty from the second task on), a Fisher of that network after
     it, then the end-of-visit evaluation."""
     return [
@@ -162,7 +162,7 @@ def online_ewc_schedule(cfg: Config) -> list[Phase]:
 
 
 def finetune_schedule(cfg: Config) -> list[Phase]:
-    """Fine-tuning, the lower bound of forgetting: one network (held as the KB, as Online EWC's),
+    """Fine-tuning, the lower bound of forgetting: one network (as Online EWC's),
     never re-initialised, trained on each task in turn with no KB, no laterals and no EWC (its
     progress_ewc phases never see a Fisher, so their penalty is never on), evaluated after each
     visit."""

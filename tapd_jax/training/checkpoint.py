@@ -216,6 +216,11 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     return meta
 
 
+def _listed(parts: set[str]) -> str:
+    """Parts as the refusal names them (Progressive Nets' state is columns alone)."""
+    return ", ".join(sorted(parts)) if parts else "columns only"
+
+
 def restore(path: str | Path, target: Any, legacy: Callable[[], AgentStateV5] | None = None) -> Any:
     """The `state` item restored into the structure, shapes and dtypes of `target`.
 
@@ -232,10 +237,11 @@ def restore(path: str | Path, target: Any, legacy: Callable[[], AgentStateV5] | 
     if version >= 6:
         # Progressive Nets' columns count as a part once there is one
         saved = set(meta.get("state_parts", ())) - {"columns"}
-        if saved != set(target.parts) - {"columns"}:
+        wanted = set(target.parts) - {"columns"}
+        if saved != wanted:
             raise CheckpointError(
-                f"checkpoint {path}: it holds {', '.join(sorted(saved))}; this run's method has "
-                f"{', '.join(sorted(set(target.parts) - {'columns'}))}"
+                f"checkpoint {path}: it holds {_listed(saved)}; this run's method has "
+                f"{_listed(wanted)} (a checkpoint of another method)"
             )
         return _restore(path, target)
     if legacy is None:

@@ -51,22 +51,28 @@ def agent_parts(kinds: set[str]) -> frozenset[str]:
     return frozenset(p for kind in kinds for p in PHASE_KINDS[kind].parts)
 
 
-def fresh_agent(cfg: Config, spec: EnvSpec, progressive_columns: int = 0) -> AgentState:
+def fresh_agent(
+    cfg: Config, spec: EnvSpec, progressive_columns: int = 0, kinds: set[str] = frozenset()
+) -> AgentState:
     """The run's agent before any update, from its seed, with the parts its method's phases use
-    (`core.state.new_agent`)."""
-    parts = agent_parts({p.kind for p in schedule(cfg)})
+    and those of `kinds` (the phases of a schedule other than the method's, as bin/bench runs:
+    `core.state.new_agent`)."""
+    parts = agent_parts({p.kind for p in schedule(cfg)} | set(kinds))
     return new_agent(
         hyperparams(cfg), spec, cfg.seed, cfg.num_processes, parts, progressive_columns
     )
 
 
-def restore_agent(path, cfg: Config, spec: EnvSpec, meta: dict) -> AgentState:
-    """The agent of the checkpoint at `path` (its meta `meta`), a run of `cfg`: formats up to 5
-    through the full target those formats held (`checkpoint.restore`)."""
+def restore_agent(
+    path, cfg: Config, spec: EnvSpec, meta: dict, kinds: set[str] = frozenset()
+) -> AgentState:
+    """The agent of the checkpoint at `path` (its meta `meta`), a run of `cfg` (and of `kinds`, as
+    `fresh_agent`): formats up to 5 through the full target those formats held
+    (`checkpoint.restore`)."""
     columns = meta.get("progressive_columns", 0)
     return ckpt.restore(
         path,
-        fresh_agent(cfg, spec, columns),
+        fresh_agent(cfg, spec, columns, kinds),
         legacy=lambda: AgentStateV5.full(
             hyperparams(cfg), spec, cfg.seed, cfg.num_processes, columns
         ),

@@ -99,6 +99,7 @@ class Runner:
         wandb: WandbOptions | None = None,
         schedule: list[Phase] | None = None,
         save_checkpoints: bool = True,
+        report_keys: dict | None = None,
     ):
         self.cfg = cfg
         self.run_dir = Path(run_dir)
@@ -106,9 +107,12 @@ class Runner:
         self.schedule = schedule if schedule is not None else methods.schedule(cfg)
         self.num_phases = len(self.schedule)
         self.learners = build_learners(cfg, self.spec, {p.kind for p in self.schedule})
-        self.agent: AgentState = fresh_agent(cfg, self.spec)
+        self.kinds = {p.kind for p in self.schedule}
+        self.agent: AgentState = fresh_agent(cfg, self.spec, kinds=self.kinds)
         self.position = RunPosition()
-        self.logger = RunLogger(self.run_dir, cfg.to_dict(), tensorboard=tensorboard, wandb=wandb)
+        # a run begun before design files keeps its report's keys in config.yaml (analysis.design)
+        config = {**cfg.to_dict(), **(report_keys or {})}
+        self.logger = RunLogger(self.run_dir, config, tensorboard=tensorboard, wandb=wandb)
         self.checkpointer = (
             Checkpointer(self.run_dir, keep=cfg.keep_checkpoints) if save_checkpoints else None
         )
@@ -141,8 +145,9 @@ class Runner:
             return complete or row_step <= position.env_step
 
         rewrite_rows(Path(run_dir), keep)  # before the logger opens the files for appending
-        runner = cls(cfg, run_dir, **kw)
-        runner.agent = restore_agent(path, cfg, runner.spec, meta)
+        kept = {k: meta["config"][k] for k in config_lib.MOVED_TO_DESIGN if k in meta["config"]}
+        runner = cls(cfg, run_dir, report_keys=kept, **kw)
+        runner.agent = restore_agent(path, cfg, runner.spec, meta, runner.kinds)
         runner.position = (
             position.replace(phase_index=index + 1, phase_steps_done=0, phase_complete=False)
             if complete

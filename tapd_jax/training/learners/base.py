@@ -94,7 +94,8 @@ class Learner:
     whose update composes several steps defines `_update` instead, and it is jitted whole."""
 
     # the AgentState parts (core.state.PARTS) the kind's phases read or write: a run's agent holds
-    # those of its schedule's kinds
+    # those of its schedule's kinds. A checkpoint records its parts and is refused by a run with
+    # others, so changing a kind's parts needs a new checkpoint format and its restore path
     parts: tuple[str, ...] = ()
     checkpoints_mid_phase = True
     # whether the loop runs log_every updates a jitted call on JAX-native envs (training.chunks)
