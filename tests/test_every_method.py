@@ -54,7 +54,8 @@ def test_every_method_of_the_registry_runs_end_to_end_into_the_report(every_meth
     assert {r["task"] for r in fine} == {"MinAtar/Breakout", "MinAtar/SpaceInvaders"}
     assert {r["ewc_on"] for r in fine} == {"0.0"}
     # L2-init is finetune pulled toward theta_0, which it draws again each phase: at its first
-    # update theta is theta_0 (no pull, finetune's very loss), and the pull grows after it
+    # update theta is theta_0 (no pull: finetune's loss, to float32 rounding, as its own XLA
+    # program sums it), and the pull grows after it
     l2 = read_csv(runs["l2-init"] / "train_progress.csv")
     assert float(l2[0]["l2_init"]) == 0.0
     assert float(l2[0]["loss"]) == pytest.approx(float(fine[0]["loss"]), rel=1e-6)
