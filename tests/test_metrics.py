@@ -443,6 +443,27 @@ def test_a_revisits_sweep_gets_the_sequences_sections_by_cycle(tmp_path):
             )
             overrides = {"method": method, "seed": seed, "tasks": tasks}
             points.append({"name": f"{name}_s{seed}", "overrides": overrides})
+    # P&C at seed 0 logs one episode early in each progress phase: its AUC is that score, A 3, 4,
+    # 5 and B 2, 2, 8 over the visits
+    from tapd_jax.analysis.runs import phase_starts
+
+    pc0 = load_run(sweep / "runs" / "pc_s0", [])
+    starts = phase_starts(pc0)
+    auc = {A: [3, 4, 5], B: [2, 2, 8]}
+    progress = [(i, p) for i, p in enumerate(methods.schedule(pc0.cfg)) if p.kind == "progress"]
+    episodes = [(i, starts[i] + 10, p.task, auc[p.task][p.visit]) for i, p in progress]
+    shutil.rmtree(pc0.path)
+    scores = {"kb": cycle[0] + middle[0] + cycle[0], "active": [{A: 5, B: 10}] * 6}
+    make_run(
+        sweep / "runs",
+        "pc_s0",
+        "progress-compress",
+        0,
+        scores,
+        episodes,
+        tasks=[A, B],
+        num_visits=3,
+    )
     (sweep / "sweep.json").write_text(json.dumps({"points": points}))
     (sweep / FILE).write_text(f"questions: revisits\nreference_scores: {{{A}: 5, {B}: 10}}\n")
     runs = [load_run(sweep / "runs" / p["name"], []) for p in points]
@@ -463,6 +484,15 @@ def test_a_revisits_sweep_gets_the_sequences_sections_by_cycle(tmp_path):
         "**final**",
     ]
     assert (sweep / "report" / "sequence.png").exists() and "after visit 6" in md
+    # the AUC by visit (seed 1 logged no episode: seed 0's alone), read as its directions: A
+    # rises at each visit, B stays then rises; finetune logged none
+    table = md.split("### Learning-curve area by visit")[1].split("\n\n")[2].splitlines()
+    assert table[0].startswith("| method | Breakout v1 | Breakout v2 | Breakout v3 | SpaceInv")
+    row = next(r for r in table if r.startswith("| progress-compress |")).split(" | ")[1:-1]
+    assert [c[-1] for c in row[1:3]] == ["↑", "↑"] and [c[-1] for c in row[4:6]] == ["=", "↑"]
+    assert "|".join(next(r for r in table if r.startswith("| finetune |")).split("|")[2:8]) == (
+        " - | - | - | - | - | - "
+    )
 
 
 def test_a_sweep_report_borrows_a_baseline_from_another_sweep(tmp_path):
