@@ -490,6 +490,13 @@ def test_a_revisits_sweep_gets_the_sequences_sections_by_cycle(tmp_path):
     assert table[0].startswith("| method | Breakout v1 | Breakout v2 | Breakout v3 | SpaceInv")
     row = next(r for r in table if r.startswith("| progress-compress |")).split(" | ")[1:-1]
     assert [c[-1] for c in row[1:3]] == ["↑", "↑"] and [c[-1] for c in row[4:6]] == ["=", "↑"]
+    # report.md's Table 3 analogue in normalised units too: the active column at its reference
+    # on every visit (1.00, level against the visit before)
+    runs_md = (sweep / "report" / "report.md").read_text()
+    normalised = runs_md.split("## Active column on each task after each visit, normalised")[1]
+    pc_rows = [r for r in normalised.splitlines() if r.startswith("| *progress-compress* |")]
+    assert [r.count("1.00 ± 0.00") for r in pc_rows] == [2, 2, 2]
+    assert [r.count(" =") for r in pc_rows] == [0, 2, 2]
     assert "|".join(next(r for r in table if r.startswith("| finetune |")).split("|")[2:8]) == (
         " - | - | - | - | - | - "
     )

@@ -48,6 +48,8 @@ def build_report(
         for r in runs
     ]
     md += _transfer_section(scores, tasks, visits, numbered=one_order(runs))
+    if getattr(design, "questions", None) == "revisits" and scores:
+        md += _normalised_transfer_section(scores, tasks, visits, norm)
     figures = (
         ("Learning curves", learning_curves(runs, tasks, out, problems)),
         ("Forward transfer", transfer_figure(norm_means, tasks, out)),
@@ -73,6 +75,24 @@ def build_report(
     path = out / "report.md"
     path.write_text("\n".join(md))
     return path
+
+
+def _normalised_transfer_section(scores, tasks: list[str], visits: int, norm) -> list[str]:
+    """The same table in normalised units, each seed's score normalised (the revisits' Table 3
+    analogue asks for both)."""
+    normalised = {
+        m: {key: [norm(key[1], s) for s in values] for key, values in cells.items()}
+        for m, cells in scores.items()
+    }
+    return [
+        "## Active column on each task after each visit, normalised",
+        "",
+        "The table above in normalised units, n = (score - random) / (reference - random) of "
+        "each seed's score; mean over seeds (± their SD), ↑/↓ against the previous visit.",
+        "",
+        transfer_table(normalised, tasks, visits, numbered=False),
+        "",
+    ]
 
 
 def problems_section(problems: list[str]) -> list[str]:
