@@ -59,19 +59,25 @@ class Phase:
         return f"agnostic_{name}" if self.agnostic else name
 
 
-def a2c_schedule(cfg: Config) -> list[Phase]:
-    """Plain A2C: a fresh active column learns each task in turn, on every visit, and is evaluated
-    on every task after it (the from-scratch score of a task at its budget); no KB, no
-    laterals."""
+def learn_then_evaluate(cfg: Config, kind: str, networks: str) -> list[Phase]:
+    """Each visit to each task: a `kind` phase of the task's budget, then the evaluation of
+    `networks` on every task (the schedule of every method without a compress or a Fisher)."""
     return [
         p
         for visit in range(cfg.num_visits)
         for task in cfg.tasks
         for p in (
-            Phase("progress", task, visit, progress_steps(cfg, task)),
-            evaluation(cfg, task, visit, "active"),
+            Phase(kind, task, visit, progress_steps(cfg, task)),
+            evaluation(cfg, task, visit, networks),
         )
     ]
+
+
+def a2c_schedule(cfg: Config) -> list[Phase]:
+    """Plain A2C: a fresh active column learns each task in turn, on every visit, and is evaluated
+    on every task after it (the from-scratch score of a task at its budget); no KB, no
+    laterals."""
+    return learn_then_evaluate(cfg, "progress", "active")
 
 
 def progress_steps(cfg: Config, task: str) -> int:
@@ -166,43 +172,19 @@ def finetune_schedule(cfg: Config) -> list[Phase]:
     never re-initialised, trained on each task in turn with no KB, no laterals and no EWC (its
     progress_ewc phases never see a Fisher, so their penalty is never on), evaluated after each
     visit."""
-    return [
-        p
-        for visit in range(cfg.num_visits)
-        for task in cfg.tasks
-        for p in (
-            Phase("progress_ewc", task, visit, progress_steps(cfg, task)),
-            evaluation(cfg, task, visit, "kb"),
-        )
-    ]
+    return learn_then_evaluate(cfg, "progress_ewc", "kb")
 
 
 def l2_init_schedule(cfg: Config) -> list[Phase]:
     """L2-init (Kumar et al. 2023): finetune's schedule, its one network pulled toward its initial
     weights in every progress phase (progress_l2)."""
-    return [
-        p
-        for visit in range(cfg.num_visits)
-        for task in cfg.tasks
-        for p in (
-            Phase("progress_l2", task, visit, progress_steps(cfg, task)),
-            evaluation(cfg, task, visit, "kb"),
-        )
-    ]
+    return learn_then_evaluate(cfg, "progress_l2", "kb")
 
 
 def progressive_nets_schedule(cfg: Config) -> list[Phase]:
     """Progressive Nets (Rusu et al. 2016): a new column on the first visit to each task, the
     task's own column trained again on later visits; no compress, no Fisher."""
-    return [
-        p
-        for visit in range(cfg.num_visits)
-        for task in cfg.tasks
-        for p in (
-            Phase("progress_column", task, visit, progress_steps(cfg, task)),
-            evaluation(cfg, task, visit, "column"),
-        )
-    ]
+    return learn_then_evaluate(cfg, "progress_column", "column")
 
 
 @dataclasses.dataclass(frozen=True)
