@@ -39,7 +39,7 @@ from tapd_jax.analysis.runs import (
     machine_mismatches,
     run_wall_s,
 )
-from tapd_jax.analysis.tables import interval_cell
+from tapd_jax.analysis.tables import direction, interval_cell
 
 STATS = (
     "mean over seeds [95% interval: percentile bootstrap over seeds (stratified by task where "
@@ -468,47 +468,7 @@ class _Report:
         md = [title, "", intro, ""]
         for metric in metrics_:
             md += [f"**{metric}**", "", *self.header(), *self.task_rows(metric), ""]
-        return md + (self.visit_auc_table() if self.comp.question_set == "revisits" else [])
-
-    def visit_auc_table(self) -> list[str]:
-        """The paper's Table 3 at this scale: each method's learning-curve area (the learner's
-        normalised AUC, metrics.visit_aucs) on each task at each visit, mean over finished seeds,
-        with its direction against the task's previous visit."""
-        comp = self.comp
-        visits = max((r.cfg.num_visits for r in comp.runs), default=1)
-        cols = [(t, v) for t in comp.tasks for v in range(visits)]
-        md = [
-            "### Learning-curve area by visit",
-            "",
-            "The learner's normalised AUC on each task at each visit (metrics.visit_aucs: the mean "
-            "over 20 bins of its progress phase), mean over finished seeds; ↑/↓ against the "
-            "task's previous visit. The paper's Table 3 in kind.",
-            "",
-            "| method | " + " | ".join(f"{cf.short(t)} v{v + 1}" for t, v in cols) + " | n |",
-            "|---|" + "---|" * (len(cols) + 1),
-        ]
-        for m in comp.methods:
-            runs = [r for r in comp.done(m) if r.cfg.num_visits == visits]
-            if not runs:
-                continue
-            per_seed = [metrics.visit_aucs(r, comp.norm) for r in runs]
-            means = {(t, v): metrics.mean_finite([a[t][v] for a in per_seed]) for t, v in cols}
-            cells = []
-            for t, v in cols:
-                point = means[(t, v)]
-                prev = means[(t, v - 1)] if v else math.nan
-                arrow = (
-                    ""
-                    if not math.isfinite(prev)
-                    else " ↑"
-                    if point > prev
-                    else " ↓"
-                    if point < prev
-                    else " ="
-                )
-                cells.append(f"{point:.2f}{arrow}" if math.isfinite(point) else "-")
-            md.append(f"| {m} | " + " | ".join(cells) + f" | {len(runs)} |")
-        return md + [""]
+        return md + (visit_auc_table(self.comp) if self.comp.question_set == "revisits" else [])
 
     def fidelity_table(self) -> list[str]:
         md = ["### KB fidelity", ""]
@@ -543,6 +503,38 @@ class _Report:
             "",
         ]
         return md
+
+
+def visit_auc_table(comp: Comparison) -> list[str]:
+    """The paper's Table 3 at this scale: each method's learning-curve area (the learner's
+    normalised AUC, metrics.visit_aucs) on each task at each visit, mean over finished seeds,
+    with its direction against the task's previous visit."""
+    visits = max((r.cfg.num_visits for r in comp.runs), default=1)
+    cols = [(t, v) for t in comp.tasks for v in range(visits)]
+    md = [
+        "### Learning-curve area by visit",
+        "",
+        "The learner's normalised AUC on each task at each visit (metrics.visit_aucs: the mean "
+        f"over {metrics.CURVE_BINS} bins of its progress phase), mean over finished seeds; ↑/↓ "
+        "against the task's previous visit. The paper's Table 3 in kind.",
+        "",
+        "| method | " + " | ".join(f"{cf.short(t)} v{v + 1}" for t, v in cols) + " | n |",
+        "|---|" + "---|" * (len(cols) + 1),
+    ]
+    for m in comp.methods:
+        runs = [r for r in comp.done(m) if r.cfg.num_visits == visits]
+        if not runs:
+            continue
+        per_seed = [metrics.visit_aucs(r, comp.norm) for r in runs]
+        means = {(t, v): metrics.mean_finite([a[t][v] for a in per_seed]) for t, v in cols}
+        cells = [
+            f"{means[t, v]:.2f}{direction(means[t, v], means[t, v - 1] if v else math.nan)}"
+            if math.isfinite(means[t, v])
+            else "-"
+            for t, v in cols
+        ]
+        md.append(f"| {m} | " + " | ".join(cells) + f" | {len(runs)} |")
+    return md + [""]
 
 
 def wall_time_table(comp: Comparison) -> list[str]:

@@ -15,6 +15,13 @@ from tapd_jax.analysis.stats import Interval
 from tapd_jax.experiment.runfiles import RESULTS
 
 
+def direction(x: float, prev: float) -> str:
+    """x against the value before it: " ↑", " ↓" or " =" ("" where there is none before)."""
+    if math.isnan(prev):
+        return ""
+    return " ↑" if x > prev else " ↓" if x < prev else " ="
+
+
 def transfer_table(
     scores: dict[str, dict[tuple[int, str], list[float]]],
     tasks: list[str],
@@ -48,9 +55,7 @@ def transfer_table(
                 if x == best[i] and len(methods) > 1:
                     cell = f"**{cell}**"
                 if v > 0:
-                    prev = mean_finite(scores[m].get((v - 1, t), []))
-                    if not math.isnan(prev):
-                        cell += " ↑" if x > prev else " ↓" if x < prev else " ="
+                    cell += direction(x, mean_finite(scores[m].get((v - 1, t), [])))
                 cells.append(cell)
             lines.append(f"| *{m}* | " + " | ".join(cells) + " |")
     return "\n".join(lines)
