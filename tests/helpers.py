@@ -232,3 +232,13 @@ def sweep_of_every_method(out: Path) -> tuple[Path, dict[str, Path]]:
         sweep.run_point(str(out), point.name, point.overrides)
     build_sweep_report(out)
     return out, {p.name.split("_s")[0]: out / "runs" / p.name for p in points}
+
+
+def cartpole_a2c(runs_dir, name: str, visits: int, steps: int, *more: str) -> list[str]:
+    """bin/train's arguments for a small a2c run on CartPole in runs_dir/name (no progress bar,
+    no TensorBoard): `visits` visits of `steps` env steps, then `more`."""
+    return [
+        *("--runs-dir", str(runs_dir), "--name", name, "--no-progress", "--no-tensorboard"),
+        *("--method", "a2c", "--tasks", "CartPole-v1", "--num-visits", str(visits)),
+        *("--num-env-steps-progress", str(steps), *more),
+    ]

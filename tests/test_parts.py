@@ -7,6 +7,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from helpers import cartpole_a2c
 
 from tapd_jax.core.spec import EnvSpec
 from tapd_jax.experiment.config import METHOD_NAMES, Config, from_dict
@@ -121,10 +122,7 @@ def test_a_resumed_run_of_before_design_files_keeps_its_reports_keys(tmp_path, m
     from tapd_jax.commands import train
     from tapd_jax.training.runner import Runner
 
-    args = ["--runs-dir", str(tmp_path), "--name", "r", "--no-progress", "--no-tensorboard"]
-    args += ["--method", "a2c", "--tasks", "CartPole-v1", "--num-visits", "1"]
-    args += ["--num-env-steps-progress", "2000", "--checkpoint-every", "1000"]
-    assert train.main(args) == 0
+    assert train.main(cartpole_a2c(tmp_path, "r", 1, 2000, "--checkpoint-every", "1000")) == 0
     shutil.rmtree(tmp_path / "r" / "checkpoints" / "2000")  # the run is then unfinished
     read = ckpt.read_meta
     old_keys = {"reference_scores": {"CartPole-v1": 200.0}, "questions": "sequence"}

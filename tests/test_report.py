@@ -9,19 +9,10 @@ import yaml
 
 from tapd_jax.analysis.report import build_report
 from tapd_jax.commands.report import main
+from tapd_jax.experiment import runfiles
 from tapd_jax.experiment.config import PAPER_LITERAL, Config
 
-RESULTS = (
-    "env_step",
-    "phase_index",
-    "after_task",
-    "visit",
-    "eval_task",
-    "network",
-    "score",
-    "episodes",
-    "agent_steps",
-)
+RESULTS = runfiles.RESULTS.fields
 
 
 # a run of today's code records every key; without these it reads as one from before they existed

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import cartpole_a2c
 
 from tapd_jax.commands import evaluate as evaluate_command
 from tapd_jax.commands import train as train_command
@@ -190,26 +191,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
         return dataclasses.replace(steps, update=update)
 
     monkeypatch.setattr(learners, "make_a2c_steps", poisoned)
-    code = train_command.main(
-        [
-            "--runs-dir",
-            str(tmp_path),
-            "--name",
-            "n",
-            "--no-progress",
-            "--no-tensorboard",
-            "--method",
-            "a2c",
-            "--tasks",
-            "CartPole-v1",
-            "--num-visits",
-            "1",
-            "--num-env-steps-progress",
-            "4000",
-            "--checkpoint-every",
-            "1000",
-        ]
-    )
+    code = train_command.main(cartpole_a2c(tmp_path, "n", 1, 4000, "--checkpoint-every", "1000"))
     err = capsys.readouterr().err
     assert code == 3
     line = next(ln for ln in err.splitlines() if "numerical fault" in ln)
@@ -229,24 +211,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
 @pytest.fixture(scope="module")
 def saved_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("saved")
-    code = train_command.main(
-        [
-            "--runs-dir",
-            str(root),
-            "--name",
-            "r",
-            "--no-progress",
-            "--no-tensorboard",
-            "--method",
-            "a2c",
-            "--tasks",
-            "CartPole-v1",
-            "--num-visits",
-            "1",
-            "--num-env-steps-progress",
-            "400",
-        ]
-    )
+    code = train_command.main(cartpole_a2c(root, "r", 1, 400))
     assert code == 0
     return root / "r"
 
@@ -328,22 +293,7 @@ def test_a_checkpoint_of_other_random_streams_resumes_with_a_warning(tmp_path, c
     from tapd_jax.experiment.machine import machine_info
     from tapd_jax.experiment.streams import STREAMS_VERSION
 
-    args = [
-        "--runs-dir",
-        str(tmp_path),
-        "--name",
-        "r",
-        "--no-progress",
-        "--no-tensorboard",
-        "--method",
-        "a2c",
-        "--tasks",
-        "CartPole-v1",
-        "--num-visits",
-        "2",
-        "--num-env-steps-progress",
-        "400",
-    ]
+    args = cartpole_a2c(tmp_path, "r", 2, 400)
     assert train_command.main(args) == 0
     shutil.rmtree(tmp_path / "r" / "checkpoints" / "800")  # back to the end of the first visit
     for stamp in (STREAMS_VERSION, None):  # this code's; none: written before the stamp (1)

@@ -11,6 +11,7 @@ from helpers import A, B
 
 from tapd_jax.analysis import stats
 from tapd_jax.analysis.runs import load_run
+from tapd_jax.experiment.runfiles import RESULTS
 
 # progress 100 env steps (10 updates of 2 envs x 5 steps), compress 10, Fisher 4 samples (one
 # 10-step rollout): P&C phases 0 progress A, 1 compress, 2 fisher, 3 evaluate, 4 progress B
@@ -36,17 +37,7 @@ def make_run(root, name, method, seed, results, episodes, wall=(60.0,)):
     _write(
         path,
         "results",
-        [
-            "env_step",
-            "phase_index",
-            "after_task",
-            "visit",
-            "eval_task",
-            "network",
-            "score",
-            "episodes",
-            "agent_steps",
-        ],
+        list(RESULTS.fields),
         [
             dict(
                 env_step=0,
