@@ -1,5 +1,5 @@
-"""bin/sweep: the grid's checks, and sweeps through a real local Ray instance (a kill of a worker,
-of the driver, and the same command given again)."""
+"""bin/sweep: the grid's checks, and sweeps through Ray: a local instance whose driver is killed,
+then the same command given again; a cluster of two nodes, one of them killed."""
 
 import json
 import os
@@ -145,7 +145,7 @@ def _phase_rows(run):
     return read_csv(run / "phases.csv")
 
 
-# ---- through a real local Ray instance: a killed worker, a killed driver ----
+# ---- through a real local Ray instance: a killed driver ----
 
 _STARTED: list[subprocess.Popen] = []
 
@@ -203,45 +203,6 @@ def _past_first_phase(run):
         return False
     state, step = sweep.run_state(run)
     return state == "partial" and step >= int(_phase_rows(run)[0]["env_step"])
-
-
-@pytest.mark.slow
-def test_a_sweep_survives_a_killed_worker(tmp_path, capsys):
-    """Two runs through a real local Ray instance, one at a time (2 CPUs, 2 a run); the worker of
-    the P&C run is SIGKILLed after its first phase: Ray runs the task again, which resumes from the
-    run's newest checkpoint, keeping the rows written before the kill. Every attempt has a worker
-    process of its own (one at a time, a reused worker would show its pid twice)."""
-    out = tmp_path / "sweep"
-    grid = ("--methods", "progress-compress,finetune", "--seeds", "0", "--set", "num_visits=1")
-    proc = _sweep(out, *grid, "--cpus-per-run", "2")
-    victim = out / "runs" / "progress-compress_s0"
-    assert _wait_for(
-        lambda: _past_first_phase(victim) and sweep.read_attempts(out, victim.name), 600
-    )
-    os.kill(int(sweep.read_attempts(out, victim.name)[0]["pid"]), signal.SIGKILL)
-    before = _phase_rows(victim)
-    text, _ = proc.communicate(timeout=600)
-    assert proc.returncode == 0, text[-3000:]
-    attempts = sweep.read_attempts(out, victim.name)
-    assert [a["from_state"] for a in attempts] == ["new", "partial"]
-    assert int(attempts[1]["from_env_step"]) > 0
-    _kept_from_before_the_kill(victim, before, int(attempts[1]["from_env_step"]))
-    assert "resumed from its checkpoint" in text and "report:" in text
-    other = sweep.read_attempts(out, "finetune_s0")
-    assert len(other) == 1 and len({a["pid"] for a in attempts + other}) == 3
-    for run in (out / "runs").iterdir():
-        assert sweep.run_state(run)[0] == "finished", run
-        assert_every_phase_once(run)
-    md = (out / "report" / "report.md").read_text()
-    assert "| *progress-compress* |" in md and "| *finetune* |" in md
-
-    # the same command again runs nothing; another grid in the same directory is refused
-    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *grid, "--no-report"]) == 0
-    assert "nothing to run: all 2 runs" in capsys.readouterr().out
-    assert len(sweep.read_attempts(out, victim.name)) == 2  # no new attempt
-    changed = ["--methods", "progress-compress", "--seeds", "0", "--set", "num_visits=1"]
-    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *changed]) == 2
-    assert "holds a different sweep" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -396,12 +357,17 @@ def _node_of(attempt) -> str:
 
 
 @pytest.mark.slow
-def test_a_sweep_on_a_two_node_cluster_lands_on_both_and_retries_a_killed_nodes_run(tmp_path):
+def test_a_sweep_on_a_two_node_cluster_lands_on_both_and_retries_a_killed_nodes_run(
+    tmp_path, capsys
+):
     """docs/usage.md's cluster recipe, run: a head and a second node started by `ray start` (one
     CPU each, the second joining by address), then bin/sweep with --address. The two runs go one
     to each node, their run directories on storage both see (here one disk); the second node is
-    then SIGKILLed with everything it started, and its run is retried on the head, from the
-    checkpoint it left."""
+    then SIGKILLed with everything it started (its worker among them), and Ray runs the task again
+    on the head, which resumes from the run's newest checkpoint, keeping the rows written before
+    the kill. Every attempt has a worker process of its own (the retry waits for the head's one
+    CPU: a reused worker would show the other run's pid). The same command again then runs
+    nothing, and another grid in the same directory is refused."""
     port = _free_port()
     address = f"127.0.0.1:{port}"
     token = tmp_path / "auth_token"  # Ray's token authentication: every node reads one token
@@ -416,7 +382,7 @@ def test_a_sweep_on_a_two_node_cluster_lands_on_both_and_retries_a_killed_nodes_
     out = tmp_path / "sweep"
     grid = ("--methods", "progress-compress,finetune", "--seeds", "0", "--set", "num_visits=1")
     cmd = [sys.executable, str(ROOT / "bin" / "sweep"), "--address", address, "--config", TINY]
-    cmd += ["--sweep-dir", str(out), "--no-progress", "--no-report", *grid]
+    cmd += ["--sweep-dir", str(out), "--no-progress", *grid]
     driver = subprocess.Popen(
         cmd,
         env={**env, "RAY_NODE_IP_ADDRESS": "127.0.0.1"},
@@ -434,13 +400,30 @@ def test_a_sweep_on_a_two_node_cluster_lands_on_both_and_retries_a_killed_nodes_
     assert _wait_for(lambda: _past_first_phase(out / "runs" / victim), 300)
     os.killpg(second.pid, signal.SIGKILL)  # the node: its `ray start`, raylet and workers
     second.wait()
+    before = _phase_rows(out / "runs" / victim)
     text, _ = driver.communicate(timeout=600)
     assert driver.returncode == 0, text[-3000:]
     attempts = sweep.read_attempts(out, victim)
     assert [a["from_state"] for a in attempts] == ["new", "partial"], attempts
     assert is_head[_node_of(attempts[1])], attempts  # retried on the head, from its checkpoint
+    assert int(attempts[1]["from_env_step"]) > 0 and "resumed from its checkpoint" in text
+    md = (out / "report" / "report.md").read_text()  # the driver's report of the finished sweep
+    assert "report:" in text and "| *progress-compress* |" in md and "| *finetune* |" in md
+    _kept_from_before_the_kill(out / "runs" / victim, before, int(attempts[1]["from_env_step"]))
+    (other,) = [n for n in names if n != victim]
+    pids = [a["pid"] for a in attempts + sweep.read_attempts(out, other)]
+    assert len(pids) == 3 and len(set(pids)) == 3, pids
     for n in names:
         assert sweep.run_state(out / "runs" / n)[0] == "finished", n
         assert_every_phase_once(out / "runs" / n)
     head.terminate()
     head.wait(timeout=120)
+
+    # the same command again runs nothing; another grid in the same directory is refused
+    again = ["--config", TINY, "--sweep-dir", str(out), *grid, "--no-report"]
+    assert sweep.main(again) == 0
+    assert "nothing to run: all 2 runs" in capsys.readouterr().out
+    assert len(sweep.read_attempts(out, victim)) == 2  # no new attempt
+    changed = ["--methods", "progress-compress", "--seeds", "0", "--set", "num_visits=1"]
+    assert sweep.main(["--config", TINY, "--sweep-dir", str(out), *changed]) == 2
+    assert "holds a different sweep" in capsys.readouterr().err
