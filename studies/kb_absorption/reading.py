@@ -55,21 +55,36 @@ def seed_mean(per_task: dict[int, dict[str, float]]) -> float:
     return statistics.fmean(means) if means else math.nan
 
 
+def by_position_means(
+    rows: dict[int, list[tuple[float, float]]],
+) -> tuple[list[float], list[float]]:
+    """(share, active) by position from absorption.by_position's rows: the share the ratio of the
+    means over the seeds where both scores are finite (the report's table), the active column's
+    mean over the seeds where it is finite (a task none of whose evaluation episodes ended has a
+    nan score: MinAtar Seaquest's, at one run)."""
+    shares, active = [], []
+    for k in range(len(next(iter(rows.values())))):
+        both = [r[k] for r in rows.values() if math.isfinite(r[k][0]) and math.isfinite(r[k][1])]
+        den = statistics.fmean(a for _, a in both) if both else 0.0
+        shares.append(statistics.fmean(kb for kb, _ in both) / den if den else math.nan)
+        finite = [r[k][1] for r in rows.values() if math.isfinite(r[k][1])]
+        active.append(statistics.fmean(finite) if finite else math.nan)
+    return shares, active
+
+
 def points(comp: Comparison, arm: str) -> list[Point]:
     out = []
     for label in comp.methods:
         rows = absorption.by_position(comp, label)
         if not rows:
             continue
-        positions = range(len(next(iter(rows.values()))))
-        kb = [statistics.fmean(r[k][0] for r in rows.values()) for k in positions]
-        active = [statistics.fmean(r[k][1] for r in rows.values()) for k in positions]
+        shares, active = by_position_means(rows)
         out.append(
             Point(
                 arm,
                 label,
                 absorption.seed_slopes(comp, label),
-                [k / a if a else math.nan for k, a in zip(kb, active, strict=True)],
+                shares,
                 active,
                 seed_mean(comp.per_task(label, "drop")),
                 seed_mean(comp.per_task(label, "final")),

@@ -1,9 +1,18 @@
-"""The diagnosis's registered rules on hand-made points: the paired reading, the lambda rule and
-the default's rule."""
+"""The diagnosis's registered rules on hand-made points: the means by position, the paired
+reading, the lambda rule and the default's rule."""
+
+import math
 
 import pytest
 
-from studies.kb_absorption.reading import Point, chosen_lambda, paired, reading, verdict
+from studies.kb_absorption.reading import (
+    Point,
+    by_position_means,
+    chosen_lambda,
+    paired,
+    reading,
+    verdict,
+)
 
 
 def point(arm, label, slopes, shares, drop):
@@ -42,3 +51,17 @@ def test_the_default_needs_the_bar_at_every_position_and_the_drop_margin():
         reading({"a": [BASE], "e": [point("e", "g0", [0] * 4, [0.9, 0.8, 0.79, 0.9], 0.5)]})
     )
     assert "no arm qualifies" in text
+
+
+def test_the_means_by_position_keep_the_seeds_where_the_scores_are_finite():
+    """Seed 2's second task ended no evaluation episode (nan): the share at that position is the
+    ratio of the other two seeds' means, as the report's table has it, not nan."""
+    rows = {
+        0: [(0.9, 1.0), (0.4, 0.8)],
+        1: [(0.7, 0.8), (0.2, 0.6)],
+        2: [(0.5, 0.6), (math.nan, math.nan)],
+    }
+    shares, active = by_position_means(rows)
+    assert shares == pytest.approx([2.1 / 2.4, 0.6 / 1.4])
+    assert active == pytest.approx([0.8, 0.7])
+    assert math.isnan(by_position_means({0: [(0.5, 0.0)]})[0][0])  # a mean teacher of 0
