@@ -14,7 +14,8 @@ import numpy as np
 
 from tapd_jax.analysis import metrics, stats
 from tapd_jax.analysis.comparison import Answer, Comparison
-from tapd_jax.analysis.figures import colour_map, pyplot, save_figure
+from tapd_jax.analysis.figures import colour_map, first_visit_figure, pyplot, save_figure
+from tapd_jax.analysis.questions import OVER_A_SEQUENCE
 
 
 def short(task: str) -> str:
@@ -270,3 +271,60 @@ def profile_figure(comp: Comparison, out: Path) -> Path | None:
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     return save_figure(plt, fig, out / "profiles.png")
+
+
+def section(comp: Comparison, answers: list[Answer], out: Path) -> list[str]:
+    """The figures of sweep.md, each its own section with its caption: those the comparison
+    can draw (over a sequence, the tasks by position)."""
+    # over a sequence the tasks come in an order a seed: the continual plot and the matrix
+    # by position (the k-th task), not by game
+    sequence = comp.question_set in OVER_A_SEQUENCE
+    figures = (
+        (
+            "Scores across the sequence",
+            sequence_figure(comp, out) if sequence else None,
+            "The keeper's normalised score on the task visited k-th (a line each) after each "
+            "task of the sequence, mean over seeds with a 95% bootstrap band; a star where the "
+            "line's task ends its training; dashed: task boundaries.",
+        ),
+        (
+            "Per-switch retention",
+            retention_figure(comp, out),
+            "The keeper's normalised score on a task after a visit to another, minus before "
+            "it; mean over seeds with its 95% bootstrap interval.",
+        ),
+        (
+            "Retention matrix",
+            position_heatmap(comp, out) if sequence else retention_heatmap(comp, out),
+            "The keeper's normalised score on each task (rows"
+            + ("; the task visited k-th" if sequence else "")
+            + ") after each visit (columns), mean over seeds.",
+        ),
+        (
+            "Paired differences",
+            difference_figure(answers, out),
+            "Each question's paired difference (method - baseline) with its inverted sign-flip "
+            "95% interval (thick) and its percentile bootstrap interval (thin); grey: the "
+            "question's equivalence margin; the label gives the reading.",
+        ),
+        (
+            "Probability of improvement",
+            improvement_figure(answers, out),
+            "P(method > baseline) on each question's metric, 95% stratified bootstrap interval.",
+        ),
+        (
+            "First-visit learning curves",
+            first_visit_figure({m: comp.done(m) for m in comp.methods}, comp.tasks, out),
+            "Mean raw score of the episodes ending in each bin, mean over seeds with a 95% t band.",
+        ),
+        (
+            "Performance profiles",
+            profile_figure(comp, out),
+            "Fraction of runs x tasks whose normalised first-visit score exceeds tau.",
+        ),
+    )
+    md = []
+    for name, path, caption in figures:
+        if path is not None:
+            md += [f"## {name}", "", caption, "", f"![{name}]({path.name})", ""]
+    return md

@@ -27,7 +27,6 @@ from tapd_jax.analysis import comparison_figures as cf
 from tapd_jax.analysis import design as design_lib
 from tapd_jax.analysis.comparison import Answer, Comparison
 from tapd_jax.analysis.design import LEGACY, AnyDesign
-from tapd_jax.analysis.figures import first_visit_figure
 from tapd_jax.analysis.questions import OVER_A_SEQUENCE
 from tapd_jax.analysis.report import build_report, problems_section
 from tapd_jax.analysis.runs import (
@@ -70,7 +69,7 @@ def build_sweep_report(
     md += [*report.summary(), *report.questions()]
     if comp.question_set in OVER_A_SEQUENCE:
         md += sequence_checks.section(comp) + absorption.section(comp)
-    md += report.figures() + report.tables()
+    md += cf.section(comp, report.answers, out) + report.tables()
     md += problems_section(problems)
     path = out / "sweep.md"
     path.write_text("\n".join(md).rstrip("\n") + "\n")
@@ -273,63 +272,6 @@ class _Report:
 
     def questions(self) -> list[str]:
         return questions_table(self.answers)
-
-    def figures(self) -> list[str]:
-        comp, out = self.comp, self.out
-        # over a sequence the tasks come in an order a seed: the continual plot and the matrix
-        # by position (the k-th task), not by game
-        sequence = comp.question_set in OVER_A_SEQUENCE
-        figures = (
-            (
-                "Scores across the sequence",
-                cf.sequence_figure(comp, out) if sequence else None,
-                "The keeper's normalised score on the task visited k-th (a line each) after each "
-                "task of the sequence, mean over seeds with a 95% bootstrap band; a star where the "
-                "line's task ends its training; dashed: task boundaries.",
-            ),
-            (
-                "Per-switch retention",
-                cf.retention_figure(comp, out),
-                "The keeper's normalised score on a task after a visit to another, minus before "
-                "it; mean over seeds with its 95% bootstrap interval.",
-            ),
-            (
-                "Retention matrix",
-                cf.position_heatmap(comp, out) if sequence else cf.retention_heatmap(comp, out),
-                "The keeper's normalised score on each task (rows"
-                + ("; the task visited k-th" if sequence else "")
-                + ") after each visit (columns), mean over seeds.",
-            ),
-            (
-                "Paired differences",
-                cf.difference_figure(self.answers, out),
-                "Each question's paired difference (method - baseline) with its inverted sign-flip "
-                "95% interval (thick) and its percentile bootstrap interval (thin); grey: the "
-                "question's equivalence margin; the label gives the reading.",
-            ),
-            (
-                "Probability of improvement",
-                cf.improvement_figure(self.answers, out),
-                "P(method > baseline) on each question's metric, 95% stratified bootstrap "
-                "interval.",
-            ),
-            (
-                "First-visit learning curves",
-                first_visit_figure({m: comp.done(m) for m in comp.methods}, comp.tasks, out),
-                "Mean raw score of the episodes ending in each bin, mean over seeds with a 95% t "
-                "band.",
-            ),
-            (
-                "Performance profiles",
-                cf.profile_figure(comp, out),
-                "Fraction of runs x tasks whose normalised first-visit score exceeds tau.",
-            ),
-        )
-        md = []
-        for name, path, caption in figures:
-            if path is not None:
-                md += [f"## {name}", "", caption, "", f"![{name}]({path.name})", ""]
-        return md
 
     def tables(self) -> list[str]:
         return (
