@@ -1,6 +1,6 @@
-"""The committed snapshots results/minatar_paired and results/sequence rebuild their committed
-reports from their own CSVs: sweep.md and report.md digit for digit (the bootstrap is seeded;
-figures are not compared)."""
+"""The committed snapshots results/minatar_paired, results/sequence and results/revisits rebuild
+their committed reports from their own CSVs: sweep.md and report.md digit for digit (the bootstrap
+is seeded; figures are not compared)."""
 
 from pathlib import Path
 
@@ -52,3 +52,33 @@ def test_the_sequence_snapshot_rebuilds_its_report(tmp_path, monkeypatch):
     assert all(ln.split("|")[3].strip() == "8" for ln in asked)
     assert "## Checks of the benchmark" in md and "progressive-nets (4 runs, 4 finished)" in md
     assert "## Scores across the sequence" in md and (tmp_path / "sequence.png").exists()
+
+
+REVISITS = Path("results") / "revisits"  # issue 42: every task visited three times
+# its from-scratch reference, a sweep of its own with one visit a task
+REVISITS_A2C = [(Path("results") / "revisits_a2c", "a2c")]
+
+
+def test_the_revisits_snapshot_rebuilds_its_report(tmp_path, monkeypatch):
+    """The revisits' snapshot (its design.yaml asks the revisits' questions) with its a2c arm
+    rebuilds its committed report: the two families of questions, the learning-curve area by task
+    and visit (the paper's Table 3 in kind), report.md's normalised score by visit and the
+    forward-transfer and learning-curve figures."""
+    md = _rebuilt(REVISITS, tmp_path, monkeypatch, REVISITS_A2C)
+    asked = [ln.split("|")[2].strip() for ln in md.splitlines() if ln.startswith("| Does ")]
+    assert asked == [
+        "revisit_gain",
+        "visit1_auc",
+        "later_visits_auc",
+        "final",
+        "final",
+        "cycle_drop_1",
+        "cycle_drop_2",
+        "cycle_drop_3",
+    ]
+    assert "Holm's correction goes over each family of questions apart" in md
+    assert "### Learning-curve area by visit" in md and "### Drop by cycle" in md
+    report = (tmp_path / "report.md").read_text()
+    assert "## Active column on each task after each visit, normalised" in report
+    for figure in ("forward_transfer.png", "learning_curves.png", "sequence.png"):
+        assert (tmp_path / figure).exists(), figure
