@@ -63,7 +63,7 @@ def build_sweep_report(
     run_dirs, axes, lent = sweep_runs(sweep_dir, borrowed, problems)
     build_report(run_dirs, out, random_json, axes, design)
     comp = comparison_of(run_dirs, axes, random_json, problems, design)
-    report = _Report(comp, out, problems)
+    report = _Report(comp, problems)
     md = [f"# Sweep `{sweep_dir.name}`", ""]
     md += [f"Borrowed from other sweeps: {'; '.join(lent)}.", ""] if lent else []
     md += [*report.summary(), *report.questions()]
@@ -220,8 +220,8 @@ def labelled_by_axes(runs: list[Run], axes: set[str], problems: list[str]) -> li
 class _Report:
     """The sections of sweep.md over one Comparison."""
 
-    def __init__(self, comp: Comparison, out: Path, problems: list[str]):
-        self.comp, self.out, self.problems = comp, out, problems
+    def __init__(self, comp: Comparison, problems: list[str]):
+        self.comp = comp
         self.answers = comp.answers()
         for m in comp.methods:
             if len(comp.done(m)) < 2:
