@@ -16,7 +16,7 @@ import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
-from tapd_jax.analysis import absorption
+from tapd_jax.analysis import absorption, metrics, stats
 from tapd_jax.analysis.comparison import Comparison
 from tapd_jax.analysis.sweep_report import comparison_of, sweep_runs
 
@@ -59,17 +59,13 @@ def by_position_means(
     rows: dict[int, list[tuple[float, float]]],
 ) -> tuple[list[float], list[float]]:
     """(share, active) by position from absorption.by_position's rows: the share the ratio of the
-    means over the seeds where both scores are finite (the report's table), the active column's
-    mean over the seeds where it is finite (a task none of whose evaluation episodes ended has a
-    nan score: MinAtar Seaquest's, at one run)."""
-    shares, active = [], []
-    for k in range(len(next(iter(rows.values())))):
-        both = [r[k] for r in rows.values() if math.isfinite(r[k][0]) and math.isfinite(r[k][1])]
-        den = statistics.fmean(a for _, a in both) if both else 0.0
-        shares.append(statistics.fmean(kb for kb, _ in both) / den if den else math.nan)
-        finite = [r[k][1] for r in rows.values() if math.isfinite(r[k][1])]
-        active.append(statistics.fmean(finite) if finite else math.nan)
-    return shares, active
+    means over the seeds where both scores are finite (stats.ratio_of_means, the report's table),
+    the active column's mean over the seeds where it is finite (a task none of whose evaluation
+    episodes ended has a nan score: MinAtar Seaquest's, at one run)."""
+    positions = range(len(next(iter(rows.values()))))
+    pairs = [[r[k] for r in rows.values()] for k in positions]
+    shares = [stats.ratio_of_means([kb for kb, _ in at], [a for _, a in at]).point for at in pairs]
+    return shares, [metrics.mean_finite([a for _, a in at]) for at in pairs]
 
 
 def points(comp: Comparison, arm: str) -> list[Point]:
