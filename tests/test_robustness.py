@@ -18,6 +18,7 @@ from helpers import cartpole_a2c
 
 from tapd_jax.commands import evaluate as evaluate_command
 from tapd_jax.commands import train as train_command
+from tapd_jax.commands.common import UsageError, remove_run_dir
 from tapd_jax.experiment.config import Config, load
 from tapd_jax.experiment.methods import phase_env_steps, schedule
 from tapd_jax.training.phases import fresh_agent
@@ -353,6 +354,23 @@ def test_a_non_finite_float_is_a_one_line_error_before_anything_is_written(tmp_p
         "config key 'ewc_lambda'",
     )
     assert not runs.exists()
+
+
+def test_a_snapshot_s_unfinished_run_is_removed_to_start_again(tmp_path):
+    # a sweep copied back from its snapshot: an unfinished run has no checkpoint, and its large CSVs
+    # are gzipped; the sweep starts it again, so it must be removable (it was refused once)
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("config.yaml", "phases.csv", "episodes.csv.gz", "train_progress.csv.gz"):
+        (run / name).write_text("x")
+    remove_run_dir(run)
+    assert not run.exists()
+    run.mkdir()
+    (run / "config.yaml").write_text("x")
+    (run / "notes.txt.gz").write_text("mine")  # gzipped, but no CSV: refused
+    with pytest.raises(UsageError, match="notes.txt.gz"):
+        remove_run_dir(run)
+    assert (run / "notes.txt.gz").exists()
 
 
 def test_overwrite_removes_only_a_run_directory(saved_run, tmp_path, capsys):

@@ -49,7 +49,10 @@ def remove_run_dir(run_dir: Path) -> None:
             f"--overwrite: {run_dir} has no config.yaml, so it is not a run directory; not removed"
         )
     for entry in entries:
-        if entry.name not in RUN_DIR_ENTRIES and not (entry.suffix == ".csv" and entry.is_file()):
+        # a run writes its CSVs plain; bin/snapshot gzips the large ones, and a sweep copied back
+        # from a snapshot starts its unfinished runs again, so the gzipped form is a run's too
+        is_csv = entry.name.endswith((".csv", ".csv.gz")) and entry.is_file()
+        if entry.name not in RUN_DIR_ENTRIES and not is_csv:
             raise UsageError(
                 f"--overwrite: {entry} is not something a run writes; {run_dir} not removed"
             )
