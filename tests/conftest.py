@@ -4,8 +4,8 @@ from pathlib import Path
 # Tests run on the CPU, one XLA thread pool shared with the emulator.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # XLA:CPU's backend (LLVM) at its lowest optimisation level, here and in every command a test starts
-# (they inherit it, so their programs and the cache's keys are the suite's): a cold suite is mostly
-# compiling, and the tiny runs' programs gain nothing from LLVM's optimiser (the measurement:
+# (they inherit it, so their programs and the cache's keys are the suite's): a cold suite is about
+# half compiling, and the tiny runs' programs gain nothing from LLVM's optimiser (the measurement:
 # docs/benchmarks.md, "The test suite"). XLA's own graph passes still run; a flag the user set wins.
 if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (
