@@ -228,3 +228,30 @@ def test_cli_exit_codes(tmp_path, capsys):
     assert capsys.readouterr().err.strip() == (
         f"bin/report: error: {tmp_path}/sweep/runs holds no run directory"
     )
+
+
+def _finish(run_dir: Path) -> Path:
+    """Gives the run a phases.csv row for every phase of its schedule (a finished run)."""
+    from tapd_jax.analysis.runs import load_runs
+    from tapd_jax.experiment import methods
+
+    (run,) = load_runs([run_dir], [])
+    with (run_dir / "phases.csv").open("a", newline="") as f:
+        w = csv.writer(f)
+        for i in range(1, len(methods.schedule(run.cfg))):
+            w.writerow([i, 1000, "progress", "progress", "Pong", 0, 0, 1.0, 0])
+    return run_dir
+
+
+def test_a_sweep_s_report_leaves_out_unfinished_runs_and_a_plain_one_marks_them(tmp_path):
+    """A sweep's numbers count finished runs only, so its report.md must not average a run still
+    under way into its tables; a report over run directories keeps it, marked."""
+    done = _finish(_run(tmp_path, "pc0", "progress-compress", 0, {(0, "Pong"): 10.0}))
+    partial = _run(tmp_path, "pc1", "progress-compress", 1, {(0, "Pong"): 20.0})
+    swept = build_report([done, partial], tmp_path / "sweep", finished_only=True).read_text()
+    assert _rows(swept, "progress-compress")[0] == "| *progress-compress* | 10.00 | - |"
+    assert f"Left out, unfinished: `{partial}`." in swept and f"`{partial}`: " not in swept
+    plain = build_report([done, partial], tmp_path / "plain").read_text()
+    assert _rows(plain, "progress-compress")[0] == "| *progress-compress* | 15.00 ± 7.07 | - |"
+    assert f"- `{partial}`: progress-compress, seed 1" in plain
+    assert plain.count("(unfinished)") == 1 and f"{partial}`: progress-compress" in plain

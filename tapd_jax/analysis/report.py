@@ -18,7 +18,13 @@ import numpy as np
 from tapd_jax.analysis.design import LEGACY, AnyDesign
 from tapd_jax.analysis.figures import agnostic_figure, learning_curves, transfer_figure
 from tapd_jax.analysis.metrics import active_scores, normalised_means, normaliser
-from tapd_jax.analysis.runs import config_mismatches, load_runs, machine_mismatches, one_order
+from tapd_jax.analysis.runs import (
+    config_mismatches,
+    is_finished,
+    load_runs,
+    machine_mismatches,
+    one_order,
+)
 from tapd_jax.analysis.tables import cell, compute_table, kb_table, transfer_table
 
 
@@ -28,12 +34,18 @@ def build_report(
     random_json: Path | None = None,
     axes: set[str] = frozenset(),
     design: AnyDesign = LEGACY,
+    finished_only: bool = False,
 ) -> Path:
     """Writes <out>/report.md and its figures over the runs -> the report's path. `axes`: the
     config keys the runs may differ in besides the method and the seed (a sweep's axes);
-    `design`: where the reference scores come from (analysis.design)."""
+    `design`: where the reference scores come from (analysis.design); `finished_only`: leave
+    out the runs that have not finished every phase (a sweep's report, whose numbers count
+    finished runs only), else mark them in the list of runs."""
     problems: list[str] = []
     runs = load_runs(run_dirs, problems)
+    unfinished = [r.path for r in runs if not is_finished(r)]
+    if finished_only:
+        runs = [r for r in runs if is_finished(r)]
     out.mkdir(parents=True, exist_ok=True)
     problems += config_mismatches(runs, set(axes)) + machine_mismatches(runs)
     norm = normaliser(runs, random_json, problems, design)
@@ -44,9 +56,11 @@ def build_report(
     md = ["# tapd_jax report", "", "Runs:", ""]
     md += [
         f"- `{r.path}`: {r.method}, seed {r.cfg.seed}, tasks {', '.join(r.cfg.tasks)}, "
-        f"{r.cfg.num_visits} visits"
+        f"{r.cfg.num_visits} visits" + (" (unfinished)" if r.path in unfinished else "")
         for r in runs
     ]
+    if finished_only and unfinished:
+        md += ["", "Left out, unfinished: " + ", ".join(f"`{p}`" for p in unfinished) + "."]
     md += _transfer_section(scores, tasks, visits, numbered=one_order(runs))
     if getattr(design, "questions", None) == "revisits" and scores:
         md += _normalised_transfer_section(scores, tasks, visits, norm)

@@ -61,7 +61,7 @@ def build_sweep_report(
     design = design_lib.find(design_file, sweep_dir)
     problems: list[str] = []
     run_dirs, axes, lent = sweep_runs(sweep_dir, borrowed, problems)
-    build_report(run_dirs, out, random_json, axes, design)
+    build_report(run_dirs, out, random_json, axes, design, finished_only=True)
     comp = comparison_of(run_dirs, axes, random_json, problems, design)
     report = _Report(comp, problems)
     md = [f"# Sweep `{sweep_dir.name}`", ""]
