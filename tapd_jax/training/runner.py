@@ -227,27 +227,10 @@ class Runner:
         progress phase; the others rotate (keep_checkpoints)."""
         if self.checkpointer is None:
             return
-        meta: dict[str, Any] = {
-            "config": self.cfg.to_dict(),
-            "position": position.to_dict(),
-            "phase": phase.to_dict(),
-            "progressive_columns": len(agent.columns),
-            "schedule": _schedule_json(self.schedule),
-            "streams_version": STREAMS_VERSION,
-            "machine": machine_info(),  # a resume on another record warns (experiment.machine)
-        }
-        if env is not None:
-            meta["env_task"] = phase.task
-            if isinstance(env, HostEnvSnapshot):
-                meta["env_host_bytes"] = int(env.blob.size)
+        meta = checkpoint_meta(self.cfg, self.schedule, agent, position, phase, env)
         index = position.phase_index
         following = self.schedule[index + 1] if index + 1 < self.num_phases else None
-        visit_ends = following is None or (following.task, following.visit, following.agnostic) != (
-            phase.task,
-            phase.visit,
-            phase.agnostic,
-        )
-        permanent = position.phase_complete and visit_ends
+        permanent = position.phase_complete and ends_a_visit(phase, following)
         self.last_checkpoint = self.checkpointer.save(
             position.env_step, agent, meta, permanent=permanent, env=env
         )
@@ -286,3 +269,39 @@ class Runner:
         log.write(record.row)
         log.close()
         print(record.message, file=sys.stderr)
+
+
+def checkpoint_meta(
+    cfg: Config,
+    schedule: list[Phase],
+    agent: AgentState,
+    position: RunPosition,
+    phase: Phase,
+    env: Snapshot | None,
+) -> dict[str, Any]:
+    """What a checkpoint records beside the agent: the config and schedule it resumes under, where
+    it stands, and the envs' task (and a host snapshot's size) where it holds their state."""
+    meta: dict[str, Any] = {
+        "config": cfg.to_dict(),
+        "position": position.to_dict(),
+        "phase": phase.to_dict(),
+        "progressive_columns": len(agent.columns),
+        "schedule": _schedule_json(schedule),
+        "streams_version": STREAMS_VERSION,
+        "machine": machine_info(),  # a resume on another record warns (experiment.machine)
+    }
+    if env is not None:
+        meta["env_task"] = phase.task
+        if isinstance(env, HostEnvSnapshot):
+            meta["env_host_bytes"] = int(env.blob.size)
+    return meta
+
+
+def ends_a_visit(phase: Phase, following: Phase | None) -> bool:
+    """`phase` is the last of its task visit (or task-agnostic draw): the run's last phase
+    (`following` None), or one followed by another task, visit or draw."""
+    return following is None or (following.task, following.visit, following.agnostic) != (
+        phase.task,
+        phase.visit,
+        phase.agnostic,
+    )
