@@ -255,3 +255,22 @@ def test_a_sweep_s_report_leaves_out_unfinished_runs_and_a_plain_one_marks_them(
     assert _rows(plain, "progress-compress")[0] == "| *progress-compress* | 15.00 ± 7.07 | - |"
     assert f"- `{partial}`: progress-compress, seed 1" in plain
     assert plain.count("(unfinished)") == 1 and f"{partial}`: progress-compress" in plain
+
+
+def test_a_one_visit_reference_covers_only_the_first_visit_of_the_learning_curves(tmp_path):
+    """The revisits borrow a one-visit a2c: on a figure of two visits, its curve is the first
+    visit's steps and nothing after (not stretched over both visits' positions)."""
+    from tapd_jax.analysis.figures import CURVE_POINTS, task_curve
+    from tapd_jax.analysis.runs import load_runs
+
+    one = _run(tmp_path, "a2c", "a2c", 0, {(0, "Pong"): 1.0})
+    cfg = yaml.safe_load((one / "config.yaml").read_text())
+    (one / "config.yaml").write_text(yaml.safe_dump({**cfg, "num_visits": 1}))
+    (run,) = load_runs([one], [])
+    # episodes end at env steps 200, 400, ..., 1000 of the 1000-step visit, scores 1..5; the
+    # axis: 2 visits of 1000 steps in CURVE_POINTS = 100 bins of 20 steps
+    assert CURVE_POINTS == 100
+    curve = task_curve(run, "episodes", "score", "Pong", (1000, 2), [])
+    assert np.isnan(curve[:10]).all()  # before the first episode ends
+    assert curve[10] == 1.0 and curve[40] == 4.0 and curve[49] == 4.0  # the visit's own steps
+    assert np.isnan(curve[50:]).all()  # the second visit, which the run never had

@@ -54,21 +54,23 @@ def learning_curves(
     fig, axes = plt.subplots(len(tasks), 2, figsize=(12, 2.6 * len(tasks)), squeeze=False)
     colours = colour_map(sorted({r.method for r in runs}))
     panels = (("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))
-    visits = have[0].cfg.num_visits
+    # one axis for every run: a run of fewer visits (a one-visit reference) covers its own only
+    visits = max(r.cfg.num_visits for r in have)
     for row, task in enumerate(tasks):
-        length = methods_lib.progress_steps(have[-1].cfg, task) * have[-1].cfg.num_visits
+        per_visit = max(methods_lib.progress_steps(r.cfg, task) for r in have)
+        length = per_visit * visits
         centre = (np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2) / 1e6
         for col, (table, key, label) in enumerate(panels):
             ax = axes[row][col]
             by_method: dict[str, list[np.ndarray]] = defaultdict(list)
             for run in have:
-                curve = _task_curve(run, table, key, task, label, problems)
+                curve = task_curve(run, table, key, task, (per_visit, visits), problems, label)
                 if curve is not None:
                     by_method[run.method].append(curve)
             for method, curves in sorted(by_method.items()):
                 _mean_and_sd(ax, centre, np.array(curves), colours[method], method)
             for v in range(1, visits):
-                ax.axvline(v * length / visits / 1e6, color="grey", lw=0.8, ls="--")
+                ax.axvline(v * per_visit / 1e6, color="grey", lw=0.8, ls="--")
             ax.set_title(f"{task}: {label}", fontsize=10)
             ax.set_xlabel("progress env steps on this task (M); dashed: next visit", fontsize=8)
             ax.grid(alpha=0.3)
@@ -77,10 +79,19 @@ def learning_curves(
     return save_figure(plt, fig, out / "learning_curves.png")
 
 
-def _task_curve(run: Run, table: str, key: str, task: str, label: str, problems: list[str]):
-    """One run's `key` over its progress env steps on `task`, visits end to end, in CURVE_POINTS
-    bins (None: no rows, or an older run without phase indices)."""
-    progress = methods_lib.progress_steps(run.cfg, task)
+def task_curve(
+    run: Run,
+    table: str,
+    key: str,
+    task: str,
+    axis: tuple[int, int],
+    problems: list[str],
+    label: str = "",
+) -> np.ndarray | None:
+    """One run's `key` over its progress env steps on `task`, on the figure's axis (per_visit,
+    visits): visit v's steps from v * per_visit on, in CURVE_POINTS bins; nan past the run's own
+    visits (None: no rows, or an older run without phase indices)."""
+    per_visit, visits = axis
     rows = [
         r
         for r in run.tables[table]
@@ -96,13 +107,15 @@ def _task_curve(run: Run, table: str, key: str, task: str, label: str, problems:
     starts = phase_starts(run)
     xs = np.array(
         [
-            int(r["visit"]) * progress + int(r["env_step"]) - starts.get(int(r["phase_index"]), 0)
+            int(r["visit"]) * per_visit + int(r["env_step"]) - starts.get(int(r["phase_index"]), 0)
             for r in rows
         ]
     )
     ys = np.array([to_float(r[key]) for r in rows])
-    grid = np.linspace(0, progress * run.cfg.num_visits, CURVE_POINTS + 1)
-    return bin_means(xs, ys, grid)
+    grid = np.linspace(0, per_visit * visits, CURVE_POINTS + 1)
+    curve = bin_means(xs, ys, grid)
+    curve[grid[:-1] >= per_visit * run.cfg.num_visits] = np.nan  # visits the run never had
+    return curve
 
 
 def _mean_and_sd(ax, x: np.ndarray, curves: np.ndarray, colour, method: str) -> None:
