@@ -274,3 +274,14 @@ def test_a_one_visit_reference_covers_only_the_first_visit_of_the_learning_curve
     assert np.isnan(curve[:10]).all()  # before the first episode ends
     assert curve[10] == 1.0 and curve[40] == 4.0 and curve[49] == 4.0  # the visit's own steps
     assert np.isnan(curve[50:]).all()  # the second visit, which the run never had
+
+
+def test_a_variance_panel_goes_to_a_log_scale_only_when_its_bars_span_over_a_hundredfold():
+    from tapd_jax.analysis.figures import LOG_SPAN, wide_span
+
+    assert LOG_SPAN == 100
+    # finetune's revisits: 8.5 against P&C's 0.002 (4,250-fold)
+    assert wide_span({"finetune": np.array([0.005, 8.5]), "pc": np.array([0.002, np.nan])})
+    assert not wide_span({"a": np.array([0.01, 0.99]), "b": np.array([0.5])})  # 99-fold
+    # a one-visit method's zero variance and a missing task's nan are no bars: they do not count
+    assert not wide_span({"a2c": np.array([0.0, np.nan]), "pc": np.array([0.01, 0.5])})

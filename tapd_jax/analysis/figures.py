@@ -16,6 +16,7 @@ from tapd_jax.analysis.stats import ci95
 from tapd_jax.experiment import methods as methods_lib
 
 CURVE_POINTS = 100
+LOG_SPAN = 100  # a variance panel whose bars span more than this factor is drawn on a log scale
 
 
 def pyplot():
@@ -138,19 +139,19 @@ def transfer_figure(norm: dict[str, np.ndarray], tasks: list[str], out: Path) ->
     fig, axes = plt.subplots(3, 1, figsize=(9, 10))
     width = 0.8 / len(methods)
     x = np.arange(len(tasks))
+    with warnings.catch_warnings():  # tasks or visits without scores are gaps, not warnings
+        warnings.simplefilter("ignore", RuntimeWarning)
+        across_visits = {m: np.nanvar(norm[m], axis=0) for m in methods}
+        across_tasks = {m: np.nanvar(norm[m], axis=1) for m in methods}
+        means = {m: np.nanmean(norm[m], axis=0) for m in methods}
+    logs = [wide_span(across_visits), wide_span(across_tasks)]
     for k, m in enumerate(methods):
-        a = norm[m]
-        with warnings.catch_warnings():  # tasks or visits without scores are gaps, not warnings
-            warnings.simplefilter("ignore", RuntimeWarning)
-            axes[0].bar(x + k * width, np.nanvar(a, axis=0), width, color=colours[m], label=m)
-            axes[1].bar(
-                np.arange(a.shape[0]) + k * width,
-                np.nanvar(a, axis=1),
-                width,
-                color=colours[m],
-                label=m,
-            )
-            axes[2].plot(x, np.nanmean(a, axis=0), "o-", color=colours[m], label=m)
+        bars = dict(width=width, color=colours[m], label=m)
+        axes[0].bar(x + k * width, across_visits[m], log=logs[0], **bars)
+        axes[1].bar(
+            np.arange(len(across_tasks[m])) + k * width, across_tasks[m], log=logs[1], **bars
+        )
+        axes[2].plot(x, means[m], "o-", color=colours[m], label=m)
     axes[0].set_title("variance across visits (normalised score), per task")
     axes[0].set_xticks(x + 0.4 - width / 2, tasks)
     axes[1].set_title("variance across tasks (normalised score), per visit")
@@ -160,10 +161,21 @@ def transfer_figure(norm: dict[str, np.ndarray], tasks: list[str], out: Path) ->
     )
     axes[2].set_title("average normalised score per task (over visits)")
     axes[2].set_xticks(x, tasks)
+    for ax, log in zip(axes[:2], logs, strict=True):
+        if log:
+            ax.set_title(ax.get_title() + " (log scale)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return save_figure(plt, fig, out / "forward_transfer.png")
+
+
+def wide_span(values: dict[str, np.ndarray]) -> bool:
+    """The positive values span more than LOG_SPAN: a panel drawn on a log scale (one method's
+    variance, finetune's over its revisits, can dwarf every other bar)."""
+    every = np.concatenate([np.ravel(v) for v in values.values()]) if values else np.array([])
+    positive = every[np.isfinite(every) & (every > 0)]
+    return bool(positive.size) and positive.max() > LOG_SPAN * positive.min()
 
 
 def agnostic_figure(runs: list[Run], out: Path) -> Path | None:
