@@ -148,3 +148,24 @@ def test_a_gzipped_csv_reads_as_the_csv(tmp_path):
     path.unlink()
     again = load_run(tmp_path / "pc_s0", [])
     assert again.tables["episodes"] == run.tables["episodes"] and len(run.tables["episodes"]) == 4
+
+
+def test_the_continual_plot_gives_an_outlying_panel_its_own_y_scale():
+    """finetune's keeper tops 6 (its last task trained three times over): its panel alone gets
+    its own scale; P&C's (top 1.0) and TAPD's (0.7, within 3x of it) share one."""
+    import numpy as np
+
+    from tapd_jax.analysis.comparison_figures import SHARE_SPAN, _own_scales
+
+    assert SHARE_SPAN == 3
+
+    def panel(top: float) -> np.ndarray:  # 2 seeds x 2 tasks x 4 evaluations, one mean = top
+        pos = np.zeros((2, 2, 4))
+        pos[:, 1, 3] = [top - 0.1, top + 0.1]
+        pos[0, 0, 0] = np.nan  # a missing evaluation is no value
+        return pos
+
+    panels = [("finetune", panel(6.0)), ("pc", panel(1.0)), ("tapd", panel(0.7))]
+    assert _own_scales(panels) == {"finetune"}
+    assert _own_scales(panels[1:]) == set()
+    assert _own_scales([("a", np.full((1, 1, 2), np.nan))]) == set()

@@ -17,6 +17,8 @@ from tapd_jax.analysis.comparison import Answer, Comparison
 from tapd_jax.analysis.figures import colour_map, first_visit_figure, pyplot, save_figure
 from tapd_jax.analysis.questions import OVER_A_SEQUENCE
 
+SHARE_SPAN = 3  # the continual plot's panels share a y scale while their tops are within this
+
 
 def short(task: str) -> str:
     return task.split("/")[-1]
@@ -135,10 +137,14 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
         return None
     plt = pyplot()
     wide = _widening(panels)
-    fig, axes = plt.subplots(
-        1, len(panels), figsize=(3.4 * wide * len(panels), 3.3), squeeze=False, sharey=True
-    )
-    for ax, (m, pos) in zip(axes[0], panels, strict=True):
+    # the revisits' twelve evaluations a panel: two panels a row, not every panel in one
+    cols = 2 if wide > 1 and len(panels) > 2 else len(panels)
+    rows = -(-len(panels) // cols)
+    own = _own_scales(panels)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * wide * cols, 3.3 * rows), squeeze=False)
+    for ax in axes.flat[len(panels) :]:
+        ax.set_visible(False)
+    for ax, (m, pos) in zip(axes.flat, panels, strict=False):
         seeds, tasks, evals = pos.shape
         x = np.arange(1, evals + 1)
         colours = colour_map([_ordinal(k + 1) for k in range(tasks)])
@@ -161,12 +167,32 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
         for b in x[:-1]:
             ax.axvline(b + 0.5, color="grey", ls="--", lw=0.7)
         ax.axhline(0, color="grey", lw=0.5)
-        ax.set_xticks(x, [f"after {_ordinal(j)}" for j in x], fontsize=7)
-        ax.set_title(f"{m} (n = {seeds})", fontsize=9)
+        ax.set_xticks(x, [_ordinal(j) for j in x], fontsize=7)
+        ax.set_xlabel("after the k-th task visit", fontsize=7)
+        ax.set_title(f"{m} (n = {seeds}{'; its own y scale' if m in own else ''})", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("keeper's normalised score", fontsize=8)
+    common = [ax for ax, (m, _) in zip(axes.flat, panels, strict=False) if m not in own]
+    if common:  # one y scale for every panel but the outliers
+        low = min(ax.get_ylim()[0] for ax in common)
+        high = max(ax.get_ylim()[1] for ax in common)
+        for ax in common:
+            ax.set_ylim(low, high)
+    for row in axes:
+        row[0].set_ylabel("keeper's normalised score", fontsize=8)
     axes[0][0].legend(fontsize=7)
     return save_figure(plt, fig, out / "sequence.png")
+
+
+def _own_scales(panels: list[tuple[str, np.ndarray]]) -> set[str]:
+    """The methods whose panel gets a y scale of its own: a highest mean over SHARE_SPAN times
+    the lowest panel's (finetune's last-visited task, trained three times over, flattened every
+    other panel); the rest share one."""
+    with warnings.catch_warnings(action="ignore", category=RuntimeWarning):
+        tops = {m: float(np.nanmax(np.nanmean(pos, axis=0))) for m, pos in panels}
+    positive = [t for t in tops.values() if math.isfinite(t) and t > 0]
+    if not positive:
+        return set()
+    return {m for m, t in tops.items() if math.isfinite(t) and t > SHARE_SPAN * min(positive)}
 
 
 def position_heatmap(comp: Comparison, out: Path) -> Path | None:
