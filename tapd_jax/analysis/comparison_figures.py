@@ -122,6 +122,17 @@ def _widening(panels: list[tuple[str, np.ndarray]]) -> float:
     return max(1.0, max(p.shape[2] for _, p in panels) / 6)
 
 
+def _panel_grid(plt, panels: list[tuple[str, np.ndarray]], size: tuple[float, float]):
+    """A figure of one panel a method -> (fig, axes 2-D): in one row, or, for the revisits'
+    twelve evaluations a panel, two panels a row (unused places hidden)."""
+    cols = 2 if _widening(panels) > 1 and len(panels) > 2 else len(panels)
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(size[0] * cols, size[1] * rows), squeeze=False)
+    for ax in axes.flat[len(panels) :]:
+        ax.set_visible(False)
+    return fig, axes
+
+
 def _ordinal(k: int) -> str:
     suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
     return f"{k}{suffix}"
@@ -137,13 +148,8 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
         return None
     plt = pyplot()
     wide = _widening(panels)
-    # the revisits' twelve evaluations a panel: two panels a row, not every panel in one
-    cols = 2 if wide > 1 and len(panels) > 2 else len(panels)
-    rows = -(-len(panels) // cols)
     own = _own_scales(panels)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * wide * cols, 3.3 * rows), squeeze=False)
-    for ax in axes.flat[len(panels) :]:
-        ax.set_visible(False)
+    fig, axes = _panel_grid(plt, panels, (3.4 * wide, 3.3))
     for ax, (m, pos) in zip(axes.flat, panels, strict=False):
         seeds, tasks, evals = pos.shape
         x = np.arange(1, evals + 1)
@@ -203,19 +209,17 @@ def position_heatmap(comp: Comparison, out: Path) -> Path | None:
         return None
     plt = pyplot()
     wide = _widening(panels)
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * wide * len(panels), 2.8), squeeze=False)
-    for ax, (m, pos) in zip(axes[0], panels, strict=True):
+    fig, axes = _panel_grid(plt, panels, (3.2 * wide, 2.8))
+    for ax, (m, pos) in zip(axes.flat, panels, strict=False):
         with warnings.catch_warnings(action="ignore", category=RuntimeWarning):
             mean = np.nanmean(pos, axis=0)  # a cell nan at every seed: blank, not a warning
         ax.imshow(mean, vmin=0, vmax=1.2, cmap="viridis", aspect="auto")
         for (i, j), v in np.ndenumerate(mean):
             if math.isfinite(v):
                 ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7, color="w")
-        ax.set_xticks(
-            range(mean.shape[1]),
-            [f"after {_ordinal(j + 1)}" for j in range(mean.shape[1])],
-            fontsize=7,
-        )
+        ax.set_xticks(range(mean.shape[1]), [_ordinal(j + 1) for j in range(mean.shape[1])])
+        ax.tick_params(axis="x", labelsize=7)
+        ax.set_xlabel("after the k-th task visit", fontsize=7)
         ax.set_yticks(
             range(mean.shape[0]),
             [f"{_ordinal(k + 1)} task" for k in range(mean.shape[0])],
