@@ -42,7 +42,12 @@ def retention_figure(comp: Comparison, out: Path) -> Path | None:
             for i, pairs in points:
                 iv = stats.aggregate([s.difference for _, s in pairs])
                 s = pairs[0][1]
-                labels[i] = f"after {short(s.visited)} v{s.visit + 1}"
+                # an order a seed: the k-th switch away from a game follows other games
+                labels[i] = (
+                    f"after {short(s.visited)} v{s.visit + 1}"
+                    if comp.one_order
+                    else _ordinal(i + 1)
+                )
                 err = (
                     [[iv.point - iv.low], [iv.high - iv.point]] if not math.isnan(iv.low) else None
                 )
@@ -57,6 +62,8 @@ def retention_figure(comp: Comparison, out: Path) -> Path | None:
                 )
         ax.axhline(0, color="grey", lw=0.8)
         ax.set_xticks(sorted(labels), [labels[i] for i in sorted(labels)], fontsize=8)
+        if not comp.one_order:
+            ax.set_xlabel("the k-th switch away from the task", fontsize=8)
         ax.set_title(f"{short(task)}: keeper's n after - before", fontsize=10)
         ax.set_ylabel("retention (difference of normalised scores)", fontsize=8)
         ax.grid(alpha=0.3)
