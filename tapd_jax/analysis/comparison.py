@@ -140,6 +140,24 @@ def read(
     )
 
 
+def holm_within_families(
+    answers: list[Answer | tuple[Question, str]],
+) -> list[Answer | tuple[Question, str]]:
+    """The answers with Holm's correction over the asked questions of each family (one family
+    unless the question set names several), both tests' p-values; the others as they are."""
+    corrected = {}
+    asked = [a for a in answers if isinstance(a, Answer) and a.difference.n > 0]
+    for family in dict.fromkeys(a.question.family for a in asked):
+        group = [a for a in asked if a.question.family == family]
+        p_holm = holm([a.p for a in group])
+        eq_holm = holm([a.p_equivalence for a in group])
+        for a, p, eq in zip(group, p_holm, eq_holm, strict=True):
+            corrected[id(a)] = dataclasses.replace(
+                a, p_holm=p, p_equivalence_holm=eq, asked=len(group)
+            )
+    return [corrected.get(id(a), a) for a in answers]
+
+
 # the per-task metrics of one run: name -> (run, normaliser) -> {task: value}; transfer (against
 # the seed's from-scratch run) and cycle_drop_<c> are the Comparison's own
 PER_RUN = {
@@ -302,19 +320,7 @@ class Comparison:
                 out.append((q, "no finished from-scratch a2c runs (the reference of transfer)"))
                 continue
             out += [self.answer(q, m, b) for m in mine for b in theirs]
-        # Holm's correction over the asked questions of each family (one family unless the set
-        # names several)
-        corrected = {}
-        asked = [a for a in out if isinstance(a, Answer) and a.difference.n > 0]
-        for family in dict.fromkeys(a.question.family for a in asked):
-            group = [a for a in asked if a.question.family == family]
-            p_holm = holm([a.p for a in group])
-            eq_holm = holm([a.p_equivalence for a in group])
-            for a, p, eq in zip(group, p_holm, eq_holm, strict=True):
-                corrected[id(a)] = dataclasses.replace(
-                    a, p_holm=p, p_equivalence_holm=eq, asked=len(group)
-                )
-        return [corrected.get(id(a), a) for a in out]
+        return holm_within_families(out)
 
     def pair_values(self, q: Question, method: str, baseline: str) -> tuple[dict, dict]:
         """{seed: {task: value}} of q's metric for the method and the baseline (ZERO: 0 wherever
