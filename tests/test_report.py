@@ -260,13 +260,20 @@ def test_a_sweep_s_report_leaves_out_unfinished_runs_and_a_plain_one_marks_them(
 def test_a_one_visit_reference_covers_only_the_first_visit_of_the_learning_curves(tmp_path):
     """The revisits borrow a one-visit a2c: on a figure of two visits, its curve is the first
     visit's steps and nothing after (not stretched over both visits' positions)."""
-    from tapd_jax.analysis.figures import CURVE_POINTS, task_curve
+    from tapd_jax.analysis.figures import CURVE_POINTS, curve_axis, task_curve
     from tapd_jax.analysis.runs import load_runs
 
+    two = _run(tmp_path, "pc", "progress-compress", 0, {(0, "Pong"): 1.0})
     one = _run(tmp_path, "a2c", "a2c", 0, {(0, "Pong"): 1.0})
     cfg = yaml.safe_load((one / "config.yaml").read_text())
     (one / "config.yaml").write_text(yaml.safe_dump({**cfg, "num_visits": 1}))
-    (run,) = load_runs([one], [])
+    short = _run(tmp_path, "short", "a2c", 1, {(0, "Pong"): 1.0})
+    (short / "config.yaml").write_text(
+        yaml.safe_dump({**cfg, "num_visits": 1, "num_env_steps_progress": 500})
+    )
+    pc, run, half_budget = load_runs([two, one, short], [])
+    # the axis is the most visits and the largest budget, whichever run comes last
+    assert curve_axis([pc, run], "Pong") == curve_axis([run, pc], "Pong") == (1000, 2)
     # episodes end at env steps 200, 400, ..., 1000 of the 1000-step visit, scores 1..5; the
     # axis: 2 visits of 1000 steps in CURVE_POINTS = 100 bins of 20 steps
     assert CURVE_POINTS == 100
@@ -274,6 +281,9 @@ def test_a_one_visit_reference_covers_only_the_first_visit_of_the_learning_curve
     assert np.isnan(curve[:10]).all()  # before the first episode ends
     assert curve[10] == 1.0 and curve[40] == 4.0 and curve[49] == 4.0  # the visit's own steps
     assert np.isnan(curve[50:]).all()  # the second visit, which the run never had
+    # a budget of 500 a visit on the axis of 1000: its episodes at 200 and 400, nothing past 500
+    curve = task_curve(half_budget, "episodes", "score", "Pong", (1000, 2), [])
+    assert curve[10] == 1.0 and curve[24] == 2.0 and np.isnan(curve[25:]).all()
 
 
 def test_a_variance_panel_goes_to_a_log_scale_only_when_its_bars_span_over_a_hundredfold():

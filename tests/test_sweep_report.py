@@ -152,7 +152,7 @@ def test_a_gzipped_csv_reads_as_the_csv(tmp_path):
 
 def test_the_continual_plot_gives_an_outlying_panel_its_own_y_scale():
     """finetune's keeper tops 6 (its last task trained three times over): its panel alone gets
-    its own scale; P&C's (top 1.0) and TAPD's (0.7, within 3x of it) share one."""
+    its own scale; P&C's (top 1.0) and TAPD's (0.7) share one, within 3x the median top."""
     import numpy as np
 
     from tapd_jax.analysis.comparison_figures import SHARE_SPAN, _own_scales
@@ -167,5 +167,7 @@ def test_the_continual_plot_gives_an_outlying_panel_its_own_y_scale():
 
     panels = [("finetune", panel(6.0)), ("pc", panel(1.0)), ("tapd", panel(0.7))]
     assert _own_scales(panels) == {"finetune"}
+    # one low panel (0.25) makes no healthy one an outlier: the median (1.0) is the reference
+    assert _own_scales([*panels, ("ewc", panel(0.25))]) == {"finetune"}
     assert _own_scales(panels[1:]) == set()
     assert _own_scales([("a", np.full((1, 1, 2), np.nan))]) == set()

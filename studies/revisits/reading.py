@@ -10,8 +10,9 @@ reports them as exploratory.
 
     python -m studies.revisits.reading results/revisits --with results/revisits_a2c:a2c
 
-Each is a paired difference against finetune over the seeds both finished, with the inverted
-sign-flip test's 95% interval (analysis.sign_flip).
+Each is a paired difference against finetune over the seeds both finished with both values (a
+task without a score at a seed drops that seed from the row), with the inverted sign-flip test's
+95% interval (analysis.sign_flip).
 """
 
 from __future__ import annotations
@@ -53,7 +54,12 @@ def reading(comp: Comparison) -> list[str]:
         if method not in comp.methods:
             continue
         own = split_final(comp, method)
-        seeds = sorted(set(own) & set(base))
+        # the seeds where both methods have both values: every cell of the row over the same n
+        seeds = [
+            s
+            for s in sorted(set(own) & set(base))
+            if all(math.isfinite(v) for v in (*own[s], *base[s]))
+        ]
         cells = []
         for k in (0, 1):
             mean = sum(own[s][k] for s in seeds) / len(seeds) if seeds else math.nan

@@ -53,8 +53,24 @@ def test_the_final_is_split_at_each_seed_s_own_last_task():
 def test_the_reading_pairs_each_keeper_with_finetune_by_seed():
     rows = reading(COMP)
     assert rows[2] == "| finetune | 2 | 0.10 | - | 5.00 | - |"
-    # means 0.45 and 0.433 (0.442), differences 0.35 and 0.333 (0.342); on the last task -5.7
-    # and -3.7 (-4.70); 2 pairs: no 95% interval can exclude anything
+    # P&C's seed 0 has no Seaquest score, but its mean without the last task (Asterix) has B
+    # and SI: both seeds count. Means 0.45 and 0.433 (0.442), differences 0.35 and 0.333
+    # (0.342); on the last task -5.7 and -3.7 (-4.70); 2 pairs: no 95% interval excludes anything
     assert (
         rows[3] == "| progress-compress | 2 | 0.44 | 0.34 [-inf, inf] | 0.30 | -4.70 [-inf, inf] |"
+    )
+
+
+def test_a_seed_without_a_last_task_score_leaves_the_whole_row():
+    comp = FakeComparison(
+        {
+            "finetune": {0: {"B": 0.0, "As": 6.0}, 1: {"B": 0.2, "As": 4.0}},
+            "online-ewc": {0: {"B": 0.5, "As": math.nan}, 1: {"B": 0.6, "As": 0.2}},
+        },
+        {0: ("B", "As"), 1: ("B", "As")},
+    )
+    # seed 0 has no last-task score: n = 1, both columns over seed 1 alone
+    assert (
+        reading(comp)[3]
+        == "| online-ewc | 1 | 0.60 | 0.40 [-inf, inf] | 0.20 | -3.80 [-inf, inf] |"
     )

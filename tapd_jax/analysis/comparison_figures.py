@@ -17,7 +17,7 @@ from tapd_jax.analysis.comparison import Answer, Comparison
 from tapd_jax.analysis.figures import colour_map, first_visit_figure, pyplot, save_figure
 from tapd_jax.analysis.questions import OVER_A_SEQUENCE
 
-SHARE_SPAN = 3  # the continual plot's panels share a y scale while their tops are within this
+SHARE_SPAN = 3  # a continual-plot panel whose top is over this times the median's: its own y scale
 
 
 def short(task: str) -> str:
@@ -188,8 +188,12 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
     if common:  # one y scale for every panel but the outliers
         low = min(ax.get_ylim()[0] for ax in common)
         high = max(ax.get_ylim()[1] for ax in common)
-        for ax in common:
-            ax.set_ylim(low, high)
+        for k, ax in enumerate(axes.flat[: len(panels)]):
+            if ax in common:
+                ax.set_ylim(low, high)
+                # its scale is its left neighbour's: no second column of the same ticks
+                left = axes.flat[k - 1] if k % axes.shape[1] else None
+                ax.tick_params(labelleft=left is None or left not in common)
     for row in axes:
         row[0].set_ylabel("keeper's normalised score", fontsize=8)
     axes[0][0].legend(fontsize=7)
@@ -198,14 +202,16 @@ def sequence_figure(comp: Comparison, out: Path) -> Path | None:
 
 def _own_scales(panels: list[tuple[str, np.ndarray]]) -> set[str]:
     """The methods whose panel gets a y scale of its own: a highest mean over SHARE_SPAN times
-    the lowest panel's (finetune's last-visited task, trained three times over, flattened every
-    other panel); the rest share one."""
+    the median panel's (finetune's last-visited task, trained three times over, flattened every
+    other panel); the rest share one. Against the median, one low panel makes no other an
+    outlier."""
     with warnings.catch_warnings(action="ignore", category=RuntimeWarning):
         tops = {m: float(np.nanmax(np.nanmean(pos, axis=0))) for m, pos in panels}
     positive = [t for t in tops.values() if math.isfinite(t) and t > 0]
     if not positive:
         return set()
-    return {m for m, t in tops.items() if math.isfinite(t) and t > SHARE_SPAN * min(positive)}
+    median = float(np.median(positive))
+    return {m for m, t in tops.items() if math.isfinite(t) and t > SHARE_SPAN * median}
 
 
 def position_heatmap(comp: Comparison, out: Path) -> Path | None:

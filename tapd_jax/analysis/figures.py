@@ -55,10 +55,8 @@ def learning_curves(
     fig, axes = plt.subplots(len(tasks), 2, figsize=(12, 2.6 * len(tasks)), squeeze=False)
     colours = colour_map(sorted({r.method for r in runs}))
     panels = (("episodes", "score", "raw score"), ("train_progress", "entropy", "policy entropy"))
-    # one axis for every run: a run of fewer visits (a one-visit reference) covers its own only
-    visits = max(r.cfg.num_visits for r in have)
     for row, task in enumerate(tasks):
-        per_visit = max(methods_lib.progress_steps(r.cfg, task) for r in have)
+        per_visit, visits = curve_axis(have, task)
         length = per_visit * visits
         centre = (np.linspace(0, length, CURVE_POINTS + 1)[:-1] + length / CURVE_POINTS / 2) / 1e6
         for col, (table, key, label) in enumerate(panels):
@@ -80,6 +78,15 @@ def learning_curves(
     return save_figure(plt, fig, out / "learning_curves.png")
 
 
+def curve_axis(runs: list[Run], task: str) -> tuple[int, int]:
+    """The learning curves' axis on `task`, one for every run: (the largest progress budget of a
+    visit, the most visits). A run of fewer visits (a one-visit reference) covers its own only."""
+    return (
+        max(methods_lib.progress_steps(r.cfg, task) for r in runs),
+        max(r.cfg.num_visits for r in runs),
+    )
+
+
 def task_curve(
     run: Run,
     table: str,
@@ -90,8 +97,9 @@ def task_curve(
     label: str = "",
 ) -> np.ndarray | None:
     """One run's `key` over its progress env steps on `task`, on the figure's axis (per_visit,
-    visits): visit v's steps from v * per_visit on, in CURVE_POINTS bins; nan past the run's own
-    visits (None: no rows, or an older run without phase indices)."""
+    visits: `curve_axis`): visit v's steps from v * per_visit on, in CURVE_POINTS bins; nan past
+    the run's own visits and its own budget of a visit (None: no rows, or an older run without
+    phase indices)."""
     per_visit, visits = axis
     rows = [
         r
@@ -115,7 +123,9 @@ def task_curve(
     ys = np.array([to_float(r[key]) for r in rows])
     grid = np.linspace(0, per_visit * visits, CURVE_POINTS + 1)
     curve = bin_means(xs, ys, grid)
-    curve[grid[:-1] >= per_visit * run.cfg.num_visits] = np.nan  # visits the run never had
+    # nan where the run has no steps: visits it never had, and past its own budget of a visit
+    own = methods_lib.progress_steps(run.cfg, task)
+    curve[(grid[:-1] >= per_visit * run.cfg.num_visits) | (grid[:-1] % per_visit >= own)] = np.nan
     return curve
 
 
