@@ -10,7 +10,8 @@ reports them as exploratory.
 
     python -m studies.revisits.reading results/revisits --with results/revisits_a2c:a2c
 
-Each is a paired difference against finetune over the seeds both finished with both values (a
+Each is a paired difference against finetune over the registered questions' seeds (those at which
+every method they compare finished: `Comparison.question_seeds`) where both have both values (a
 task without a score at a seed drops that seed from the row), with the inverted sign-flip test's
 95% interval (analysis.sign_flip).
 """
@@ -57,7 +58,7 @@ def reading(comp: Comparison) -> list[str]:
         # the seeds where both methods have both values: every cell of the row over the same n
         seeds = [
             s
-            for s in sorted(set(own) & set(base))
+            for s in sorted(set(own) & set(base) & comp.question_seeds)
             if all(math.isfinite(v) for v in (*own[s], *base[s]))
         ]
         cells = []

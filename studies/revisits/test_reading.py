@@ -15,6 +15,8 @@ class FakeComparison:
     def __init__(self, finals: dict[str, dict[int, dict[str, float]]], orders: dict[int, tuple]):
         self.methods = sorted(finals)
         self._finals, self._orders = finals, orders
+        # the seeds every method finished (Comparison.question_seeds)
+        self.question_seeds = set.intersection(*(set(f) for f in finals.values()))
 
     def done(self, method):
         return [
@@ -64,12 +66,14 @@ def test_the_reading_pairs_each_keeper_with_finetune_by_seed():
 def test_a_seed_without_a_last_task_score_leaves_the_whole_row():
     comp = FakeComparison(
         {
-            "finetune": {0: {"B": 0.0, "As": 6.0}, 1: {"B": 0.2, "As": 4.0}},
+            # seed 2: finetune alone finished it, so no row counts it (finetune's neither)
+            "finetune": {0: {"B": 0.0, "As": 6.0}, 1: {"B": 0.2, "As": 4.0}, 2: {"B": 9, "As": 9}},
             "online-ewc": {0: {"B": 0.5, "As": math.nan}, 1: {"B": 0.6, "As": 0.2}},
         },
-        {0: ("B", "As"), 1: ("B", "As")},
+        {0: ("B", "As"), 1: ("B", "As"), 2: ("B", "As")},
     )
     # seed 0 has no last-task score: n = 1, both columns over seed 1 alone
+    assert reading(comp)[2] == "| finetune | 2 | 0.10 | - | 5.00 | - |"
     assert (
         reading(comp)[3]
         == "| online-ewc | 1 | 0.60 | 0.40 [-inf, inf] | 0.20 | -3.80 [-inf, inf] |"
