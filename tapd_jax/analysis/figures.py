@@ -208,8 +208,11 @@ def agnostic_figure(runs: list[Run], out: Path) -> Path | None:
             if p["label"] == "agnostic_compress":
                 start = (int(p["env_step"]) - int(p["env_steps"])) / 1e6
                 ax.axvline(start, color="grey", lw=0.8, ls="--")
-                ax.text(start, ax.get_ylim()[1], p["task"][:5], fontsize=7, rotation=90, va="top")
-    ax.set_xlabel("run env steps (M); dashed: a distillation into the KB begins (game of the draw)")
+                if len(tapd) == 1:  # several runs draw other games at the same steps
+                    game = p["task"].split("/")[-1]
+                    ax.text(start, ax.get_ylim()[1], game, fontsize=7, rotation=90, va="top")
+    named = " (the game of the draw)" if len(tapd) == 1 else ""
+    ax.set_xlabel(f"run env steps (M); dashed: a distillation into the KB begins{named}")
     ax.set_ylabel("mean intrinsic reward log(L_forward + eps)")
     ax.set_title("task-agnostic phase")
     ax.grid(alpha=0.3)
