@@ -255,6 +255,9 @@ def test_a_sweep_s_report_leaves_out_unfinished_runs_and_a_plain_one_marks_them(
     assert _rows(plain, "progress-compress")[0] == "| *progress-compress* | 15.00 ± 7.07 | - |"
     assert f"- `{partial}`: progress-compress, seed 1" in plain
     assert plain.count("(unfinished)") == 1 and f"{partial}`: progress-compress" in plain
+    # a sweep none of whose runs has finished yet says so, not that its runs hold no rows
+    none_yet = build_report([partial], tmp_path / "none", finished_only=True).read_text()
+    assert "(no finished run yet)" in none_yet and "no results.csv rows" not in none_yet
 
 
 def test_a_one_visit_reference_covers_only_the_first_visit_of_the_learning_curves(tmp_path):

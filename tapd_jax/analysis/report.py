@@ -61,7 +61,10 @@ def build_report(
     ]
     if finished_only and unfinished:
         md += ["", "Left out, unfinished: " + ", ".join(f"`{p}`" for p in unfinished) + "."]
-    md += _transfer_section(scores, tasks, visits, numbered=one_order(runs))
+    empty = (
+        "(no finished run yet)" if not runs and unfinished else "(no results.csv rows in any run)"
+    )
+    md += _transfer_section(scores, tasks, visits, one_order(runs), empty)
     if getattr(design, "questions", None) == "revisits" and scores:
         md += _normalised_transfer_section(scores, tasks, visits, norm)
     figures = (
@@ -116,10 +119,12 @@ def problems_section(problems: list[str]) -> list[str]:
     return ["## Missing or damaged inputs", ""] + [f"- {p}" for p in dict.fromkeys(problems)] + [""]
 
 
-def _transfer_section(scores, tasks: list[str], visits: int, numbered: bool) -> list[str]:
+def _transfer_section(
+    scores, tasks: list[str], visits: int, numbered: bool, empty: str
+) -> list[str]:
     md = ["", "## Active column on each task after each visit (forward transfer)", ""]
     if not scores:
-        return md + ["(no results.csv rows in any run)", ""]
+        return md + [empty, ""]
     return md + [
         "Raw score of the active column on the task it has just learned, at the end of the visit "
         "(greedy, eval_steps agent steps); mean over seeds (± the sample standard deviation "
