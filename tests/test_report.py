@@ -298,3 +298,19 @@ def test_a_variance_panel_goes_to_a_log_scale_only_when_its_bars_span_over_a_hun
     assert not wide_span({"a": np.array([0.01, 0.99]), "b": np.array([0.5])})  # 99-fold
     # a one-visit method's zero variance and a missing task's nan are no bars: they do not count
     assert not wide_span({"a2c": np.array([0.0, np.nan]), "pc": np.array([0.01, 0.5])})
+
+
+def test_the_forward_transfer_variances_are_the_figure_s_in_numbers():
+    from tapd_jax.analysis.report import _variance_table
+
+    nan = np.nan
+    norm = {
+        # visits x tasks: task A 0.2, 0.4, 0.9 (variance 0.0867), task B 1.0, 1.0, 1.0 (0)
+        "pc": np.array([[0.2, 1.0], [0.4, 1.0], [0.9, 1.0]]),
+        "a2c": np.array([[0.5, 0.9], [nan, nan], [nan, nan]]),  # one visit
+    }
+    rows = _variance_table(norm)
+    # across tasks, by visit: (0.4^2, 0.3^2, 0.05^2) -> mean 0.0842; a2c 0.04 at its one visit
+    assert "| pc | 0.043 | 0.084 |" in rows
+    assert "| a2c | - | 0.040 |" in rows
+    assert _variance_table({"a2c": np.array([[0.5, 0.9]])}) == []

@@ -11,6 +11,7 @@ their own config.yaml and CSV files; whatever is missing is listed in the report
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -154,4 +155,30 @@ def _normalised_section(norm: dict[str, np.ndarray], tasks: list[str], whose: st
             per_task = np.array([np.nanmean(c) if not np.all(np.isnan(c)) else np.nan for c in a.T])
         overall = float(np.nanmean(per_task)) if not np.all(np.isnan(per_task)) else float("nan")
         md.append(f"| {m} | " + " | ".join(cell(x) for x in per_task) + f" | {cell(overall)} |")
+    return md + [""] + _variance_table(norm)
+
+
+def _variance_table(norm: dict[str, np.ndarray]) -> list[str]:
+    """The forward-transfer figure's variance panels in numbers: each method's variance of its
+    normalised means across visits (the mean over the tasks it visited twice or more: "-" for a
+    one-visit reference) and across tasks (the mean over visits); no table for runs of one visit."""
+    if max(a.shape[0] for a in norm.values()) < 2:
+        return []
+    md = [
+        "The forward-transfer figure's variances, of each method's normalised mean over seeds "
+        "at each task and visit (population variance), averaged:",
+        "",
+        "| method | across visits, mean over tasks | across tasks, mean over visits |",
+        "|---|---|---|",
+    ]
+    for m, a in sorted(norm.items()):
+        revisited = np.isfinite(a).sum(axis=0) >= 2  # the tasks with two visits or more
+        with np.errstate(all="ignore"), warnings.catch_warnings(action="ignore"):
+            visits = np.nanmean(np.nanvar(a[:, revisited], axis=0)) if revisited.any() else np.nan
+            tasks = np.nanmean(np.nanvar(a, axis=1))
+        md.append(f"| {m} | {_three(visits)} | {_three(tasks)} |")
     return md + [""]
+
+
+def _three(x: float) -> str:
+    return f"{x:.3f}" if np.isfinite(x) else "-"
