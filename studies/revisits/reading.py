@@ -22,7 +22,7 @@ import argparse
 import math
 from pathlib import Path
 
-from tapd_jax.analysis import design, sign_flip
+from tapd_jax.analysis import design, metrics, sign_flip
 from tapd_jax.analysis.comparison import Comparison
 from tapd_jax.analysis.sweep_report import comparison_of, sweep_runs
 from tapd_jax.analysis.tables import interval_cell
@@ -37,9 +37,8 @@ def split_final(comp: Comparison, method: str) -> dict[int, tuple[float, float]]
     last = {r.cfg.seed: r.cfg.tasks[-1] for r in comp.done(method)}
     out = {}
     for seed, scores in comp.per_task(method, "final").items():
-        kept = [v for t, v in scores.items() if t != last[seed] and math.isfinite(v)]
-        mean = sum(kept) / len(kept) if kept else math.nan
-        out[seed] = (mean, scores.get(last[seed], math.nan))
+        kept = metrics.mean_finite([v for t, v in scores.items() if t != last[seed]])
+        out[seed] = (kept, scores.get(last[seed], math.nan))
     return out
 
 
@@ -63,7 +62,7 @@ def reading(comp: Comparison) -> list[str]:
         ]
         cells = []
         for k in (0, 1):
-            mean = sum(own[s][k] for s in seeds) / len(seeds) if seeds else math.nan
+            mean = metrics.mean_finite([own[s][k] for s in seeds])
             diff = sign_flip.interval([own[s][k] - base[s][k] for s in seeds])
             cells += [f"{mean:.2f}", "-" if method == BASELINE else interval_cell(diff)]
         md.append(f"| {method} | {len(seeds)} | " + " | ".join(cells) + " |")

@@ -46,7 +46,7 @@ def build_report(
     runs = load_runs(run_dirs, problems)
     unfinished = [r.path for r in runs if not is_finished(r)]
     if finished_only:
-        runs = [r for r in runs if is_finished(r)]
+        runs = [r for r in runs if r.path not in unfinished]
     out.mkdir(parents=True, exist_ok=True)
     problems += config_mismatches(runs, set(axes)) + machine_mismatches(runs)
     norm = normaliser(runs, random_json, problems, design)
