@@ -1,0 +1,66 @@
+agnostic_phase: false
+batch_size_fisher: 32
+eval_steps: 24000
+ewc_lambda: 200.0
+ewc_gamma: 0.3
+gamma: 0.99
+ewc_start: 0
+l2_init_coef: 0.01
+entropy_coef: 0.01
+lr: 0.002
+eps: 1.0e-05
+alpha: 0.99
+num_env_steps_agnostic: 40000
+num_env_steps_compress: 300000
+compress_as_progress: false
+num_env_steps_agnostic_compress: 20000
+num_env_steps_progress: 300000
+task_env_steps_progress:
+  MinAtar/Asterix: 1000000.0
+  MinAtar/Seaquest: 1000000.0
+num_processes: 16
+num_visits: 3
+value_loss_coef: 0.5
+max_grad_norm: 0.5
+num_steps_fisher: 100
+num_steps: 20
+num_samples_drawn: 4
+agnostic_tasks:
+- MinAtar/SpaceInvaders
+- MinAtar/Seaquest
+tasks:
+- MinAtar/Seaquest
+- MinAtar/Breakout
+- MinAtar/Asterix
+- MinAtar/SpaceInvaders
+distill_temperature: 1.0
+distill_value_coef: 0.5
+compress_actor: kb
+fisher_target: log_pi_advantage
+fisher_norm: none
+fisher_advantage_norm: true
+ewc_penalty_gamma: false
+variation: 1
+intrinsic_eps: 1.0e-06
+forward_target: stop_gradient
+intrinsic_reward_norm: return_std
+agnostic_kb_value: none
+value_adaptor_init: zeros
+intrinsic_episodic: false
+agnostic_new_column: true
+method: progressive-nets
+seed: 3
+clip_rewards: true
+sticky_action_prob: 0.1
+minatar_source: auto
+fused: true
+noop_max: 30
+max_episode_frames: 108000
+mlp_hidden:
+- 64
+- 64
+checkpoint_every: 100000
+keep_checkpoints: 3
+log_every: 10
+eval_envs: 16
+eval_episodes: 20
